@@ -1,0 +1,73 @@
+//! Solves a built-in scene serially and prints its power budget.
+//!
+//! `cargo run --release --example budget -- [scene] [sexels] [max_depth] [max_objects]`
+
+use fiat::{scenes, SolveOptions, Solver};
+use std::time::Instant;
+
+fn main() {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let name = args.first().map_or("scene2", String::as_str);
+    let Some(scene) = scenes::by_name(name) else {
+        eprintln!(
+            "unknown scene `{name}`; built-in scenes: {:?}",
+            scenes::NAMES
+        );
+        std::process::exit(2);
+    };
+    let mut options = SolveOptions::default();
+    let num = |i: usize| args.get(i).and_then(|s| s.parse::<usize>().ok());
+    if let Some(n) = num(1) {
+        options.sexels = n;
+    }
+    if let Some(n) = num(2) {
+        options.max_depth = n as u32;
+    }
+    if let Some(n) = num(3) {
+        options.max_objects = n;
+    }
+    let start = Instant::now();
+    let mut solver = match Solver::new(&scene, options) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("error: {e}");
+            std::process::exit(1);
+        }
+    };
+    let setup = start.elapsed();
+    while solver.step().is_some() {
+        if solver.balances() % 50 == 0 {
+            eprintln!(
+                "{} balances, unprocessed {:.4} of emitted, {:.1} s",
+                solver.balances(),
+                solver.budget().unprocessed_fraction(),
+                start.elapsed().as_secs_f64()
+            );
+        }
+    }
+    let report = solver.report();
+    let total = start.elapsed();
+    let b = report.budget;
+    let lit = solver.field().layout().cells();
+    println!(
+        "scene {name}: {} leaves ({lit} hold light), light field {:.1} MB",
+        solver.octree().leaves().len(),
+        solver.field().bytes() as f64 / 1e6
+    );
+    println!(
+        "setup {:.3} s, solve {:.3} s, {} balances, stop {:?}",
+        setup.as_secs_f64(),
+        (total - setup).as_secs_f64(),
+        report.balances,
+        report.stop
+    );
+    println!("emitted            {:?}", b.emitted.to_array());
+    println!("absorbed           {:?}", b.absorbed.to_array());
+    println!("escaped            {:?}", b.escaped.to_array());
+    println!("unprocessed        {:?}", b.unprocessed.to_array());
+    println!("normalisation loss {:?}", b.normalisation_loss.to_array());
+    println!("truncation loss    {:?}", b.truncation_loss.to_array());
+    println!("rounding           {:?}", b.rounding.to_array());
+    println!("incident           {:?}", b.incident.to_array());
+    println!("relative imbalance {:e}", b.relative_imbalance());
+}

@@ -1,0 +1,612 @@
+//! The balancing kernels of paper Figure 3(a): `BeamIntersect`, `DistribLight` with
+//! `PowerCalc`, `PropagateLight` and `FindDestinationSexel`, and the serial `BalanceCell`.
+//!
+//! Owns the light-transport step inside one cell. Each kernel works on borrowed, read-only scene
+//! data ([`Transport`]) and writes only through an [`Outlet`], so a parallel strategy can run
+//! the same kernels over a subset of beams or directions and decide itself how writes are
+//! synchronised. Must not schedule cells or touch budgets beyond the [`Tally`] it is given.
+
+use crate::budget::Tally;
+use crate::directions::{DirectionSet, Face};
+use crate::field::{sexel, FieldLayout};
+use crate::geometry::{Ray, Triangle};
+use crate::octree::{Exit, Octree};
+use crate::reflectance::{lobe_sum, lobe_weights, mirror, power_calc, Reflectance, Scales};
+use crate::scene::Scene;
+use glam::{DVec3, Vec3};
+use std::ops::Range;
+
+/// A triangle prepared for the kernels: geometry, unit normal, material and the cosine-lobe sum
+/// of each side (`sum_i (d_i . n)+` and `sum_i (d_i . -n)+`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Facet {
+    /// Geometry.
+    pub triangle: Triangle,
+    /// Unit normal (the emitting side).
+    pub normal: Vec3,
+    /// Material index.
+    pub material: u32,
+    /// Cosine-lobe sums for the `+normal` and `-normal` sides.
+    pub diffuse_sum: [f64; 2],
+    /// `normal . v0`: the plane, for a cheap rejection before the watertight test.
+    pub plane_offset: f32,
+}
+
+impl Facet {
+    /// Prepares every triangle of `scene` for the direction set `dirs`.
+    #[must_use]
+    pub fn prepare(scene: &Scene, dirs: &DirectionSet) -> Vec<Facet> {
+        let one = crate::reflectance::Exponent::new(1.0);
+        scene
+            .triangles
+            .iter()
+            .map(|t| {
+                let normal = t.triangle.normal();
+                Facet {
+                    triangle: t.triangle,
+                    normal,
+                    material: t.material,
+                    diffuse_sum: [
+                        lobe_sum(dirs.as_slice(), normal, one),
+                        lobe_sum(dirs.as_slice(), -normal, one),
+                    ],
+                    plane_offset: normal.dot(t.triangle.v[0]),
+                }
+            })
+            .collect()
+    }
+}
+
+/// A point where power arrived on a surface, ready for `DistribLight`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Hit {
+    /// The point.
+    pub point: Vec3,
+    /// Normal at the point, flipped to face the light.
+    pub m: Vec3,
+    /// Mirror direction of the incoming light about `m`.
+    pub r: Vec3,
+    /// Power that arrived.
+    pub power: DVec3,
+    /// Factors of `PowerCalc` (normalisation already applied).
+    pub scales: Scales,
+    /// Triangle hit.
+    pub triangle: u32,
+}
+
+/// Power that left a hit and met another triangle of the same cell: a hit of the next
+/// generation, before merging ([`HitBins`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Arrival {
+    /// Triangle met.
+    pub triangle: u32,
+    /// Direction index of travel.
+    pub dir: u32,
+    /// Point met.
+    pub point: Vec3,
+    /// Power.
+    pub power: DVec3,
+}
+
+#[derive(Clone, Copy, Debug)]
+struct Bin {
+    triangle: u32,
+    dir: u32,
+    power: DVec3,
+    moment: DVec3,
+    weight: f64,
+}
+
+/// The arrivals of one generation of intra-cell inter-reflection, merged per triangle side (and
+/// per incoming direction on glossy materials, whose lobe depends on it) at their power-weighted
+/// mean point.
+///
+/// Why merge: every hit sends power into about D/2 directions, and in a cell with several
+/// triangles a fraction of those meet another triangle; distributed one by one, the number of
+/// hits grows like (D/2 x that fraction)^generation. Merged, a generation has at most
+/// `2 x triangles` bins (diffuse) and the work per generation is bounded. The merge moves light
+/// within one triangle of one cell, the same order of error as snapping a beam to a sexel.
+/// Power is conserved exactly.
+#[derive(Clone, Debug, Default)]
+pub struct HitBins {
+    index: std::collections::HashMap<u64, u32>,
+    bins: Vec<Bin>,
+}
+
+impl HitBins {
+    /// Adds an arrival. Arrivals on a glossy material are kept apart by incoming direction.
+    #[inline]
+    pub fn add(&mut self, a: Arrival, tr: &Transport<'_>) {
+        let f = &tr.facets[a.triangle as usize];
+        let back = tr.dirs.get(a.dir as usize).dot(f.normal) > 0.0;
+        let glossy = tr.reflectance.surface(f.material).is_glossy();
+        let dir_key = if glossy {
+            a.dir as u64
+        } else {
+            u32::MAX as u64
+        };
+        let key = ((a.triangle as u64) << 33) | ((back as u64) << 32) | dir_key;
+        let w = a.power.element_sum();
+        let next = self.bins.len() as u32;
+        let i = *self.index.entry(key).or_insert(next) as usize;
+        if i == self.bins.len() {
+            self.bins.push(Bin {
+                triangle: a.triangle,
+                dir: a.dir,
+                power: DVec3::ZERO,
+                moment: DVec3::ZERO,
+                weight: 0.0,
+            });
+        }
+        let b = &mut self.bins[i];
+        b.power += a.power;
+        b.moment += a.point.as_dvec3() * w;
+        b.weight += w;
+    }
+
+    /// Whether there is no arrival.
+    #[must_use]
+    pub fn is_empty(&self) -> bool {
+        self.bins.is_empty()
+    }
+
+    /// Total power of the arrivals.
+    #[must_use]
+    pub fn power(&self) -> DVec3 {
+        self.bins.iter().map(|b| b.power).sum()
+    }
+
+    /// Turns the bins into hits (in first-arrival order) and empties them.
+    pub fn drain_into(&mut self, tr: &Transport<'_>, hits: &mut Vec<Hit>) {
+        for b in self.bins.drain(..) {
+            let point = if b.weight > 0.0 {
+                (b.moment / b.weight).as_vec3()
+            } else {
+                Vec3::ZERO
+            };
+            hits.push(tr.make_hit(b.triangle, point, tr.dirs.get(b.dir as usize), b.power));
+        }
+        self.index.clear();
+    }
+}
+
+/// A beam of a cell: its direction, the axis of the face it enters through, and the sexel.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct BeamAt {
+    /// Direction index.
+    pub dir: usize,
+    /// Axis of the entry face.
+    pub axis: usize,
+    /// Sexel on that face.
+    pub sexel: usize,
+}
+
+/// Where a beam that leaves a cell is stored.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Destination {
+    /// Beam `index` of the field, in cell `slot`.
+    Beam {
+        /// Storage slot of the receiving cell.
+        slot: usize,
+        /// Index of the beam.
+        index: usize,
+    },
+    /// The beam left the root cube.
+    Escaped,
+}
+
+/// Where the kernels send what they compute. Strategies implement it to decide how a write to
+/// the shared field is synchronised (directly, under a lock, into a buffer, atomically).
+pub trait Outlet {
+    /// The worker's counters.
+    fn tally(&mut self) -> &mut Tally;
+    /// Adds `power` to beam `index` of cell `slot`; must book the write with [`Tally::deposit`].
+    fn deposit(&mut self, slot: usize, index: usize, power: DVec3);
+    /// Power that met another triangle of the same cell: a hit of the next generation.
+    fn hit(&mut self, arrival: Arrival);
+    /// Power that left the root cube.
+    #[inline]
+    fn escape(&mut self, power: DVec3) {
+        let t = self.tally();
+        t.escaped += power;
+        t.directions_written += 1;
+    }
+}
+
+/// Adds `power` to an f32 beam and returns the change actually stored, in f64.
+#[inline]
+pub fn add_to_beam(beam: &mut Vec3, power: DVec3) -> DVec3 {
+    let old = *beam;
+    let new = old + power.as_vec3();
+    *beam = new;
+    new.as_dvec3() - old.as_dvec3()
+}
+
+/// An outlet that writes straight into a run of the field's pending array: the serial solver
+/// (the run is the whole array) and any strategy whose thread owns the run it writes.
+#[derive(Debug)]
+pub struct DirectOutlet<'a> {
+    /// The pending beams from index `offset` on.
+    pub pending: &'a mut [Vec3],
+    /// Field index of `pending[0]`.
+    pub offset: usize,
+    /// The worker's counters.
+    pub tally: &'a mut Tally,
+    /// Arrivals of the next generation.
+    pub bins: &'a mut HitBins,
+    /// The kernels' data (for merging arrivals).
+    pub transport: &'a Transport<'a>,
+}
+
+impl Outlet for DirectOutlet<'_> {
+    #[inline]
+    fn tally(&mut self) -> &mut Tally {
+        self.tally
+    }
+
+    #[inline]
+    fn deposit(&mut self, slot: usize, index: usize, power: DVec3) {
+        let stored = add_to_beam(&mut self.pending[index - self.offset], power);
+        self.tally.deposit(slot, power, stored);
+    }
+
+    #[inline]
+    fn hit(&mut self, arrival: Arrival) {
+        self.bins.add(arrival, self.transport);
+    }
+}
+
+/// Kernel settings that come from `SolveOptions`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct KernelConfig {
+    /// Sub-rays per beam side: each beam is traced as `beam_rays^2` parallel rays.
+    pub beam_rays: usize,
+    /// Carry misses straight through empty leaves to the next leaf with geometry.
+    pub skip_empty: bool,
+    /// Longest chain of hits inside one cell; longer chains are cut and booked as truncation.
+    pub max_intra_bounces: u32,
+}
+
+/// Everything read-only that balancing needs, borrowed: the shared input of every kernel.
+#[derive(Clone, Copy, Debug)]
+pub struct Transport<'a> {
+    /// The direction set.
+    pub dirs: &'a DirectionSet,
+    /// The octree.
+    pub octree: &'a Octree,
+    /// The normalised reflectance.
+    pub reflectance: &'a Reflectance,
+    /// Prepared triangles.
+    pub facets: &'a [Facet],
+    /// Beam layout.
+    pub layout: &'a FieldLayout,
+    /// Kernel settings.
+    pub config: KernelConfig,
+}
+
+impl Transport<'_> {
+    /// `BeamIntersect` (Figure 3a): the nearest triangle of `leaf` hit by `ray` with parameter
+    /// in `(t_min, t_exit]`, where `t_exit` is where the ray leaves the leaf. Skips `exclude`.
+    #[inline]
+    #[must_use]
+    pub fn beam_intersect(
+        &self,
+        leaf: usize,
+        ray: &Ray,
+        t_min: f32,
+        exclude: Option<u32>,
+    ) -> Option<(f32, u32)> {
+        let (t_exit, _) = self.octree.leaf(leaf).bounds.exit(ray);
+        let mut best: Option<(f32, u32)> = None;
+        let mut t_max = t_exit;
+        for &tri in self.octree.leaf_triangles(leaf) {
+            if Some(tri) == exclude {
+                continue;
+            }
+            let f = &self.facets[tri as usize];
+            // Plane pre-test: skip triangles whose plane the ray crosses clearly outside the
+            // interval (the slack covers the difference from the watertight test's t).
+            let denom = f.normal.dot(ray.dir);
+            let t_plane = (f.plane_offset - f.normal.dot(ray.origin)) / denom;
+            let slack = 1e-4 * t_max + 1e-6;
+            if !(t_plane > t_min - slack && t_plane <= t_max + slack) {
+                continue;
+            }
+            if let Some(t) = f.triangle.intersect(ray, t_min, t_max) {
+                best = Some((t, tri));
+                t_max = t;
+            }
+        }
+        best
+    }
+
+    /// A hit of `power` travelling along `travel` at `point` on triangle `tri`, with the
+    /// `PowerCalc` factors for the current normalisation.
+    #[must_use]
+    pub fn make_hit(&self, tri: u32, point: Vec3, travel: Vec3, power: DVec3) -> Hit {
+        let f = &self.facets[tri as usize];
+        let back = travel.dot(f.normal) > 0.0;
+        let m = if back { -f.normal } else { f.normal };
+        let r = mirror(travel, m);
+        let scales = self.reflectance.scales(
+            self.dirs.as_slice(),
+            f.material,
+            power,
+            r,
+            f.diffuse_sum[back as usize],
+        );
+        Hit {
+            point,
+            m,
+            r,
+            power,
+            scales,
+            triangle: tri,
+        }
+    }
+
+    /// A point of an emitter, sending `power` over its front hemisphere with cosine weights,
+    /// exactly normalised (design note section 3). Distributed with [`Self::distrib_light`].
+    #[must_use]
+    pub fn emission(&self, tri: u32, point: Vec3, power: DVec3) -> Hit {
+        let f = &self.facets[tri as usize];
+        let scales = Scales {
+            diffuse: power / f.diffuse_sum[0],
+            specular: DVec3::ZERO,
+        };
+        Hit {
+            point,
+            m: f.normal,
+            r: f.normal,
+            power,
+            scales,
+            triangle: tri,
+        }
+    }
+
+    /// Books the arrival of `hit` before it is distributed: its incident power and what the
+    /// Exact model would send out (for the normalisation loss). Called once per hit.
+    #[inline]
+    pub fn book_hit(&self, hit: &Hit, tally: &mut Tally) {
+        let s = self
+            .reflectance
+            .surface(self.facets[hit.triangle as usize].material);
+        tally.incident += hit.power;
+        tally.expected += hit.power * (s.kd + s.ks);
+        tally.hits += 1;
+    }
+
+    /// `DistribLight` (Figure 3a) over directions `dirs`: `PowerCalc` for each, then the power
+    /// goes to another triangle of the same cell (an [`Arrival`]), or to the destination sexel.
+    pub fn distrib_light(&self, leaf: usize, hit: &Hit, dirs: Range<usize>, out: &mut impl Outlet) {
+        let material = self.facets[hit.triangle as usize].material;
+        let ns = self.reflectance.surface(material).ns;
+        let glossy = hit.scales.specular != DVec3::ZERO;
+        let all = self.dirs.as_slice();
+        let eps = 1e-5 * self.octree.leaf(leaf).side();
+        for i in dirs {
+            let w = all[i];
+            let (wd, ws) = if glossy {
+                lobe_weights(w, hit.m, hit.r, ns)
+            } else {
+                (w.dot(hit.m).max(0.0), 0.0)
+            };
+            if wd <= 0.0 {
+                // Below the horizon: the part of the specular lobe there is absorbed.
+                if ws > 0.0 {
+                    out.tally().clipped += hit.scales.specular * ws as f64;
+                }
+                continue;
+            }
+            let p = power_calc(&hit.scales, wd, ws);
+            out.tally().reflected += p;
+            let ray = Ray::new(hit.point, w);
+            match self.beam_intersect(leaf, &ray, eps, Some(hit.triangle)) {
+                Some((t, tri)) => {
+                    out.tally().directions_written += 1;
+                    out.hit(Arrival {
+                        triangle: tri,
+                        dir: i as u32,
+                        point: ray.at(t),
+                        power: p,
+                    });
+                }
+                None => self.propagate_light(leaf, &ray, i, p, out),
+            }
+        }
+    }
+
+    /// `PropagateLight` (Figure 3a): power travelling along direction `d` on `ray` (origin in
+    /// `leaf`) that meets nothing in `leaf` goes to its destination sexel, or escapes.
+    #[inline]
+    pub fn propagate_light(
+        &self,
+        leaf: usize,
+        ray: &Ray,
+        d: usize,
+        power: DVec3,
+        out: &mut impl Outlet,
+    ) {
+        match self.destination_sexel(leaf, ray, d) {
+            Destination::Beam { slot, index } => out.deposit(slot, index, power),
+            Destination::Escaped => out.escape(power),
+        }
+    }
+
+    /// `FindDestinationSexel` (Figure 3a): the beam of the leaf that `ray` enters when it leaves
+    /// `leaf` (through empty leaves too, when misses are carried through them).
+    #[must_use]
+    pub fn destination_sexel(&self, leaf: usize, ray: &Ray, d: usize) -> Destination {
+        let mut from = leaf;
+        let mut ray = *ray;
+        loop {
+            match self.octree.exit(from, &ray) {
+                Exit::Escaped => return Destination::Escaped,
+                Exit::Enter {
+                    leaf: next,
+                    point,
+                    axis,
+                } => match self.layout.slot(next) {
+                    Some(slot) => {
+                        let l = self.octree.leaf(next);
+                        let s = sexel::containing(l, axis, self.layout.sexels(), point);
+                        return Destination::Beam {
+                            slot,
+                            index: self.layout.index(slot, d, axis, s),
+                        };
+                    }
+                    None => {
+                        from = next;
+                        ray = Ray::new(point, ray.dir);
+                    }
+                },
+            }
+        }
+    }
+
+    /// Traces one beam of power `power`, direction `d`, entering `leaf` through the face normal
+    /// to `axis` at sexel `s`: `beam_rays^2` sub-rays, each hits a triangle (pushed on `hits`)
+    /// or propagates.
+    #[inline]
+    pub fn trace_beam(
+        &self,
+        leaf: usize,
+        beam: BeamAt,
+        power: DVec3,
+        out: &mut impl Outlet,
+        hits: &mut Vec<Hit>,
+    ) {
+        let BeamAt {
+            dir: d,
+            axis,
+            sexel: s,
+        } = beam;
+        let k = self.config.beam_rays.max(1);
+        let share = power / (k * k) as f64;
+        let w = self.dirs.get(d);
+        let l = self.octree.leaf(leaf);
+        let face = Face::entered_by(w, axis);
+        let n = self.layout.sexels();
+        for a in 0..k {
+            for b in 0..k {
+                let fu = (a as f32 + 0.5) / k as f32;
+                let fv = (b as f32 + 0.5) / k as f32;
+                let ray = Ray::new(sexel::point(l, face, n, s, fu, fv), w);
+                out.tally().beams += 1;
+                match self.beam_intersect(leaf, &ray, 0.0, None) {
+                    Some((t, tri)) => hits.push(self.make_hit(tri, ray.at(t), w, share)),
+                    None => self.propagate_light(leaf, &ray, d, share, out),
+                }
+            }
+        }
+    }
+
+    /// Intra-cell inter-reflection: distributes the merged arrivals in `bins`, generation by
+    /// generation, until none is left. What remains after `max_intra_bounces` generations, or
+    /// once a generation carries less than [`INTRA_CUTOFF`] of the power that started the chain
+    /// (`source`), is booked as truncation. `scratch` is reused storage.
+    pub fn inter_reflect(
+        &self,
+        leaf: usize,
+        pending: &mut [Vec3],
+        tally: &mut Tally,
+        bins: &mut HitBins,
+        scratch: &mut Scratch,
+        source: DVec3,
+    ) {
+        let mut generation = 0;
+        let floor = INTRA_CUTOFF * source.element_sum();
+        while !bins.is_empty() {
+            generation += 1;
+            if generation > self.config.max_intra_bounces || bins.power().element_sum() < floor {
+                tally.truncated += bins.power();
+                bins.drain_into(self, &mut scratch.hits);
+                scratch.hits.clear();
+                return;
+            }
+            bins.drain_into(self, &mut scratch.hits);
+            for h in scratch.hits.drain(..) {
+                self.book_hit(&h, tally);
+                let mut out = DirectOutlet {
+                    pending,
+                    offset: 0,
+                    tally,
+                    bins,
+                    transport: self,
+                };
+                self.distrib_light(leaf, &h, 0..self.dirs.len(), &mut out);
+            }
+        }
+    }
+
+    /// `BalanceCell` (Figure 3a), serially: every beam with pending power in `leaf` is moved to
+    /// `gathered`, intersected, and its hits distributed or its miss propagated; then the light
+    /// that met other triangles of the cell is inter-reflected. Returns with the cell's pending
+    /// power zero; `tally` holds what happened.
+    pub fn balance_cell(
+        &self,
+        leaf: usize,
+        pending: &mut [Vec3],
+        gathered: &mut [Vec3],
+        tally: &mut Tally,
+        scratch: &mut Scratch,
+    ) {
+        let Some(slot) = self.layout.slot(leaf) else {
+            return;
+        };
+        let nn = self.layout.sexels() * self.layout.sexels();
+        let mut bins = std::mem::take(&mut scratch.bins);
+        for d in 0..self.dirs.len() {
+            let run = self.layout.cell_direction(slot, d);
+            for (k, idx) in run.clone().enumerate() {
+                let p = pending[idx];
+                if p == Vec3::ZERO {
+                    continue;
+                }
+                pending[idx] = Vec3::ZERO;
+                gathered[idx] += p;
+                let power = p.as_dvec3();
+                tally.processed += power;
+                let (axis, s) = (k / nn, k % nn);
+                let mut out = DirectOutlet {
+                    pending,
+                    offset: 0,
+                    tally,
+                    bins: &mut bins,
+                    transport: self,
+                };
+                self.trace_beam(
+                    leaf,
+                    BeamAt {
+                        dir: d,
+                        axis,
+                        sexel: s,
+                    },
+                    power,
+                    &mut out,
+                    &mut scratch.hits,
+                );
+                for h in scratch.hits.drain(..) {
+                    self.book_hit(&h, out.tally);
+                    self.distrib_light(leaf, &h, 0..self.dirs.len(), &mut out);
+                }
+            }
+        }
+        let source = tally.processed;
+        self.inter_reflect(leaf, pending, tally, &mut bins, scratch, source);
+        scratch.bins = bins;
+    }
+}
+
+/// Intra-cell inter-reflection stops when a generation carries less than this fraction of the
+/// power that entered the cell (the rest is booked as truncation loss, and reported).
+pub const INTRA_CUTOFF: f64 = 1e-7;
+
+/// Reusable storage of the serial kernels, so that balancing allocates nothing per beam or hit.
+#[derive(Debug, Default)]
+pub struct Scratch {
+    /// Hits waiting to be distributed.
+    pub hits: Vec<Hit>,
+    /// Arrivals of the next generation.
+    pub bins: HitBins,
+}

@@ -1,0 +1,423 @@
+//! The global set of D directions shared by every sexel and hit point (paper section 2, design
+//! note section 2).
+//!
+//! Owns the direction set: HEALPix equal-area cells, rotated by one fixed generic rotation so
+//! that no direction is parallel to an axis plane, with O(1) lookup. Knows nothing of cells.
+
+use crate::error::{FiatError, Result};
+use glam::{DMat3, DVec3, Vec3};
+use std::f64::consts::PI;
+
+/// The direction counts that HEALPix gives (12 Nside^2 for Nside = 1, 2, 4, 8, 16).
+pub const SUPPORTED_DIRECTIONS: [usize; 5] = [12, 48, 192, 768, 3072];
+
+/// A face of an axis-aligned cell: the axis (0 = x, 1 = y, 2 = z) and which side.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct Face {
+    /// Axis normal to the face.
+    pub axis: usize,
+    /// `false`: the face at the cell's minimum along `axis`; `true`: at its maximum.
+    pub max_side: bool,
+}
+
+impl Face {
+    /// All six faces, min then max for x, y, z.
+    pub const ALL: [Face; 6] = [
+        Face {
+            axis: 0,
+            max_side: false,
+        },
+        Face {
+            axis: 0,
+            max_side: true,
+        },
+        Face {
+            axis: 1,
+            max_side: false,
+        },
+        Face {
+            axis: 1,
+            max_side: true,
+        },
+        Face {
+            axis: 2,
+            max_side: false,
+        },
+        Face {
+            axis: 2,
+            max_side: true,
+        },
+    ];
+
+    /// The face through which direction `d` enters a cell along `axis`.
+    #[inline]
+    #[must_use]
+    pub fn entered_by(d: Vec3, axis: usize) -> Face {
+        Face {
+            axis,
+            max_side: d[axis] < 0.0,
+        }
+    }
+
+    /// The face through which direction `d` leaves a cell along `axis`.
+    #[inline]
+    #[must_use]
+    pub fn left_by(d: Vec3, axis: usize) -> Face {
+        Face {
+            axis,
+            max_side: d[axis] > 0.0,
+        }
+    }
+
+    /// Unit normal pointing into the cell.
+    #[must_use]
+    pub fn inward_normal(self) -> Vec3 {
+        let mut n = Vec3::ZERO;
+        n[self.axis] = if self.max_side { -1.0 } else { 1.0 };
+        n
+    }
+
+    /// Whether direction `d` enters the cell through this face.
+    #[inline]
+    #[must_use]
+    pub fn is_entered_by(self, d: Vec3) -> bool {
+        d.dot(self.inward_normal()) > 0.0
+    }
+}
+
+/// D unit directions of equal solid angle covering the sphere (HEALPix, ring scheme).
+///
+/// Direction `i` stands for its HEALPix cell, of solid angle `4 pi / D`.
+#[derive(Clone, Debug)]
+pub struct DirectionSet {
+    nside: u32,
+    dirs: Vec<Vec3>,
+    /// World-from-HEALPix rotation.
+    rotation: DMat3,
+    /// For each cell, the cells whose centres may be nearer than its own to a point inside it.
+    candidates: Vec<Vec<u16>>,
+}
+
+/// The fixed generic rotation applied to the HEALPix centres. The Euler angles came from a search
+/// over 20 000 rotations for the largest smallest |component| over every supported set: no
+/// direction lies within 1e-3 of an axis plane (0.057 for D = 48, 0.0036 for 192, 0.0011 for
+/// 3072); a test checks it.
+fn generic_rotation() -> DMat3 {
+    DMat3::from_rotation_z(0.566_f64)
+        * DMat3::from_rotation_y(0.435_f64)
+        * DMat3::from_rotation_x(0.263_f64)
+}
+
+impl DirectionSet {
+    /// Builds the set of `count` directions; `count` must be one of [`SUPPORTED_DIRECTIONS`].
+    pub fn new(count: usize) -> Result<Self> {
+        let nside = Self::check_count(count)?;
+        let rotation = generic_rotation();
+        let dirs: Vec<Vec3> = (0..count)
+            .map(|p| (rotation * pix2vec_ring(nside, p as u64)).as_vec3())
+            .collect();
+        let mut set = DirectionSet {
+            nside,
+            dirs,
+            rotation,
+            candidates: Vec::new(),
+        };
+        set.candidates = set.build_candidates();
+        Ok(set)
+    }
+
+    /// The HEALPix Nside for `count` directions, or the error naming the supported counts.
+    pub fn check_count(count: usize) -> Result<u32> {
+        match count {
+            12 => Ok(1),
+            48 => Ok(2),
+            192 => Ok(4),
+            768 => Ok(8),
+            3072 => Ok(16),
+            _ => Err(FiatError::InvalidOption {
+                field: "directions",
+                value: count.to_string(),
+                bound: format!("must be one of {SUPPORTED_DIRECTIONS:?} (HEALPix 12 Nside^2)"),
+            }),
+        }
+    }
+
+    /// Number of directions D.
+    #[inline]
+    #[must_use]
+    pub fn len(&self) -> usize {
+        self.dirs.len()
+    }
+
+    /// Always false: a set has at least 12 directions.
+    #[inline]
+    #[must_use]
+    pub fn is_empty(&self) -> bool {
+        self.dirs.is_empty()
+    }
+
+    /// HEALPix resolution parameter.
+    #[must_use]
+    pub fn nside(&self) -> u32 {
+        self.nside
+    }
+
+    /// Unit direction `i`.
+    #[inline]
+    #[must_use]
+    pub fn get(&self, i: usize) -> Vec3 {
+        self.dirs[i]
+    }
+
+    /// All directions, in index order.
+    #[inline]
+    #[must_use]
+    pub fn as_slice(&self) -> &[Vec3] {
+        &self.dirs
+    }
+
+    /// Solid angle that each direction stands for, `4 pi / D` steradians.
+    #[must_use]
+    pub fn solid_angle(&self) -> f64 {
+        4.0 * PI / self.dirs.len() as f64
+    }
+
+    /// The direction whose equal-area cell contains `w` (O(1)). `w` need not be normalised.
+    #[must_use]
+    pub fn cell_of(&self, w: Vec3) -> usize {
+        let local = self.rotation.transpose() * w.as_dvec3().normalize_or(DVec3::Z);
+        vec2pix_ring(self.nside, local) as usize
+    }
+
+    /// The direction nearest to `w` (largest dot product), in O(1): the cell containing `w`,
+    /// then the few cells whose centres can be nearer.
+    #[must_use]
+    pub fn nearest(&self, w: Vec3) -> usize {
+        let w = w.normalize_or(Vec3::Z);
+        let home = self.cell_of(w);
+        let mut best = home;
+        let mut best_dot = self.dirs[home].dot(w);
+        for &c in &self.candidates[home] {
+            let d = self.dirs[c as usize].dot(w);
+            if d > best_dot {
+                best_dot = d;
+                best = c as usize;
+            }
+        }
+        best
+    }
+
+    /// The directions that enter a cell through `face`, in index order.
+    pub fn entering(&self, face: Face) -> impl Iterator<Item = usize> + '_ {
+        self.dirs
+            .iter()
+            .enumerate()
+            .filter(move |(_, d)| face.is_entered_by(**d))
+            .map(|(i, _)| i)
+    }
+
+    /// For every cell p: the cells q whose centre lies within twice p's radius of p's centre.
+    /// A point in p is at most radius(p) from c_p, so its nearest centre is within 2 radius(p).
+    fn build_candidates(&self) -> Vec<Vec<u16>> {
+        let n = self.dirs.len();
+        // Cell radius, measured on a HEALPix grid 8x finer in each direction (64 points a cell),
+        // widened by the fine cells' own radius bound and a 25% margin.
+        let fine = self.nside * 8;
+        let fine_count = 12 * (fine as u64) * (fine as u64);
+        let mut radius = vec![0.0f64; n];
+        for q in 0..fine_count {
+            let v = self.rotation * pix2vec_ring(fine, q);
+            let p = vec2pix_ring(self.nside, self.rotation.transpose() * v) as usize;
+            let ang = v.dot(self.dirs[p].as_dvec3()).clamp(-1.0, 1.0).acos();
+            radius[p] = radius[p].max(ang);
+        }
+        let fine_radius = 2.0 * (4.0 * PI / fine_count as f64).sqrt();
+        (0..n)
+            .map(|p| {
+                let reach = 2.0 * (radius[p] + fine_radius) * 1.25;
+                let cp = self.dirs[p].as_dvec3();
+                (0..n)
+                    .filter(|&q| q != p)
+                    .filter(|&q| cp.dot(self.dirs[q].as_dvec3()).clamp(-1.0, 1.0).acos() <= reach)
+                    .map(|q| q as u16)
+                    .collect()
+            })
+            .collect()
+    }
+}
+
+/// Centre of HEALPix ring-scheme pixel `p` as a unit vector (Gorski et al. 2005).
+fn pix2vec_ring(nside: u32, p: u64) -> DVec3 {
+    let ns = nside as u64;
+    let npix = 12 * ns * ns;
+    let ncap = 2 * ns * (ns - 1);
+    let nsf = nside as f64;
+    let (z, phi) = if p < ncap {
+        let iring = ((1.0 + (1.0 + 2.0 * p as f64).sqrt()) / 2.0).floor() as u64;
+        let iphi = p + 1 - 2 * iring * (iring - 1);
+        let z = 1.0 - (iring * iring) as f64 / (3.0 * nsf * nsf);
+        let phi = (iphi as f64 - 0.5) * PI / (2.0 * iring as f64);
+        (z, phi)
+    } else if p < npix - ncap {
+        let ip = p - ncap;
+        let iring = ip / (4 * ns) + ns;
+        let iphi = ip % (4 * ns) + 1;
+        let fodd = if (iring + ns) & 1 == 1 { 1.0 } else { 0.5 };
+        let z = (2.0 * nsf - iring as f64) * 2.0 / (3.0 * nsf);
+        let phi = (iphi as f64 - fodd) * PI / (2.0 * nsf);
+        (z, phi)
+    } else {
+        let ip = npix - p;
+        let iring = ((1.0 + (2.0 * ip as f64 - 1.0).sqrt()) / 2.0).floor() as u64;
+        let iphi = 4 * iring + 1 - (ip - 2 * iring * (iring - 1));
+        let z = -1.0 + (iring * iring) as f64 / (3.0 * nsf * nsf);
+        let phi = (iphi as f64 - 0.5) * PI / (2.0 * iring as f64);
+        (z, phi)
+    };
+    let s = (1.0 - z * z).max(0.0).sqrt();
+    DVec3::new(s * phi.cos(), s * phi.sin(), z)
+}
+
+/// HEALPix ring-scheme pixel containing unit vector `v` (Gorski et al. 2005).
+fn vec2pix_ring(nside: u32, v: DVec3) -> u64 {
+    let ns = nside as i64;
+    let nsf = nside as f64;
+    let z = v.z.clamp(-1.0, 1.0);
+    let za = z.abs();
+    let mut phi = v.y.atan2(v.x);
+    if phi < 0.0 {
+        phi += 2.0 * PI;
+    }
+    let tt = (phi / (0.5 * PI)).rem_euclid(4.0);
+    let ncap = 2 * ns * (ns - 1);
+    let npix = 12 * ns * ns;
+    if za <= 2.0 / 3.0 {
+        let temp1 = nsf * (0.5 + tt);
+        let temp2 = nsf * z * 0.75;
+        let jp = (temp1 - temp2).floor() as i64;
+        let jm = (temp1 + temp2).floor() as i64;
+        let ir = ns + 1 + jp - jm;
+        let kshift = 1 - (ir & 1);
+        let ip = (jp + jm - ns + kshift + 1) / 2;
+        let ip = ip.rem_euclid(4 * ns);
+        (ncap + (ir - 1) * 4 * ns + ip) as u64
+    } else {
+        let tp = tt - tt.floor();
+        let tmp = nsf * (3.0 * (1.0 - za)).sqrt();
+        let jp = (tp * tmp).floor() as i64;
+        let jm = ((1.0 - tp) * tmp).floor() as i64;
+        let ir = (jp + jm + 1).max(1);
+        let ip = ((tt * ir as f64).floor() as i64).rem_euclid(4 * ir);
+        if z > 0.0 {
+            (2 * ir * (ir - 1) + ip) as u64
+        } else {
+            (npix - 2 * ir * (ir + 1) + ip) as u64
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn lcg(seed: &mut u64) -> f64 {
+        *seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((*seed >> 11) as f64) / ((1u64 << 53) as f64)
+    }
+
+    fn random_unit(seed: &mut u64) -> Vec3 {
+        let z = 2.0 * lcg(seed) - 1.0;
+        let phi = 2.0 * PI * lcg(seed);
+        let s = (1.0 - z * z).sqrt();
+        DVec3::new(s * phi.cos(), s * phi.sin(), z).as_vec3()
+    }
+
+    #[test]
+    fn unsupported_counts_are_errors() {
+        for bad in [0, 1, 100, 191, 193, 4096] {
+            let err = DirectionSet::new(bad).unwrap_err();
+            assert!(err.to_string().contains("directions"), "{err}");
+        }
+    }
+
+    #[test]
+    fn each_centre_lies_in_its_own_cell() {
+        for &d in &SUPPORTED_DIRECTIONS {
+            let set = DirectionSet::new(d).unwrap();
+            for i in 0..d {
+                assert_eq!(set.cell_of(set.get(i)), i, "D = {d}, direction {i}");
+            }
+        }
+    }
+
+    #[test]
+    fn directions_cover_the_sphere_evenly() {
+        for &d in &SUPPORTED_DIRECTIONS {
+            let set = DirectionSet::new(d).unwrap();
+            let sum: Vec3 = set.as_slice().iter().copied().sum();
+            assert!(sum.length() < 1e-3, "D = {d}: sum of directions {sum}");
+            // Equal area: random points fall into cells in equal proportion.
+            let mut counts = vec![0u32; d];
+            let mut seed = 7;
+            let samples = 400 * d;
+            for _ in 0..samples {
+                counts[set.cell_of(random_unit(&mut seed))] += 1;
+            }
+            let expect = (samples / d) as f64;
+            let worst = counts
+                .iter()
+                .map(|&c| (c as f64 - expect).abs() / expect)
+                .fold(0.0, f64::max);
+            assert!(worst < 0.35, "D = {d}: worst cell off by {worst}");
+        }
+    }
+
+    #[test]
+    fn no_direction_is_parallel_to_an_axis_plane() {
+        for &d in &SUPPORTED_DIRECTIONS {
+            let set = DirectionSet::new(d).unwrap();
+            for v in set.as_slice() {
+                assert!(
+                    v.abs().min_element() > 1e-3,
+                    "D = {d}: {v} too close to an axis plane"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn nearest_agrees_with_brute_force() {
+        for &d in &[12, 48, 192, 768] {
+            let set = DirectionSet::new(d).unwrap();
+            let mut seed = 99;
+            for _ in 0..20_000 {
+                let w = random_unit(&mut seed);
+                let brute = (0..d)
+                    .max_by(|&a, &b| set.get(a).dot(w).total_cmp(&set.get(b).dot(w)))
+                    .unwrap();
+                let fast = set.nearest(w);
+                assert!(
+                    fast == brute || (set.get(fast).dot(w) - set.get(brute).dot(w)).abs() < 1e-6,
+                    "D = {d}: {w} nearest {brute}, got {fast}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn each_face_is_entered_by_half_the_directions() {
+        let set = DirectionSet::new(192).unwrap();
+        for face in Face::ALL {
+            assert_eq!(set.entering(face).count(), 96, "{face:?}");
+        }
+    }
+}
+
+/// Unrotated HEALPix centres at resolution `nside` (any power of two), for dense searches.
+pub(crate) fn healpix_centres(nside: u32) -> Vec<DVec3> {
+    (0..12 * (nside as u64) * (nside as u64))
+        .map(|p| pix2vec_ring(nside, p))
+        .collect()
+}

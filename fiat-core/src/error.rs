@@ -1,0 +1,70 @@
+//! Errors of the core: every way a scene or a setting can be rejected.
+//!
+//! This module owns the error type only; it must not decide policy (which checks run where).
+
+use thiserror::Error;
+
+/// Everything that fiat-core refuses, with the place and the bound that was broken.
+#[derive(Debug, Error, Clone, PartialEq)]
+#[non_exhaustive]
+pub enum FiatError {
+    /// A `SolveOptions` field is outside its documented range.
+    #[error("invalid option `{field}` = {value}: {bound}")]
+    InvalidOption {
+        /// Name of the field in `SolveOptions`.
+        field: &'static str,
+        /// The rejected value, printed.
+        value: String,
+        /// The bound it broke, in words.
+        bound: String,
+    },
+    /// A material breaks the reflectance model's rules.
+    #[error("material `{material}`: `{field}` {reason}")]
+    InvalidMaterial {
+        /// Material name.
+        material: String,
+        /// Field (`Kd`, `Ks`, `Ns`, `Ke`).
+        field: &'static str,
+        /// What was wrong.
+        reason: String,
+    },
+    /// A triangle is unusable (non-finite vertex, zero area, unknown material).
+    #[error("triangle {index}: {reason}")]
+    InvalidTriangle {
+        /// Index of the triangle in the scene.
+        index: usize,
+        /// What was wrong.
+        reason: String,
+    },
+    /// A directional light is unusable.
+    #[error("directional light {index}: {reason}")]
+    InvalidLight {
+        /// Index of the light in the scene.
+        index: usize,
+        /// What was wrong.
+        reason: String,
+    },
+    /// The scene has no triangles.
+    #[error("the scene has no triangles")]
+    EmptyScene,
+    /// Nothing in the scene emits light.
+    #[error("the scene has no light: no material with Ke > 0 on a triangle and no directional light with irradiance > 0")]
+    NoLight,
+    /// The light field would not fit the memory budget.
+    #[error("the light field needs about {estimate_bytes} bytes ({leaves} leaves x {directions} directions x 3 faces x {sexels}^2 sexels x 24 bytes), over `memory_limit_bytes` = {limit_bytes}")]
+    TooLarge {
+        /// Estimated size of the light field in bytes.
+        estimate_bytes: u64,
+        /// The limit in `SolveOptions::memory_limit_bytes`.
+        limit_bytes: u64,
+        /// Leaves counted when the estimate went over.
+        leaves: u64,
+        /// Directions in the set.
+        directions: usize,
+        /// Sexels per face side.
+        sexels: usize,
+    },
+}
+
+/// Result with [`FiatError`].
+pub type Result<T, E = FiatError> = std::result::Result<T, E>;

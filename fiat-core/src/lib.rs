@@ -1,0 +1,50 @@
+//! # fiat-core
+//!
+//! The serial heart of FIAT (Drettakis, Fiume, Fournier 1990): light power balanced through an
+//! octree of cells whose faces are tiled with sexels holding beams in a fixed global set of
+//! directions.
+//!
+//! Data flows one way: [`Scene`] -> [`Octree`] -> [`LightField`] -> balance ([`Transport`]
+//! kernels, [`Solver`] loop) -> [`Budget`].
+//!
+//! ```
+//! use fiat_core::{scenes, SolveOptions, Solver};
+//!
+//! let scene = scenes::scene2a();
+//! let options = SolveOptions { sexels: 2, max_depth: 2, threshold: 0.05, ..SolveOptions::default() };
+//! let mut solver = Solver::new(&scene, options)?;
+//! let report = solver.solve();
+//! let b = report.budget;
+//! assert!(b.relative_imbalance() < 1e-6);
+//! println!("absorbed {:?} of {:?} emitted", b.absorbed, b.emitted);
+//! # Ok::<(), fiat_core::FiatError>(())
+//! ```
+#![deny(missing_docs)]
+
+pub mod balance;
+pub mod budget;
+pub mod directions;
+pub mod error;
+pub mod field;
+pub mod geometry;
+pub mod lights;
+pub mod octree;
+pub mod reflectance;
+pub mod scene;
+pub mod scenes;
+pub mod solve;
+
+pub use balance::{
+    Arrival, Destination, DirectOutlet, Facet, Hit, HitBins, KernelConfig, Outlet, Scratch,
+    Transport,
+};
+pub use budget::{Budget, CellBudget, Tally};
+pub use directions::{DirectionSet, Face, SUPPORTED_DIRECTIONS};
+pub use error::{FiatError, Result};
+pub use field::{FieldLayout, LightField};
+pub use geometry::{Aabb, Ray, Triangle};
+pub use glam;
+pub use octree::{Leaf, Octree};
+pub use reflectance::{Normalisation, Reflectance, Surface};
+pub use scene::{DirectionalLight, Material, Scene, SceneTriangle};
+pub use solve::{SolveOptions, SolveReport, Solver, StopReason};

@@ -1,0 +1,392 @@
+//! The octree of cells (paper section 2, design note section 2): a root cube around the scene,
+//! split where a cell holds more than `max_objects` triangles, down to `max_depth`.
+//!
+//! Owns the cell hierarchy, the triangles of each leaf, point location and the step from a leaf
+//! to the leaf on the other side of a face. Knows nothing of light: no powers, no sexels.
+
+use crate::directions::Face;
+use crate::geometry::{Aabb, Ray, Triangle};
+use glam::Vec3;
+
+/// Deepest supported subdivision (integer cell coordinates are kept in 16 bits per axis).
+pub const MAX_SUPPORTED_DEPTH: u32 = 16;
+
+#[derive(Clone, Copy, Debug)]
+enum Node {
+    Branch { first_child: u32 },
+    Leaf { leaf: u32 },
+}
+
+/// A leaf cell: the cells that hold light.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Leaf {
+    /// World-space bounds.
+    pub bounds: Aabb,
+    /// Depth below the root (root = 0).
+    pub depth: u32,
+    /// Integer position of the minimum corner, in units of the deepest possible cell.
+    pub origin: [u32; 3],
+    /// Edge length in the same units.
+    pub size: u32,
+    tri_start: u32,
+    tri_len: u32,
+}
+
+impl Leaf {
+    /// Number of triangles that overlap this leaf.
+    #[must_use]
+    pub fn triangle_count(&self) -> usize {
+        self.tri_len as usize
+    }
+
+    /// Whether no triangle overlaps this leaf.
+    #[must_use]
+    pub fn is_empty(&self) -> bool {
+        self.tri_len == 0
+    }
+
+    /// Edge length in metres.
+    #[must_use]
+    pub fn side(&self) -> f32 {
+        self.bounds.max.x - self.bounds.min.x
+    }
+}
+
+/// Where a ray goes when it leaves a leaf.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Exit {
+    /// It enters `leaf` at `point`, through the face of `leaf` normal to `axis`.
+    Enter {
+        /// The leaf entered.
+        leaf: usize,
+        /// The entry point, on that face.
+        point: Vec3,
+        /// Axis of the entry face.
+        axis: usize,
+    },
+    /// It leaves the root cube.
+    Escaped,
+}
+
+/// Why an octree could not be built.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct TooManyLeaves {
+    /// Leaves counted when the build stopped.
+    pub leaves: usize,
+}
+
+/// The octree: the root cube, its nodes and leaves, and the triangles of each leaf.
+#[derive(Clone, Debug)]
+pub struct Octree {
+    root: Aabb,
+    max_depth: u32,
+    nodes: Vec<Node>,
+    leaves: Vec<Leaf>,
+    leaf_tris: Vec<u32>,
+}
+
+impl Octree {
+    /// Builds the octree of `triangles`: a cell with more than `max_objects` overlapping
+    /// triangles (triangle-box overlap) and shallower than `max_depth` is split into 8.
+    ///
+    /// Stops with [`TooManyLeaves`] as soon as the leaf count would pass `max_leaves`, so that a
+    /// setting too large for memory is refused before anything large is allocated.
+    pub fn build(
+        triangles: &[Triangle],
+        max_objects: usize,
+        max_depth: u32,
+        max_leaves: usize,
+    ) -> Result<Octree, TooManyLeaves> {
+        let max_depth = max_depth.min(MAX_SUPPORTED_DEPTH);
+        let bbox = Aabb::around(triangles.iter().flat_map(|t| t.v));
+        let extent = bbox.size().max_element().max(1e-3);
+        // A small margin, and a slightly irregular one, so that walls of axis-aligned scenes do
+        // not fall on cell boundaries.
+        let side = extent * 1.0203;
+        let min = bbox.center() - Vec3::splat(0.5 * side);
+        let root = Aabb::new(min, min + Vec3::splat(side));
+        let mut tree = Octree {
+            root,
+            max_depth,
+            nodes: vec![Node::Leaf { leaf: 0 }],
+            leaves: Vec::new(),
+            leaf_tris: Vec::new(),
+        };
+        let full = 1u32 << max_depth;
+        let all: Vec<u32> = (0..triangles.len() as u32).collect();
+        // Work list of (node, origin, size, depth, triangles).
+        let mut work = vec![(0usize, [0u32; 3], full, 0u32, all)];
+        let mut leaf_count = 1usize;
+        while let Some((node, origin, size, depth, tris)) = work.pop() {
+            if tris.len() > max_objects && depth < max_depth {
+                leaf_count += 7;
+                if leaf_count > max_leaves {
+                    return Err(TooManyLeaves { leaves: leaf_count });
+                }
+                let first = tree.nodes.len();
+                tree.nodes[node] = Node::Branch {
+                    first_child: first as u32,
+                };
+                tree.nodes
+                    .extend(std::iter::repeat_n(Node::Leaf { leaf: 0 }, 8));
+                let half = size / 2;
+                for c in 0..8usize {
+                    let o = [
+                        origin[0] + half * (c as u32 & 1),
+                        origin[1] + half * ((c as u32 >> 1) & 1),
+                        origin[2] + half * ((c as u32 >> 2) & 1),
+                    ];
+                    let b = tree.cell_bounds(o, half);
+                    let sub: Vec<u32> = tris
+                        .iter()
+                        .copied()
+                        .filter(|&t| triangles[t as usize].overlaps(&b))
+                        .collect();
+                    work.push((first + c, o, half, depth + 1, sub));
+                }
+            } else {
+                let leaf = tree.leaves.len() as u32;
+                tree.nodes[node] = Node::Leaf { leaf };
+                tree.leaves.push(Leaf {
+                    bounds: tree.cell_bounds(origin, size),
+                    depth,
+                    origin,
+                    size,
+                    tri_start: tree.leaf_tris.len() as u32,
+                    tri_len: tris.len() as u32,
+                });
+                tree.leaf_tris.extend_from_slice(&tris);
+            }
+        }
+        Ok(tree)
+    }
+
+    /// World coordinate of integer position `k` along `axis`. Every cell boundary is computed
+    /// here, so neighbouring cells agree on it exactly.
+    #[inline]
+    fn coord(&self, axis: usize, k: u32) -> f32 {
+        let side = (self.root.max[axis] - self.root.min[axis]) as f64;
+        (self.root.min[axis] as f64 + side * k as f64 / (1u64 << self.max_depth) as f64) as f32
+    }
+
+    fn cell_bounds(&self, origin: [u32; 3], size: u32) -> Aabb {
+        Aabb::new(
+            Vec3::new(
+                self.coord(0, origin[0]),
+                self.coord(1, origin[1]),
+                self.coord(2, origin[2]),
+            ),
+            Vec3::new(
+                self.coord(0, origin[0] + size),
+                self.coord(1, origin[1] + size),
+                self.coord(2, origin[2] + size),
+            ),
+        )
+    }
+
+    /// The root cube.
+    #[must_use]
+    pub fn root(&self) -> Aabb {
+        self.root
+    }
+
+    /// The subdivision limit the tree was built with.
+    #[must_use]
+    pub fn max_depth(&self) -> u32 {
+        self.max_depth
+    }
+
+    /// All leaves, in a fixed order.
+    #[must_use]
+    pub fn leaves(&self) -> &[Leaf] {
+        &self.leaves
+    }
+
+    /// Leaf `i`.
+    #[inline]
+    #[must_use]
+    pub fn leaf(&self, i: usize) -> &Leaf {
+        &self.leaves[i]
+    }
+
+    /// Indices of the triangles that overlap leaf `i`.
+    #[inline]
+    #[must_use]
+    pub fn leaf_triangles(&self, i: usize) -> &[u32] {
+        let l = &self.leaves[i];
+        &self.leaf_tris[l.tri_start as usize..(l.tri_start + l.tri_len) as usize]
+    }
+
+    /// The leaf containing `p`; on a boundary, the leaf on the side `dir` points to.
+    #[must_use]
+    pub fn locate(&self, p: Vec3, dir: Vec3) -> usize {
+        let mut node = 0usize;
+        let mut origin = [0u32; 3];
+        let mut size = 1u32 << self.max_depth;
+        loop {
+            match self.nodes[node] {
+                Node::Leaf { leaf } => return leaf as usize,
+                Node::Branch { first_child } => {
+                    let half = size / 2;
+                    let mut c = 0usize;
+                    for (a, o) in origin.iter_mut().enumerate() {
+                        let mid = self.coord(a, *o + half);
+                        let upper = p[a] > mid || (p[a] == mid && dir[a] >= 0.0);
+                        if upper {
+                            c |= 1 << a;
+                            *o += half;
+                        }
+                    }
+                    size = half;
+                    node = first_child as usize + c;
+                }
+            }
+        }
+    }
+
+    /// Whether `face` of leaf `i` lies on the root cube's boundary.
+    #[must_use]
+    pub fn on_root_boundary(&self, i: usize, face: Face) -> bool {
+        let l = &self.leaves[i];
+        if face.max_side {
+            l.origin[face.axis] + l.size == 1u32 << self.max_depth
+        } else {
+            l.origin[face.axis] == 0
+        }
+    }
+
+    /// Follows `ray` (origin inside or on leaf `from`) out of that leaf: the leaf it enters
+    /// next, the entry point and face, or [`Exit::Escaped`] if it leaves the root cube.
+    #[must_use]
+    pub fn exit(&self, from: usize, ray: &Ray) -> Exit {
+        let l = &self.leaves[from];
+        let (t, axis) = l.bounds.exit(ray);
+        let face = Face::left_by(ray.dir, axis);
+        if self.on_root_boundary(from, face) {
+            return Exit::Escaped;
+        }
+        let mut x = ray.at(t).clamp(l.bounds.min, l.bounds.max);
+        x[axis] = if face.max_side {
+            l.bounds.max[axis]
+        } else {
+            l.bounds.min[axis]
+        };
+        let next = self.locate(x, ray.dir);
+        debug_assert_ne!(next, from, "a ray left leaf {from} into itself");
+        let nb = &self.leaves[next].bounds;
+        // The entry face of the next leaf: the plane through which `dir` enters that lies
+        // nearest `x` (the exit face's plane itself, except where the ray passes an edge).
+        let mut best = (f32::INFINITY, axis);
+        for c in 0..3 {
+            let plane = if ray.dir[c] > 0.0 {
+                nb.min[c]
+            } else {
+                nb.max[c]
+            };
+            let dist = (x[c] - plane).abs();
+            if dist < best.0 || (dist == best.0 && c == axis) {
+                best = (dist, c);
+            }
+        }
+        let entry_axis = best.1;
+        x[entry_axis] = if ray.dir[entry_axis] > 0.0 {
+            nb.min[entry_axis]
+        } else {
+            nb.max[entry_axis]
+        };
+        Exit::Enter {
+            leaf: next,
+            point: x.clamp(nb.min, nb.max),
+            axis: entry_axis,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn wall_scene() -> Vec<Triangle> {
+        // The floor of a unit room: subdivision concentrates along it.
+        vec![
+            Triangle::new(Vec3::ZERO, Vec3::new(0., 0., 1.), Vec3::new(1., 0., 1.)),
+            Triangle::new(Vec3::ZERO, Vec3::new(1., 0., 1.), Vec3::new(1., 0., 0.)),
+            Triangle::new(
+                Vec3::new(0., 1., 0.),
+                Vec3::new(1., 1., 0.),
+                Vec3::new(1., 1., 1.),
+            ),
+        ]
+    }
+
+    #[test]
+    fn leaves_tile_the_root_cube() {
+        let tree = Octree::build(&wall_scene(), 1, 4, usize::MAX).unwrap();
+        let vol: f64 = tree
+            .leaves()
+            .iter()
+            .map(|l| (l.side() as f64).powi(3))
+            .sum();
+        let root = tree.root().size().x as f64;
+        assert!((vol - root.powi(3)).abs() < 1e-4 * root.powi(3));
+        assert!(tree.leaves().len() > 8);
+        // Every leaf at the limit depth or with few triangles.
+        for (i, l) in tree.leaves().iter().enumerate() {
+            assert!(l.depth == 4 || tree.leaf_triangles(i).len() <= 1);
+        }
+    }
+
+    #[test]
+    fn locate_finds_the_containing_leaf() {
+        let tree = Octree::build(&wall_scene(), 1, 4, usize::MAX).unwrap();
+        for (i, l) in tree.leaves().iter().enumerate() {
+            assert_eq!(tree.locate(l.bounds.center(), Vec3::X), i);
+        }
+    }
+
+    #[test]
+    fn exit_reaches_the_neighbour_of_a_different_size() {
+        let tree = Octree::build(&wall_scene(), 1, 4, usize::MAX).unwrap();
+        let mut seed = 1u64;
+        let mut next = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1);
+            ((seed >> 40) as f32) / (1u64 << 24) as f32
+        };
+        let mut crossings = 0;
+        for _ in 0..2000 {
+            let dir = Vec3::new(next() - 0.5, next() - 0.5, next() - 0.5).normalize();
+            let start = tree.root().min + tree.root().size() * Vec3::new(next(), next(), next());
+            let mut leaf = tree.locate(start, dir);
+            let mut ray = Ray::new(start, dir);
+            let mut steps = 0;
+            while let Exit::Enter {
+                leaf: n,
+                point,
+                axis,
+            } = tree.exit(leaf, &ray)
+            {
+                let b = tree.leaf(n).bounds;
+                assert!(b.contains(point), "{point} not in {b:?}");
+                let plane = if dir[axis] > 0.0 {
+                    b.min[axis]
+                } else {
+                    b.max[axis]
+                };
+                assert_eq!(point[axis], plane);
+                assert!((point - ray.origin).dot(dir) >= -1e-6, "went backwards");
+                leaf = n;
+                ray = Ray::new(point, dir);
+                steps += 1;
+                assert!(steps < 200);
+            }
+            crossings += steps;
+        }
+        assert!(crossings > 2000);
+    }
+
+    #[test]
+    fn build_stops_at_the_leaf_limit() {
+        let err = Octree::build(&wall_scene(), 0, 12, 1000).unwrap_err();
+        assert!(err.leaves > 1000);
+    }
+}

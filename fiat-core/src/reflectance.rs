@@ -1,0 +1,336 @@
+//! The normalised local illumination model (paper sections 5.1 and 6, design note section 5):
+//! discrete lobe weights, the precomputed upper bound Pu, and `PowerCalc`.
+//!
+//! Owns the per-material constants and the normalisation modes. Knows nothing of cells or beams:
+//! it maps (incoming power, normal, mirror direction) to the power of each outgoing direction.
+
+use crate::directions::{DirectionSet, SUPPORTED_DIRECTIONS};
+use crate::scene::Material;
+use glam::{DVec3, Vec3};
+
+/// How the discrete lobes are normalised so that no hit sends out more than arrives.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum Normalisation {
+    /// Serial FIAT: scale by `1 / sum_i w_i` computed at each hit. Sends out exactly `Kd + Ks`
+    /// of the power, less the part of the specular lobe below the horizon. Loses nothing.
+    #[default]
+    Exact,
+    /// The parallel paper: scale by `1 / Pu(n)`, the precomputed discrete upper bound, so a thread
+    /// that owns only some directions can normalise alone. Never creates power; loses
+    /// `1 - sum_i w_i / Pu(n)` of each lobe, booked as normalisation loss.
+    UpperBound,
+}
+
+impl Normalisation {
+    /// The kebab-case name used on command lines and in reports.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Normalisation::Exact => "exact",
+            Normalisation::UpperBound => "upper-bound",
+        }
+    }
+}
+
+/// A lobe exponent, with a fast path for integers.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Exponent {
+    value: f32,
+    integer: Option<i32>,
+}
+
+impl Exponent {
+    /// Wraps `n` (> 0).
+    #[must_use]
+    pub fn new(n: f32) -> Self {
+        let integer = (n.fract() == 0.0 && n <= 4096.0).then_some(n as i32);
+        Exponent { value: n, integer }
+    }
+
+    /// The exponent.
+    #[must_use]
+    pub fn value(self) -> f32 {
+        self.value
+    }
+
+    /// `max(0, c)^n`.
+    #[inline]
+    #[must_use]
+    pub fn lobe(self, c: f32) -> f32 {
+        if c <= 0.0 {
+            0.0
+        } else if let Some(k) = self.integer {
+            c.powi(k)
+        } else {
+            c.powf(self.value)
+        }
+    }
+}
+
+/// A material as the balancer sees it: albedos in f64, exponent, and its Pu.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Surface {
+    /// Diffuse albedo.
+    pub kd: DVec3,
+    /// Specular albedo.
+    pub ks: DVec3,
+    /// Lobe exponent.
+    pub ns: Exponent,
+    /// `Pu(ns)` for this direction set.
+    pub pu: f64,
+    /// Emitted radiance.
+    pub ke: DVec3,
+}
+
+impl Surface {
+    /// Whether the material has a specular lobe.
+    #[inline]
+    #[must_use]
+    pub fn is_glossy(&self) -> bool {
+        self.ks.max_element() > 0.0
+    }
+}
+
+/// The lobe weights of outgoing direction `w` for a hit with normal `m` (facing the light) and
+/// mirror direction `r`: `(w.m)+` (diffuse) and `(w.r)+^n` (specular).
+#[inline]
+#[must_use]
+pub fn lobe_weights(w: Vec3, m: Vec3, r: Vec3, ns: Exponent) -> (f32, f32) {
+    (w.dot(m).max(0.0), ns.lobe(w.dot(r)))
+}
+
+/// `PowerCalc`: the power sent into a direction with weights (`wd`, `ws`), given the hit's
+/// scaled albedos (`P Kd S_d`, `P Ks S_s`).
+#[inline]
+#[must_use]
+pub fn power_calc(scales: &Scales, wd: f32, ws: f32) -> DVec3 {
+    scales.diffuse * wd as f64 + scales.specular * ws as f64
+}
+
+/// The per-hit factors of `PowerCalc`: `P Kd S_d` and `P Ks S_s`.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Scales {
+    /// Diffuse factor, per channel.
+    pub diffuse: DVec3,
+    /// Specular factor, per channel.
+    pub specular: DVec3,
+}
+
+/// `sum_i max(0, d_i . axis)^n` over the direction set, in f64.
+#[must_use]
+pub fn lobe_sum(dirs: &[Vec3], axis: Vec3, ns: Exponent) -> f64 {
+    dirs.iter().map(|d| ns.lobe(d.dot(axis)) as f64).sum()
+}
+
+/// `Pu(n) = max over unit r of sum_i max(0, d_i . r)^n`: the tight discrete upper bound of
+/// design note section 5 (the paper's printed `2 pi Int cos^n` bounds the continuous integral).
+///
+/// Found by evaluating a HEALPix grid four times finer than the set (twice for D >= 3072) and the
+/// directions themselves, then climbing from the best eight by the fixed-point iteration
+/// `r <- grad / |grad|`, which never decreases a convex function on the sphere. The result is
+/// widened by 1e-6 relative to cover f32 rounding of the weights used at hits.
+#[must_use]
+pub fn upper_bound(dirs: &DirectionSet, n: f32) -> f64 {
+    let d64: Vec<DVec3> = dirs.as_slice().iter().map(|d| d.as_dvec3()).collect();
+    let nf = n as f64;
+    let eval = |r: DVec3| -> f64 {
+        d64.iter()
+            .map(|d| {
+                let c = d.dot(r);
+                if c > 0.0 {
+                    c.powf(nf)
+                } else {
+                    0.0
+                }
+            })
+            .sum()
+    };
+    let factor = if dirs.len() >= *SUPPORTED_DIRECTIONS.last().unwrap_or(&3072) {
+        2
+    } else {
+        4
+    };
+    let fine = dirs.nside() * factor;
+    let mut cands: Vec<(f64, DVec3)> = crate::directions::healpix_centres(fine)
+        .into_iter()
+        .chain(d64.iter().copied())
+        .map(|r| (eval(r), r))
+        .collect();
+    cands.sort_by(|a, b| b.0.total_cmp(&a.0));
+    let mut best = cands[0].0;
+    for &(_, start) in cands.iter().take(8) {
+        let mut r = start;
+        let mut f = eval(r);
+        for _ in 0..500 {
+            let g: DVec3 = d64
+                .iter()
+                .map(|d| {
+                    let c = d.dot(r);
+                    if c > 0.0 {
+                        *d * c.powf(nf - 1.0)
+                    } else {
+                        DVec3::ZERO
+                    }
+                })
+                .sum();
+            let next = g.normalize_or(r);
+            let fnext = eval(next);
+            if fnext <= f * (1.0 + 1e-15) {
+                break;
+            }
+            r = next;
+            f = fnext;
+        }
+        best = best.max(f);
+    }
+    best * (1.0 + 1e-6)
+}
+
+/// The reflectance of every material of a scene for one direction set and normalisation mode,
+/// with Pu precomputed once per distinct exponent.
+#[derive(Clone, Debug)]
+pub struct Reflectance {
+    mode: Normalisation,
+    surfaces: Vec<Surface>,
+    pu_diffuse: f64,
+}
+
+impl Reflectance {
+    /// Precomputes the model for `materials` (already validated).
+    #[must_use]
+    pub fn new(materials: &[Material], dirs: &DirectionSet, mode: Normalisation) -> Self {
+        let mut cache: Vec<(f32, f64)> = Vec::new();
+        let mut pu_of = |n: f32| -> f64 {
+            if let Some(&(_, pu)) = cache.iter().find(|(m, _)| *m == n) {
+                return pu;
+            }
+            let pu = upper_bound(dirs, n);
+            cache.push((n, pu));
+            pu
+        };
+        let pu_diffuse = pu_of(1.0);
+        let surfaces = materials
+            .iter()
+            .map(|m| Surface {
+                kd: m.kd.as_dvec3(),
+                ks: m.ks.as_dvec3(),
+                ns: Exponent::new(m.ns),
+                pu: if m.ks.max_element() > 0.0 {
+                    pu_of(m.ns)
+                } else {
+                    0.0
+                },
+                ke: m.ke.as_dvec3(),
+            })
+            .collect();
+        Reflectance {
+            mode,
+            surfaces,
+            pu_diffuse,
+        }
+    }
+
+    /// The normalisation mode.
+    #[must_use]
+    pub fn mode(&self) -> Normalisation {
+        self.mode
+    }
+
+    /// Material `i`.
+    #[inline]
+    #[must_use]
+    pub fn surface(&self, i: u32) -> &Surface {
+        &self.surfaces[i as usize]
+    }
+
+    /// `Pu(1)`, the bound of the diffuse (cosine) lobe.
+    #[must_use]
+    pub fn pu_diffuse(&self) -> f64 {
+        self.pu_diffuse
+    }
+
+    /// The factors of `PowerCalc` for a hit of power `power` on material `material`, with
+    /// normal `m` facing the light and mirror direction `r`. `diffuse_sum` is
+    /// `sum_i (d_i . m)+` for this side of the triangle (precomputed per triangle side).
+    #[must_use]
+    pub fn scales(
+        &self,
+        dirs: &[Vec3],
+        material: u32,
+        power: DVec3,
+        r: Vec3,
+        diffuse_sum: f64,
+    ) -> Scales {
+        let s = &self.surfaces[material as usize];
+        let (sd, ss) = match self.mode {
+            Normalisation::Exact => {
+                let ss = if s.is_glossy() {
+                    1.0 / lobe_sum(dirs, r, s.ns)
+                } else {
+                    0.0
+                };
+                (1.0 / diffuse_sum, ss)
+            }
+            Normalisation::UpperBound => (
+                1.0 / self.pu_diffuse,
+                if s.is_glossy() { 1.0 / s.pu } else { 0.0 },
+            ),
+        };
+        Scales {
+            diffuse: power * s.kd * sd,
+            specular: power * s.ks * ss,
+        }
+    }
+}
+
+/// The mirror direction of travel direction `d` about normal `m`.
+#[inline]
+#[must_use]
+pub fn mirror(d: Vec3, m: Vec3) -> Vec3 {
+    d - 2.0 * d.dot(m) * m
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pu_bounds_the_sum_at_every_direction_and_between() {
+        let dirs = DirectionSet::new(48).unwrap();
+        for n in [1.0, 5.0, 50.0, 300.0] {
+            let pu = upper_bound(&dirs, n);
+            let ns = Exponent::new(n);
+            for r in crate::directions::healpix_centres(32) {
+                let s = lobe_sum(dirs.as_slice(), r.as_vec3(), ns);
+                assert!(s <= pu, "n = {n}: sum {s} > Pu {pu}");
+            }
+        }
+    }
+
+    #[test]
+    fn pu_is_tight() {
+        // Pu is attained (to the margin) at some r: it is no looser than needed.
+        let dirs = DirectionSet::new(192).unwrap();
+        for n in [1.0, 20.0, 100.0] {
+            let pu = upper_bound(&dirs, n);
+            let ns = Exponent::new(n);
+            let best = crate::directions::healpix_centres(64)
+                .into_iter()
+                .map(|r| lobe_sum(dirs.as_slice(), r.as_vec3(), ns))
+                .fold(0.0, f64::max);
+            assert!(best > pu * 0.999, "n = {n}: grid max {best}, Pu {pu}");
+        }
+    }
+
+    #[test]
+    fn diffuse_pu_is_near_the_continuous_value() {
+        // sum_i (d_i . m)+ * (4 pi / D) approximates Int cos = pi.
+        let dirs = DirectionSet::new(192).unwrap();
+        let pu = upper_bound(&dirs, 1.0);
+        let approx_pi = pu * dirs.solid_angle();
+        assert!(
+            (approx_pi - std::f64::consts::PI).abs() < 0.05,
+            "{approx_pi}"
+        );
+    }
+}

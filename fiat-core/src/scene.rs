@@ -1,0 +1,226 @@
+//! The scene as plain data: triangles, materials, directional lights.
+//!
+//! Owns the description a user gives and its validation. Knows nothing of cells or light
+//! fields; loaders and built-in scenes produce a [`Scene`], the solver consumes it.
+
+use crate::error::{FiatError, Result};
+use crate::geometry::Triangle;
+use glam::Vec3;
+
+/// A material of the reflectance model (design note section 5), MTL's fields.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Material {
+    /// Name (MTL `newmtl`).
+    pub name: String,
+    /// Diffuse albedo per channel (`Kd`).
+    pub kd: Vec3,
+    /// Specular albedo per channel (`Ks`), the power sent into the lobe.
+    pub ks: Vec3,
+    /// Lobe exponent (`Ns`), > 0.
+    pub ns: f32,
+    /// Emitted radiance in W/(m^2 sr) on the normal side (`Ke`).
+    pub ke: Vec3,
+}
+
+impl Material {
+    /// A diffuse, non-emitting material.
+    #[must_use]
+    pub fn diffuse(name: &str, kd: Vec3) -> Self {
+        Material {
+            name: name.to_owned(),
+            kd,
+            ks: Vec3::ZERO,
+            ns: 1.0,
+            ke: Vec3::ZERO,
+        }
+    }
+
+    /// A material with a diffuse and a specular part.
+    #[must_use]
+    pub fn glossy(name: &str, kd: Vec3, ks: Vec3, ns: f32) -> Self {
+        Material {
+            name: name.to_owned(),
+            kd,
+            ks,
+            ns,
+            ke: Vec3::ZERO,
+        }
+    }
+
+    /// The same material, emitting radiance `ke`.
+    #[must_use]
+    pub fn with_emission(mut self, ke: Vec3) -> Self {
+        self.ke = ke;
+        self
+    }
+
+    /// Whether the material emits.
+    #[must_use]
+    pub fn emits(&self) -> bool {
+        self.ke.max_element() > 0.0
+    }
+
+    /// Checks the rules of design note section 5: finite, non-negative, Kd + Ks <= 1, Ns > 0.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |field: &'static str, reason: String| FiatError::InvalidMaterial {
+            material: self.name.clone(),
+            field,
+            reason,
+        };
+        for (field, v) in [("Kd", self.kd), ("Ks", self.ks), ("Ke", self.ke)] {
+            if !v.is_finite() {
+                return Err(bad(field, format!("= {v} is not finite")));
+            }
+            if v.min_element() < 0.0 {
+                return Err(bad(field, format!("= {v} is negative")));
+            }
+        }
+        let sum = self.kd + self.ks;
+        if sum.max_element() > 1.0 + 1e-6 {
+            return Err(bad(
+                "Kd",
+                format!("+ Ks = {sum} exceeds 1 (the surface would create power)"),
+            ));
+        }
+        if !self.ns.is_finite() || self.ns <= 0.0 {
+            return Err(bad("Ns", format!("= {} must be finite and > 0", self.ns)));
+        }
+        Ok(())
+    }
+}
+
+/// A directional light (design note section 3).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DirectionalLight {
+    /// Direction the light travels (normalised on use).
+    pub direction: Vec3,
+    /// Irradiance in W/m^2 on a plane perpendicular to `direction`, per channel.
+    pub irradiance: Vec3,
+}
+
+/// One triangle of the scene and its material.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SceneTriangle {
+    /// Geometry, counter-clockwise seen from the normal side.
+    pub triangle: Triangle,
+    /// Index into [`Scene::materials`].
+    pub material: u32,
+}
+
+/// A scene: triangles with materials, and directional lights. Metres, right-handed, +y up.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Scene {
+    /// Name, for reports.
+    pub name: String,
+    /// Materials, referenced by index.
+    pub materials: Vec<Material>,
+    /// Triangles.
+    pub triangles: Vec<SceneTriangle>,
+    /// Directional lights.
+    pub directional_lights: Vec<DirectionalLight>,
+}
+
+impl Scene {
+    /// An empty scene with a name.
+    #[must_use]
+    pub fn new(name: &str) -> Self {
+        Scene {
+            name: name.to_owned(),
+            ..Scene::default()
+        }
+    }
+
+    /// Adds a material and returns its index.
+    pub fn add_material(&mut self, m: Material) -> u32 {
+        self.materials.push(m);
+        (self.materials.len() - 1) as u32
+    }
+
+    /// Adds a triangle with material `material`.
+    pub fn add_triangle(&mut self, a: Vec3, b: Vec3, c: Vec3, material: u32) {
+        self.triangles.push(SceneTriangle {
+            triangle: Triangle::new(a, b, c),
+            material,
+        });
+    }
+
+    /// Adds the quad a b c d (counter-clockwise) as triangles (a b c) and (a c d).
+    pub fn add_quad(&mut self, a: Vec3, b: Vec3, c: Vec3, d: Vec3, material: u32) {
+        self.add_triangle(a, b, c, material);
+        self.add_triangle(a, c, d, material);
+    }
+
+    /// Total power emitted by area emitters and entering the bounding region from directional
+    /// lights is computed by the solver; this says only whether anything emits.
+    #[must_use]
+    pub fn has_light(&self) -> bool {
+        let area = self.triangles.iter().any(|t| {
+            self.materials
+                .get(t.material as usize)
+                .is_some_and(Material::emits)
+        });
+        area || self
+            .directional_lights
+            .iter()
+            .any(|l| l.irradiance.max_element() > 0.0)
+    }
+
+    /// Checks every material, triangle and light, and that the scene is lit and not empty.
+    pub fn validate(&self) -> Result<()> {
+        for m in &self.materials {
+            m.validate()?;
+        }
+        if self.triangles.is_empty() {
+            return Err(FiatError::EmptyScene);
+        }
+        for (index, t) in self.triangles.iter().enumerate() {
+            if t.triangle.v.iter().any(|v| !v.is_finite()) {
+                return Err(FiatError::InvalidTriangle {
+                    index,
+                    reason: format!("vertex not finite: {:?}", t.triangle.v),
+                });
+            }
+            if t.material as usize >= self.materials.len() {
+                return Err(FiatError::InvalidTriangle {
+                    index,
+                    reason: format!(
+                        "material {} does not exist ({} materials)",
+                        t.material,
+                        self.materials.len()
+                    ),
+                });
+            }
+            let area = t.triangle.area();
+            let scale = t
+                .triangle
+                .v
+                .iter()
+                .map(|v| v.abs().max_element())
+                .fold(0.0f32, f32::max) as f64;
+            if area.is_nan() || area <= 1e-12 * scale.max(1e-6).powi(2) {
+                return Err(FiatError::InvalidTriangle {
+                    index,
+                    reason: format!("zero area ({area:e} m^2)"),
+                });
+            }
+        }
+        for (index, l) in self.directional_lights.iter().enumerate() {
+            if !l.direction.is_finite() || l.direction.length_squared() < 1e-12 {
+                return Err(FiatError::InvalidLight {
+                    index,
+                    reason: format!("direction {} is zero or not finite", l.direction),
+                });
+            }
+            if !l.irradiance.is_finite() || l.irradiance.min_element() < 0.0 {
+                return Err(FiatError::InvalidLight {
+                    index,
+                    reason: format!("irradiance {} is negative or not finite", l.irradiance),
+                });
+            }
+        }
+        if !self.has_light() {
+            return Err(FiatError::NoLight);
+        }
+        Ok(())
+    }
+}

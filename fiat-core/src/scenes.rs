@@ -1,0 +1,188 @@
+//! The paper's five test scenes (section 4.2.1), built in code so the library runs without
+//! files. They match `scenes/*.obj|mtl|json` (same vertices, faces, order and materials).
+//!
+//! Owns scene construction only.
+
+use crate::scene::{DirectionalLight, Material, Scene};
+use glam::Vec3;
+
+fn grey() -> Vec3 {
+    Vec3::splat(0.7)
+}
+
+/// The emitting front wall of the rooms: black, radiance 1 on its -z side.
+fn light() -> Material {
+    Material::diffuse("light", Vec3::ZERO).with_emission(Vec3::ONE)
+}
+
+fn red() -> Material {
+    Material::diffuse("left", Vec3::new(0.7, 0.1, 0.1))
+}
+
+fn blue() -> Material {
+    Material::diffuse("right", Vec3::new(0.1, 0.1, 0.7))
+}
+
+fn shiny(name: &str) -> Material {
+    Material::glossy(name, Vec3::splat(0.28), Vec3::splat(0.42), 50.0)
+}
+
+/// The room of scenes 2 and 3, with `floor` as the floor's material.
+fn room(name: &str, floor: Material) -> Scene {
+    let v = [
+        Vec3::new(0., 0., 0.),
+        Vec3::new(0., 0., 1.),
+        Vec3::new(1., 0., 1.),
+        Vec3::new(1., 0., 0.),
+        Vec3::new(0., 1., 0.),
+        Vec3::new(1., 1., 0.),
+        Vec3::new(1., 1., 1.),
+        Vec3::new(0., 1., 1.),
+    ];
+    let mut s = Scene::new(name);
+    let mats = [
+        floor,
+        Material::diffuse("ceiling", grey()),
+        Material::diffuse("back", grey()),
+        red(),
+        blue(),
+        light(),
+    ];
+    let faces: [[usize; 3]; 12] = [
+        [1, 2, 3],
+        [1, 3, 4], // floor
+        [5, 6, 7],
+        [5, 7, 8], // ceiling
+        [1, 4, 6],
+        [1, 6, 5], // back
+        [1, 5, 8],
+        [1, 8, 2], // left
+        [4, 3, 7],
+        [4, 7, 6], // right
+        [2, 8, 7],
+        [2, 7, 3], // light
+    ];
+    let ids: Vec<u32> = mats.into_iter().map(|m| s.add_material(m)).collect();
+    for (k, f) in faces.iter().enumerate() {
+        s.add_triangle(v[f[0] - 1], v[f[1] - 1], v[f[2] - 1], ids[k / 2]);
+    }
+    s
+}
+
+/// The open room of scenes 2a and 3a (no floor, no back wall), with `ceiling` on top.
+fn open_room(name: &str, ceiling: Material) -> Scene {
+    let v = [
+        Vec3::new(0., 1., 0.),
+        Vec3::new(1., 1., 0.),
+        Vec3::new(1., 1., 1.),
+        Vec3::new(0., 1., 1.),
+        Vec3::new(0., 0., 0.),
+        Vec3::new(0., 0., 1.),
+        Vec3::new(1., 0., 0.),
+        Vec3::new(1., 0., 1.),
+    ];
+    let mut s = Scene::new(name);
+    let mats = [ceiling, red(), blue(), light()];
+    let faces: [[usize; 3]; 8] = [
+        [1, 2, 3],
+        [1, 3, 4], // ceiling
+        [5, 1, 4],
+        [5, 4, 6], // left
+        [7, 8, 3],
+        [7, 3, 2], // right
+        [6, 4, 3],
+        [6, 3, 8], // light
+    ];
+    let ids: Vec<u32> = mats.into_iter().map(|m| s.add_material(m)).collect();
+    for (k, f) in faces.iter().enumerate() {
+        s.add_triangle(v[f[0] - 1], v[f[1] - 1], v[f[2] - 1], ids[k / 2]);
+    }
+    s
+}
+
+/// Scene 1: the shiny ashtray (Kd 0.32, Ks 0.48, Ns 50), 600 triangles, under a directional
+/// light travelling (1, -1, 0)/sqrt 2 with irradiance 1 W/m^2: a caustic in the bowl.
+#[must_use]
+pub fn scene1() -> Scene {
+    const PROFILE: [(f32, f32); 9] = [
+        (0.0, 0.02),
+        (0.15, 0.02),
+        (0.30, 0.02),
+        (0.31, 0.12),
+        (0.32, 0.22),
+        (0.36, 0.24),
+        (0.40, 0.24),
+        (0.41, 0.0),
+        (0.36, 0.0),
+    ];
+    const SEGMENTS: usize = 40;
+    let point = |i: usize, j: usize| {
+        let (r, h) = PROFILE[i];
+        let a = 2.0 * std::f64::consts::PI * (j % SEGMENTS) as f64 / SEGMENTS as f64;
+        Vec3::new(
+            (r as f64 * a.cos()) as f32,
+            h,
+            (-(r as f64) * a.sin()) as f32,
+        )
+    };
+    let mut s = Scene::new("scene1");
+    let m = s.add_material(Material::glossy(
+        "ashtray",
+        Vec3::splat(0.32),
+        Vec3::splat(0.48),
+        50.0,
+    ));
+    for i in 0..PROFILE.len() - 1 {
+        for j in 0..SEGMENTS {
+            s.add_triangle(point(i, j), point(i + 1, j), point(i + 1, j + 1), m);
+            if i > 0 {
+                s.add_triangle(point(i, j), point(i + 1, j + 1), point(i, j + 1), m);
+            }
+        }
+    }
+    s.directional_lights.push(DirectionalLight {
+        direction: Vec3::new(1.0, -1.0, 0.0).normalize(),
+        irradiance: Vec3::ONE,
+    });
+    s
+}
+
+/// Scene 2: the diffuse room, red left wall, blue right wall, lit by its front wall. 12 triangles.
+#[must_use]
+pub fn scene2() -> Scene {
+    room("scene2", Material::diffuse("floor", grey()))
+}
+
+/// Scene 3: scene 2 with a shiny floor (Kd 0.28, Ks 0.42, Ns 50).
+#[must_use]
+pub fn scene3() -> Scene {
+    room("scene3", shiny("floor"))
+}
+
+/// Scene 2a: scene 2 without floor and back wall. 8 triangles.
+#[must_use]
+pub fn scene2a() -> Scene {
+    open_room("scene2a", Material::diffuse("ceiling", grey()))
+}
+
+/// Scene 3a: scene 2a with a shiny ceiling.
+#[must_use]
+pub fn scene3a() -> Scene {
+    open_room("scene3a", shiny("ceiling"))
+}
+
+/// The built-in scene called `name` (`scene1`, `scene2`, `scene3`, `scene2a`, `scene3a`).
+#[must_use]
+pub fn by_name(name: &str) -> Option<Scene> {
+    match name {
+        "scene1" => Some(scene1()),
+        "scene2" => Some(scene2()),
+        "scene3" => Some(scene3()),
+        "scene2a" => Some(scene2a()),
+        "scene3a" => Some(scene3a()),
+        _ => None,
+    }
+}
+
+/// Names of the built-in scenes.
+pub const NAMES: [&str; 5] = ["scene1", "scene2", "scene3", "scene2a", "scene3a"];

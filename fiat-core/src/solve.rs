@@ -1,0 +1,538 @@
+//! The solver loop (paper section 2, design note section 4): options, setup (octree, light
+//! field, sources), the choice of the next cell, and the bookkeeping after each balance.
+//!
+//! Owns the order of work and the budgets. The light transport itself is in [`crate::balance`];
+//! a parallel strategy replaces only the balancing of one cell ([`Solver::balance_with`]).
+
+use crate::balance::{DirectOutlet, Facet, KernelConfig, Outlet, Scratch, Transport};
+use crate::budget::{Budget, CellBudget, Tally};
+use crate::directions::{DirectionSet, Face};
+use crate::error::{FiatError, Result};
+use crate::field::{sexel, FieldLayout, LightField, BYTES_PER_BEAM};
+use crate::geometry::{Ray, Triangle};
+use crate::lights::{emitter_samples, split_direction};
+use crate::octree::{Octree, MAX_SUPPORTED_DEPTH};
+use crate::reflectance::{Normalisation, Reflectance};
+use crate::scene::Scene;
+use glam::{DVec3, Vec3};
+use std::f64::consts::PI;
+
+/// Settings of a solve. Every field is checked by [`SolveOptions::validate`] before anything
+/// large is allocated.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SolveOptions {
+    /// Number of directions D, one of [`crate::SUPPORTED_DIRECTIONS`]. Default 192 (the paper's).
+    pub directions: usize,
+    /// Sexels per face side N (N x N per face), 1..=256. Default 4.
+    pub sexels: usize,
+    /// A cell with more triangles than this is split, >= 1. Default 4.
+    pub max_objects: usize,
+    /// Deepest subdivision, 0..=16. Default 3.
+    pub max_depth: u32,
+    /// Stop when unprocessed power < `threshold` x emitted power; in (0, 1). Default 1e-3.
+    pub threshold: f64,
+    /// Lobe normalisation. Default [`Normalisation::Exact`].
+    pub normalisation: Normalisation,
+    /// Stop after this many balances, if set. Default none.
+    pub max_balances: Option<usize>,
+    /// Each beam is traced as `beam_rays^2` parallel sub-rays, 1..=16. Default 1 (central ray).
+    pub beam_rays: usize,
+    /// Carry misses straight through empty leaves (no false scattering there, and empty leaves
+    /// hold no light). Default true.
+    pub skip_empty: bool,
+    /// Longest chain of hits inside one cell, 1..=1000. Default 64.
+    pub max_intra_bounces: u32,
+    /// Largest light field allowed, in bytes. Default 4 GiB.
+    pub memory_limit_bytes: u64,
+}
+
+impl Default for SolveOptions {
+    fn default() -> Self {
+        SolveOptions {
+            directions: 192,
+            sexels: 4,
+            max_objects: 4,
+            max_depth: 3,
+            threshold: 1e-3,
+            normalisation: Normalisation::Exact,
+            max_balances: None,
+            beam_rays: 1,
+            skip_empty: true,
+            max_intra_bounces: 64,
+            memory_limit_bytes: 4 << 30,
+        }
+    }
+}
+
+fn invalid(field: &'static str, value: impl ToString, bound: &str) -> FiatError {
+    FiatError::InvalidOption {
+        field,
+        value: value.to_string(),
+        bound: bound.to_owned(),
+    }
+}
+
+impl SolveOptions {
+    /// Checks every field against its documented range.
+    pub fn validate(&self) -> Result<()> {
+        DirectionSet::check_count(self.directions)?;
+        if !(1..=256).contains(&self.sexels) {
+            return Err(invalid("sexels", self.sexels, "must be in 1..=256"));
+        }
+        if self.max_objects < 1 {
+            return Err(invalid("max_objects", self.max_objects, "must be >= 1"));
+        }
+        if self.max_depth > MAX_SUPPORTED_DEPTH {
+            return Err(invalid(
+                "max_depth",
+                self.max_depth,
+                &format!("must be <= {MAX_SUPPORTED_DEPTH}"),
+            ));
+        }
+        if !(self.threshold > 0.0 && self.threshold < 1.0) {
+            return Err(invalid("threshold", self.threshold, "must be in (0, 1)"));
+        }
+        if !(1..=16).contains(&self.beam_rays) {
+            return Err(invalid("beam_rays", self.beam_rays, "must be in 1..=16"));
+        }
+        if !(1..=1000).contains(&self.max_intra_bounces) {
+            return Err(invalid(
+                "max_intra_bounces",
+                self.max_intra_bounces,
+                "must be in 1..=1000",
+            ));
+        }
+        if self.memory_limit_bytes == 0 {
+            return Err(invalid(
+                "memory_limit_bytes",
+                self.memory_limit_bytes,
+                "must be > 0",
+            ));
+        }
+        Ok(())
+    }
+
+    /// Bytes one cell's beams take at these settings.
+    #[must_use]
+    pub fn bytes_per_cell(&self) -> u64 {
+        LightField::estimate_bytes(1, self.directions, self.sexels)
+    }
+}
+
+/// Why a solve stopped.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum StopReason {
+    /// Unprocessed power fell below the threshold.
+    Converged,
+    /// `max_balances` was reached.
+    BalanceLimit,
+    /// No cell held power (nothing left to balance).
+    Exhausted,
+}
+
+/// What a finished [`Solver::solve`] reports.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SolveReport {
+    /// Why it stopped.
+    pub stop: StopReason,
+    /// Balances made in total.
+    pub balances: usize,
+    /// The budget at the end.
+    pub budget: Budget,
+}
+
+/// The serial FIAT solver: owns the octree, light field and budgets of one scene.
+#[derive(Debug)]
+pub struct Solver {
+    options: SolveOptions,
+    dirs: DirectionSet,
+    octree: Octree,
+    reflectance: Reflectance,
+    facets: Vec<Facet>,
+    field: LightField,
+    budget: Budget,
+    cells: Vec<CellBudget>,
+    balances: usize,
+    tally: Tally,
+    scratch: Scratch,
+}
+
+impl Solver {
+    /// Validates scene and options, builds the octree and light field, and puts the power of
+    /// every source into the field.
+    pub fn new(scene: &Scene, options: SolveOptions) -> Result<Solver> {
+        options.validate()?;
+        scene.validate()?;
+        let dirs = DirectionSet::new(options.directions)?;
+        let per_cell = options.bytes_per_cell();
+        let max_cells = options.memory_limit_bytes / per_cell.max(1);
+        // Empty leaves hold no light when misses are carried through them, but still cost
+        // octree memory; allow some of them.
+        let max_leaves = if options.skip_empty {
+            max_cells.saturating_mul(8)
+        } else {
+            max_cells
+        };
+        let triangles: Vec<Triangle> = scene.triangles.iter().map(|t| t.triangle).collect();
+        let too_large = |leaves: u64| FiatError::TooLarge {
+            estimate_bytes: leaves * per_cell,
+            limit_bytes: options.memory_limit_bytes,
+            leaves,
+            directions: options.directions,
+            sexels: options.sexels,
+        };
+        let octree = Octree::build(
+            &triangles,
+            options.max_objects,
+            options.max_depth,
+            max_leaves.min(usize::MAX as u64) as usize,
+        )
+        .map_err(|e| too_large(e.leaves as u64))?;
+        let layout = FieldLayout::new(
+            &octree,
+            options.directions,
+            options.sexels,
+            options.skip_empty,
+        );
+        let estimate = layout.len() as u64 * BYTES_PER_BEAM;
+        if estimate > options.memory_limit_bytes {
+            return Err(too_large(layout.cells() as u64));
+        }
+        let field = LightField::new(layout);
+        let reflectance = Reflectance::new(&scene.materials, &dirs, options.normalisation);
+        let facets = Facet::prepare(scene, &dirs);
+        let cells = vec![CellBudget::default(); octree.leaves().len()];
+        let tally = Tally::new(field.layout().cells());
+        let mut solver = Solver {
+            options,
+            dirs,
+            octree,
+            reflectance,
+            facets,
+            field,
+            budget: Budget::default(),
+            cells,
+            balances: 0,
+            tally,
+            scratch: Scratch::default(),
+        };
+        solver.emit_area_lights(scene);
+        for l in &scene.directional_lights {
+            solver.inject_directional(l.direction, l.irradiance.as_dvec3());
+        }
+        if solver.budget.emitted.max_element() <= 0.0 {
+            return Err(FiatError::NoLight);
+        }
+        Ok(solver)
+    }
+
+    /// The kernels' view of this solver's data, and the field arrays to write.
+    fn parts(
+        &mut self,
+    ) -> (
+        Transport<'_>,
+        &mut [Vec3],
+        &mut [Vec3],
+        &mut Tally,
+        &mut Scratch,
+    ) {
+        let (layout, pending, gathered) = self.field.parts_mut();
+        let t = Transport {
+            dirs: &self.dirs,
+            octree: &self.octree,
+            reflectance: &self.reflectance,
+            facets: &self.facets,
+            layout,
+            config: KernelConfig {
+                beam_rays: self.options.beam_rays,
+                skip_empty: self.options.skip_empty,
+                max_intra_bounces: self.options.max_intra_bounces,
+            },
+        };
+        (t, pending, gathered, &mut self.tally, &mut self.scratch)
+    }
+
+    /// Each area emitter sends `pi Ke A` from its sample points (design note section 3).
+    fn emit_area_lights(&mut self, scene: &Scene) {
+        let n = self.options.sexels;
+        let spacing = self
+            .octree
+            .leaves()
+            .iter()
+            .map(|l| l.side())
+            .fold(f32::INFINITY, f32::min)
+            / n as f32;
+        for (ti, t) in scene.triangles.iter().enumerate() {
+            let ke = scene.materials[t.material as usize].ke.as_dvec3();
+            if ke.max_element() <= 0.0 {
+                continue;
+            }
+            let total = ke * PI * t.triangle.area();
+            let normal = self.facets[ti].normal;
+            for (point, share) in emitter_samples(&t.triangle, spacing, 64) {
+                let leaf = self.octree.locate(point, normal);
+                let (tr, pending, _, tally, scratch) = self.parts();
+                tally.clear();
+                let hit = tr.emission(ti as u32, point, total * share);
+                let mut bins = std::mem::take(&mut scratch.bins);
+                let mut out = DirectOutlet {
+                    pending,
+                    offset: 0,
+                    tally,
+                    bins: &mut bins,
+                    transport: &tr,
+                };
+                tr.distrib_light(leaf, &hit, 0..tr.dirs.len(), &mut out);
+                // What the emitter sent is emitted power, not reflected power.
+                let emitted = std::mem::take(&mut tally.reflected);
+                tr.inter_reflect(leaf, pending, tally, &mut bins, scratch, emitted);
+                scratch.bins = bins;
+                self.cells[leaf].emitted += emitted;
+                self.budget.emitted += emitted;
+                self.merge(leaf, DVec3::ZERO);
+            }
+        }
+    }
+
+    /// A directional light enters the root cube through the faces its (split) directions enter;
+    /// a face of area A with inward normal n takes `E w_k A |d_k . n|` (design note section 3).
+    fn inject_directional(&mut self, direction: Vec3, irradiance: DVec3) {
+        let n = self.options.sexels;
+        let k = self.options.beam_rays;
+        for (d, weight) in split_direction(&self.dirs, direction) {
+            let w = self.dirs.get(d);
+            for leaf in 0..self.octree.leaves().len() {
+                for axis in 0..3 {
+                    let face = Face::entered_by(w, axis);
+                    if !self.octree.on_root_boundary(leaf, face) {
+                        continue;
+                    }
+                    let l = *self.octree.leaf(leaf);
+                    let power =
+                        irradiance * weight * (sexel::area(&l, n) as f64) * (w[axis].abs() as f64);
+                    for s in 0..n * n {
+                        self.cells[leaf].emitted += power;
+                        self.budget.emitted += power;
+                        let (tr, pending, _, tally, scratch) = self.parts();
+                        match tr.layout.slot(leaf) {
+                            Some(slot) => {
+                                let idx = tr.layout.index(slot, d, axis, s);
+                                let stored = crate::balance::add_to_beam(&mut pending[idx], power);
+                                self.cells[leaf].unprocessed += stored;
+                                self.cells[leaf].absorbed += power - stored;
+                                self.budget.unprocessed += stored;
+                                self.budget.absorbed += power - stored;
+                                self.budget.rounding += power - stored;
+                            }
+                            None => {
+                                // An empty boundary leaf holds no light: carry the beam on.
+                                tally.clear();
+                                let share = power / (k * k) as f64;
+                                let mut out = DirectOutlet {
+                                    pending,
+                                    offset: 0,
+                                    tally,
+                                    bins: &mut scratch.bins,
+                                    transport: &tr,
+                                };
+                                for a in 0..k {
+                                    for b in 0..k {
+                                        let p = sexel::point(
+                                            &l,
+                                            face,
+                                            n,
+                                            s,
+                                            (a as f32 + 0.5) / k as f32,
+                                            (b as f32 + 0.5) / k as f32,
+                                        );
+                                        tr.propagate_light(
+                                            leaf,
+                                            &Ray::new(p, w),
+                                            d,
+                                            share,
+                                            &mut out,
+                                        );
+                                    }
+                                }
+                                out.tally().processed += power;
+                                self.cells[leaf].unprocessed += power;
+                                self.budget.unprocessed += power;
+                                self.merge(leaf, power);
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// Books `self.tally` (the balance of `leaf`, which held `tracked` unprocessed power by the
+    /// books) into the budgets, and clears it.
+    fn merge(&mut self, leaf: usize, tracked: DVec3) {
+        let t = &self.tally;
+        let residue = tracked - t.processed;
+        let absorbed = t.incident - t.reflected + t.truncated + t.rounding + residue;
+        let nl = t.normalisation_loss();
+        let b = &mut self.budget;
+        b.absorbed += absorbed;
+        b.escaped += t.escaped;
+        b.unprocessed += t.sent - tracked;
+        b.normalisation_loss += nl;
+        b.truncation_loss += t.truncated;
+        b.rounding += t.rounding + residue;
+        b.incident += t.incident;
+        let c = &mut self.cells[leaf];
+        c.absorbed += absorbed;
+        c.escaped += t.escaped;
+        c.sent += t.sent;
+        c.unprocessed -= tracked;
+        c.normalisation_loss += nl;
+        for &s in &t.touched {
+            let dest = self.field.layout().leaf_of(s as usize);
+            let p = t.deposited[s as usize];
+            self.cells[dest].received += p;
+            self.cells[dest].unprocessed += p;
+        }
+        self.tally.clear();
+    }
+
+    /// The leaf with the most unprocessed power (sum of channels); ties go to the lower index.
+    /// `None` when no cell holds power.
+    #[must_use]
+    pub fn next_cell(&self) -> Option<usize> {
+        let mut best = None;
+        let mut best_power = 0.0;
+        for (i, c) in self.cells.iter().enumerate() {
+            let p = c.unprocessed.element_sum();
+            if p > best_power {
+                best_power = p;
+                best = Some(i);
+            }
+        }
+        best
+    }
+
+    /// Whether unprocessed power is below `threshold` x emitted.
+    #[must_use]
+    pub fn is_converged(&self) -> bool {
+        self.budget.unprocessed.element_sum()
+            < self.options.threshold * self.budget.emitted.element_sum()
+    }
+
+    /// Balances `leaf` with the serial `BalanceCell`.
+    pub fn balance(&mut self, leaf: usize) {
+        self.balance_with(leaf, |tr, pending, gathered, tally, scratch| {
+            tr.balance_cell(leaf, pending, gathered, tally, scratch)
+        });
+    }
+
+    /// Balances `leaf` with `f`, which must move every pending beam of the leaf to `gathered`
+    /// and book everything in the tally, as [`Transport::balance_cell`] does. This is where a
+    /// parallel strategy plugs in; the bookkeeping after it is the same for every strategy.
+    pub fn balance_with(
+        &mut self,
+        leaf: usize,
+        f: impl FnOnce(&Transport<'_>, &mut [Vec3], &mut [Vec3], &mut Tally, &mut Scratch),
+    ) {
+        let tracked = self.cells[leaf].unprocessed;
+        {
+            let (tr, pending, gathered, tally, scratch) = self.parts();
+            tally.clear();
+            f(&tr, pending, gathered, tally, scratch);
+        }
+        self.merge(leaf, tracked);
+        self.cells[leaf].unprocessed = DVec3::ZERO;
+        self.cells[leaf].balances += 1;
+        self.balances += 1;
+    }
+
+    /// Balances the next cell, if the solve is not finished; returns the leaf balanced.
+    pub fn step(&mut self) -> Option<usize> {
+        if self.is_converged()
+            || self
+                .options
+                .max_balances
+                .is_some_and(|m| self.balances >= m)
+        {
+            return None;
+        }
+        let leaf = self.next_cell()?;
+        self.balance(leaf);
+        Some(leaf)
+    }
+
+    /// Balances cells, largest unprocessed power first, until converged or a limit is hit.
+    pub fn solve(&mut self) -> SolveReport {
+        while self.step().is_some() {}
+        self.report()
+    }
+
+    /// The state now, as a report.
+    #[must_use]
+    pub fn report(&self) -> SolveReport {
+        let stop = if self.is_converged() {
+            StopReason::Converged
+        } else if self
+            .options
+            .max_balances
+            .is_some_and(|m| self.balances >= m)
+        {
+            StopReason::BalanceLimit
+        } else {
+            StopReason::Exhausted
+        };
+        SolveReport {
+            stop,
+            balances: self.balances,
+            budget: self.budget,
+        }
+    }
+
+    /// The global budget.
+    #[must_use]
+    pub fn budget(&self) -> &Budget {
+        &self.budget
+    }
+
+    /// Per-leaf budgets, indexed like [`Octree::leaves`].
+    #[must_use]
+    pub fn cells(&self) -> &[CellBudget] {
+        &self.cells
+    }
+
+    /// The light field.
+    #[must_use]
+    pub fn field(&self) -> &LightField {
+        &self.field
+    }
+
+    /// The octree.
+    #[must_use]
+    pub fn octree(&self) -> &Octree {
+        &self.octree
+    }
+
+    /// The direction set.
+    #[must_use]
+    pub fn directions(&self) -> &DirectionSet {
+        &self.dirs
+    }
+
+    /// The reflectance model.
+    #[must_use]
+    pub fn reflectance(&self) -> &Reflectance {
+        &self.reflectance
+    }
+
+    /// The options the solver runs with.
+    #[must_use]
+    pub fn options(&self) -> &SolveOptions {
+        &self.options
+    }
+
+    /// Balances made so far.
+    #[must_use]
+    pub fn balances(&self) -> usize {
+        self.balances
+    }
+}

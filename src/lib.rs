@@ -1,0 +1,9 @@
+//! # fiat
+//!
+//! FIAT global illumination (Drettakis, Fiume, Fournier 1990), re-exported from its crates:
+//! [`core`] (the serial solver) and [`parallel`] (the paper's parallel strategies).
+#![deny(missing_docs)]
+
+pub use fiat_core as core;
+pub use fiat_core::*;
+pub use fiat_parallel as parallel;
