@@ -1,2 +1,83 @@
-//! Placeholder, replaced below.
-fn main() {}
+//! Benchmarks of the serial kernels and of whole balances, on the paper's scene 2.
+//!
+//! `cargo bench --bench core`. Throughput is reported per outgoing direction (distrib_light)
+//! and per beam (balance).
+
+use criterion::{criterion_group, criterion_main, BatchSize, Criterion, Throughput};
+use fiat::glam::DVec3;
+use fiat::{scenes, DirectOutlet, HitBins, SolveOptions, Solver, Tally};
+use std::hint::black_box;
+
+fn distrib_light(c: &mut Criterion) {
+    let solver = Solver::new(&scenes::scene2(), SolveOptions::default()).unwrap();
+    let tr = solver.transport();
+    // A hit in the middle of the floor, light arriving straight down.
+    let p = fiat::glam::Vec3::new(0.43, 0.0, 0.57);
+    let leaf = solver.octree().locate(p, fiat::glam::Vec3::Y);
+    let floor = solver.octree().leaf_triangles(leaf)[0];
+    let travel = solver
+        .directions()
+        .get(solver.directions().nearest(-fiat::glam::Vec3::Y));
+    let hit = tr.make_hit(floor, p, travel, DVec3::ONE);
+    let mut pending = solver.field().pending().to_vec();
+    let mut tally = Tally::new(solver.field().layout().cells());
+    let mut bins = HitBins::default();
+    let mut group = c.benchmark_group("kernels");
+    group.throughput(Throughput::Elements(tr.dirs.len() as u64));
+    group.bench_function("distrib_light/scene2-floor", |b| {
+        b.iter(|| {
+            tally.clear();
+            let mut out = DirectOutlet {
+                pending: &mut pending,
+                offset: 0,
+                tally: &mut tally,
+                bins: &mut bins,
+                transport: &tr,
+            };
+            tr.distrib_light(leaf, black_box(&hit), 0..tr.dirs.len(), &mut out);
+            black_box(tally.directions_written)
+        })
+    });
+    group.finish();
+}
+
+fn balances(c: &mut Criterion) {
+    let scene = scenes::scene2();
+    let options = SolveOptions::default();
+    // Beams traced in the first 50 balances, for the throughput figure.
+    let mut probe = Solver::new(&scene, options).unwrap();
+    let mut beams = 0u64;
+    for _ in 0..50 {
+        let leaf = probe.next_cell().unwrap();
+        probe.balance_with(leaf, |tr, pending, gathered, tally, scratch| {
+            tr.balance_cell(leaf, pending, gathered, tally, scratch);
+            beams += tally.beams;
+        });
+    }
+    let mut group = c.benchmark_group("balance");
+    group.sample_size(10);
+    group.throughput(Throughput::Elements(beams));
+    group.bench_function("scene2/first-50-balances", |b| {
+        b.iter_batched(
+            || Solver::new(&scene, options).unwrap(),
+            |mut s| {
+                for _ in 0..50 {
+                    s.step();
+                }
+                black_box(s.budget().absorbed)
+            },
+            BatchSize::LargeInput,
+        )
+    });
+    group.throughput(Throughput::Elements(1));
+    group.bench_function("scene2/solve-default", |b| {
+        b.iter(|| {
+            let mut s = Solver::new(&scene, options).unwrap();
+            black_box(s.solve().balances)
+        })
+    });
+    group.finish();
+}
+
+criterion_group!(benches, distrib_light, balances);
+criterion_main!(benches);

@@ -93,20 +93,19 @@ struct Bin {
     triangle: u32,
     dir: u32,
     power: DVec3,
-    moment: DVec3,
-    weight: f64,
 }
 
 /// The arrivals of one generation of intra-cell inter-reflection, merged per triangle side (and
-/// per incoming direction on glossy materials, whose lobe depends on it) at their power-weighted
-/// mean point.
+/// per incoming direction on glossy materials, whose lobe depends on it), each bin sent on from
+/// the centroid of the part of its triangle inside the cell.
 ///
 /// Why merge: every hit sends power into about D/2 directions, and in a cell with several
 /// triangles a fraction of those meet another triangle; distributed one by one, the number of
 /// hits grows like (D/2 x that fraction)^generation. Merged, a generation has at most
-/// `2 x triangles` bins (diffuse) and the work per generation is bounded. The merge moves light
-/// within one triangle of one cell, the same order of error as snapping a beam to a sexel.
-/// Power is conserved exactly.
+/// `2 x triangles` bins (diffuse) and the work per generation is bounded. Why a fixed point and
+/// not the power-weighted mean: the result stays linear in the arrivals, so balancing cells in
+/// another order gives the same answer (a test checks it). The merge moves light within one
+/// triangle of one cell, an error of the order of the cell size; power is conserved exactly.
 #[derive(Clone, Debug, Default)]
 pub struct HitBins {
     index: std::collections::HashMap<u64, u32>,
@@ -120,13 +119,13 @@ impl HitBins {
         let f = &tr.facets[a.triangle as usize];
         let back = tr.dirs.get(a.dir as usize).dot(f.normal) > 0.0;
         let glossy = tr.reflectance.surface(f.material).is_glossy();
+        // A diffuse bin keeps the first arrival's direction: only its side matters.
         let dir_key = if glossy {
             a.dir as u64
         } else {
             u32::MAX as u64
         };
         let key = ((a.triangle as u64) << 33) | ((back as u64) << 32) | dir_key;
-        let w = a.power.element_sum();
         let next = self.bins.len() as u32;
         let i = *self.index.entry(key).or_insert(next) as usize;
         if i == self.bins.len() {
@@ -134,14 +133,9 @@ impl HitBins {
                 triangle: a.triangle,
                 dir: a.dir,
                 power: DVec3::ZERO,
-                moment: DVec3::ZERO,
-                weight: 0.0,
             });
         }
-        let b = &mut self.bins[i];
-        b.power += a.power;
-        b.moment += a.point.as_dvec3() * w;
-        b.weight += w;
+        self.bins[i].power += a.power;
     }
 
     /// Whether there is no arrival.
@@ -156,14 +150,16 @@ impl HitBins {
         self.bins.iter().map(|b| b.power).sum()
     }
 
-    /// Turns the bins into hits (in first-arrival order) and empties them.
-    pub fn drain_into(&mut self, tr: &Transport<'_>, hits: &mut Vec<Hit>) {
+    /// Turns the bins into hits of `leaf` (in first-arrival order) and empties them.
+    pub fn drain_into(&mut self, tr: &Transport<'_>, leaf: usize, hits: &mut Vec<Hit>) {
+        let bounds = tr.octree.leaf(leaf).bounds;
         for b in self.bins.drain(..) {
-            let point = if b.weight > 0.0 {
-                (b.moment / b.weight).as_vec3()
-            } else {
-                Vec3::ZERO
-            };
+            let tri = &tr.facets[b.triangle as usize].triangle;
+            // The triangle overlaps the leaf (it is in the leaf's list); the fallback covers a
+            // clip that float rounding left empty.
+            let point = tri
+                .clipped_centroid(&bounds)
+                .unwrap_or_else(|| bounds.center());
             hits.push(tr.make_hit(b.triangle, point, tr.dirs.get(b.dir as usize), b.power));
         }
         self.index.clear();
@@ -520,11 +516,11 @@ impl Transport<'_> {
             generation += 1;
             if generation > self.config.max_intra_bounces || bins.power().element_sum() < floor {
                 tally.truncated += bins.power();
-                bins.drain_into(self, &mut scratch.hits);
+                bins.drain_into(self, leaf, &mut scratch.hits);
                 scratch.hits.clear();
                 return;
             }
-            bins.drain_into(self, &mut scratch.hits);
+            bins.drain_into(self, leaf, &mut scratch.hits);
             for h in scratch.hits.drain(..) {
                 self.book_hit(&h, tally);
                 let mut out = DirectOutlet {

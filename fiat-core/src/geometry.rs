@@ -166,6 +166,65 @@ impl Triangle {
         self.v[0] + u * (self.v[1] - self.v[0]) + v * (self.v[2] - self.v[0])
     }
 
+    /// Centroid of the part of the triangle inside `b` (Sutherland-Hodgman clipping), or `None`
+    /// when nothing of it is inside. For a part of zero area, the mean of its vertices.
+    #[must_use]
+    pub fn clipped_centroid(&self, b: &Aabb) -> Option<Vec3> {
+        // A triangle clipped by six planes has at most 9 vertices; fixed arrays, no allocation.
+        let mut poly = [Vec3::ZERO; 12];
+        let mut next = [Vec3::ZERO; 12];
+        poly[..3].copy_from_slice(&self.v);
+        let mut len = 3;
+        for axis in 0..3 {
+            for (bound, keep_above) in [(b.min[axis], true), (b.max[axis], false)] {
+                let inside = |p: Vec3| {
+                    if keep_above {
+                        p[axis] >= bound
+                    } else {
+                        p[axis] <= bound
+                    }
+                };
+                let mut n = 0;
+                for i in 0..len {
+                    let (p, q) = (poly[i], poly[(i + 1) % len]);
+                    let (ip, iq) = (inside(p), inside(q));
+                    if ip {
+                        next[n] = p;
+                        n += 1;
+                    }
+                    if ip != iq {
+                        let t = (bound - p[axis]) / (q[axis] - p[axis]);
+                        let mut x = p + (q - p) * t;
+                        x[axis] = bound;
+                        next[n] = x;
+                        n += 1;
+                    }
+                }
+                std::mem::swap(&mut poly, &mut next);
+                len = n;
+                if len == 0 {
+                    return None;
+                }
+            }
+        }
+        let poly = &poly[..len];
+        let (mut area, mut moment) = (0.0f64, glam::DVec3::ZERO);
+        let o = poly[0].as_dvec3();
+        for i in 1..poly.len().saturating_sub(1) {
+            let (p, q) = (poly[i].as_dvec3(), poly[i + 1].as_dvec3());
+            let a = (p - o).cross(q - o).length();
+            area += a;
+            moment += (o + p + q) * (a / 3.0);
+        }
+        let mean = poly.iter().map(|p| p.as_dvec3()).sum::<glam::DVec3>() / poly.len() as f64;
+        let c = if area > 1e-14 * (b.size().max_element() as f64).powi(2) {
+            moment / area
+        } else {
+            mean
+        };
+        Some(c.as_vec3().clamp(b.min, b.max))
+    }
+
     /// Watertight ray-triangle intersection (Woop, Benthin, Wald 2013), both sides.
     ///
     /// Returns the ray parameter of the hit when it lies in `(t_min, t_max]`. A ray through a
@@ -416,6 +475,28 @@ mod tests {
             Vec3::new(1.2, 1.05, 0.8)
         )
         .overlaps(&b));
+    }
+
+    #[test]
+    fn clipped_centroid_of_a_triangle_in_a_box() {
+        let b = Aabb::new(Vec3::ZERO, Vec3::ONE);
+        // Wholly inside: the plain centroid.
+        let t = Triangle::new(
+            Vec3::splat(0.1),
+            Vec3::new(0.7, 0.1, 0.1),
+            Vec3::new(0.1, 0.7, 0.1),
+        );
+        assert!((t.clipped_centroid(&b).unwrap() - Vec3::new(0.3, 0.3, 0.1)).length() < 1e-6);
+        // A big triangle covering the face z = 0.5 of the box: the centre of that square.
+        let big = Triangle::new(
+            Vec3::new(-1., -1., 0.5),
+            Vec3::new(3., -1., 0.5),
+            Vec3::new(-1., 3., 0.5),
+        );
+        assert!((big.clipped_centroid(&b).unwrap() - Vec3::new(0.5, 0.5, 0.5)).length() < 1e-5);
+        // Outside.
+        let far = Triangle::new(Vec3::splat(2.), Vec3::splat(3.), Vec3::new(2., 3., 3.));
+        assert!(far.clipped_centroid(&b).is_none());
     }
 
     #[test]

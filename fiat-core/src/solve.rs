@@ -142,7 +142,6 @@ pub struct SolveReport {
 }
 
 /// The serial FIAT solver: owns the octree, light field and budgets of one scene.
-#[derive(Debug)]
 pub struct Solver {
     options: SolveOptions,
     dirs: DirectionSet,
@@ -155,6 +154,18 @@ pub struct Solver {
     balances: usize,
     tally: Tally,
     scratch: Scratch,
+}
+
+impl std::fmt::Debug for Solver {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Solver")
+            .field("options", &self.options)
+            .field("leaves", &self.octree.leaves().len())
+            .field("light_field_bytes", &self.field.bytes())
+            .field("balances", &self.balances)
+            .field("budget", &self.budget)
+            .finish_non_exhaustive()
+    }
 }
 
 impl Solver {
@@ -485,6 +496,28 @@ impl Solver {
             stop,
             balances: self.balances,
             budget: self.budget,
+        }
+    }
+
+    /// The kernels' read-only view of this solver's data (for benchmarks and strategies that
+    /// run kernels outside [`Solver::balance_with`]).
+    #[must_use]
+    pub fn transport(&self) -> Transport<'_> {
+        Transport {
+            dirs: &self.dirs,
+            octree: &self.octree,
+            reflectance: &self.reflectance,
+            facets: &self.facets,
+            layout: self.field.layout(),
+            config: self.kernel_config(),
+        }
+    }
+
+    fn kernel_config(&self) -> KernelConfig {
+        KernelConfig {
+            beam_rays: self.options.beam_rays,
+            skip_empty: self.options.skip_empty,
+            max_intra_bounces: self.options.max_intra_bounces,
         }
     }
 

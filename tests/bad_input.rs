@@ -1,0 +1,167 @@
+//! Invalid options and scenes are errors that name the field and the bound, never panics or
+//! huge allocations.
+
+use fiat::glam::Vec3;
+use fiat::{scenes, FiatError, Material, Scene, SolveOptions, Solver};
+
+fn err(scene: &Scene, options: SolveOptions) -> FiatError {
+    match Solver::new(scene, options) {
+        Ok(_) => panic!("should be rejected: {options:?}"),
+        Err(e) => e,
+    }
+}
+
+#[test]
+fn invalid_options_name_the_field_and_the_bound() {
+    let s = scenes::scene2a();
+    let d = SolveOptions::default();
+    let cases: Vec<(SolveOptions, &str, &str)> = vec![
+        (
+            SolveOptions {
+                directions: 100,
+                ..d
+            },
+            "directions",
+            "192",
+        ),
+        (SolveOptions { sexels: 0, ..d }, "sexels", "1..=256"),
+        (
+            SolveOptions {
+                max_objects: 0,
+                ..d
+            },
+            "max_objects",
+            ">= 1",
+        ),
+        (SolveOptions { max_depth: 40, ..d }, "max_depth", "16"),
+        (
+            SolveOptions {
+                threshold: 0.0,
+                ..d
+            },
+            "threshold",
+            "(0, 1)",
+        ),
+        (
+            SolveOptions {
+                threshold: 1.0,
+                ..d
+            },
+            "threshold",
+            "(0, 1)",
+        ),
+        (
+            SolveOptions {
+                threshold: f64::NAN,
+                ..d
+            },
+            "threshold",
+            "(0, 1)",
+        ),
+        (SolveOptions { beam_rays: 0, ..d }, "beam_rays", "1..=16"),
+        (
+            SolveOptions {
+                max_intra_bounces: 0,
+                ..d
+            },
+            "max_intra_bounces",
+            "1..=1000",
+        ),
+        (
+            SolveOptions {
+                memory_limit_bytes: 0,
+                ..d
+            },
+            "memory_limit_bytes",
+            "> 0",
+        ),
+    ];
+    for (options, field, bound) in cases {
+        match err(&s, options) {
+            e @ FiatError::InvalidOption { field: f, .. } => {
+                assert_eq!(f, field);
+                let msg = e.to_string();
+                assert!(msg.contains(field) && msg.contains(bound), "{msg}");
+            }
+            other => panic!("{field}: unexpected {other:?}"),
+        }
+    }
+}
+
+#[test]
+fn a_light_field_too_large_for_memory_is_refused_before_allocation() {
+    // Depth 12 with one object per cell would need tens of gigabytes.
+    let options = SolveOptions {
+        max_depth: 12,
+        max_objects: 1,
+        directions: 3072,
+        sexels: 16,
+        ..SolveOptions::default()
+    };
+    match err(&scenes::scene2(), options) {
+        e @ FiatError::TooLarge { .. } => {
+            let msg = e.to_string();
+            assert!(msg.contains("memory_limit_bytes"), "{msg}");
+        }
+        other => panic!("unexpected {other:?}"),
+    }
+}
+
+#[test]
+fn invalid_materials_and_scenes_are_errors() {
+    let base = scenes::scene2a();
+    let with = |f: &dyn Fn(&mut Material)| {
+        let mut s = base.clone();
+        f(&mut s.materials[0]);
+        s
+    };
+    let d = SolveOptions::default();
+    let expect_material = |s: Scene, field: &str| match err(&s, d) {
+        FiatError::InvalidMaterial {
+            field: f, material, ..
+        } => {
+            assert_eq!(f, field);
+            assert_eq!(material, "ceiling");
+        }
+        other => panic!("{field}: unexpected {other:?}"),
+    };
+    assert!(
+        Solver::new(
+            &with(&|m| m.kd = Vec3::splat(1.0)),
+            SolveOptions { max_depth: 1, ..d }
+        )
+        .is_ok(),
+        "Kd = 1 is allowed"
+    );
+    expect_material(with(&|m| m.ks = Vec3::splat(0.5)), "Kd"); // 0.7 + 0.5 > 1
+    expect_material(with(&|m| m.ns = 0.0), "Ns");
+    expect_material(with(&|m| m.ns = -3.0), "Ns");
+    expect_material(with(&|m| m.kd.x = f32::NAN), "Kd");
+    expect_material(with(&|m| m.ke = Vec3::new(-1.0, 0.0, 0.0)), "Ke");
+
+    let mut dark = base.clone();
+    for m in &mut dark.materials {
+        m.ke = Vec3::ZERO;
+    }
+    assert_eq!(err(&dark, d), FiatError::NoLight);
+    assert_eq!(err(&Scene::new("empty"), d), FiatError::EmptyScene);
+
+    let mut nan = base.clone();
+    nan.triangles[3].triangle.v[1].y = f32::NAN;
+    assert!(matches!(
+        err(&nan, d),
+        FiatError::InvalidTriangle { index: 3, .. }
+    ));
+    let mut flat = base.clone();
+    flat.triangles[2].triangle.v[2] = flat.triangles[2].triangle.v[0];
+    assert!(matches!(
+        err(&flat, d),
+        FiatError::InvalidTriangle { index: 2, .. }
+    ));
+    let mut unknown = base.clone();
+    unknown.triangles[0].material = 99;
+    assert!(matches!(
+        err(&unknown, d),
+        FiatError::InvalidTriangle { index: 0, .. }
+    ));
+}

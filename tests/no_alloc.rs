@@ -1,0 +1,62 @@
+//! The serial balancer allocates nothing per beam or per hit: after warm-up, balancing cells
+//! allocates at most a few times in total (amortised growth of reused buffers).
+
+use fiat::{scenes, SolveOptions, Solver};
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicU64, Ordering};
+
+struct Counting;
+static ALLOCS: AtomicU64 = AtomicU64::new(0);
+
+// SAFETY: forwards every call to the system allocator unchanged; only counts.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as the caller's.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn balancing_does_not_allocate_per_beam_or_hit() {
+    let mut solver = Solver::new(
+        &scenes::scene3(),
+        SolveOptions {
+            sexels: 2,
+            ..SolveOptions::default()
+        },
+    )
+    .unwrap();
+    for _ in 0..20 {
+        solver.step();
+    }
+    let before = ALLOCS.load(Ordering::Relaxed);
+    let mut beams = 0;
+    let mut hits = 0;
+    for _ in 0..40 {
+        let Some(leaf) = solver.next_cell() else {
+            break;
+        };
+        solver.balance_with(leaf, |tr, pending, gathered, tally, scratch| {
+            tr.balance_cell(leaf, pending, gathered, tally, scratch);
+            beams += tally.beams;
+            hits += tally.hits;
+        });
+    }
+    let allocs = ALLOCS.load(Ordering::Relaxed) - before;
+    assert!(
+        beams > 10_000 && hits > 1_000,
+        "the balances did work: {beams} beams, {hits} hits"
+    );
+    assert!(
+        allocs <= 40,
+        "{allocs} allocations for {beams} beams and {hits} hits"
+    );
+}

@@ -1,0 +1,80 @@
+//! Property tests of the normalised reflectance: the Pu bound never creates power.
+
+use fiat::core::reflectance::{lobe_weights, power_calc, Exponent};
+use fiat::glam::{DVec3, Vec3};
+use fiat::{DirectionSet, Material, Normalisation, Reflectance};
+use proptest::prelude::*;
+use std::sync::OnceLock;
+
+fn sets() -> &'static [DirectionSet] {
+    static SETS: OnceLock<Vec<DirectionSet>> = OnceLock::new();
+    SETS.get_or_init(|| {
+        [12, 48, 192]
+            .iter()
+            .map(|&d| DirectionSet::new(d).unwrap())
+            .collect()
+    })
+}
+
+fn unit() -> impl Strategy<Value = Vec3> {
+    (-1.0f32..1.0, 0.0f32..std::f32::consts::TAU).prop_map(|(z, phi)| {
+        let s = (1.0 - z * z).sqrt();
+        Vec3::new(s * phi.cos(), s * phi.sin(), z)
+    })
+}
+
+/// Sums what `PowerCalc` sends into the directions above the horizon, as `DistribLight` does.
+fn sent(dirs: &DirectionSet, refl: &Reflectance, m: Vec3, r: Vec3, p: DVec3) -> DVec3 {
+    let ns = refl.surface(0).ns;
+    let diffuse_sum = fiat::core::reflectance::lobe_sum(dirs.as_slice(), m, Exponent::new(1.0));
+    let scales = refl.scales(dirs.as_slice(), 0, p, r, diffuse_sum);
+    dirs.as_slice()
+        .iter()
+        .map(|&w| {
+            let (wd, ws) = lobe_weights(w, m, r, ns);
+            if wd > 0.0 {
+                power_calc(&scales, wd, ws)
+            } else {
+                DVec3::ZERO
+            }
+        })
+        .sum()
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 160, ..ProptestConfig::default() })]
+
+    #[test]
+    fn upper_bound_never_sends_out_more_than_arrives(
+        set in 0usize..3, m in unit(), r in unit(), n in 0.5f32..1000.0,
+        kd in 0.0f32..1.0, split in 0.0f32..=1.0,
+    ) {
+        let dirs = &sets()[set];
+        let ks = (1.0 - kd) * split;
+        let material = Material::glossy("m", Vec3::splat(kd), Vec3::splat(ks), n);
+        let refl = Reflectance::new(&[material], dirs, Normalisation::UpperBound);
+        let p = DVec3::new(1.0, 2.0, 0.5);
+        let out = sent(dirs, &refl, m, r, p);
+        prop_assert!(out.cmple(p * (1.0 + 1e-9)).all(), "sent {:?} of {:?} (n = {}, D = {})", out, p, n, dirs.len());
+        // Each lobe alone stays under its albedo.
+        prop_assert!(out.x <= (kd + ks) as f64 * p.x * (1.0 + 1e-6) + 1e-12);
+    }
+
+    #[test]
+    fn exact_sends_the_albedo_less_the_clipped_lobe(set in 0usize..3, m in unit(), n in 1.0f32..300.0, kd in 0.0f32..0.5) {
+        let dirs = &sets()[set];
+        let ks = 0.5f32;
+        // The mirror direction of light arriving from the lit side lies above the horizon.
+        let r = (m + Vec3::new(0.3, -0.2, 0.1)).normalize();
+        prop_assume!(r.dot(m) > 0.1);
+        let material = Material::glossy("m", Vec3::splat(kd), Vec3::splat(ks), n);
+        let refl = Reflectance::new(&[material], dirs, Normalisation::Exact);
+        let p = DVec3::ONE;
+        let out = sent(dirs, &refl, m, r, p).x;
+        let ns = Exponent::new(n);
+        let all: f64 = dirs.as_slice().iter().map(|&w| ns.lobe(w.dot(r)) as f64).sum();
+        let above: f64 = dirs.as_slice().iter().filter(|w| w.dot(m) > 0.0).map(|&w| ns.lobe(w.dot(r)) as f64).sum();
+        let expect = kd as f64 + ks as f64 * above / all;
+        prop_assert!((out - expect).abs() < 1e-6, "sent {} expected {}", out, expect);
+    }
+}
