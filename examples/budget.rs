@@ -1,19 +1,19 @@
-//! Solves a built-in scene serially and prints its power budget.
+//! Solves a built-in scene (or a scene file) serially and prints its power budget.
 //!
-//! `cargo run --release --example budget -- [scene] [sexels] [max_depth] [max_objects]`
+//! `cargo run --release --example budget -- [scene|FILE.json] [sexels] [max_depth] [max_objects] [skip_empty 0|1]`
 
-use fiat::{scenes, SolveOptions, Solver};
+use fiat::{SolveOptions, Solver};
 use std::time::Instant;
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let name = args.first().map_or("scene2", String::as_str);
-    let Some(scene) = scenes::by_name(name) else {
-        eprintln!(
-            "unknown scene `{name}`; built-in scenes: {:?}",
-            scenes::NAMES
-        );
-        std::process::exit(2);
+    let scene = match fiat::io::scene_by_name_or_file(name) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("error: {e}");
+            std::process::exit(2);
+        }
     };
     let mut options = SolveOptions::default();
     let num = |i: usize| args.get(i).and_then(|s| s.parse::<usize>().ok());
@@ -25,6 +25,9 @@ fn main() {
     }
     if let Some(n) = num(3) {
         options.max_objects = n;
+    }
+    if let Some(n) = num(4) {
+        options.skip_empty = n != 0;
     }
     let start = Instant::now();
     let mut solver = match Solver::new(&scene, options) {

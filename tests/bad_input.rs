@@ -165,3 +165,29 @@ fn invalid_materials_and_scenes_are_errors() {
         FiatError::InvalidTriangle { index: 0, .. }
     ));
 }
+
+#[test]
+fn degenerate_cameras_are_errors_naming_the_field() {
+    let base = scenes::scene2a();
+    let d = SolveOptions::default();
+    let with = |f: &dyn Fn(&mut fiat::Camera)| {
+        let mut s = base.clone();
+        f(s.camera.as_mut().unwrap());
+        s
+    };
+    let cases: Vec<(Scene, &str)> = vec![
+        (with(&|c| c.up = Vec3::new(0.0, 0.0, -2.0)), "up"),
+        (with(&|c| c.up = Vec3::ZERO), "up"),
+        (with(&|c| c.target = c.position), "target"),
+        (with(&|c| c.vfov_deg = 0.0), "vfov_deg"),
+        (with(&|c| c.vfov_deg = f32::NAN), "vfov_deg"),
+        (with(&|c| c.width = 0), "width"),
+        (with(&|c| c.position.x = f32::INFINITY), "position"),
+    ];
+    for (scene, field) in cases {
+        match err(&scene, d) {
+            FiatError::InvalidCamera { field: f, .. } => assert_eq!(f, field),
+            other => panic!("{field}: unexpected {other:?}"),
+        }
+    }
+}

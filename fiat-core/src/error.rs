@@ -44,6 +44,32 @@ pub enum FiatError {
         /// What was wrong.
         reason: String,
     },
+    /// The camera cannot form an image.
+    #[error("camera: `{field}` {reason}")]
+    InvalidCamera {
+        /// Field of the camera.
+        field: &'static str,
+        /// What was wrong.
+        reason: String,
+    },
+    /// A scene file could not be read.
+    #[error("{path}: {message}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The system's reason.
+        message: String,
+    },
+    /// A scene file is malformed.
+    #[error("{path}:{line}: {message}")]
+    Parse {
+        /// The file.
+        path: String,
+        /// Line number, from 1 (0 when the file as a whole is wrong).
+        line: usize,
+        /// What was wrong.
+        message: String,
+    },
     /// The scene has no triangles.
     #[error("the scene has no triangles")]
     EmptyScene,

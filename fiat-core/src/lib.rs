@@ -23,10 +23,12 @@
 
 pub mod balance;
 pub mod budget;
+pub mod camera;
 pub mod directions;
 pub mod error;
 pub mod field;
 pub mod geometry;
+pub mod io;
 pub mod lights;
 pub mod octree;
 pub mod reflectance;
@@ -39,6 +41,7 @@ pub use balance::{
     Transport,
 };
 pub use budget::{Budget, CellBudget, Tally};
+pub use camera::Camera;
 pub use directions::{DirectionSet, Face, SUPPORTED_DIRECTIONS};
 pub use error::{FiatError, Result};
 pub use field::{FieldLayout, LightField};

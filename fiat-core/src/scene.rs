@@ -3,6 +3,7 @@
 //! Owns the description a user gives and its validation. Knows nothing of cells or light
 //! fields; loaders and built-in scenes produce a [`Scene`], the solver consumes it.
 
+use crate::camera::Camera;
 use crate::error::{FiatError, Result};
 use crate::geometry::Triangle;
 use glam::Vec3;
@@ -118,6 +119,8 @@ pub struct Scene {
     pub triangles: Vec<SceneTriangle>,
     /// Directional lights.
     pub directional_lights: Vec<DirectionalLight>,
+    /// The camera that shades the scene, if it has one.
+    pub camera: Option<Camera>,
 }
 
 impl Scene {
@@ -217,6 +220,9 @@ impl Scene {
                     reason: format!("irradiance {} is negative or not finite", l.irradiance),
                 });
             }
+        }
+        if let Some(c) = &self.camera {
+            c.validate()?;
         }
         if !self.has_light() {
             return Err(FiatError::NoLight);

@@ -3,6 +3,7 @@
 //!
 //! Owns scene construction only.
 
+use crate::camera::Camera;
 use crate::scene::{DirectionalLight, Material, Scene};
 use glam::Vec3;
 
@@ -25,6 +26,18 @@ fn blue() -> Material {
 
 fn shiny(name: &str) -> Material {
     Material::glossy(name, Vec3::splat(0.28), Vec3::splat(0.42), 50.0)
+}
+
+/// The camera of the rooms: inside the front wall, looking at the back wall.
+fn room_camera() -> Camera {
+    Camera {
+        position: Vec3::new(0.5, 0.5, 0.99),
+        target: Vec3::new(0.5, 0.5, 0.0),
+        up: Vec3::Y,
+        vfov_deg: 75.0,
+        width: 256,
+        height: 256,
+    }
 }
 
 /// The room of scenes 2 and 3, with `floor` as the floor's material.
@@ -66,6 +79,7 @@ fn room(name: &str, floor: Material) -> Scene {
     for (k, f) in faces.iter().enumerate() {
         s.add_triangle(v[f[0] - 1], v[f[1] - 1], v[f[2] - 1], ids[k / 2]);
     }
+    s.camera = Some(room_camera());
     s
 }
 
@@ -97,6 +111,7 @@ fn open_room(name: &str, ceiling: Material) -> Scene {
     for (k, f) in faces.iter().enumerate() {
         s.add_triangle(v[f[0] - 1], v[f[1] - 1], v[f[2] - 1], ids[k / 2]);
     }
+    s.camera = Some(room_camera());
     s
 }
 
@@ -143,6 +158,14 @@ pub fn scene1() -> Scene {
     s.directional_lights.push(DirectionalLight {
         direction: Vec3::new(1.0, -1.0, 0.0).normalize(),
         irradiance: Vec3::ONE,
+    });
+    s.camera = Some(Camera {
+        position: Vec3::new(0.0, 1.1, 1.1),
+        target: Vec3::new(0.0, 0.04, 0.0),
+        up: Vec3::Y,
+        vfov_deg: 40.0,
+        width: 256,
+        height: 256,
     });
     s
 }

@@ -1,0 +1,69 @@
+//! The pinhole camera (design note section 6), as plain data.
+//!
+//! Owns the camera description and its validation. Shading (which casts the eye rays) is not
+//! here.
+
+use crate::error::{FiatError, Result};
+use glam::Vec3;
+
+/// A pinhole camera: position, target, up, vertical field of view, image size.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Camera {
+    /// Eye position.
+    pub position: Vec3,
+    /// Point looked at.
+    pub target: Vec3,
+    /// Up direction (not parallel to the view).
+    pub up: Vec3,
+    /// Vertical field of view in degrees, in (0, 180).
+    pub vfov_deg: f32,
+    /// Image width in pixels.
+    pub width: u32,
+    /// Image height in pixels.
+    pub height: u32,
+}
+
+impl Camera {
+    /// Checks that the camera can form an image: finite, a view direction, `up` not parallel to
+    /// it, a field of view in (0, 180) degrees and a non-empty image.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |field: &'static str, reason: String| FiatError::InvalidCamera { field, reason };
+        for (field, v) in [
+            ("position", self.position),
+            ("target", self.target),
+            ("up", self.up),
+        ] {
+            if !v.is_finite() {
+                return Err(bad(field, format!("= {v} is not finite")));
+            }
+        }
+        let view = self.target - self.position;
+        if view.length_squared() < 1e-20 {
+            return Err(bad("target", "equals position: no view direction".into()));
+        }
+        if self.up.length_squared() < 1e-20
+            || view.normalize().cross(self.up.normalize()).length() < 1e-6
+        {
+            return Err(bad(
+                "up",
+                format!(
+                    "= {} is zero or parallel to the view direction {view}",
+                    self.up
+                ),
+            ));
+        }
+        if !(self.vfov_deg > 0.0 && self.vfov_deg < 180.0) {
+            return Err(bad(
+                "vfov_deg",
+                format!("= {} must be in (0, 180)", self.vfov_deg),
+            ));
+        }
+        if self.width == 0 || self.height == 0 {
+            return Err(bad(
+                "width",
+                format!("image size {}x{} is empty", self.width, self.height),
+            ));
+        }
+        Ok(())
+    }
+}

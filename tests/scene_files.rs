@@ -1,0 +1,150 @@
+//! The built-in scenes equal the files in `scenes/`, and malformed files are errors that name
+//! the file and the line.
+
+use fiat::core::io::{load_scene, parse_mtl, parse_obj};
+use fiat::{scenes, FiatError, Scene};
+use std::path::{Path, PathBuf};
+
+fn file(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("scenes")
+        .join(format!("{name}.json"))
+}
+
+fn assert_same(built: &Scene, loaded: &Scene) {
+    assert_eq!(built.name, loaded.name);
+    assert_eq!(
+        built.materials, loaded.materials,
+        "{}: materials",
+        built.name
+    );
+    assert_eq!(
+        built.triangles.len(),
+        loaded.triangles.len(),
+        "{}: triangle count",
+        built.name
+    );
+    for (i, (a, b)) in built.triangles.iter().zip(&loaded.triangles).enumerate() {
+        assert_eq!(
+            a.material, b.material,
+            "{}: triangle {i} material",
+            built.name
+        );
+        for k in 0..3 {
+            let d = (a.triangle.v[k] - b.triangle.v[k]).abs().max_element();
+            assert!(
+                d < 1e-5,
+                "{}: triangle {i} vertex {k}: {} vs {}",
+                built.name,
+                a.triangle.v[k],
+                b.triangle.v[k]
+            );
+        }
+    }
+    assert_eq!(
+        built.directional_lights.len(),
+        loaded.directional_lights.len()
+    );
+    for (a, b) in built
+        .directional_lights
+        .iter()
+        .zip(&loaded.directional_lights)
+    {
+        assert!((a.direction - b.direction).length() < 1e-6 && a.irradiance == b.irradiance);
+    }
+    assert_eq!(built.camera, loaded.camera, "{}: camera", built.name);
+}
+
+#[test]
+fn built_in_scenes_equal_their_files() {
+    for name in scenes::NAMES {
+        let built = scenes::by_name(name).unwrap();
+        let loaded = load_scene(&file(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_same(&built, &loaded);
+        built.validate().unwrap();
+    }
+}
+
+fn obj(text: &str) -> Result<Scene, FiatError> {
+    let mtl = "newmtl a\nKd 0.5 0.5 0.5\nKe 1 1 1\n";
+    parse_obj(Path::new("t.obj"), text, |_| {
+        parse_mtl(Path::new("t.mtl"), mtl)
+    })
+}
+
+fn assert_parse_error(r: Result<Scene, FiatError>, line: usize, words: &str) {
+    match r {
+        Err(e @ FiatError::Parse { line: l, .. }) => {
+            let msg = e.to_string();
+            assert_eq!(l, line, "{msg}");
+            assert!(msg.contains(words), "{msg} should mention {words}");
+            assert!(
+                msg.starts_with("t.obj:") || msg.starts_with("t.mtl:"),
+                "{msg} should name the file"
+            );
+        }
+        other => panic!("expected a parse error at line {line}, got {other:?}"),
+    }
+}
+
+#[test]
+fn malformed_obj_names_file_and_line() {
+    let head = "mtllib t.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nusemtl a\n";
+    assert!(obj(&format!("{head}f 1 2 3\n")).is_ok());
+    assert_parse_error(obj("v 0 0 x\n"), 1, "not a number");
+    assert_parse_error(obj("v 0 0\n"), 1, "needs 3 numbers");
+    assert_parse_error(obj("v 0 0 inf\n"), 1, "not finite");
+    assert_parse_error(obj(&format!("{head}f 1 2 9\n")), 6, "out of range");
+    assert_parse_error(obj(&format!("{head}f 1 2 0\n")), 6, "out of range");
+    assert_parse_error(obj(&format!("{head}f 1 2\n")), 6, "at least 3");
+    assert_parse_error(obj(&format!("{head}f 1 2 b\n")), 6, "not an integer");
+    assert_parse_error(
+        obj("mtllib t.mtl\nusemtl nope\n"),
+        2,
+        "unknown material `nope`",
+    );
+    assert_parse_error(
+        obj("mtllib t.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n"),
+        5,
+        "before any `usemtl`",
+    );
+    // Negative (relative) indices and polygons.
+    let quad =
+        obj("mtllib t.mtl\nv 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nusemtl a\nf -4 -3 -2 -1\n").unwrap();
+    assert_eq!(quad.triangles.len(), 2);
+}
+
+#[test]
+fn malformed_mtl_and_json_name_file_and_line() {
+    match parse_mtl(Path::new("t.mtl"), "newmtl a\nKd 0.5 oops 0.5\n") {
+        Err(e @ FiatError::Parse { line: 2, .. }) => assert!(e.to_string().contains("oops")),
+        other => panic!("{other:?}"),
+    }
+    match parse_mtl(Path::new("t.mtl"), "Kd 1 1 1\n") {
+        Err(FiatError::Parse {
+            line: 1, message, ..
+        }) => assert!(message.contains("before any `newmtl`")),
+        other => panic!("{other:?}"),
+    }
+    let dir = std::env::temp_dir().join(format!("fiat-scene-files-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let bad = dir.join("bad.json");
+    std::fs::write(&bad, "{\n  \"name\": \"x\",\n  \"mesh\": 3\n}\n").unwrap();
+    match load_scene(&bad) {
+        Err(e @ FiatError::Parse { line: 3, .. }) => {
+            assert!(e.to_string().contains("bad.json:3"), "{e}")
+        }
+        other => panic!("{other:?}"),
+    }
+    let missing = dir.join("missing.json");
+    std::fs::write(&missing, "{\"name\": \"x\", \"mesh\": \"nowhere.obj\"}").unwrap();
+    match load_scene(&missing) {
+        Err(e @ FiatError::Io { .. }) => assert!(e.to_string().contains("nowhere.obj"), "{e}"),
+        other => panic!("{other:?}"),
+    }
+    match load_scene(&dir.join("absent.json")) {
+        Err(e @ FiatError::Io { .. }) => assert!(e.to_string().contains("absent.json"), "{e}"),
+        other => panic!("{other:?}"),
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
