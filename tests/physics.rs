@@ -99,20 +99,27 @@ fn black_square(theta_deg: f32, direction: Vec3) -> Scene {
     s
 }
 
+/// Solves a black-square scene finely enough for 1% (32 x 32 sexels, 4 x 4 rays a beam, the
+/// root cell only) and returns its budget, checked for balance.
+fn solve_square(scene: &Scene, directions: usize) -> fiat::Budget {
+    let options = SolveOptions {
+        directions,
+        sexels: 32,
+        beam_rays: 4,
+        max_depth: 0,
+        threshold: 1e-6,
+        ..SolveOptions::default()
+    };
+    let mut solver = Solver::new(scene, options).unwrap();
+    let b = solver.solve().budget;
+    assert_balanced(&solver, &scene.name);
+    b
+}
+
 #[test]
 fn black_square_absorbs_irradiance_times_projected_area() {
     for theta in [0.0f32, 30.0, 60.0] {
-        let scene = black_square(theta, -Vec3::Y);
-        let options = SolveOptions {
-            sexels: 32,
-            beam_rays: 4,
-            max_depth: 0,
-            threshold: 1e-6,
-            ..SolveOptions::default()
-        };
-        let mut solver = Solver::new(&scene, options).unwrap();
-        let b = solver.solve().budget;
-        assert_balanced(&solver, "black square");
+        let b = solve_square(&black_square(theta, -Vec3::Y), 192);
         let area = 0.8f64 * 0.8;
         let expect = DVec3::new(1.0, 0.5, 2.0) * area * (theta as f64).to_radians().cos();
         assert!(
@@ -130,24 +137,15 @@ fn directional_light_off_the_direction_set_keeps_its_irradiance() {
     // A light direction far from any of the 48 directions: splitting it keeps the irradiance on
     // a plane exact, where snapping to the nearest direction would be off by several percent.
     let d = Vec3::new(0.37, -1.0, 0.21).normalize();
-    let scene = black_square(0.0, d);
-    let options = SolveOptions {
-        directions: 48,
-        sexels: 32,
-        beam_rays: 4,
-        max_depth: 0,
-        threshold: 1e-6,
-        ..SolveOptions::default()
-    };
-    let mut solver = Solver::new(&scene, options).unwrap();
-    let b = solver.solve().budget;
+    let b = solve_square(&black_square(0.0, d), 48);
     let expect = DVec3::new(1.0, 0.5, 2.0) * 0.64 * (-d.y as f64);
     assert!(
         rel(b.absorbed, expect) < 0.01,
         "absorbed {:?}, expected {expect:?}",
         b.absorbed
     );
-    let snapped = solver.directions().get(solver.directions().nearest(d));
+    let dirs = fiat::DirectionSet::new(48).unwrap();
+    let snapped = dirs.get(dirs.nearest(d));
     let snapped_error = ((-snapped.y) as f64 / (-d.y) as f64 - 1.0).abs();
     assert!(
         snapped_error > 0.01,

@@ -31,6 +31,20 @@ fn parse_err(path: &Path, line: usize, message: impl Into<String>) -> FiatError 
     }
 }
 
+/// The non-empty statements of an OBJ or MTL text: line number (from 1) and words, comments
+/// removed.
+fn statements(text: &str) -> impl Iterator<Item = (usize, Vec<&str>)> {
+    text.lines().enumerate().filter_map(|(i, raw)| {
+        let words: Vec<&str> = raw
+            .split('#')
+            .next()
+            .unwrap_or("")
+            .split_whitespace()
+            .collect();
+        (!words.is_empty()).then_some((i + 1, words))
+    })
+}
+
 /// Parses `n` finite numbers from `words`.
 fn numbers<const N: usize>(
     path: &Path,
@@ -70,17 +84,8 @@ pub fn load_mtl(path: &Path) -> Result<Vec<Material>> {
 /// Parses MTL text (`path` is only for messages).
 pub fn parse_mtl(path: &Path, text: &str) -> Result<Vec<Material>> {
     let mut out: Vec<Material> = Vec::new();
-    for (i, raw) in text.lines().enumerate() {
-        let line = i + 1;
-        let words: Vec<&str> = raw
-            .split('#')
-            .next()
-            .unwrap_or("")
-            .split_whitespace()
-            .collect();
-        let Some((&key, rest)) = words.split_first() else {
-            continue;
-        };
+    for (line, words) in statements(text) {
+        let (key, rest) = (words[0], &words[1..]);
         if key == "newmtl" {
             let name = rest.join(" ");
             if name.is_empty() {
@@ -138,17 +143,8 @@ pub fn parse_obj(
     let mut scene = Scene::new(&name);
     let mut vertices: Vec<Vec3> = Vec::new();
     let mut current: Option<u32> = None;
-    for (i, raw) in text.lines().enumerate() {
-        let line = i + 1;
-        let words: Vec<&str> = raw
-            .split('#')
-            .next()
-            .unwrap_or("")
-            .split_whitespace()
-            .collect();
-        let Some((&key, rest)) = words.split_first() else {
-            continue;
-        };
+    for (line, words) in statements(text) {
+        let (key, rest) = (words[0], &words[1..]);
         match key {
             "v" => vertices.push(Vec3::from(numbers::<3>(path, line, "v", rest)?)),
             "mtllib" => {
