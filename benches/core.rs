@@ -79,5 +79,28 @@ fn balances(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, distrib_light, balances);
+fn shading(c: &mut Criterion) {
+    let scene = scenes::scene2();
+    let mut solver = Solver::new(&scene, SolveOptions::default()).unwrap();
+    solver.solve();
+    let camera = scene.camera.unwrap();
+    let shader =
+        fiat::Shader::new(&solver.transport(), camera, fiat::ShadeOptions::default()).unwrap();
+    let view = solver.light_view();
+    let mut lub = shader.new_lub();
+    let mut group = c.benchmark_group("shading");
+    group.sample_size(10);
+    group.throughput(Throughput::Elements(u64::from(
+        camera.width * camera.height,
+    )));
+    group.bench_function("scene2/shade-all-256x256", |b| {
+        b.iter(|| {
+            shader.shade_all(&view, &mut lub);
+            black_box(lub.pixels()[0])
+        })
+    });
+    group.finish();
+}
+
+criterion_group!(benches, distrib_light, balances, shading);
 criterion_main!(benches);

@@ -3,6 +3,7 @@
 //! FIAT global illumination (Drettakis, Fiume, Fournier 1990), re-exported from its crates:
 //! [`core`] (the serial solver) and [`parallel`] (the paper's parallel strategies).
 #![deny(missing_docs)]
+#![doc = include_str!("../README.md")]
 
 pub use fiat_core as core;
 pub use fiat_core::*;

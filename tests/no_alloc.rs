@@ -1,5 +1,6 @@
-//! The serial balancer allocates nothing per beam or per hit: after warm-up, balancing cells
-//! allocates at most a few times in total (amortised growth of reused buffers).
+//! The serial balancer allocates nothing per beam or per hit: after warm-up, balancing a cell
+//! allocates a few times at most (growth of reused buffers, and new entries in the solver's
+//! record of intra-cell light), however many beams and hits it handles.
 
 use fiat::{scenes, SolveOptions, Solver};
 use std::alloc::{GlobalAlloc, Layout, System};
@@ -40,7 +41,7 @@ fn balancing_does_not_allocate_per_beam_or_hit() {
     let before = ALLOCS.load(Ordering::Relaxed);
     let mut beams = 0;
     let mut hits = 0;
-    for _ in 0..40 {
+    for _ in 0..40u64 {
         let Some(leaf) = solver.next_cell() else {
             break;
         };
@@ -55,8 +56,9 @@ fn balancing_does_not_allocate_per_beam_or_hit() {
         beams > 10_000 && hits > 1_000,
         "the balances did work: {beams} beams, {hits} hits"
     );
+    let balances = 40;
     assert!(
-        allocs <= 40,
-        "{allocs} allocations for {beams} beams and {hits} hits"
+        allocs <= 5 * balances && allocs * 20 <= hits,
+        "{allocs} allocations in {balances} balances for {beams} beams and {hits} hits"
     );
 }

@@ -92,7 +92,21 @@ pub struct Arrival {
 struct Bin {
     triangle: u32,
     dir: u32,
+    key: IntraKey,
     power: DVec3,
+}
+
+/// Which intra-cell light a bin holds, within its cell: the triangle, the side the light
+/// arrives on (`back`: against the normal), and the incoming direction on glossy materials
+/// (`u32::MAX` on diffuse ones, where only the side matters).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct IntraKey {
+    /// Triangle index.
+    pub triangle: u32,
+    /// Light arrives on the side opposite the normal.
+    pub back: bool,
+    /// Incoming direction (glossy) or `u32::MAX` (diffuse).
+    pub dir: u32,
 }
 
 /// The arrivals of one generation of intra-cell inter-reflection, merged per triangle side (and
@@ -120,18 +134,20 @@ impl HitBins {
         let back = tr.dirs.get(a.dir as usize).dot(f.normal) > 0.0;
         let glossy = tr.reflectance.surface(f.material).is_glossy();
         // A diffuse bin keeps the first arrival's direction: only its side matters.
-        let dir_key = if glossy {
-            a.dir as u64
-        } else {
-            u32::MAX as u64
-        };
-        let key = ((a.triangle as u64) << 33) | ((back as u64) << 32) | dir_key;
+        let dir_key = if glossy { a.dir } else { u32::MAX };
+        let key = ((a.triangle as u64) << 33) | ((back as u64) << 32) | dir_key as u64;
         let next = self.bins.len() as u32;
         let i = *self.index.entry(key).or_insert(next) as usize;
         if i == self.bins.len() {
+            let key = IntraKey {
+                triangle: a.triangle,
+                back,
+                dir: dir_key,
+            };
             self.bins.push(Bin {
                 triangle: a.triangle,
                 dir: a.dir,
+                key,
                 power: DVec3::ZERO,
             });
         }
@@ -148,6 +164,13 @@ impl HitBins {
     #[must_use]
     pub fn power(&self) -> DVec3 {
         self.bins.iter().map(|b| b.power).sum()
+    }
+
+    /// Books every bin as intra-cell light that arrived (for shading, see [`Tally::intra`]).
+    pub fn record(&self, tally: &mut Tally) {
+        tally
+            .intra
+            .extend(self.bins.iter().map(|b| (b.key, b.power)));
     }
 
     /// Turns the bins into hits of `leaf` (in first-arrival order) and empties them.
@@ -328,6 +351,7 @@ impl Transport<'_> {
             self.dirs.as_slice(),
             f.material,
             power,
+            m,
             r,
             f.diffuse_sum[back as usize],
         );
@@ -520,6 +544,7 @@ impl Transport<'_> {
                 scratch.hits.clear();
                 return;
             }
+            bins.record(tally);
             bins.drain_into(self, leaf, &mut scratch.hits);
             for h in scratch.hits.drain(..) {
                 self.book_hit(&h, tally);

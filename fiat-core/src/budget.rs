@@ -10,6 +10,7 @@
 //! `max_intra_bounces`) and `rounding` (the difference between the f64 power a kernel computed
 //! and the change it made to an f32 beam).
 
+use crate::balance::IntraKey;
 use glam::DVec3;
 
 /// The global budget, per channel, in watts.
@@ -132,6 +133,9 @@ pub struct Tally {
     pub hits: u64,
     /// Outgoing directions written (deposits, escapes and new hits).
     pub directions_written: u64,
+    /// Intra-cell light that arrived on triangles of the balanced cell, per bin (kept by the
+    /// solver for shading: it never passes through a sexel).
+    pub intra: Vec<(IntraKey, DVec3)>,
 }
 
 impl Tally {
@@ -200,6 +204,7 @@ impl Tally {
             }
             self.deposited[s as usize] += other.deposited[s as usize];
         }
+        self.intra.extend_from_slice(&other.intra);
         self.beams += other.beams;
         self.hits += other.hits;
         self.directions_written += other.directions_written;

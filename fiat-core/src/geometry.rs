@@ -170,6 +170,13 @@ impl Triangle {
     /// when nothing of it is inside. For a part of zero area, the mean of its vertices.
     #[must_use]
     pub fn clipped_centroid(&self, b: &Aabb) -> Option<Vec3> {
+        self.clipped(b).map(|(c, _)| c)
+    }
+
+    /// Centroid and area (m^2) of the part of the triangle inside `b`, or `None` when nothing
+    /// of it is inside.
+    #[must_use]
+    pub fn clipped(&self, b: &Aabb) -> Option<(Vec3, f64)> {
         // A triangle clipped by six planes has at most 9 vertices; fixed arrays, no allocation.
         let mut poly = [Vec3::ZERO; 12];
         let mut next = [Vec3::ZERO; 12];
@@ -222,7 +229,7 @@ impl Triangle {
         } else {
             mean
         };
-        Some(c.as_vec3().clamp(b.min, b.max))
+        Some((c.as_vec3().clamp(b.min, b.max), 0.5 * area))
     }
 
     /// Watertight ray-triangle intersection (Woop, Benthin, Wald 2013), both sides.
@@ -494,6 +501,8 @@ mod tests {
             Vec3::new(-1., 3., 0.5),
         );
         assert!((big.clipped_centroid(&b).unwrap() - Vec3::new(0.5, 0.5, 0.5)).length() < 1e-5);
+        let (_, area) = big.clipped(&b).unwrap();
+        assert!((area - 1.0).abs() < 1e-5, "{area}");
         // Outside.
         let far = Triangle::new(Vec3::splat(2.), Vec3::splat(3.), Vec3::new(2., 3., 3.));
         assert!(far.clipped_centroid(&b).is_none());

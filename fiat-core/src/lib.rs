@@ -31,9 +31,11 @@ pub mod geometry;
 pub mod io;
 pub mod lights;
 pub mod octree;
+pub mod output;
 pub mod reflectance;
 pub mod scene;
 pub mod scenes;
+pub mod shade;
 pub mod solve;
 
 pub use balance::{
@@ -50,4 +52,5 @@ pub use glam;
 pub use octree::{Leaf, Octree};
 pub use reflectance::{Normalisation, Reflectance, Surface};
 pub use scene::{DirectionalLight, Material, Scene, SceneTriangle};
-pub use solve::{SolveOptions, SolveReport, Solver, StopReason};
+pub use shade::{Lub, Reconstruction, ShadeOptions, Shader};
+pub use solve::{IntraLight, SolveOptions, SolveReport, Solver, StopReason};

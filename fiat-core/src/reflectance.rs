@@ -15,6 +15,10 @@ pub enum Normalisation {
     /// of the power, less the part of the specular lobe below the horizon. Loses nothing.
     #[default]
     Exact,
+    /// Scale each lobe by `1 / sum_i w_i` over the directions above the surface only: sends out
+    /// exactly `Kd + Ks` of the power at every hit, nothing is clipped by the horizon, so only
+    /// `1 - Kd - Ks` is absorbed (the furnace test's normalisation). Per hit, like `Exact`.
+    Conserving,
     /// The parallel paper: scale by `1 / Pu(n)`, the precomputed discrete upper bound, so a thread
     /// that owns only some directions can normalise alone. Never creates power; loses
     /// `1 - sum_i w_i / Pu(n)` of each lobe, booked as normalisation loss.
@@ -27,6 +31,7 @@ impl Normalisation {
     pub fn name(self) -> &'static str {
         match self {
             Normalisation::Exact => "exact",
+            Normalisation::Conserving => "conserving",
             Normalisation::UpperBound => "upper-bound",
         }
     }
@@ -250,7 +255,8 @@ impl Reflectance {
     }
 
     /// The factors of `PowerCalc` for a hit of power `power` on material `material`, with
-    /// normal `m` facing the light and mirror direction `r`. `diffuse_sum` is
+    /// normal `m` facing the light and mirror direction `r`. With `Conserving`, a lobe wholly
+    /// below the horizon sends nothing (that power is booked as clipped). `diffuse_sum` is
     /// `sum_i (d_i . m)+` for this side of the triangle (precomputed per triangle side).
     #[must_use]
     pub fn scales(
@@ -258,6 +264,7 @@ impl Reflectance {
         dirs: &[Vec3],
         material: u32,
         power: DVec3,
+        m: Vec3,
         r: Vec3,
         diffuse_sum: f64,
     ) -> Scales {
@@ -266,6 +273,23 @@ impl Reflectance {
             Normalisation::Exact => {
                 let ss = if s.is_glossy() {
                     1.0 / lobe_sum(dirs, r, s.ns)
+                } else {
+                    0.0
+                };
+                (1.0 / diffuse_sum, ss)
+            }
+            Normalisation::Conserving => {
+                let ss = if s.is_glossy() {
+                    let above: f64 = dirs
+                        .iter()
+                        .filter(|w| w.dot(m) > 0.0)
+                        .map(|w| s.ns.lobe(w.dot(r)) as f64)
+                        .sum();
+                    if above > 0.0 {
+                        1.0 / above
+                    } else {
+                        0.0
+                    }
                 } else {
                     0.0
                 };

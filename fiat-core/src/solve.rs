@@ -4,7 +4,7 @@
 //! Owns the order of work and the budgets. The light transport itself is in [`crate::balance`];
 //! a parallel strategy replaces only the balancing of one cell ([`Solver::balance_with`]).
 
-use crate::balance::{DirectOutlet, Facet, KernelConfig, Outlet, Scratch, Transport};
+use crate::balance::{DirectOutlet, Facet, IntraKey, KernelConfig, Outlet, Scratch, Transport};
 use crate::budget::{Budget, CellBudget, Tally};
 use crate::directions::{DirectionSet, Face};
 use crate::error::{FiatError, Result};
@@ -154,7 +154,14 @@ pub struct Solver {
     balances: usize,
     tally: Tally,
     scratch: Scratch,
+    intra: IntraLight,
+    /// Leaves whose light changed since [`Solver::take_dirty`] was last called.
+    dirty: Vec<bool>,
 }
+
+/// Intra-cell light that arrived, per leaf and bin, accumulated over the solve: what shading
+/// needs besides the beams, since it never passes through a sexel.
+pub type IntraLight = std::collections::BTreeMap<(u32, IntraKey), DVec3>;
 
 impl std::fmt::Debug for Solver {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -226,7 +233,10 @@ impl Solver {
             balances: 0,
             tally,
             scratch: Scratch::default(),
+            intra: IntraLight::new(),
+            dirty: Vec::new(),
         };
+        solver.dirty = vec![true; solver.octree.leaves().len()];
         solver.emit_area_lights(scene);
         for l in &scene.directional_lights {
             solver.inject_directional(l.direction, l.irradiance.as_dvec3());
@@ -403,6 +413,11 @@ impl Solver {
             let p = t.deposited[s as usize];
             self.cells[dest].received += p;
             self.cells[dest].unprocessed += p;
+            self.dirty[dest] = true;
+        }
+        self.dirty[leaf] = true;
+        for &(key, p) in &t.intra {
+            *self.intra.entry((leaf as u32, key)).or_default() += p;
         }
         self.tally.clear();
     }
@@ -519,6 +534,78 @@ impl Solver {
             skip_empty: self.options.skip_empty,
             max_intra_bounces: self.options.max_intra_bounces,
         }
+    }
+
+    /// What shading reads: the beams (balanced and pending) and the intra-cell light.
+    #[must_use]
+    pub fn light_view(&self) -> crate::shade::LightView<'_> {
+        crate::shade::LightView {
+            transport: self.transport(),
+            pending: self.field.pending(),
+            gathered: self.field.gathered(),
+            intra: &self.intra,
+        }
+    }
+
+    /// Shades the whole image of `shader` from the light field as it is now.
+    #[must_use]
+    pub fn render(&self, shader: &crate::shade::Shader) -> crate::shade::Lub {
+        let mut lub = shader.new_lub();
+        shader.shade_all(&self.light_view(), &mut lub);
+        lub
+    }
+
+    /// The leaves whose light changed since the last call (all of them the first time), so a
+    /// progressive shader re-shades only their pixels.
+    pub fn take_dirty(&mut self) -> Vec<usize> {
+        let out = self
+            .dirty
+            .iter()
+            .enumerate()
+            .filter(|(_, &d)| d)
+            .map(|(i, _)| i)
+            .collect();
+        self.dirty.iter_mut().for_each(|d| *d = false);
+        out
+    }
+
+    /// Solves like [`Solver::solve`], and every `every` balances (and at the end) brings `lub`
+    /// up to date by re-shading the cells whose light changed, then calls `observe` with it.
+    /// `observe` returns [`std::ops::ControlFlow::Break`] to stop the solve early.
+    pub fn solve_progressive(
+        &mut self,
+        shader: &crate::shade::Shader,
+        lub: &mut crate::shade::Lub,
+        every: usize,
+        mut observe: impl FnMut(&crate::shade::Lub, &Budget, usize) -> std::ops::ControlFlow<()>,
+    ) -> SolveReport {
+        let every = every.max(1);
+        loop {
+            let stepped = self.step().is_some();
+            if !stepped || self.balances % every == 0 {
+                let view = self.light_view();
+                for leaf in self
+                    .dirty
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, &d)| d)
+                    .map(|(i, _)| i)
+                {
+                    shader.shade_cell(&view, leaf, lub);
+                }
+                self.dirty.iter_mut().for_each(|d| *d = false);
+                if observe(lub, &self.budget, self.balances).is_break() || !stepped {
+                    break;
+                }
+            }
+        }
+        self.report()
+    }
+
+    /// Intra-cell light that arrived so far, per (leaf, bin).
+    #[must_use]
+    pub fn intra_light(&self) -> &IntraLight {
+        &self.intra
     }
 
     /// The global budget.

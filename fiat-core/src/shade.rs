@@ -1,0 +1,424 @@
+//! Shading (paper Figure 3b, design note section 6): eye rays, `RayIntersect`, `FindHitSexel`,
+//! `ShineBeam`, and the light update buffer (LUB) they write.
+//!
+//! Owns the view-dependent half of FIAT. Reads the balanced light field (accumulated power per
+//! beam, plus the intra-cell light the solver recorded) and never writes it, so a solved scene
+//! can be shaded from any camera without balancing again.
+
+use crate::balance::{IntraKey, Transport};
+use crate::camera::Camera;
+use crate::error::Result;
+use crate::field::sexel;
+use crate::geometry::Ray;
+use crate::octree::Exit;
+use crate::reflectance::mirror;
+use crate::solve::IntraLight;
+use glam::{DVec3, Vec3};
+use std::f64::consts::PI;
+
+/// How the power of beams is read at a point of a sexel (paper section 10, reconstruction).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum Reconstruction {
+    /// The beam of the sexel that contains the point: blocky, one constant per sexel.
+    Nearest,
+    /// Bilinear interpolation between the centres of the four nearest sexels of the face, held
+    /// constant beyond the outer centres. The interpolant's integral over the face equals the
+    /// sum of the sexels (in 1D: `h (v0/2 + sum (vi + vi+1)/2 + vn/2) = h sum vi`), so it
+    /// moves light but conserves it. The default: smoother, and closer to a reference (the
+    /// reconstruction test measures both).
+    #[default]
+    Bilinear,
+}
+
+/// The light update buffer: linear radiance, W/(m^2 sr), per pixel, row-major from the top.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Lub {
+    width: u32,
+    height: u32,
+    pixels: Vec<Vec3>,
+}
+
+impl Lub {
+    /// A black image.
+    #[must_use]
+    pub fn new(width: u32, height: u32) -> Self {
+        Lub {
+            width,
+            height,
+            pixels: vec![Vec3::ZERO; (width * height) as usize],
+        }
+    }
+
+    /// Width in pixels.
+    #[must_use]
+    pub fn width(&self) -> u32 {
+        self.width
+    }
+
+    /// Height in pixels.
+    #[must_use]
+    pub fn height(&self) -> u32 {
+        self.height
+    }
+
+    /// Radiance of pixel (x, y).
+    #[must_use]
+    pub fn get(&self, x: u32, y: u32) -> Vec3 {
+        self.pixels[(y * self.width + x) as usize]
+    }
+
+    /// All pixels, row-major.
+    #[must_use]
+    pub fn pixels(&self) -> &[Vec3] {
+        &self.pixels
+    }
+
+    /// All pixels, mutably (strategies that shade in parallel split this).
+    pub fn pixels_mut(&mut self) -> &mut [Vec3] {
+        &mut self.pixels
+    }
+}
+
+/// What shading reads: the kernels' scene data, both beam arrays, and the intra-cell light.
+#[derive(Clone, Copy, Debug)]
+pub struct LightView<'a> {
+    /// Scene data.
+    pub transport: Transport<'a>,
+    /// Pending power per beam.
+    pub pending: &'a [Vec3],
+    /// Balanced power per beam.
+    pub gathered: &'a [Vec3],
+    /// Intra-cell light per (leaf, bin).
+    pub intra: &'a IntraLight,
+}
+
+/// The eye ray through the centre of pixel (x, y), unit direction.
+#[must_use]
+pub fn eye_ray(c: &Camera, x: u32, y: u32) -> Ray {
+    let forward = (c.target - c.position).normalize();
+    let right = forward.cross(c.up).normalize();
+    let up = right.cross(forward);
+    let tan = (c.vfov_deg.to_radians() * 0.5).tan();
+    let aspect = c.width as f32 / c.height as f32;
+    let u = ((x as f32 + 0.5) / c.width as f32 * 2.0 - 1.0) * tan * aspect;
+    let v = (1.0 - (y as f32 + 0.5) / c.height as f32 * 2.0) * tan;
+    Ray::new(c.position, (forward + right * u + up * v).normalize())
+}
+
+/// `RayIntersect` (Figure 3b): the first triangle `ray` meets in the whole scene, marching the
+/// octree from the ray's origin (or its entry into the root cube): (t, leaf, triangle).
+#[must_use]
+pub fn ray_intersect(tr: &Transport<'_>, ray: &Ray) -> Option<(f32, usize, u32)> {
+    let (t0, _) = tr.octree.root().clip(ray)?;
+    let mut origin = ray.at(t0);
+    let mut t_base = t0;
+    let mut leaf = tr.octree.locate(origin, ray.dir);
+    loop {
+        let r = Ray::new(origin, ray.dir);
+        if let Some((t, tri)) = tr.beam_intersect(leaf, &r, 0.0, None) {
+            return Some((t_base + t, leaf, tri));
+        }
+        match tr.octree.exit(leaf, &r) {
+            Exit::Escaped => return None,
+            Exit::Enter {
+                leaf: next, point, ..
+            } => {
+                t_base += (point - origin).dot(ray.dir) / ray.dir.length_squared();
+                origin = point;
+                leaf = next;
+            }
+        }
+    }
+}
+
+/// A visible point: where an eye ray first meets the scene.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Visible {
+    /// Leaf that holds the point.
+    pub leaf: u32,
+    /// Triangle seen.
+    pub triangle: u32,
+    /// The point.
+    pub point: Vec3,
+    /// Unit direction from the point to the eye.
+    pub to_eye: Vec3,
+}
+
+/// `FindHitSexel` (Figure 3b): for light travelling along direction `d` that reaches `p` (on
+/// triangle `tri`, in `leaf`), the face and position on it (in sexel units) of the sexel its
+/// beam came through: `p` projected back along `-d` onto the leaf's boundary. `None` when another
+/// triangle of the leaf blocks the way.
+#[must_use]
+pub fn find_hit_sexel(
+    tr: &Transport<'_>,
+    leaf: usize,
+    tri: u32,
+    p: Vec3,
+    d: usize,
+) -> Option<(usize, f32, f32)> {
+    let back = Ray::new(p, -tr.dirs.get(d));
+    let l = tr.octree.leaf(leaf);
+    let eps = 1e-5 * l.side();
+    if tr.beam_intersect(leaf, &back, eps, Some(tri)).is_some() {
+        return None;
+    }
+    let (t, axis) = l.bounds.exit(&back);
+    let x = back.at(t);
+    let (u, v) = ((axis + 1) % 3, (axis + 2) % 3);
+    let scale = tr.layout.sexels() as f32 / l.side();
+    Some((
+        axis,
+        (x[u] - l.bounds.min[u]) * scale,
+        (x[v] - l.bounds.min[v]) * scale,
+    ))
+}
+
+/// Power of the beam of direction `d` in `slot` on the face normal to `axis` at sexel
+/// coordinates (`pu`, `pv`), accumulated (balanced + pending), reconstructed by `recon`.
+fn beam_power(
+    view: &LightView<'_>,
+    slot: usize,
+    d: usize,
+    axis: usize,
+    pu: f32,
+    pv: f32,
+    recon: Reconstruction,
+) -> DVec3 {
+    let layout = view.transport.layout;
+    let n = layout.sexels();
+    let at = |i: usize, j: usize| {
+        let k = layout.index(slot, d, axis, i + n * j);
+        (view.gathered[k] + view.pending[k]).as_dvec3()
+    };
+    let cell = |x: f32| (x.max(0.0) as usize).min(n - 1);
+    match recon {
+        Reconstruction::Nearest => at(cell(pu), cell(pv)),
+        Reconstruction::Bilinear => {
+            let axis_weights = |x: f32| {
+                let c = (x - 0.5).clamp(0.0, (n - 1) as f32);
+                let i0 = (c.floor() as usize).min(n - 1);
+                let i1 = (i0 + 1).min(n - 1);
+                let f = (c - i0 as f32) as f64;
+                (i0, i1, f)
+            };
+            let (i0, i1, fu) = axis_weights(pu);
+            let (j0, j1, fv) = axis_weights(pv);
+            at(i0, j0) * (1.0 - fu) * (1.0 - fv)
+                + at(i1, j0) * fu * (1.0 - fv)
+                + at(i0, j1) * (1.0 - fu) * fv
+                + at(i1, j1) * fu * fv
+        }
+    }
+}
+
+/// `ShineBeam` (Figure 3b): the irradiance at a visible point with normal `m` (facing the
+/// light) from a beam of power `power` travelling along `travel` through a sexel of area `area`
+/// on a face normal to `axis`: `power / (area |d . n_face|) x (-d . m)`.
+#[inline]
+#[must_use]
+pub fn shine_beam(travel: Vec3, m: Vec3, axis: usize, area: f32, power: DVec3) -> DVec3 {
+    power / (area as f64 * travel[axis].abs() as f64) * (-travel.dot(m)) as f64
+}
+
+/// The radiance leaving a visible point towards the eye: emission if the eye sees the emitting
+/// side, and the reflection of the irradiance from every direction: beams that reach the point
+/// (`FindHitSexel`, `ShineBeam`) and the intra-cell light on its triangle.
+///
+/// The reflection is the discrete counterpart of the BRDF `Kd / pi + Ks (n+1)/(2 pi)
+/// (w.r)+^n / (w.m)`: diffuse `Kd / pi x sum E_d`; specular `Ks x sum_d l_d E_d / sum_d l_d
+/// |d.m| dOmega` with `l_d = (w . mirror(d))+^n`, the lobe weights normalised over the direction
+/// set as the balancer normalises them. Evaluating the continuous lobe at D sample directions
+/// instead misses a uniform field by 5-6% at n = 20 (measured with the furnace); normalised, a
+/// uniform field reflects exactly `Ks`.
+#[must_use]
+pub fn shade_point(view: &LightView<'_>, v: &Visible, recon: Reconstruction) -> DVec3 {
+    gather(view, v, recon).0
+}
+
+/// The irradiance (W/m^2) on the side of a visible point that the eye sees: every beam that
+/// reaches it and the intra-cell light on its triangle. View independent, unlike the radiance.
+#[must_use]
+pub fn irradiance(view: &LightView<'_>, v: &Visible, recon: Reconstruction) -> DVec3 {
+    gather(view, v, recon).1
+}
+
+/// (radiance to the eye, irradiance) of a visible point.
+fn gather(view: &LightView<'_>, v: &Visible, recon: Reconstruction) -> (DVec3, DVec3) {
+    let tr = &view.transport;
+    let leaf = v.leaf as usize;
+    let facet = &tr.facets[v.triangle as usize];
+    let front = facet.normal.dot(v.to_eye) > 0.0;
+    let m = if front { facet.normal } else { -facet.normal };
+    let s = tr.reflectance.surface(facet.material);
+    let mut radiance = if front { s.ke } else { DVec3::ZERO };
+    let Some(slot) = tr.layout.slot(leaf) else {
+        return (radiance, DVec3::ZERO);
+    };
+    let l = tr.octree.leaf(leaf);
+    let area = sexel::area(l, tr.layout.sexels());
+    let glossy = s.is_glossy();
+    let lobe = |travel: Vec3| {
+        if glossy {
+            s.ns.lobe(v.to_eye.dot(mirror(travel, m))) as f64
+        } else {
+            0.0
+        }
+    };
+    let mut irradiance = DVec3::ZERO;
+    let mut specular = DVec3::ZERO;
+    let mut lobe_norm = 0.0;
+    for d in 0..tr.dirs.len() {
+        let travel = tr.dirs.get(d);
+        if travel.dot(m) >= 0.0 {
+            continue; // arrives on the other side
+        }
+        let w = lobe(travel);
+        lobe_norm += w * (-travel.dot(m)) as f64;
+        if let Some((axis, pu, pv)) = find_hit_sexel(tr, leaf, v.triangle, v.point, d) {
+            let power = beam_power(view, slot, d, axis, pu, pv, recon);
+            if power != DVec3::ZERO {
+                let e = shine_beam(travel, m, axis, area, power);
+                irradiance += e;
+                specular += e * w;
+            }
+        }
+    }
+    // Intra-cell light on this side of the triangle, spread over its part inside the leaf (as
+    // the balancer's bins spread it).
+    let lo = (
+        v.leaf,
+        IntraKey {
+            triangle: v.triangle,
+            back: !front,
+            dir: 0,
+        },
+    );
+    let hi = (
+        v.leaf,
+        IntraKey {
+            triangle: v.triangle,
+            back: !front,
+            dir: u32::MAX,
+        },
+    );
+    let mut bins = view.intra.range(lo..=hi).peekable();
+    if bins.peek().is_some() {
+        let clip_area = facet.triangle.clipped(&l.bounds).map_or(0.0, |(_, a)| a);
+        if clip_area > 0.0 {
+            for (&(_, key), &power) in bins {
+                let e = power / clip_area;
+                irradiance += e;
+                if key.dir != u32::MAX {
+                    specular += e * lobe(tr.dirs.get(key.dir as usize));
+                }
+            }
+        }
+    }
+    radiance += s.kd / PI * irradiance;
+    lobe_norm *= tr.dirs.solid_angle();
+    if glossy && lobe_norm > 1e-12 {
+        radiance += s.ks * specular / lobe_norm;
+    }
+    (radiance, irradiance)
+}
+
+/// Options of shading.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct ShadeOptions {
+    /// How beams are read between sexel centres.
+    pub reconstruction: Reconstruction,
+}
+
+/// A camera's view of a scene: the visible point of every pixel, and the pixels of each leaf.
+/// Built once per camera; shading it again after more balancing costs only the gathers.
+#[derive(Clone, Debug)]
+pub struct Shader {
+    camera: Camera,
+    options: ShadeOptions,
+    visible: Vec<Option<Visible>>,
+    pixels_of_leaf: Vec<Vec<u32>>,
+}
+
+impl Shader {
+    /// Casts every eye ray of `camera` once (`RayIntersect`) and sorts the pixels by leaf.
+    pub fn new(tr: &Transport<'_>, camera: Camera, options: ShadeOptions) -> Result<Self> {
+        camera.validate()?;
+        let mut pixels_of_leaf = vec![Vec::new(); tr.octree.leaves().len()];
+        let mut visible = Vec::with_capacity((camera.width * camera.height) as usize);
+        for y in 0..camera.height {
+            for x in 0..camera.width {
+                let ray = eye_ray(&camera, x, y);
+                let v = ray_intersect(tr, &ray).map(|(t, leaf, tri)| Visible {
+                    leaf: leaf as u32,
+                    triangle: tri,
+                    point: ray.at(t),
+                    to_eye: -ray.dir,
+                });
+                if let Some(v) = &v {
+                    pixels_of_leaf[v.leaf as usize].push(y * camera.width + x);
+                }
+                visible.push(v);
+            }
+        }
+        Ok(Shader {
+            camera,
+            options,
+            visible,
+            pixels_of_leaf,
+        })
+    }
+
+    /// The camera.
+    #[must_use]
+    pub fn camera(&self) -> &Camera {
+        &self.camera
+    }
+
+    /// A black LUB of this camera's size.
+    #[must_use]
+    pub fn new_lub(&self) -> Lub {
+        Lub::new(self.camera.width, self.camera.height)
+    }
+
+    /// The visible point of pixel `i` (row-major), if the eye ray meets the scene.
+    #[must_use]
+    pub fn visible(&self, i: usize) -> Option<&Visible> {
+        self.visible[i].as_ref()
+    }
+
+    /// The pixels whose visible point lies in `leaf`.
+    #[must_use]
+    pub fn pixels_of(&self, leaf: usize) -> &[u32] {
+        &self.pixels_of_leaf[leaf]
+    }
+
+    /// The radiance of pixel `i`.
+    #[must_use]
+    pub fn shade_pixel(&self, view: &LightView<'_>, i: usize) -> Vec3 {
+        self.visible[i].map_or(Vec3::ZERO, |v| {
+            shade_point(view, &v, self.options.reconstruction).as_vec3()
+        })
+    }
+
+    /// The irradiance at the visible point of pixel `i` (zero where the eye ray meets nothing).
+    #[must_use]
+    pub fn irradiance_at(&self, view: &LightView<'_>, i: usize) -> DVec3 {
+        self.visible[i].map_or(DVec3::ZERO, |v| {
+            irradiance(view, &v, self.options.reconstruction)
+        })
+    }
+
+    /// `ShadeCell` (Figure 3b): re-shades the pixels whose visible point lies in `leaf`.
+    pub fn shade_cell(&self, view: &LightView<'_>, leaf: usize, lub: &mut Lub) {
+        for &i in &self.pixels_of_leaf[leaf] {
+            lub.pixels[i as usize] = self.shade_pixel(view, i as usize);
+        }
+    }
+
+    /// Shades every pixel.
+    pub fn shade_all(&self, view: &LightView<'_>, lub: &mut Lub) {
+        for i in 0..self.visible.len() {
+            lub.pixels[i] = self.shade_pixel(view, i);
+        }
+    }
+}

@@ -1,0 +1,366 @@
+//! Shading against analytic answers, and the properties of the LUB: view independence,
+//! progressive updates.
+
+mod common;
+
+use common::closed_box;
+use fiat::glam::{DVec3, Vec3};
+use fiat::{
+    scenes, Camera, DirectionalLight, Material, Reconstruction, Scene, ShadeOptions, Shader,
+    SolveOptions, Solver,
+};
+
+/// A diffuse square of albedo `rho` in the plane y = 0 (normal +y), light at `theta` degrees.
+fn lit_plane(rho: f32, theta_deg: f32) -> Scene {
+    let mut s = Scene::new("plane");
+    let m = s.add_material(Material::diffuse("plane", Vec3::splat(rho)));
+    let a = 0.5;
+    s.add_quad(
+        Vec3::new(-a, 0.0, -a),
+        Vec3::new(-a, 0.0, a),
+        Vec3::new(a, 0.0, a),
+        Vec3::new(a, 0.0, -a),
+        m,
+    );
+    let t = theta_deg.to_radians();
+    s.directional_lights.push(DirectionalLight {
+        direction: Vec3::new(t.sin(), -t.cos(), 0.0),
+        irradiance: Vec3::new(1.0, 2.0, 0.5),
+    });
+    s.camera = Some(Camera {
+        position: Vec3::new(0.0, 1.5, 0.0),
+        target: Vec3::ZERO,
+        up: -Vec3::Z,
+        vfov_deg: 30.0,
+        width: 48,
+        height: 48,
+    });
+    s
+}
+
+/// Pixels whose visible point lies inside `inside`, and their radiance.
+fn seen(solver: &Solver, shader: &Shader, inside: impl Fn(Vec3) -> bool) -> Vec<(Vec3, DVec3)> {
+    let lub = solver.render(shader);
+    (0..lub.pixels().len())
+        .filter_map(|i| {
+            shader
+                .visible(i)
+                .filter(|v| inside(v.point))
+                .map(|v| (v.point, lub.pixels()[i].as_dvec3()))
+        })
+        .collect()
+}
+
+#[test]
+fn lambertian_plane_under_a_directional_light() {
+    for theta in [0.0f32, 30.0, 60.0] {
+        let rho = 0.5;
+        let scene = lit_plane(rho, theta);
+        // One cell: the beams that reach the plane are the uniform field injected at the root
+        // faces (between cells, central-ray transfers make them lumpy: see the closing note).
+        let options = SolveOptions {
+            max_depth: 0,
+            sexels: 4,
+            threshold: 1e-6,
+            ..SolveOptions::default()
+        };
+        let mut solver = Solver::new(&scene, options).unwrap();
+        solver.solve();
+        let shader = Shader::new(
+            &solver.transport(),
+            scene.camera.unwrap(),
+            ShadeOptions::default(),
+        )
+        .unwrap();
+        let pixels = seen(&solver, &shader, |p| p.x.abs() < 0.4 && p.z.abs() < 0.4);
+        assert!(pixels.len() > 300, "{} pixels", pixels.len());
+        let expect = DVec3::new(1.0, 2.0, 0.5)
+            * (rho as f64 * (theta as f64).to_radians().cos() / std::f64::consts::PI);
+        for (p, l) in pixels {
+            let err = ((l - expect) / expect).abs().max_element();
+            assert!(
+                err < 0.02,
+                "theta {theta}: at {p} radiance {l:?}, expected {expect:?} ({:.1}%)",
+                err * 100.0
+            );
+        }
+    }
+}
+
+/// A closed cube [0,1]^3 whose walls all emit `le` and reflect `rho` (diffuse `kd`, glossy
+/// `ks` with exponent `ns`), and a camera inside it.
+fn furnace(kd: f32, ks: f32, ns: f32, le: f32) -> Scene {
+    let mut s = closed_box(kd + ks, le);
+    for m in &mut s.materials {
+        *m = Material::glossy(&m.name, Vec3::splat(kd), Vec3::splat(ks), ns)
+            .with_emission(Vec3::splat(le));
+    }
+    s.camera = Some(Camera {
+        position: Vec3::new(0.5, 0.45, 0.55),
+        target: Vec3::new(0.2, 0.3, 0.0),
+        up: Vec3::Y,
+        vfov_deg: 100.0,
+        width: 40,
+        height: 40,
+    });
+    s
+}
+
+fn furnace_error(scene: &Scene, options: SolveOptions) -> f64 {
+    let mut solver = Solver::new(scene, options).unwrap();
+    solver.solve();
+    let shader = Shader::new(
+        &solver.transport(),
+        scene.camera.unwrap(),
+        ShadeOptions::default(),
+    )
+    .unwrap();
+    let m = &scene.materials[0];
+    let expect = m.ke.x as f64 / (1.0 - (m.kd.x + m.ks.x) as f64);
+    let pixels = seen(&solver, &shader, |_| true);
+    assert_eq!(pixels.len(), 1600, "every eye ray meets a wall");
+    pixels
+        .iter()
+        .map(|(_, l)| ((l.x - expect) / expect).abs())
+        .fold(0.0, f64::max)
+}
+
+#[test]
+fn furnace_every_pixel_sees_le_over_one_minus_rho() {
+    // The whole cube in one cell: every watt travels as intra-cell light (see the note on
+    // multi-cell artefacts in docs/ and the closing notes: beams through faces are lumpy).
+    let options = SolveOptions {
+        directions: 768,
+        sexels: 4,
+        max_depth: 0,
+        threshold: 1e-5,
+        ..SolveOptions::default()
+    };
+    let err = furnace_error(&furnace(0.5, 0.0, 1.0, 1.0), options);
+    assert!(err < 0.02, "worst pixel off by {:.2}%", err * 100.0);
+}
+
+#[test]
+fn progressive_updates_end_in_the_image_shaded_once() {
+    let scene = scenes::scene2a();
+    let options = SolveOptions {
+        sexels: 2,
+        max_depth: 2,
+        threshold: 1e-3,
+        ..SolveOptions::default()
+    };
+    let camera = Camera {
+        width: 32,
+        height: 32,
+        ..scene.camera.unwrap()
+    };
+    let mut solver = Solver::new(&scene, options).unwrap();
+    let shader = Shader::new(&solver.transport(), camera, ShadeOptions::default()).unwrap();
+    let mut lub = shader.new_lub();
+    let mut snapshots = 0;
+    let report = solver.solve_progressive(&shader, &mut lub, 7, |_, _, _| {
+        snapshots += 1;
+        std::ops::ControlFlow::Continue(())
+    });
+    assert!(snapshots > 3 && report.balances > 20);
+    assert_eq!(
+        lub,
+        solver.render(&shader),
+        "progressive LUB differs from shading once at the end"
+    );
+}
+
+#[test]
+fn view_independence_a_second_camera_needs_no_new_balance() {
+    let scene = scenes::scene2();
+    let options = SolveOptions {
+        sexels: 2,
+        max_depth: 2,
+        threshold: 1e-3,
+        ..SolveOptions::default()
+    };
+    let second = Camera {
+        position: Vec3::new(0.8, 0.7, 0.9),
+        target: Vec3::new(0.3, 0.2, 0.1),
+        width: 40,
+        height: 30,
+        ..scene.camera.unwrap()
+    };
+    // Solve once with the scene's camera, then shade from the second.
+    let mut a = Solver::new(&scene, options).unwrap();
+    let first = Shader::new(
+        &a.transport(),
+        scene.camera.unwrap(),
+        ShadeOptions::default(),
+    )
+    .unwrap();
+    let mut lub = first.new_lub();
+    a.solve_progressive(&first, &mut lub, 50, |_, _, _| {
+        std::ops::ControlFlow::Continue(())
+    });
+    let later = a.render(&Shader::new(&a.transport(), second, ShadeOptions::default()).unwrap());
+    // A full solve made with the second camera from the start.
+    let mut b = Solver::new(&scene, options).unwrap();
+    let direct = Shader::new(&b.transport(), second, ShadeOptions::default()).unwrap();
+    let mut lub_b = direct.new_lub();
+    b.solve_progressive(&direct, &mut lub_b, 50, |_, _, _| {
+        std::ops::ControlFlow::Continue(())
+    });
+    assert_eq!(later, lub_b);
+    assert!(later.pixels().iter().any(|p| p.max_element() > 0.05));
+}
+
+#[test]
+fn reconstruction_modes_conserve_the_mean_and_bilinear_is_smoother() {
+    let scene = scenes::scene2();
+    let options = SolveOptions {
+        threshold: 1e-3,
+        ..SolveOptions::default()
+    };
+    let mut solver = Solver::new(&scene, options).unwrap();
+    solver.solve();
+    let camera = Camera {
+        width: 96,
+        height: 96,
+        ..scene.camera.unwrap()
+    };
+    let render = |recon| {
+        solver.render(
+            &Shader::new(
+                &solver.transport(),
+                camera,
+                ShadeOptions {
+                    reconstruction: recon,
+                },
+            )
+            .unwrap(),
+        )
+    };
+    let (near, bil) = (
+        render(Reconstruction::Nearest),
+        render(Reconstruction::Bilinear),
+    );
+    let mean = |l: &fiat::Lub| {
+        l.pixels()
+            .iter()
+            .map(|p| p.as_dvec3().element_sum())
+            .sum::<f64>()
+            / l.pixels().len() as f64
+    };
+    // Total variation between horizontal neighbours: a measure of blockiness.
+    let tv = |l: &fiat::Lub| {
+        let mut t = 0.0;
+        for y in 0..l.height() {
+            for x in 1..l.width() {
+                t += (l.get(x, y) - l.get(x - 1, y)).abs().element_sum() as f64;
+            }
+        }
+        t
+    };
+    let (mn, mb) = (mean(&near), mean(&bil));
+    assert!((mn - mb).abs() < 0.03 * mn, "means {mn} vs {mb}");
+    assert!(
+        tv(&bil) < tv(&near),
+        "bilinear {} vs nearest {}",
+        tv(&bil),
+        tv(&near)
+    );
+}
+
+/// Mean radiance (per channel) of the pixels whose visible point satisfies `inside`.
+fn mean_radiance(solver: &Solver, shader: &Shader, inside: impl Fn(Vec3) -> bool) -> DVec3 {
+    let px = seen(solver, shader, inside);
+    assert!(px.len() > 20, "{} pixels", px.len());
+    px.iter().map(|(_, l)| *l).sum::<DVec3>() / px.len() as f64
+}
+
+#[test]
+fn scene2_colour_bleeding_and_symmetry() {
+    let scene = scenes::scene2();
+    let mut solver = Solver::new(&scene, SolveOptions::default()).unwrap();
+    solver.solve();
+    let camera = Camera {
+        width: 96,
+        height: 96,
+        ..scene.camera.unwrap()
+    };
+    let shader = Shader::new(&solver.transport(), camera, ShadeOptions::default()).unwrap();
+    let ceiling =
+        |lo: f32, hi: f32| move |p: Vec3| p.y > 0.999 && p.x > lo && p.x < hi && p.z < 0.8;
+    let left = mean_radiance(&solver, &shader, ceiling(0.0, 0.25));
+    let right = mean_radiance(&solver, &shader, ceiling(0.75, 1.0));
+    let redness = |l: DVec3| l.x / l.element_sum();
+    let blueness = |l: DVec3| l.z / l.element_sum();
+    println!("ceiling near red wall {left:?}, near blue wall {right:?}");
+    assert!(
+        redness(left) > redness(right) * 1.1,
+        "red bleeding: {left:?} vs {right:?}"
+    );
+    assert!(
+        blueness(right) > blueness(left) * 1.1,
+        "blue bleeding: {left:?} vs {right:?}"
+    );
+    // Left-right symmetry of the channel-mean luminance (the red and blue walls have equal
+    // albedo sums): halves, and mirrored pixel pairs on average.
+    let lub = solver.render(&shader);
+    let lum = |x: u32, y: u32| lub.get(x, y).as_dvec3().element_sum() / 3.0;
+    let (w, h) = (lub.width(), lub.height());
+    let (mut l_half, mut r_half, mut diff) = (0.0, 0.0, 0.0);
+    for y in 0..h {
+        for x in 0..w / 2 {
+            let (a, b) = (lum(x, y), lum(w - 1 - x, y));
+            l_half += a;
+            r_half += b;
+            diff += (a - b).abs();
+        }
+    }
+    println!(
+        "halves {l_half:.3} / {r_half:.3}, mean mirrored difference {:.2}%",
+        100.0 * diff / (l_half + r_half) * 2.0
+    );
+    assert!(
+        (l_half - r_half).abs() < 0.05 * l_half.max(r_half),
+        "halves {l_half} vs {r_half}"
+    );
+}
+
+#[test]
+fn scene1_caustic_in_the_bowl() {
+    let glossy = scenes::scene1();
+    let mut diffuse = glossy.clone();
+    let m = &mut diffuse.materials[0];
+    m.kd += m.ks;
+    m.ks = Vec3::ZERO;
+    let options = SolveOptions {
+        sexels: 2,
+        max_depth: 4,
+        max_objects: 8,
+        threshold: 1e-2,
+        ..SolveOptions::default()
+    };
+    let camera = Camera {
+        width: 64,
+        height: 64,
+        ..glossy.camera.unwrap()
+    };
+    let bottom = |p: Vec3| (p.x * p.x + p.z * p.z).sqrt() < 0.25 && (p.y - 0.02).abs() < 1e-3;
+    let measure = |scene: &Scene| {
+        let mut solver = Solver::new(scene, options).unwrap();
+        solver.solve();
+        let shader = Shader::new(&solver.transport(), camera, ShadeOptions::default()).unwrap();
+        let view = solver.light_view();
+        let e: Vec<f64> = (0..(64 * 64))
+            .filter(|&i| shader.visible(i).is_some_and(|v| bottom(v.point)))
+            .map(|i| shader.irradiance_at(&view, i).element_sum())
+            .collect();
+        assert!(e.len() > 20);
+        e.iter().sum::<f64>() / e.len() as f64
+    };
+    // Irradiance, not radiance: the glossy bottom reflects its own light away from the camera.
+    let (g, d) = (measure(&glossy), measure(&diffuse));
+    println!("inner bottom irradiance: glossy {g:.4}, diffuse {d:.4}");
+    assert!(
+        g > d * 1.05,
+        "the specular lobe should focus light on the bottom: glossy {g}, diffuse {d}"
+    );
+}
