@@ -280,8 +280,6 @@ impl Outlet for DirectOutlet<'_> {
 pub struct KernelConfig {
     /// Sub-rays per beam side: each beam is traced as `beam_rays^2` parallel rays.
     pub beam_rays: usize,
-    /// Carry misses straight through empty leaves to the next leaf with geometry.
-    pub skip_empty: bool,
     /// Longest chain of hits inside one cell; longer chains are cut and booked as truncation.
     pub max_intra_bounces: u32,
 }

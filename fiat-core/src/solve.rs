@@ -266,7 +266,6 @@ impl Solver {
             layout,
             config: KernelConfig {
                 beam_rays: self.options.beam_rays,
-                skip_empty: self.options.skip_empty,
                 max_intra_bounces: self.options.max_intra_bounces,
             },
         };
@@ -531,7 +530,6 @@ impl Solver {
     fn kernel_config(&self) -> KernelConfig {
         KernelConfig {
             beam_rays: self.options.beam_rays,
-            skip_empty: self.options.skip_empty,
             max_intra_bounces: self.options.max_intra_bounces,
         }
     }
