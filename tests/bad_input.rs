@@ -75,6 +75,14 @@ fn invalid_options_name_the_field_and_the_bound() {
             "memory_limit_bytes",
             "> 0",
         ),
+        (
+            SolveOptions {
+                time_limit: Some(std::time::Duration::ZERO),
+                ..d
+            },
+            "time_limit",
+            "> 0",
+        ),
     ];
     for (options, field, bound) in cases {
         match err(&s, options) {

@@ -44,6 +44,9 @@ pub struct SolveOptions {
     pub max_intra_bounces: u32,
     /// Largest light field allowed, in bytes. Default 4 GiB.
     pub memory_limit_bytes: u64,
+    /// Stop balancing once this much time has passed since the solver was built, if set.
+    /// Default none.
+    pub time_limit: Option<std::time::Duration>,
 }
 
 impl Default for SolveOptions {
@@ -60,6 +63,7 @@ impl Default for SolveOptions {
             skip_empty: true,
             max_intra_bounces: 64,
             memory_limit_bytes: 4 << 30,
+            time_limit: None,
         }
     }
 }
@@ -102,6 +106,9 @@ impl SolveOptions {
                 "must be in 1..=1000",
             ));
         }
+        if self.time_limit.is_some_and(|t| t.is_zero()) {
+            return Err(invalid("time_limit", "0 s", "must be > 0 when set"));
+        }
         if self.memory_limit_bytes == 0 {
             return Err(invalid(
                 "memory_limit_bytes",
@@ -128,6 +135,12 @@ pub enum StopReason {
     BalanceLimit,
     /// No cell held power (nothing left to balance).
     Exhausted,
+    /// `time_limit` passed.
+    TimeLimit,
+    /// The observer of a progressive solve asked to stop.
+    Cancelled,
+    /// Not stopped: the report was taken between balances of a running solve.
+    Running,
 }
 
 /// What a finished [`Solver::solve`] reports.
@@ -157,6 +170,8 @@ pub struct Solver {
     intra: IntraLight,
     /// Leaves whose light changed since [`Solver::take_dirty`] was last called.
     dirty: Vec<bool>,
+    started: std::time::Instant,
+    cancelled: bool,
 }
 
 /// Intra-cell light that arrived, per leaf and bin, accumulated over the solve: what shading
@@ -235,6 +250,8 @@ impl Solver {
             scratch: Scratch::default(),
             intra: IntraLight::new(),
             dirty: Vec::new(),
+            started: std::time::Instant::now(),
+            cancelled: false,
         };
         solver.dirty = vec![true; solver.octree.leaves().len()];
         solver.emit_area_lights(scene);
@@ -471,14 +488,35 @@ impl Solver {
         self.balances += 1;
     }
 
-    /// Balances the next cell, if the solve is not finished; returns the leaf balanced.
-    pub fn step(&mut self) -> Option<usize> {
-        if self.is_converged()
-            || self
-                .options
-                .max_balances
-                .is_some_and(|m| self.balances >= m)
+    /// Why the solve would stop now, if it would.
+    fn stop_reason(&self) -> Option<StopReason> {
+        if self.is_converged() {
+            Some(StopReason::Converged)
+        } else if self.cancelled {
+            Some(StopReason::Cancelled)
+        } else if self
+            .options
+            .max_balances
+            .is_some_and(|m| self.balances >= m)
         {
+            Some(StopReason::BalanceLimit)
+        } else if self
+            .options
+            .time_limit
+            .is_some_and(|t| self.started.elapsed() >= t)
+        {
+            Some(StopReason::TimeLimit)
+        } else if self.next_cell().is_none() {
+            Some(StopReason::Exhausted)
+        } else {
+            None
+        }
+    }
+
+    /// Balances the next cell, if the solve is not finished; returns the leaf balanced. A
+    /// stopped solve keeps its budget balanced: unprocessed power stays booked as such.
+    pub fn step(&mut self) -> Option<usize> {
+        if self.stop_reason().is_some() {
             return None;
         }
         let leaf = self.next_cell()?;
@@ -488,6 +526,7 @@ impl Solver {
 
     /// Balances cells, largest unprocessed power first, until converged or a limit is hit.
     pub fn solve(&mut self) -> SolveReport {
+        self.cancelled = false;
         while self.step().is_some() {}
         self.report()
     }
@@ -495,19 +534,8 @@ impl Solver {
     /// The state now, as a report.
     #[must_use]
     pub fn report(&self) -> SolveReport {
-        let stop = if self.is_converged() {
-            StopReason::Converged
-        } else if self
-            .options
-            .max_balances
-            .is_some_and(|m| self.balances >= m)
-        {
-            StopReason::BalanceLimit
-        } else {
-            StopReason::Exhausted
-        };
         SolveReport {
-            stop,
+            stop: self.stop_reason().unwrap_or(StopReason::Running),
             balances: self.balances,
             budget: self.budget,
         }
@@ -578,6 +606,7 @@ impl Solver {
         mut observe: impl FnMut(&crate::shade::Lub, &Budget, usize) -> std::ops::ControlFlow<()>,
     ) -> SolveReport {
         let every = every.max(1);
+        self.cancelled = false;
         loop {
             let stepped = self.step().is_some();
             if !stepped || self.balances % every == 0 {
@@ -592,7 +621,11 @@ impl Solver {
                     shader.shade_cell(&view, leaf, lub);
                 }
                 self.dirty.iter_mut().for_each(|d| *d = false);
-                if observe(lub, &self.budget, self.balances).is_break() || !stepped {
+                if observe(lub, &self.budget, self.balances).is_break() {
+                    self.cancelled = true;
+                    break;
+                }
+                if !stepped {
                     break;
                 }
             }
