@@ -254,8 +254,18 @@ struct JsonScene {
 /// is not validated here; the solver does that (and [`Scene::validate`] can be called early).
 pub fn load_scene(json: &Path) -> Result<Scene> {
     let text = read(json)?;
+    parse_scene(json, &text, load_obj)
+}
+
+/// Parses a JSON sidecar's text (`json` names it in messages, and the mesh path is relative
+/// to it); `load_obj` reads the mesh it names.
+pub fn parse_scene(
+    json: &Path,
+    text: &str,
+    load_obj: impl FnOnce(&Path) -> Result<Scene>,
+) -> Result<Scene> {
     let desc: JsonScene =
-        serde_json::from_str(&text).map_err(|e| parse_err(json, e.line(), e.to_string()))?;
+        serde_json::from_str(text).map_err(|e| parse_err(json, e.line(), e.to_string()))?;
     let mesh = json
         .parent()
         .map(Path::to_path_buf)
