@@ -166,6 +166,29 @@ impl HitBins {
         self.bins.iter().map(|b| b.power).sum()
     }
 
+    /// Adds the bins of `other` (merging equal keys; new keys in `other`'s order).
+    pub fn absorb(&mut self, other: &HitBins) {
+        for b in &other.bins {
+            let k =
+                ((b.key.triangle as u64) << 33) | ((b.key.back as u64) << 32) | b.key.dir as u64;
+            let next = self.bins.len() as u32;
+            let i = *self.index.entry(k).or_insert(next) as usize;
+            if i == self.bins.len() {
+                self.bins.push(Bin {
+                    power: DVec3::ZERO,
+                    ..*b
+                });
+            }
+            self.bins[i].power += b.power;
+        }
+    }
+
+    /// Empties the bins, keeping their storage.
+    pub fn clear(&mut self) {
+        self.bins.clear();
+        self.index.clear();
+    }
+
     /// Books every bin as intra-cell light that arrived (for shading, see [`Tally::intra`]).
     pub fn record(&self, tally: &mut Tally) {
         tally
@@ -532,29 +555,56 @@ impl Transport<'_> {
         scratch: &mut Scratch,
         source: DVec3,
     ) {
+        self.generations(
+            leaf,
+            tally,
+            bins,
+            &mut scratch.hits,
+            source,
+            |hits, tally, bins| {
+                for h in hits {
+                    self.book_hit(h, tally);
+                    let mut out = DirectOutlet {
+                        pending: &mut *pending,
+                        offset: 0,
+                        tally: &mut *tally,
+                        bins: &mut *bins,
+                        transport: self,
+                    };
+                    self.distrib_light(leaf, h, 0..self.dirs.len(), &mut out);
+                }
+            },
+        );
+    }
+
+    /// The generation loop of intra-cell inter-reflection, shared by every strategy: each
+    /// generation's bins are recorded, turned into hits and handed to `distribute`, which must
+    /// book them ([`Self::book_hit`]) and send their power, merging new arrivals into `bins`.
+    /// Stops at `max_intra_bounces` generations or below [`INTRA_CUTOFF`] of `source`, booking
+    /// the rest as truncation. `hits` is reused storage.
+    pub fn generations(
+        &self,
+        leaf: usize,
+        tally: &mut Tally,
+        bins: &mut HitBins,
+        hits: &mut Vec<Hit>,
+        source: DVec3,
+        mut distribute: impl FnMut(&[Hit], &mut Tally, &mut HitBins),
+    ) {
         let mut generation = 0;
         let floor = INTRA_CUTOFF * source.element_sum();
         while !bins.is_empty() {
             generation += 1;
             if generation > self.config.max_intra_bounces || bins.power().element_sum() < floor {
                 tally.truncated += bins.power();
-                bins.drain_into(self, leaf, &mut scratch.hits);
-                scratch.hits.clear();
+                bins.drain_into(self, leaf, hits);
+                hits.clear();
                 return;
             }
             bins.record(tally);
-            bins.drain_into(self, leaf, &mut scratch.hits);
-            for h in scratch.hits.drain(..) {
-                self.book_hit(&h, tally);
-                let mut out = DirectOutlet {
-                    pending,
-                    offset: 0,
-                    tally,
-                    bins,
-                    transport: self,
-                };
-                self.distrib_light(leaf, &h, 0..self.dirs.len(), &mut out);
-            }
+            bins.drain_into(self, leaf, hits);
+            distribute(hits, tally, bins);
+            hits.clear();
         }
     }
 

@@ -39,8 +39,8 @@ pub mod shade;
 pub mod solve;
 
 pub use balance::{
-    Arrival, Destination, DirectOutlet, Facet, Hit, HitBins, KernelConfig, Outlet, Scratch,
-    Transport,
+    Arrival, BeamAt, Destination, DirectOutlet, Facet, Hit, HitBins, IntraKey, KernelConfig,
+    Outlet, Scratch, Transport,
 };
 pub use budget::{Budget, CellBudget, Tally};
 pub use camera::Camera;

@@ -441,17 +441,21 @@ impl Solver {
     /// The leaf with the most unprocessed power (sum of channels); ties go to the lower index.
     /// `None` when no cell holds power.
     #[must_use]
+    ///
+    /// Powers within 1e-9 relative of the largest count as ties, so that strategies whose f32
+    /// writes round in another order still balance the same cells in the same order.
     pub fn next_cell(&self) -> Option<usize> {
-        let mut best = None;
-        let mut best_power = 0.0;
-        for (i, c) in self.cells.iter().enumerate() {
-            let p = c.unprocessed.element_sum();
-            if p > best_power {
-                best_power = p;
-                best = Some(i);
-            }
+        let best = self
+            .cells
+            .iter()
+            .map(|c| c.unprocessed.element_sum())
+            .fold(0.0, f64::max);
+        if best <= 0.0 {
+            return None;
         }
-        best
+        self.cells
+            .iter()
+            .position(|c| c.unprocessed.element_sum() >= best * (1.0 - 1e-9))
     }
 
     /// Whether unprocessed power is below `threshold` x emitted.
@@ -516,11 +520,24 @@ impl Solver {
     /// Balances the next cell, if the solve is not finished; returns the leaf balanced. A
     /// stopped solve keeps its budget balanced: unprocessed power stays booked as such.
     pub fn step(&mut self) -> Option<usize> {
+        self.step_with(|tr, leaf, pending, gathered, tally, scratch| {
+            tr.balance_cell(leaf, pending, gathered, tally, scratch)
+        })
+    }
+
+    /// [`Solver::step`] with another balancer of one cell (a parallel strategy): `f` gets the
+    /// kernels' data, the leaf, both beam arrays, the tally to fill and reusable scratch.
+    pub fn step_with(
+        &mut self,
+        f: impl FnOnce(&Transport<'_>, usize, &mut [Vec3], &mut [Vec3], &mut Tally, &mut Scratch),
+    ) -> Option<usize> {
         if self.stop_reason().is_some() {
             return None;
         }
         let leaf = self.next_cell()?;
-        self.balance(leaf);
+        self.balance_with(leaf, |tr, pending, gathered, tally, scratch| {
+            f(tr, leaf, pending, gathered, tally, scratch)
+        });
         Some(leaf)
     }
 

@@ -1,7 +1,92 @@
 //! # fiat-parallel
 //!
-//! The paper's parallel strategies (sections 5 to 7) behind one trait. Not yet implemented:
-//! this crate currently only re-exports the serial reference from fiat-core.
+//! The paper's parallel strategies (sections 5 to 7) behind one trait, [`Strategy`]: each
+//! balances one cell with the kernels of fiat-core and differs from the others only in how it
+//! schedules and synchronises them. The solver loop (which cell next, the budgets) is
+//! fiat-core's, the same for every strategy, so they run and compare on the same work.
+//!
+//! Implemented so far: [`Serial`] (the reference) and [`DirectionOwnership`] (the paper's
+//! scheme, Figure 7).
 #![deny(missing_docs)]
 
-pub use fiat_core::Solver as Serial;
+mod direction_ownership;
+mod serial;
+mod stats;
+
+pub use direction_ownership::DirectionOwnership;
+pub use serial::Serial;
+pub use stats::{RunStats, ThreadStats};
+
+use fiat_core::glam::Vec3;
+use fiat_core::{Scratch, SolveReport, Solver, Tally, Transport};
+
+/// A way of balancing one cell, possibly on several threads.
+///
+/// Contract (that of [`Transport::balance_cell`]): move every pending beam of `leaf` to
+/// `gathered`, trace it with the fiat-core kernels, and book everything in `tally` (merging
+/// per-thread tallies into it). Implement it outside this crate to try a new strategy; the
+/// equivalence tests in `tests/` show what it must agree with.
+pub trait Strategy {
+    /// Kebab-case name, as used on command lines and in reports.
+    fn name(&self) -> &'static str;
+    /// Worker threads the strategy uses.
+    fn threads(&self) -> usize;
+    /// Balances `leaf`.
+    fn balance_cell(
+        &mut self,
+        tr: &Transport<'_>,
+        leaf: usize,
+        pending: &mut [Vec3],
+        gathered: &mut [Vec3],
+        tally: &mut Tally,
+        scratch: &mut Scratch,
+    );
+    /// What the strategy counted so far, per thread.
+    fn stats(&self) -> RunStats;
+}
+
+/// Why a parallel solve failed.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ParallelError {
+    /// A worker panicked; the solve was abandoned (its budget is not trustworthy).
+    #[error("a worker of strategy `{strategy}` panicked: {message}")]
+    WorkerPanicked {
+        /// Strategy name.
+        strategy: &'static str,
+        /// The panic's message.
+        message: String,
+    },
+    /// The worker pool could not be started.
+    #[error("could not start the worker pool: {message}")]
+    Pool {
+        /// The system's reason.
+        message: String,
+    },
+}
+
+/// Runs `solver` to its stop with `strategy` balancing every cell. A panicking worker becomes
+/// [`ParallelError::WorkerPanicked`], never a hang.
+pub fn solve(
+    solver: &mut Solver,
+    strategy: &mut dyn Strategy,
+) -> Result<SolveReport, ParallelError> {
+    let name = strategy.name();
+    let run = std::panic::AssertUnwindSafe(|| {
+        while solver
+            .step_with(|tr, leaf, pending, gathered, tally, scratch| {
+                strategy.balance_cell(tr, leaf, pending, gathered, tally, scratch)
+            })
+            .is_some()
+        {}
+    });
+    std::panic::catch_unwind(run).map_err(|e| ParallelError::WorkerPanicked {
+        strategy: name,
+        message: e
+            .downcast_ref::<&str>()
+            .map(|s| (*s).to_owned())
+            .or_else(|| e.downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "unknown panic".into()),
+    })?;
+    Ok(solver.report())
+}

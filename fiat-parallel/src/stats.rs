@@ -1,0 +1,68 @@
+//! Instrumentation: what each thread of a strategy did, counted in thread-private slots and
+//! read after the run (counting never contends).
+
+use std::time::Duration;
+
+/// Counters of one worker thread.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ThreadStats {
+    /// Beams (sub-rays) intersected.
+    pub beams: u64,
+    /// Hits distributed (each hit counted once, by the thread that found it).
+    pub hits: u64,
+    /// Outgoing directions written.
+    pub directions_written: u64,
+    /// Time working.
+    pub busy: Duration,
+    /// Time waiting at the end of a phase for the slowest thread (the barrier).
+    pub barrier_wait: Duration,
+}
+
+/// Counters of a run, per thread, and the phases (barriers) it went through.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RunStats {
+    /// One entry per worker thread.
+    pub threads: Vec<ThreadStats>,
+    /// Barriers crossed (phase ends).
+    pub barriers: u64,
+    /// Hit-buffer fills that triggered a distribution phase before the cell's beams were done.
+    pub buffer_flushes: u64,
+}
+
+impl RunStats {
+    /// Beams over all threads.
+    #[must_use]
+    pub fn beams(&self) -> u64 {
+        self.threads.iter().map(|t| t.beams).sum()
+    }
+
+    /// Hits over all threads.
+    #[must_use]
+    pub fn hits(&self) -> u64 {
+        self.threads.iter().map(|t| t.hits).sum()
+    }
+
+    /// Directions written over all threads.
+    #[must_use]
+    pub fn directions_written(&self) -> u64 {
+        self.threads.iter().map(|t| t.directions_written).sum()
+    }
+
+    /// Load imbalance: the busiest thread's directions written over the mean (1 = even).
+    #[must_use]
+    pub fn imbalance(&self) -> f64 {
+        let n = self.threads.len().max(1) as f64;
+        let mean = self.directions_written() as f64 / n;
+        let max = self
+            .threads
+            .iter()
+            .map(|t| t.directions_written)
+            .max()
+            .unwrap_or(0) as f64;
+        if mean > 0.0 {
+            max / mean
+        } else {
+            1.0
+        }
+    }
+}
