@@ -50,6 +50,12 @@ struct Args {
     /// Reconstruction of beams between sexels: bilinear or nearest.
     #[arg(long, default_value = "bilinear")]
     reconstruction: String,
+    /// Balancing strategy: serial or direction-ownership.
+    #[arg(long, default_value = "serial")]
+    strategy: String,
+    /// Worker threads of the strategy.
+    #[arg(long, default_value_t = 1)]
+    threads: usize,
     /// Image width (default: the scene camera's).
     #[arg(long)]
     width: Option<u32>,
@@ -94,6 +100,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     let mut camera = scene.camera.ok_or("the scene has no camera")?;
     camera.width = args.width.unwrap_or(camera.width);
     camera.height = args.height.unwrap_or(camera.height);
+    let mut strategy = fiat::parallel::by_name(&args.strategy, args.threads)?;
     let mut solver = Solver::new(&scene, options)?;
     let shader = Shader::new(&solver.transport(), camera, ShadeOptions { reconstruction })?;
     let setup = start.elapsed().as_secs_f64();
@@ -107,24 +114,31 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     let mut lub = shader.new_lub();
     let every = args.snapshot_every.max(1);
     let mut snapshot_error = None;
-    let report = solver.solve_progressive(&shader, &mut lub, every, |lub, budget, balances| {
-        let left = budget.unprocessed_fraction();
-        // Progress on a log scale from all power unprocessed to the threshold.
-        let done = (left.max(options.threshold).ln() / options.threshold.ln()).clamp(0.0, 1.0);
-        bar.set_position((done * 1000.0) as u64);
-        bar.set_message(format!(
-            "{balances} balances, unprocessed {:.2e} of emitted",
-            left
-        ));
-        if let Some(dir) = &args.snapshots {
-            let path = dir.join(format!("lub-{balances:06}.png"));
-            if let Err(e) = write_png(lub, &path, args.exposure) {
-                snapshot_error = Some(e);
-                return ControlFlow::Break(());
+    let report = fiat::parallel::solve_progressive(
+        &mut solver,
+        strategy.as_mut(),
+        &shader,
+        &mut lub,
+        every,
+        |lub, budget, balances| {
+            let left = budget.unprocessed_fraction();
+            // Progress on a log scale from all power unprocessed to the threshold.
+            let done = (left.max(options.threshold).ln() / options.threshold.ln()).clamp(0.0, 1.0);
+            bar.set_position((done * 1000.0) as u64);
+            bar.set_message(format!(
+                "{balances} balances, unprocessed {:.2e} of emitted",
+                left
+            ));
+            if let Some(dir) = &args.snapshots {
+                let path = dir.join(format!("lub-{balances:06}.png"));
+                if let Err(e) = write_png(lub, &path, args.exposure) {
+                    snapshot_error = Some(e);
+                    return ControlFlow::Break(());
+                }
             }
-        }
-        ControlFlow::Continue(())
-    });
+            ControlFlow::Continue(())
+        },
+    )?;
     bar.finish();
     if let Some(e) = snapshot_error {
         return Err(e.into());
@@ -155,8 +169,8 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     if let Some(path) = &args.stats {
         let stats = serde_json::json!({
             "scene": scene.name,
-            "strategy": "serial",
-            "threads": 1,
+            "strategy": strategy.name(),
+            "threads": strategy.threads(),
             "emitted": b.emitted.to_array(),
             "absorbed": b.absorbed.to_array(),
             "escaped": b.escaped.to_array(),

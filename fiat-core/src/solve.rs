@@ -620,12 +620,40 @@ impl Solver {
         shader: &crate::shade::Shader,
         lub: &mut crate::shade::Lub,
         every: usize,
+        observe: impl FnMut(&crate::shade::Lub, &Budget, usize) -> std::ops::ControlFlow<()>,
+    ) -> SolveReport {
+        self.solve_progressive_with(
+            shader,
+            lub,
+            every,
+            observe,
+            |tr, leaf, pending, gathered, tally, scratch| {
+                tr.balance_cell(leaf, pending, gathered, tally, scratch)
+            },
+        )
+    }
+
+    /// [`Solver::solve_progressive`] with another balancer of one cell (a parallel strategy),
+    /// as in [`Solver::step_with`].
+    pub fn solve_progressive_with(
+        &mut self,
+        shader: &crate::shade::Shader,
+        lub: &mut crate::shade::Lub,
+        every: usize,
         mut observe: impl FnMut(&crate::shade::Lub, &Budget, usize) -> std::ops::ControlFlow<()>,
+        mut balance: impl FnMut(
+            &Transport<'_>,
+            usize,
+            &mut [Vec3],
+            &mut [Vec3],
+            &mut Tally,
+            &mut Scratch,
+        ),
     ) -> SolveReport {
         let every = every.max(1);
         self.cancelled = false;
         loop {
-            let stepped = self.step().is_some();
+            let stepped = self.step_with(&mut balance).is_some();
             if !stepped || self.balances % every == 0 {
                 let view = self.light_view();
                 for leaf in self

@@ -18,7 +18,8 @@ pub use serial::Serial;
 pub use stats::{RunStats, ThreadStats};
 
 use fiat_core::glam::Vec3;
-use fiat_core::{Scratch, SolveReport, Solver, Tally, Transport};
+use fiat_core::{Budget, Lub, Scratch, Shader, SolveReport, Solver, Tally, Transport};
+use std::ops::ControlFlow;
 
 /// A way of balancing one cell, possibly on several threads.
 ///
@@ -57,6 +58,12 @@ pub enum ParallelError {
         /// The panic's message.
         message: String,
     },
+    /// No strategy has that name.
+    #[error("unknown strategy `{name}`; known: serial, direction-ownership")]
+    UnknownStrategy {
+        /// The name asked for.
+        name: String,
+    },
     /// The worker pool could not be started.
     #[error("could not start the worker pool: {message}")]
     Pool {
@@ -72,21 +79,66 @@ pub fn solve(
     strategy: &mut dyn Strategy,
 ) -> Result<SolveReport, ParallelError> {
     let name = strategy.name();
-    let run = std::panic::AssertUnwindSafe(|| {
+    guard(name, || {
         while solver
             .step_with(|tr, leaf, pending, gathered, tally, scratch| {
                 strategy.balance_cell(tr, leaf, pending, gathered, tally, scratch)
             })
             .is_some()
         {}
-    });
-    std::panic::catch_unwind(run).map_err(|e| ParallelError::WorkerPanicked {
-        strategy: name,
-        message: e
-            .downcast_ref::<&str>()
-            .map(|s| (*s).to_owned())
-            .or_else(|| e.downcast_ref::<String>().cloned())
-            .unwrap_or_else(|| "unknown panic".into()),
-    })?;
-    Ok(solver.report())
+        solver.report()
+    })
+}
+
+/// [`Solver::solve_progressive`] with `strategy` balancing every cell: every `every` balances
+/// `lub` is brought up to date and handed to `observe`, which may stop the solve.
+pub fn solve_progressive(
+    solver: &mut Solver,
+    strategy: &mut dyn Strategy,
+    shader: &Shader,
+    lub: &mut Lub,
+    every: usize,
+    observe: impl FnMut(&Lub, &Budget, usize) -> ControlFlow<()>,
+) -> Result<SolveReport, ParallelError> {
+    let name = strategy.name();
+    guard(name, || {
+        solver.solve_progressive_with(
+            shader,
+            lub,
+            every,
+            observe,
+            |tr, leaf, pending, gathered, tally, scratch| {
+                strategy.balance_cell(tr, leaf, pending, gathered, tally, scratch)
+            },
+        )
+    })
+}
+
+/// Runs `f`, turning a panic (of the caller or, propagated by the pool, of a worker) into an
+/// error.
+fn guard<T>(strategy: &'static str, f: impl FnOnce() -> T) -> Result<T, ParallelError> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).map_err(|e| {
+        ParallelError::WorkerPanicked {
+            strategy,
+            message: e
+                .downcast_ref::<&str>()
+                .map(|s| (*s).to_owned())
+                .or_else(|| e.downcast_ref::<String>().cloned())
+                .unwrap_or_else(|| "unknown panic".into()),
+        }
+    })
+}
+
+/// Strategy names accepted by [`by_name`], in the kebab-case used everywhere.
+pub const NAMES: [&str; 2] = ["serial", "direction-ownership"];
+
+/// The strategy called `name` on `threads` threads, with its default tunables.
+pub fn by_name(name: &str, threads: usize) -> Result<Box<dyn Strategy>, ParallelError> {
+    match name {
+        "serial" => Ok(Box::new(Serial::new())),
+        "direction-ownership" => Ok(Box::new(DirectionOwnership::new(threads, 4096)?)),
+        other => Err(ParallelError::UnknownStrategy {
+            name: other.to_owned(),
+        }),
+    }
 }
