@@ -129,3 +129,19 @@ agrees_with_serial!(direction_ownership_agrees_with_serial, |t| {
 agrees_with_serial!(direction_ownership_big_buffers_agrees_with_serial, |t| {
     DirectionOwnership::new(t, 1 << 20).unwrap()
 });
+agrees_with_serial!(locks_agrees_with_serial, |t| fiat::parallel::Locks::new(
+    t, 4096
+)
+.unwrap());
+agrees_with_serial!(locks_one_stripe_agrees_with_serial, |t| {
+    fiat::parallel::Locks::new(t, 1).unwrap()
+});
+agrees_with_serial!(atomics_agrees_with_serial, |t| {
+    fiat::parallel::Atomics::new(t).unwrap()
+});
+agrees_with_serial!(face_split_agrees_with_serial, |t| {
+    fiat::parallel::FaceSplit::new(t).unwrap()
+});
+agrees_with_serial!(sexel_split_agrees_with_serial, |t| {
+    fiat::parallel::SexelSplit::new(t).unwrap()
+});

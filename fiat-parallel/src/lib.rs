@@ -5,16 +5,21 @@
 //! schedules and synchronises them. The solver loop (which cell next, the budgets) is
 //! fiat-core's, the same for every strategy, so they run and compare on the same work.
 //!
-//! Implemented so far: [`Serial`] (the reference) and [`DirectionOwnership`] (the paper's
-//! scheme, Figure 7).
+//! Implemented so far: [`Serial`] (the reference), [`FaceSplit`], [`SexelSplit`], [`Locks`]
+//! (the paper's first-order schemes), [`DirectionOwnership`] (the paper's scheme, Figure 7) and
+//! [`Atomics`] (lock-free accumulation). `unsafe` lives in one module (`shared`), used only by
+//! the strategies whose threads write any sexel.
 #![deny(missing_docs)]
 
 mod direction_ownership;
 mod serial;
+mod shared;
+mod shared_write;
 mod stats;
 
 pub use direction_ownership::DirectionOwnership;
 pub use serial::Serial;
+pub use shared_write::{Atomics, FaceSplit, Locks, SexelSplit};
 pub use stats::{RunStats, ThreadStats};
 
 use fiat_core::glam::Vec3;
@@ -59,7 +64,7 @@ pub enum ParallelError {
         message: String,
     },
     /// No strategy has that name.
-    #[error("unknown strategy `{name}`; known: serial, direction-ownership")]
+    #[error("unknown strategy `{name}`; known: serial, face-split, sexel-split, locks, direction-ownership, atomics")]
     UnknownStrategy {
         /// The name asked for.
         name: String,
@@ -130,13 +135,24 @@ fn guard<T>(strategy: &'static str, f: impl FnOnce() -> T) -> Result<T, Parallel
 }
 
 /// Strategy names accepted by [`by_name`], in the kebab-case used everywhere.
-pub const NAMES: [&str; 2] = ["serial", "direction-ownership"];
+pub const NAMES: [&str; 6] = [
+    "serial",
+    "face-split",
+    "sexel-split",
+    "locks",
+    "direction-ownership",
+    "atomics",
+];
 
 /// The strategy called `name` on `threads` threads, with its default tunables.
 pub fn by_name(name: &str, threads: usize) -> Result<Box<dyn Strategy>, ParallelError> {
     match name {
         "serial" => Ok(Box::new(Serial::new())),
         "direction-ownership" => Ok(Box::new(DirectionOwnership::new(threads, 4096)?)),
+        "face-split" => Ok(Box::new(FaceSplit::new(threads)?)),
+        "sexel-split" => Ok(Box::new(SexelSplit::new(threads)?)),
+        "locks" => Ok(Box::new(Locks::new(threads, 4096)?)),
+        "atomics" => Ok(Box::new(Atomics::new(threads)?)),
         other => Err(ParallelError::UnknownStrategy {
             name: other.to_owned(),
         }),

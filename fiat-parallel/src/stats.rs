@@ -16,6 +16,10 @@ pub struct ThreadStats {
     pub busy: Duration,
     /// Time waiting at the end of a phase for the slowest thread (the barrier).
     pub barrier_wait: Duration,
+    /// Time waiting for locks held by other threads.
+    pub lock_wait: Duration,
+    /// Lock acquisitions that found the lock taken.
+    pub lock_contentions: u64,
 }
 
 /// Counters of a run, per thread, and the phases (barriers) it went through.

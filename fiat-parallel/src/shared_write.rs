@@ -1,0 +1,402 @@
+//! The first-order strategies of paper section 5.2, which keep the serial algorithm's
+//! structure: the cell's beams are divided among threads (by direction, face or sexel), each
+//! thread traces its beams and distributes its own hits into every direction, and every write
+//! to another cell's sexel is synchronised: under that sexel's (striped) lock, or atomically.
+//! One engine; the strategies differ only in how beams are divided and how writes are made.
+
+use crate::shared::{SharedBeams, Stripes};
+use crate::{ParallelError, RunStats, Strategy, ThreadStats};
+use fiat_core::glam::{DVec3, Vec3};
+use fiat_core::{BeamAt, Hit, HitBins, Outlet, Scratch, Tally, Transport};
+use std::time::{Duration, Instant};
+
+/// How the beams of a cell are divided among threads.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Split {
+    /// Contiguous ranges of directions.
+    Directions,
+    /// Whole faces (six per cell), round-robin.
+    Faces,
+    /// Sexels of every face, round-robin.
+    Sexels,
+}
+
+/// How a write to a sexel is synchronised.
+#[derive(Debug)]
+pub(crate) enum Write {
+    /// Under the stripe lock of the beam.
+    Locked(Stripes),
+    /// Lock-free compare-and-swap on each channel's bits.
+    Atomic,
+}
+
+#[derive(Debug, Default)]
+struct Worker {
+    tally: Tally,
+    bins: HitBins,
+    hits: Vec<Hit>,
+    stats: ThreadStats,
+    phase_busy: Duration,
+}
+
+/// The outlet of one thread: writes to the shared field under the engine's discipline.
+struct SharedOutlet<'a, 't> {
+    beams: &'a SharedBeams<'a>,
+    write: &'a Write,
+    tally: &'a mut Tally,
+    bins: &'a mut HitBins,
+    transport: &'a Transport<'t>,
+    stats: &'a mut ThreadStats,
+}
+
+impl Outlet for SharedOutlet<'_, '_> {
+    fn tally(&mut self) -> &mut Tally {
+        self.tally
+    }
+
+    fn deposit(&mut self, slot: usize, index: usize, power: DVec3) {
+        let stored = match self.write {
+            Write::Locked(stripes) => {
+                let lock = stripes.of(index);
+                let guard = match lock.try_lock() {
+                    Some(g) => g,
+                    None => {
+                        let t = Instant::now();
+                        let g = lock.lock();
+                        self.stats.lock_wait += t.elapsed();
+                        self.stats.lock_contentions += 1;
+                        g
+                    }
+                };
+                // SAFETY: every write to a beam of another cell happens under that beam's
+                // stripe lock, which this thread holds; the balanced cell receives no deposits.
+                let stored = unsafe { self.beams.add(index, power) };
+                drop(guard);
+                stored
+            }
+            Write::Atomic => self.beams.atomic_add(index, power),
+        };
+        self.tally.deposit(slot, power, stored);
+    }
+
+    fn hit(&mut self, arrival: fiat_core::Arrival) {
+        self.bins.add(arrival, self.transport);
+    }
+}
+
+/// The engine shared by `Locks`, `Atomics`, `FaceSplit` and `SexelSplit`.
+#[derive(Debug)]
+pub(crate) struct Engine {
+    pub(crate) name: &'static str,
+    threads: usize,
+    split: Split,
+    write: Write,
+    pool: rayon::ThreadPool,
+    workers: Vec<Worker>,
+    barriers: u64,
+}
+
+impl Engine {
+    pub(crate) fn new(
+        name: &'static str,
+        threads: usize,
+        split: Split,
+        write: Write,
+    ) -> Result<Self, ParallelError> {
+        let threads = threads.max(1);
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .thread_name(move |i| format!("fiat-{name}-{i}"))
+            .build()
+            .map_err(|e| ParallelError::Pool {
+                message: e.to_string(),
+            })?;
+        Ok(Engine {
+            name,
+            threads,
+            split,
+            write,
+            pool,
+            workers: (0..threads).map(|_| Worker::default()).collect(),
+            barriers: 0,
+        })
+    }
+
+    /// Bytes of synchronisation state (the locks).
+    pub(crate) fn lock_bytes(&self) -> usize {
+        match &self.write {
+            Write::Locked(s) => s.bytes(),
+            Write::Atomic => 0,
+        }
+    }
+
+    /// Whether thread `i` of `n` owns the beam (direction `d`, face axis, sexel `s`).
+    #[allow(clippy::too_many_arguments)]
+    fn owns(
+        split: Split,
+        i: usize,
+        n: usize,
+        dirs: usize,
+        nn: usize,
+        d: usize,
+        axis: usize,
+        s: usize,
+        w: Vec3,
+    ) -> bool {
+        match split {
+            Split::Directions => d * n / dirs == i,
+            Split::Faces => (axis * 2 + usize::from(w[axis] < 0.0)) % n == i,
+            Split::Sexels => ((axis * 2 + usize::from(w[axis] < 0.0)) * nn + s) % n == i,
+        }
+    }
+
+    /// Runs `f(i, worker)` on every worker, one task per thread; waits for all (a barrier).
+    fn phase(&mut self, f: &(dyn Fn(usize, &mut Worker) + Sync)) {
+        let start = Instant::now();
+        let workers = &mut self.workers;
+        self.pool.scope(|s| {
+            for (i, w) in workers.iter_mut().enumerate() {
+                s.spawn(move |_| {
+                    let t = Instant::now();
+                    f(i, w);
+                    w.phase_busy = t.elapsed();
+                });
+            }
+        });
+        let wall = start.elapsed();
+        for w in workers.iter_mut() {
+            w.stats.busy += w.phase_busy;
+            w.stats.barrier_wait += wall.saturating_sub(w.phase_busy);
+        }
+        self.barriers += 1;
+    }
+
+    pub(crate) fn balance_cell(
+        &mut self,
+        tr: &Transport<'_>,
+        leaf: usize,
+        pending: &mut [Vec3],
+        gathered: &mut [Vec3],
+        tally: &mut Tally,
+        scratch: &mut Scratch,
+    ) {
+        let Some(slot) = tr.layout.slot(leaf) else {
+            return;
+        };
+        let cells = tr.layout.cells();
+        for w in &mut self.workers {
+            if w.tally.deposited.len() != cells {
+                w.tally = Tally::new(cells);
+            }
+            w.tally.clear();
+            w.bins.clear();
+        }
+        let n = self.threads;
+        let dirs = tr.dirs.len();
+        let nn = tr.layout.sexels() * tr.layout.sexels();
+        let per_dir = tr.layout.beams_per_cell_direction();
+        let pending = SharedBeams::new(pending);
+        let gathered = SharedBeams::new(gathered);
+        let write = std::mem::replace(&mut self.write, Write::Atomic);
+        {
+            let (pending, gathered, write) = (&pending, &gathered, &write);
+            let split = self.split;
+            let owns = |i: usize, d: usize, axis: usize, s: usize| {
+                Self::owns(split, i, n, dirs, nn, d, axis, s, tr.dirs.get(d))
+            };
+            // Trace every owned beam; distribute its hits at once into every direction.
+            let body = |i: usize, w: &mut Worker| {
+                let Worker {
+                    tally,
+                    bins,
+                    hits,
+                    stats,
+                    ..
+                } = w;
+                for d in 0..dirs {
+                    for k in 0..per_dir {
+                        let (axis, s) = (k / nn, k % nn);
+                        if !owns(i, d, axis, s) {
+                            continue;
+                        }
+                        let idx = tr.layout.index(slot, d, 0, 0) + k;
+                        // SAFETY: beam `idx` of the balanced cell belongs to this thread alone
+                        // (the split is a partition) and no thread deposits into this cell.
+                        let p = unsafe { pending.take(idx) };
+                        if p == Vec3::ZERO {
+                            continue;
+                        }
+                        // SAFETY: as above; only the owner of a beam writes its gathered entry.
+                        unsafe { gathered.add(idx, p.as_dvec3()) };
+                        tally.processed += p.as_dvec3();
+                        let mut out = SharedOutlet {
+                            beams: pending,
+                            write,
+                            tally: &mut *tally,
+                            bins: &mut *bins,
+                            transport: tr,
+                            stats: &mut *stats,
+                        };
+                        tr.trace_beam(
+                            leaf,
+                            BeamAt {
+                                dir: d,
+                                axis,
+                                sexel: s,
+                            },
+                            p.as_dvec3(),
+                            &mut out,
+                            hits,
+                        );
+                        for h in hits.drain(..) {
+                            tr.book_hit(&h, out.tally);
+                            tr.distrib_light(leaf, &h, 0..dirs, &mut out);
+                        }
+                    }
+                }
+            };
+            let start = Instant::now();
+            let workers = &mut self.workers;
+            self.pool.scope(|sc| {
+                for (i, w) in workers.iter_mut().enumerate() {
+                    let body = &body;
+                    sc.spawn(move |_| {
+                        let t = Instant::now();
+                        body(i, w);
+                        w.phase_busy = t.elapsed();
+                    });
+                }
+            });
+            let wall = start.elapsed();
+            for w in workers.iter_mut() {
+                w.stats.busy += w.phase_busy;
+                w.stats.barrier_wait += wall.saturating_sub(w.phase_busy);
+            }
+            self.barriers += 1;
+        }
+        // Intra-cell generations: hits dealt round-robin, each distributed into every direction.
+        let mut bins = std::mem::take(&mut scratch.bins);
+        bins.clear();
+        for w in &mut self.workers {
+            bins.absorb(&w.bins);
+            w.bins.clear();
+        }
+        let source: DVec3 = self.workers.iter().map(|w| w.tally.processed).sum();
+        let mut hits_store = std::mem::take(&mut scratch.hits);
+        tr.generations(
+            leaf,
+            tally,
+            &mut bins,
+            &mut hits_store,
+            source,
+            |hits, _tally, bins| {
+                let (pending, write) = (&pending, &write);
+                self.phase(&|i, w| {
+                    let Worker {
+                        tally, bins, stats, ..
+                    } = w;
+                    let mut out = SharedOutlet {
+                        beams: pending,
+                        write,
+                        tally,
+                        bins,
+                        transport: tr,
+                        stats,
+                    };
+                    for h in hits.iter().skip(i).step_by(n) {
+                        tr.book_hit(h, out.tally);
+                        tr.distrib_light(leaf, h, 0..dirs, &mut out);
+                    }
+                });
+                for w in &mut self.workers {
+                    bins.absorb(&w.bins);
+                    w.bins.clear();
+                }
+            },
+        );
+        scratch.hits = hits_store;
+        scratch.bins = bins;
+        self.write = write;
+        for w in &mut self.workers {
+            w.stats.beams += w.tally.beams;
+            w.stats.hits += w.tally.hits;
+            w.stats.directions_written += w.tally.directions_written;
+            tally.absorb(&w.tally);
+        }
+    }
+
+    pub(crate) fn stats(&self) -> RunStats {
+        RunStats {
+            threads: self.workers.iter().map(|w| w.stats).collect(),
+            barriers: self.barriers,
+            buffer_flushes: 0,
+        }
+    }
+
+    pub(crate) fn threads(&self) -> usize {
+        self.threads
+    }
+}
+
+macro_rules! shared_strategy {
+    ($(#[$doc:meta])* $ty:ident, $name:literal, $split:expr, |$($arg:ident: $argty:ty),*| $write:expr) => {
+        $(#[$doc])*
+        #[derive(Debug)]
+        pub struct $ty {
+            engine: Engine,
+        }
+
+        impl $ty {
+            /// Builds the strategy on a pool of `threads` workers started once.
+            pub fn new(threads: usize, $($arg: $argty),*) -> Result<Self, ParallelError> {
+                Ok($ty { engine: Engine::new($name, threads, $split, $write)? })
+            }
+
+            /// Bytes of synchronisation state (locks).
+            #[must_use]
+            pub fn lock_bytes(&self) -> usize {
+                self.engine.lock_bytes()
+            }
+        }
+
+        impl Strategy for $ty {
+            fn name(&self) -> &'static str {
+                self.engine.name
+            }
+
+            fn threads(&self) -> usize {
+                self.engine.threads()
+            }
+
+            fn balance_cell(&mut self, tr: &Transport<'_>, leaf: usize, pending: &mut [Vec3], gathered: &mut [Vec3], tally: &mut Tally, scratch: &mut Scratch) {
+                self.engine.balance_cell(tr, leaf, pending, gathered, tally, scratch)
+            }
+
+            fn stats(&self) -> RunStats {
+                self.engine.stats()
+            }
+        }
+    };
+}
+
+shared_strategy!(
+    /// Paper section 5.2, locks: directions divided among threads; each write to a sexel under
+    /// that beam's lock, striped over `stripes` parking_lot mutexes (1 byte each, so 4096
+    /// stripes cost 4 KiB; per-sexel locks would cost one byte per beam, 1/24 of the field).
+    Locks, "locks", Split::Directions, |stripes: usize| Write::Locked(Stripes::new(stripes))
+);
+shared_strategy!(
+    /// Lock-free accumulation: directions divided among threads; each write a compare-and-swap
+    /// loop on the bits of each channel.
+    Atomics, "atomics", Split::Directions, | | Write::Atomic
+);
+shared_strategy!(
+    /// Paper section 5.2, the first-order static split by faces: the six faces of the cell
+    /// dealt round-robin to threads; writes under striped locks (4096 stripes).
+    FaceSplit, "face-split", Split::Faces, | | Write::Locked(Stripes::new(4096))
+);
+shared_strategy!(
+    /// Paper section 5.2, the first-order static split by sexels: the sexels of every face dealt
+    /// round-robin to threads; writes under striped locks (4096 stripes).
+    SexelSplit, "sexel-split", Split::Sexels, | | Write::Locked(Stripes::new(4096))
+);
