@@ -50,7 +50,8 @@ struct Args {
     /// Reconstruction of beams between sexels: bilinear or nearest.
     #[arg(long, default_value = "bilinear")]
     reconstruction: String,
-    /// Balancing strategy: serial, face-split, sexel-split, locks, direction-ownership, atomics.
+    /// Balancing strategy: serial, face-split, sexel-split, locks, private-buffers,
+    /// pooled-buffers, direction-ownership, atomics.
     #[arg(long, default_value = "serial")]
     strategy: String,
     /// Worker threads of the strategy.

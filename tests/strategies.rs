@@ -145,3 +145,19 @@ agrees_with_serial!(face_split_agrees_with_serial, |t| {
 agrees_with_serial!(sexel_split_agrees_with_serial, |t| {
     fiat::parallel::SexelSplit::new(t).unwrap()
 });
+agrees_with_serial!(private_buffers_agrees_with_serial, |t| {
+    fiat::parallel::PrivateBuffers::new(t, 256).unwrap()
+});
+agrees_with_serial!(pooled_buffers_agrees_with_serial, |t| {
+    fiat::parallel::PooledBuffers::new(t).unwrap()
+});
+
+#[test]
+fn every_named_strategy_builds_and_unknown_names_are_errors() {
+    for name in fiat::parallel::NAMES {
+        let s = fiat::parallel::by_name(name, 2).unwrap();
+        assert_eq!(s.name(), name);
+    }
+    let err = fiat::parallel::by_name("rayon-magic", 2).err().unwrap();
+    assert!(err.to_string().contains("rayon-magic"));
+}

@@ -5,9 +5,10 @@
 //! schedules and synchronises them. The solver loop (which cell next, the budgets) is
 //! fiat-core's, the same for every strategy, so they run and compare on the same work.
 //!
-//! Implemented so far: [`Serial`] (the reference), [`FaceSplit`], [`SexelSplit`], [`Locks`]
-//! (the paper's first-order schemes), [`DirectionOwnership`] (the paper's scheme, Figure 7) and
-//! [`Atomics`] (lock-free accumulation). `unsafe` lives in one module (`shared`), used only by
+//! Implemented so far: [`Serial`] (the reference), [`FaceSplit`], [`SexelSplit`], [`Locks`],
+//! [`PrivateBuffers`], [`PooledBuffers`] (the paper's first-order schemes),
+//! [`DirectionOwnership`] (the paper's scheme, Figure 7) and [`Atomics`] (lock-free
+//! accumulation). `unsafe` lives in one module (`shared`), used only by
 //! the strategies whose threads write any sexel.
 #![deny(missing_docs)]
 
@@ -19,7 +20,7 @@ mod stats;
 
 pub use direction_ownership::DirectionOwnership;
 pub use serial::Serial;
-pub use shared_write::{Atomics, FaceSplit, Locks, SexelSplit};
+pub use shared_write::{Atomics, FaceSplit, Locks, PooledBuffers, PrivateBuffers, SexelSplit};
 pub use stats::{RunStats, ThreadStats};
 
 use fiat_core::glam::Vec3;
@@ -64,7 +65,7 @@ pub enum ParallelError {
         message: String,
     },
     /// No strategy has that name.
-    #[error("unknown strategy `{name}`; known: serial, face-split, sexel-split, locks, direction-ownership, atomics")]
+    #[error("unknown strategy `{name}`; known: serial, face-split, sexel-split, locks, private-buffers, pooled-buffers, direction-ownership, atomics")]
     UnknownStrategy {
         /// The name asked for.
         name: String,
@@ -135,11 +136,13 @@ fn guard<T>(strategy: &'static str, f: impl FnOnce() -> T) -> Result<T, Parallel
 }
 
 /// Strategy names accepted by [`by_name`], in the kebab-case used everywhere.
-pub const NAMES: [&str; 6] = [
+pub const NAMES: [&str; 8] = [
     "serial",
     "face-split",
     "sexel-split",
     "locks",
+    "private-buffers",
+    "pooled-buffers",
     "direction-ownership",
     "atomics",
 ];
@@ -153,6 +156,8 @@ pub fn by_name(name: &str, threads: usize) -> Result<Box<dyn Strategy>, Parallel
         "sexel-split" => Ok(Box::new(SexelSplit::new(threads)?)),
         "locks" => Ok(Box::new(Locks::new(threads, 4096)?)),
         "atomics" => Ok(Box::new(Atomics::new(threads)?)),
+        "private-buffers" => Ok(Box::new(PrivateBuffers::new(threads, 4096)?)),
+        "pooled-buffers" => Ok(Box::new(PooledBuffers::new(threads)?)),
         other => Err(ParallelError::UnknownStrategy {
             name: other.to_owned(),
         }),

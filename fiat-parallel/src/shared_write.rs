@@ -28,13 +28,28 @@ pub(crate) enum Write {
     Locked(Stripes),
     /// Lock-free compare-and-swap on each channel's bits.
     Atomic,
+    /// Into a thread-private buffer, written back under one global lock when it holds `cap`
+    /// updates (and at the end of each phase).
+    Private {
+        /// Updates a buffer holds before it is written back.
+        cap: usize,
+        /// The write-back lock.
+        lock: parking_lot::Mutex<()>,
+    },
+    /// Into one buffer per owner (the cell of the destination, dealt round-robin); after each
+    /// phase every owner applies the updates for its cells (no locks).
+    Pooled,
 }
+
+/// A deferred write: (destination slot, beam index, power).
+type Deposit = (u32, usize, DVec3);
 
 #[derive(Debug, Default)]
 struct Worker {
     tally: Tally,
     bins: HitBins,
     hits: Vec<Hit>,
+    outbox: Vec<Vec<Deposit>>,
     stats: ThreadStats,
     phase_busy: Duration,
 }
@@ -47,6 +62,41 @@ struct SharedOutlet<'a, 't> {
     bins: &'a mut HitBins,
     transport: &'a Transport<'t>,
     stats: &'a mut ThreadStats,
+    outbox: &'a mut Vec<Vec<Deposit>>,
+}
+
+impl SharedOutlet<'_, '_> {
+    /// Writes back this thread's private buffer under the global lock (`Write::Private` only).
+    fn flush(&mut self) {
+        let Write::Private { lock, .. } = self.write else {
+            return;
+        };
+        let Some(buf) = self.outbox.first_mut() else {
+            return;
+        };
+        if buf.is_empty() {
+            return;
+        }
+        let guard = match lock.try_lock() {
+            Some(g) => g,
+            None => {
+                let t = Instant::now();
+                let g = lock.lock();
+                self.stats.lock_wait += t.elapsed();
+                self.stats.lock_contentions += 1;
+                g
+            }
+        };
+        for &(slot, index, power) in buf.iter() {
+            // SAFETY: with `Write::Private` every write to another cell's beam happens here,
+            // under the one global lock this thread holds.
+            let stored = unsafe { self.beams.add(index, power) };
+            self.tally.deposit(slot as usize, power, stored);
+        }
+        drop(guard);
+        buf.clear();
+        self.stats.buffer_flushes += 1;
+    }
 }
 
 impl Outlet for SharedOutlet<'_, '_> {
@@ -75,6 +125,18 @@ impl Outlet for SharedOutlet<'_, '_> {
                 stored
             }
             Write::Atomic => self.beams.atomic_add(index, power),
+            Write::Private { cap, .. } => {
+                self.outbox[0].push((slot as u32, index, power));
+                if self.outbox[0].len() >= *cap {
+                    self.flush();
+                }
+                return;
+            }
+            Write::Pooled => {
+                let owners = self.outbox.len();
+                self.outbox[slot % owners].push((slot as u32, index, power));
+                return;
+            }
         };
         self.tally.deposit(slot, power, stored);
     }
@@ -126,7 +188,8 @@ impl Engine {
     pub(crate) fn lock_bytes(&self) -> usize {
         match &self.write {
             Write::Locked(s) => s.bytes(),
-            Write::Atomic => 0,
+            Write::Atomic | Write::Pooled => 0,
+            Write::Private { .. } => std::mem::size_of::<parking_lot::Mutex<()>>(),
         }
     }
 
@@ -190,6 +253,8 @@ impl Engine {
             }
             w.tally.clear();
             w.bins.clear();
+            w.outbox.resize_with(self.threads, Vec::new);
+            w.outbox.iter_mut().for_each(Vec::clear);
         }
         let n = self.threads;
         let dirs = tr.dirs.len();
@@ -211,6 +276,7 @@ impl Engine {
                     bins,
                     hits,
                     stats,
+                    outbox,
                     ..
                 } = w;
                 for d in 0..dirs {
@@ -236,6 +302,7 @@ impl Engine {
                             bins: &mut *bins,
                             transport: tr,
                             stats: &mut *stats,
+                            outbox: &mut *outbox,
                         };
                         tr.trace_beam(
                             leaf,
@@ -254,6 +321,16 @@ impl Engine {
                         }
                     }
                 }
+                let mut out = SharedOutlet {
+                    beams: pending,
+                    write,
+                    tally,
+                    bins,
+                    transport: tr,
+                    stats,
+                    outbox,
+                };
+                out.flush();
             };
             let start = Instant::now();
             let workers = &mut self.workers;
@@ -274,6 +351,9 @@ impl Engine {
             }
             self.barriers += 1;
         }
+        if matches!(write, Write::Pooled) {
+            self.apply_pooled(&pending);
+        }
         // Intra-cell generations: hits dealt round-robin, each distributed into every direction.
         let mut bins = std::mem::take(&mut scratch.bins);
         bins.clear();
@@ -293,7 +373,11 @@ impl Engine {
                 let (pending, write) = (&pending, &write);
                 self.phase(&|i, w| {
                     let Worker {
-                        tally, bins, stats, ..
+                        tally,
+                        bins,
+                        stats,
+                        outbox,
+                        ..
                     } = w;
                     let mut out = SharedOutlet {
                         beams: pending,
@@ -302,12 +386,17 @@ impl Engine {
                         bins,
                         transport: tr,
                         stats,
+                        outbox,
                     };
                     for h in hits.iter().skip(i).step_by(n) {
                         tr.book_hit(h, out.tally);
                         tr.distrib_light(leaf, h, 0..dirs, &mut out);
                     }
+                    out.flush();
                 });
+                if matches!(write, Write::Pooled) {
+                    self.apply_pooled(pending);
+                }
                 for w in &mut self.workers {
                     bins.absorb(&w.bins);
                     w.bins.clear();
@@ -325,11 +414,39 @@ impl Engine {
         }
     }
 
+    /// Pass 2 of pooled buffers: each owner applies every update filed for its cells.
+    fn apply_pooled(&mut self, pending: &SharedBeams<'_>) {
+        let n = self.threads;
+        let boxes: Vec<Vec<Vec<Deposit>>> = self
+            .workers
+            .iter_mut()
+            .map(|w| std::mem::take(&mut w.outbox))
+            .collect();
+        {
+            let boxes = &boxes;
+            self.phase(&|i, w| {
+                for from in boxes {
+                    for &(slot, index, power) in &from[i] {
+                        debug_assert_eq!(slot as usize % n, i);
+                        // SAFETY: in this phase thread i alone writes the beams of the cells it
+                        // owns (slot % n == i); no other access to them happens.
+                        let stored = unsafe { pending.add(index, power) };
+                        w.tally.deposit(slot as usize, power, stored);
+                    }
+                }
+            });
+        }
+        for (w, mut b) in self.workers.iter_mut().zip(boxes) {
+            b.iter_mut().for_each(Vec::clear);
+            w.outbox = b;
+        }
+    }
+
     pub(crate) fn stats(&self) -> RunStats {
         RunStats {
             threads: self.workers.iter().map(|w| w.stats).collect(),
             barriers: self.barriers,
-            buffer_flushes: 0,
+            buffer_flushes: self.workers.iter().map(|w| w.stats.buffer_flushes).sum(),
         }
     }
 
@@ -399,4 +516,16 @@ shared_strategy!(
     /// Paper section 5.2, the first-order static split by sexels: the sexels of every face dealt
     /// round-robin to threads; writes under striped locks (4096 stripes).
     SexelSplit, "sexel-split", Split::Sexels, | | Write::Locked(Stripes::new(4096))
+);
+shared_strategy!(
+    /// Paper section 5.2, private buffers: directions divided among threads; updates collected
+    /// in a thread-private buffer of `capacity` entries, written back under one global lock when
+    /// full.
+    PrivateBuffers, "private-buffers", Split::Directions, |capacity: usize| Write::Private { cap: capacity.max(1), lock: parking_lot::Mutex::new(()) }
+);
+shared_strategy!(
+    /// Paper section 5.2, pooled buffers: the cells (and so their sexels) preassigned to threads
+    /// round-robin; each thread keeps one buffer per owner; pass 1 traces and files updates by
+    /// owner, pass 2 each owner applies all updates for its cells.
+    PooledBuffers, "pooled-buffers", Split::Directions, | | Write::Pooled
 );

@@ -20,6 +20,8 @@ pub struct ThreadStats {
     pub lock_wait: Duration,
     /// Lock acquisitions that found the lock taken.
     pub lock_contentions: u64,
+    /// Private buffers written back.
+    pub buffer_flushes: u64,
 }
 
 /// Counters of a run, per thread, and the phases (barriers) it went through.
