@@ -51,7 +51,7 @@ struct Args {
     #[arg(long, default_value = "bilinear")]
     reconstruction: String,
     /// Balancing strategy: serial, face-split, sexel-split, locks, private-buffers,
-    /// pooled-buffers, direction-ownership, atomics.
+    /// pooled-buffers, direction-ownership, atomics, rayon-reduce.
     #[arg(long, default_value = "serial")]
     strategy: String,
     /// Worker threads of the strategy.

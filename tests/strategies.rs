@@ -161,3 +161,6 @@ fn every_named_strategy_builds_and_unknown_names_are_errors() {
     let err = fiat::parallel::by_name("rayon-magic", 2).err().unwrap();
     assert!(err.to_string().contains("rayon-magic"));
 }
+agrees_with_serial!(rayon_reduce_agrees_with_serial, |t| {
+    fiat::parallel::RayonReduce::new(t).unwrap()
+});

@@ -7,18 +7,20 @@
 //!
 //! Implemented so far: [`Serial`] (the reference), [`FaceSplit`], [`SexelSplit`], [`Locks`],
 //! [`PrivateBuffers`], [`PooledBuffers`] (the paper's first-order schemes),
-//! [`DirectionOwnership`] (the paper's scheme, Figure 7) and [`Atomics`] (lock-free
-//! accumulation). `unsafe` lives in one module (`shared`), used only by
+//! [`DirectionOwnership`] (the paper's scheme, Figure 7), [`Atomics`] (lock-free
+//! accumulation) and [`RayonReduce`] (work stealing with folds and a reduce). `unsafe` lives in one module (`shared`), used only by
 //! the strategies whose threads write any sexel.
 #![deny(missing_docs)]
 
 mod direction_ownership;
+mod rayon_reduce;
 mod serial;
 mod shared;
 mod shared_write;
 mod stats;
 
 pub use direction_ownership::DirectionOwnership;
+pub use rayon_reduce::RayonReduce;
 pub use serial::Serial;
 pub use shared_write::{Atomics, FaceSplit, Locks, PooledBuffers, PrivateBuffers, SexelSplit};
 pub use stats::{RunStats, ThreadStats};
@@ -65,7 +67,7 @@ pub enum ParallelError {
         message: String,
     },
     /// No strategy has that name.
-    #[error("unknown strategy `{name}`; known: serial, face-split, sexel-split, locks, private-buffers, pooled-buffers, direction-ownership, atomics")]
+    #[error("unknown strategy `{name}`; known: serial, face-split, sexel-split, locks, private-buffers, pooled-buffers, direction-ownership, atomics, rayon-reduce")]
     UnknownStrategy {
         /// The name asked for.
         name: String,
@@ -136,7 +138,7 @@ fn guard<T>(strategy: &'static str, f: impl FnOnce() -> T) -> Result<T, Parallel
 }
 
 /// Strategy names accepted by [`by_name`], in the kebab-case used everywhere.
-pub const NAMES: [&str; 8] = [
+pub const NAMES: [&str; 9] = [
     "serial",
     "face-split",
     "sexel-split",
@@ -145,6 +147,7 @@ pub const NAMES: [&str; 8] = [
     "pooled-buffers",
     "direction-ownership",
     "atomics",
+    "rayon-reduce",
 ];
 
 /// The strategy called `name` on `threads` threads, with its default tunables.
@@ -158,6 +161,7 @@ pub fn by_name(name: &str, threads: usize) -> Result<Box<dyn Strategy>, Parallel
         "atomics" => Ok(Box::new(Atomics::new(threads)?)),
         "private-buffers" => Ok(Box::new(PrivateBuffers::new(threads, 4096)?)),
         "pooled-buffers" => Ok(Box::new(PooledBuffers::new(threads)?)),
+        "rayon-reduce" => Ok(Box::new(RayonReduce::new(threads)?)),
         other => Err(ParallelError::UnknownStrategy {
             name: other.to_owned(),
         }),
