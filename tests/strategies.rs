@@ -164,3 +164,30 @@ fn every_named_strategy_builds_and_unknown_names_are_errors() {
 agrees_with_serial!(rayon_reduce_agrees_with_serial, |t| {
     fiat::parallel::RayonReduce::new(t).unwrap()
 });
+
+#[test]
+fn parallel_shading_gives_the_serial_image() {
+    let scene = scenes::scene2();
+    let mut solver = Solver::new(&scene, options("scene2", Normalisation::Exact)).unwrap();
+    solver.solve();
+    let camera = Camera {
+        width: 37,
+        height: 23,
+        ..scene.camera.unwrap()
+    };
+    let shader = Shader::new(&solver.transport(), camera, ShadeOptions::default()).unwrap();
+    let serial = solver.render(&shader);
+    let view = solver.light_view();
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(3)
+        .build()
+        .unwrap();
+    for threads in 1..=4 {
+        let mut lub = shader.new_lub();
+        parallel::shading::shade_interleaved(&shader, &view, &mut lub, threads);
+        assert_eq!(lub, serial, "interleaved x{threads}");
+    }
+    let mut lub = shader.new_lub();
+    parallel::shading::shade_rayon(&shader, &view, &mut lub, &pool);
+    assert_eq!(lub, serial, "rayon");
+}

@@ -15,6 +15,7 @@
 mod direction_ownership;
 mod rayon_reduce;
 mod serial;
+pub mod shading;
 mod shared;
 mod shared_write;
 mod stats;
