@@ -191,3 +191,74 @@ fn parallel_shading_gives_the_serial_image() {
     parallel::shading::shade_rayon(&shader, &view, &mut lub, &pool);
     assert_eq!(lub, serial, "rayon");
 }
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig { cases: 12, ..proptest::prelude::ProptestConfig::default() })]
+
+    /// The conservation property of fiat-core, run against every strategy: random scenes and
+    /// settings, the budget balances at the end and equals the serial one.
+    #[test]
+    fn every_strategy_conserves_power_on_random_scenes(scene in common::scene(), options in common::options(), threads in 2usize..4) {
+        let mut serial = Solver::new(&scene, options).unwrap();
+        let reference = parallel::solve(&mut serial, &mut Serial::new()).unwrap();
+        for name in parallel::NAMES {
+            let mut solver = Solver::new(&scene, options).unwrap();
+            let mut strategy = parallel::by_name(name, threads).unwrap();
+            let report = parallel::solve(&mut solver, strategy.as_mut()).unwrap();
+            common::assert_balanced(&solver, name);
+            proptest::prop_assert_eq!(report.balances, reference.balances, "{}", name);
+            proptest::prop_assert!(rel(report.budget.absorbed, reference.budget.absorbed) < 1e-5, "{}: {:?} vs {:?}", name, report.budget.absorbed, reference.budget.absorbed);
+        }
+    }
+}
+
+/// A strategy written outside the crate, as a user would: it delegates to the serial kernels
+/// but panics on a pool thread in its third cell.
+struct Bomb {
+    pool: rayon::ThreadPool,
+    cells: usize,
+}
+
+impl Strategy for Bomb {
+    fn name(&self) -> &'static str {
+        "bomb"
+    }
+    fn threads(&self) -> usize {
+        2
+    }
+    fn balance_cell(
+        &mut self,
+        tr: &fiat::Transport<'_>,
+        leaf: usize,
+        pending: &mut [fiat::glam::Vec3],
+        gathered: &mut [fiat::glam::Vec3],
+        tally: &mut fiat::Tally,
+        scratch: &mut fiat::Scratch,
+    ) {
+        self.cells += 1;
+        if self.cells == 3 {
+            self.pool
+                .install(|| rayon::join(|| (), || panic!("worker failed on purpose")));
+        }
+        tr.balance_cell(leaf, pending, gathered, tally, scratch);
+    }
+    fn stats(&self) -> parallel::RunStats {
+        parallel::RunStats::default()
+    }
+}
+
+#[test]
+fn a_panicking_worker_is_an_error_not_a_hang() {
+    let scene = scenes::scene2a();
+    let mut solver = Solver::new(&scene, options("scene2a", Normalisation::Exact)).unwrap();
+    let mut bomb = Bomb {
+        pool: rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .build()
+            .unwrap(),
+        cells: 0,
+    };
+    let err = parallel::solve(&mut solver, &mut bomb).unwrap_err();
+    let msg = err.to_string();
+    assert!(msg.contains("bomb") && msg.contains("on purpose"), "{msg}");
+}
