@@ -262,3 +262,51 @@ fn a_panicking_worker_is_an_error_not_a_hang() {
     let msg = err.to_string();
     assert!(msg.contains("bomb") && msg.contains("on purpose"), "{msg}");
 }
+
+#[test]
+fn direction_ownership_is_bit_identical_for_every_thread_count() {
+    for normalisation in [Normalisation::Exact, Normalisation::UpperBound] {
+        for name in scenes::NAMES {
+            let scene = scenes::by_name(name).unwrap();
+            let solve = |threads: usize| {
+                let mut solver = Solver::new(&scene, options(name, normalisation)).unwrap();
+                let report = parallel::solve(
+                    &mut solver,
+                    &mut DirectionOwnership::deterministic(threads).unwrap(),
+                )
+                .unwrap();
+                let camera = Camera {
+                    width: 16,
+                    height: 16,
+                    ..scene.camera.unwrap()
+                };
+                let shader =
+                    Shader::new(&solver.transport(), camera, ShadeOptions::default()).unwrap();
+                (
+                    report.budget,
+                    solver.field().pending().to_vec(),
+                    solver.field().gathered().to_vec(),
+                    solver.render(&shader),
+                )
+            };
+            let one = solve(1);
+            for threads in 2..=4 {
+                let other = solve(threads);
+                assert!(
+                    one.0 == other.0,
+                    "{name} {normalisation:?} x{threads}: budget {:?} vs {:?}",
+                    one.0,
+                    other.0
+                );
+                assert!(
+                    one.1 == other.1 && one.2 == other.2,
+                    "{name} {normalisation:?} x{threads}: field differs"
+                );
+                assert!(
+                    one.3 == other.3,
+                    "{name} {normalisation:?} x{threads}: image differs"
+                );
+            }
+        }
+    }
+}

@@ -9,40 +9,50 @@
 //! knowing the other threads' directions (the Pu bound with `UpperBound`; with `Exact` the
 //! hit's scale was computed once when it was found). Intra-cell inter-reflection runs the same
 //! phase 2 on each generation of merged arrivals.
+//!
+//! Determinism: every beam of direction d is written by d's owner in one order (its own misses
+//! in beam order, then every hit's contribution in the global beam order of the hits), and the
+//! bookkeeping is kept per direction and merged in direction order. So with a buffer that holds
+//! all of a cell's hits (the default) the budget, the field and the image are bit-identical for
+//! every number of threads (a test checks it). With a smaller buffer the rounds depend on how
+//! the directions are divided, and results agree to rounding only.
 
 use crate::{ParallelError, RunStats, Strategy, ThreadStats};
-use fiat_core::glam::Vec3;
+use fiat_core::glam::{DVec3, Vec3};
 use fiat_core::{BeamAt, DirectOutlet, Hit, HitBins, Scratch, Tally, Transport};
 use std::ops::Range;
 use std::time::{Duration, Instant};
 
-/// Per-thread state, kept across cells (allocated once per solve).
+/// Per-thread state, kept across cells.
 #[derive(Debug, Default)]
 struct Worker {
-    tally: Tally,
-    bins: HitBins,
     hits: Vec<Hit>,
     cursor: usize,
     stats: ThreadStats,
     phase_busy: Duration,
 }
 
-/// The run of the field a thread owns.
+/// What a thread owns: its run of the field, and the bookkeeping of its directions.
 struct Part<'p> {
     pending: &'p mut [Vec3],
     gathered: &'p mut [Vec3],
     offset: usize,
     dirs: Range<usize>,
+    tallies: &'p mut [Tally],
+    bins: &'p mut [HitBins],
 }
 
 /// The paper's direction-ownership scheme on a pool of `threads` workers started once.
 #[derive(Debug)]
 pub struct DirectionOwnership {
     threads: usize,
-    /// Hits a thread buffers before a distribution phase (the paper's intersection buffer).
+    /// Hits a thread buffers before a distribution phase (the paper's intersection buffer);
+    /// `usize::MAX` (the default of [`DirectionOwnership::deterministic`]) buffers a whole cell.
     pub buffer_hits: usize,
     pool: rayon::ThreadPool,
     workers: Vec<Worker>,
+    tallies: Vec<Tally>,
+    bins: Vec<HitBins>,
     barriers: u64,
     flushes: u64,
 }
@@ -63,25 +73,32 @@ impl DirectionOwnership {
             buffer_hits: buffer_hits.max(1),
             pool,
             workers: (0..threads).map(|_| Worker::default()).collect(),
+            tallies: Vec::new(),
+            bins: Vec::new(),
             barriers: 0,
             flushes: 0,
         })
     }
 
-    /// Runs `f` on every (part, worker, index) pair, one task per thread, and waits for all: one
+    /// Buffers that hold a whole cell's hits: bit-identical results for any thread count.
+    pub fn deterministic(threads: usize) -> Result<Self, ParallelError> {
+        Self::new(threads, usize::MAX)
+    }
+
+    /// Runs `f` on every (part, worker) pair, one task per thread, and waits for all: one
     /// barrier. Records each worker's busy time and its wait for the slowest.
     fn phase<'p>(
         pool: &rayon::ThreadPool,
         parts: &mut [Part<'p>],
         workers: &mut [Worker],
-        f: &(dyn Fn(usize, &mut Part<'p>, &mut Worker) + Sync),
+        f: &(dyn Fn(&mut Part<'p>, &mut Worker) + Sync),
     ) {
         let start = Instant::now();
         pool.scope(|s| {
-            for (i, (part, w)) in parts.iter_mut().zip(workers.iter_mut()).enumerate() {
+            for (part, w) in parts.iter_mut().zip(workers.iter_mut()) {
                 s.spawn(move |_| {
                     let t = Instant::now();
-                    f(i, part, w);
+                    f(part, w);
                     w.phase_busy = t.elapsed();
                 });
             }
@@ -95,7 +112,7 @@ impl DirectionOwnership {
 }
 
 /// Phase 1 for one thread: trace its beams of `leaf` from its cursor until its buffer holds
-/// `limit` hits or its beams are done.
+/// `limit` hits or its beams are done. Bookkeeping goes to the beam's direction.
 fn intersect_owned(
     tr: &Transport<'_>,
     leaf: usize,
@@ -104,13 +121,13 @@ fn intersect_owned(
     w: &mut Worker,
     limit: usize,
 ) {
-    let hits = &mut w.hits;
     let layout = tr.layout;
     let nn = layout.sexels() * layout.sexels();
     let per_dir = layout.beams_per_cell_direction();
     let total = part.dirs.len() * per_dir;
-    while w.cursor < total && hits.len() < limit {
-        let d = part.dirs.start + w.cursor / per_dir;
+    while w.cursor < total && w.hits.len() < limit {
+        let local = w.cursor / per_dir;
+        let d = part.dirs.start + local;
         let k = w.cursor % per_dir;
         w.cursor += 1;
         let idx = layout.index(slot, d, 0, 0) + k - part.offset;
@@ -121,13 +138,14 @@ fn intersect_owned(
         part.pending[idx] = Vec3::ZERO;
         part.gathered[idx] += p;
         let power = p.as_dvec3();
-        w.tally.processed += power;
-        let before = hits.len();
+        let tally = &mut part.tallies[local];
+        tally.processed += power;
+        let before = w.hits.len();
         let mut out = DirectOutlet {
             pending: &mut *part.pending,
             offset: part.offset,
-            tally: &mut w.tally,
-            bins: &mut w.bins,
+            tally: &mut *tally,
+            bins: &mut part.bins[local],
             transport: tr,
         };
         tr.trace_beam(
@@ -139,31 +157,43 @@ fn intersect_owned(
             },
             power,
             &mut out,
-            hits,
+            &mut w.hits,
         );
-        for h in &hits[before..] {
-            tr.book_hit(h, &mut w.tally);
+        for h in &w.hits[before..] {
+            tr.book_hit(h, tally);
         }
     }
 }
 
-/// Phase 2 for one thread: every hit of every buffer, distributed into the thread's directions.
+/// Phase 2 for one thread: `hits` (in their global order) distributed into the thread's
+/// directions, each direction's writes and bookkeeping in that order.
 fn distribute_owned<'h>(
     tr: &Transport<'_>,
     leaf: usize,
     part: &mut Part<'_>,
-    w: &mut Worker,
-    hits: impl Iterator<Item = &'h Hit>,
+    hits: impl Iterator<Item = &'h Hit> + Clone,
 ) {
-    let mut out = DirectOutlet {
-        pending: &mut *part.pending,
-        offset: part.offset,
-        tally: &mut w.tally,
-        bins: &mut w.bins,
-        transport: tr,
-    };
-    for h in hits {
-        tr.distrib_light(leaf, h, part.dirs.clone(), &mut out);
+    for (local, d) in part.dirs.clone().enumerate() {
+        let mut out = DirectOutlet {
+            pending: &mut *part.pending,
+            offset: part.offset,
+            tally: &mut part.tallies[local],
+            bins: &mut part.bins[local],
+            transport: tr,
+        };
+        for h in hits.clone() {
+            tr.distrib_light(leaf, h, d..d + 1, &mut out);
+        }
+    }
+}
+
+/// Merges the per-direction arrivals into `into`, in direction order.
+fn gather_bins(parts: &mut [Part<'_>], into: &mut HitBins) {
+    for part in parts.iter_mut() {
+        for b in part.bins.iter_mut() {
+            into.absorb(b);
+            b.clear();
+        }
     }
 }
 
@@ -191,9 +221,16 @@ impl Strategy for DirectionOwnership {
         let dirs = tr.dirs.len();
         let n = self.threads.min(dirs);
         let cells = tr.layout.cells();
-        // Split the field into the runs each thread owns.
+        if self.tallies.len() != dirs || self.tallies[0].deposited.len() != cells {
+            self.tallies = (0..dirs).map(|_| Tally::new(cells)).collect();
+            self.bins = (0..dirs).map(|_| HitBins::default()).collect();
+        }
+        self.tallies.iter_mut().for_each(Tally::clear);
+        self.bins.iter_mut().for_each(HitBins::clear);
+        // Split the field and the per-direction bookkeeping into what each thread owns.
         let mut parts = Vec::with_capacity(n);
         let (mut p_rest, mut g_rest) = (pending, gathered);
+        let (mut t_rest, mut b_rest) = (&mut self.tallies[..], &mut self.bins[..]);
         let mut consumed = 0;
         for i in 0..n {
             let range = i * dirs / n..(i + 1) * dirs / n;
@@ -201,22 +238,21 @@ impl Strategy for DirectionOwnership {
             debug_assert_eq!(run.start, consumed);
             let (p, pt) = std::mem::take(&mut p_rest).split_at_mut(run.end - consumed);
             let (g, gt) = std::mem::take(&mut g_rest).split_at_mut(run.end - consumed);
+            let (t, tt) = std::mem::take(&mut t_rest).split_at_mut(range.len());
+            let (b, bt) = std::mem::take(&mut b_rest).split_at_mut(range.len());
             parts.push(Part {
                 pending: p,
                 gathered: g,
                 offset: run.start,
                 dirs: range,
+                tallies: t,
+                bins: b,
             });
-            (p_rest, g_rest) = (pt, gt);
+            (p_rest, g_rest, t_rest, b_rest) = (pt, gt, tt, bt);
             consumed = run.end;
         }
         let workers = &mut self.workers[..n];
         for w in workers.iter_mut() {
-            if w.tally.deposited.len() != cells {
-                w.tally = Tally::new(cells);
-            }
-            w.tally.clear();
-            w.bins.clear();
             w.cursor = 0;
             w.hits.clear();
         }
@@ -226,7 +262,7 @@ impl Strategy for DirectionOwnership {
         let mut shared: Vec<Vec<Hit>> = vec![Vec::new(); n];
         loop {
             // Phase 1: each thread intersects its own beams and buffers its hits.
-            Self::phase(pool, &mut parts, workers, &|_, part, w| {
+            Self::phase(pool, &mut parts, workers, &|part, w| {
                 intersect_owned(tr, leaf, slot, part, w, limit)
             });
             self.barriers += 1;
@@ -243,8 +279,8 @@ impl Strategy for DirectionOwnership {
                     std::mem::swap(b, &mut w.hits);
                 }
                 let all: &[Vec<Hit>] = &shared;
-                Self::phase(pool, &mut parts, workers, &|_, part, w| {
-                    distribute_owned(tr, leaf, part, w, all.iter().flatten())
+                Self::phase(pool, &mut parts, workers, &|part, _| {
+                    distribute_owned(tr, leaf, part, all.iter().flatten())
                 });
                 self.barriers += 1;
                 for (b, w) in shared.iter_mut().zip(workers.iter_mut()) {
@@ -259,11 +295,12 @@ impl Strategy for DirectionOwnership {
         // Intra-cell inter-reflection, generation by generation, with the shared driver.
         let mut bins = std::mem::take(&mut scratch.bins);
         bins.clear();
-        for w in workers.iter_mut() {
-            bins.absorb(&w.bins);
-            w.bins.clear();
-        }
-        let source: fiat_core::glam::DVec3 = workers.iter().map(|w| w.tally.processed).sum();
+        gather_bins(&mut parts, &mut bins);
+        let source: DVec3 = parts
+            .iter()
+            .flat_map(|p| p.tallies.iter())
+            .map(|t| t.processed)
+            .sum();
         let barriers = &mut self.barriers;
         tr.generations(
             leaf,
@@ -272,26 +309,25 @@ impl Strategy for DirectionOwnership {
             &mut scratch.hits,
             source,
             |hits, _tally, bins| {
-                // Book each hit once, on the first worker (its counters then sum to the serial ones).
+                // Book each hit once, in direction 0's tally (so thread 0's counters carry it).
                 for h in hits {
-                    tr.book_hit(h, &mut workers[0].tally);
+                    tr.book_hit(h, &mut parts[0].tallies[0]);
                 }
-                Self::phase(pool, &mut parts, workers, &|_, part, w| {
-                    distribute_owned(tr, leaf, part, w, hits.iter())
+                Self::phase(pool, &mut parts, workers, &|part, _| {
+                    distribute_owned(tr, leaf, part, hits.iter())
                 });
                 *barriers += 1;
-                for w in workers.iter_mut() {
-                    bins.absorb(&w.bins);
-                    w.bins.clear();
-                }
+                gather_bins(&mut parts, bins);
             },
         );
         scratch.bins = bins;
-        for w in workers.iter_mut() {
-            w.stats.beams += w.tally.beams;
-            w.stats.hits += w.tally.hits;
-            w.stats.directions_written += w.tally.directions_written;
-            tally.absorb(&w.tally);
+        for (part, w) in parts.iter().zip(workers.iter_mut()) {
+            for t in part.tallies.iter() {
+                w.stats.beams += t.beams;
+                w.stats.hits += t.hits;
+                w.stats.directions_written += t.directions_written;
+                tally.absorb(t);
+            }
         }
     }
 

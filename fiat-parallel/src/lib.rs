@@ -155,7 +155,7 @@ pub const NAMES: [&str; 9] = [
 pub fn by_name(name: &str, threads: usize) -> Result<Box<dyn Strategy>, ParallelError> {
     match name {
         "serial" => Ok(Box::new(Serial::new())),
-        "direction-ownership" => Ok(Box::new(DirectionOwnership::new(threads, 4096)?)),
+        "direction-ownership" => Ok(Box::new(DirectionOwnership::deterministic(threads)?)),
         "face-split" => Ok(Box::new(FaceSplit::new(threads)?)),
         "sexel-split" => Ok(Box::new(SexelSplit::new(threads)?)),
         "locks" => Ok(Box::new(Locks::new(threads, 4096)?)),
