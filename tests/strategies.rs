@@ -310,3 +310,28 @@ fn direction_ownership_is_bit_identical_for_every_thread_count() {
         }
     }
 }
+
+#[test]
+fn instrumentation_explains_the_schemes() {
+    let scene = scenes::scene3a();
+    for name in parallel::NAMES {
+        let mut solver = Solver::new(&scene, options("scene3a", Normalisation::Exact)).unwrap();
+        let mut s = parallel::by_name(name, 2).unwrap();
+        parallel::solve(&mut solver, s.as_mut()).unwrap();
+        let st = s.stats();
+        let buffers = st.buffer_bytes();
+        match name {
+            "direction-ownership" | "private-buffers" | "pooled-buffers" | "rayon-reduce" => {
+                assert!(buffers > 0, "{name} buffers updates or hits")
+            }
+            _ => assert_eq!(buffers, 0, "{name} buffers nothing"),
+        }
+        if name != "serial" {
+            assert!(st.barriers > 0, "{name} synchronises at phase ends");
+        }
+        if name == "private-buffers" {
+            assert!(st.threads.iter().map(|t| t.buffer_flushes).sum::<u64>() > 0);
+        }
+        assert!(st.imbalance() >= 1.0);
+    }
+}

@@ -322,6 +322,8 @@ impl Strategy for DirectionOwnership {
         );
         scratch.bins = bins;
         for (part, w) in parts.iter().zip(workers.iter_mut()) {
+            let bytes = (w.hits.capacity() * std::mem::size_of::<Hit>()) as u64;
+            w.stats.peak_buffer_bytes = w.stats.peak_buffer_bytes.max(bytes);
             for t in part.tallies.iter() {
                 w.stats.beams += t.beams;
                 w.stats.hits += t.hits;

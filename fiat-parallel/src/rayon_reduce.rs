@@ -130,6 +130,8 @@ fn apply(
     bins: &mut HitBins,
     stats: &mut [ThreadStats],
 ) {
+    let bytes = (fold.deposits.len() * std::mem::size_of::<Deposit>()) as u64;
+    stats[0].peak_buffer_bytes = stats[0].peak_buffer_bytes.max(bytes);
     for (s, c) in stats.iter_mut().zip(&fold.per_thread) {
         s.beams += c[0];
         s.hits += c[1];

@@ -407,6 +407,12 @@ impl Engine {
         scratch.bins = bins;
         self.write = write;
         for w in &mut self.workers {
+            let bytes = w
+                .outbox
+                .iter()
+                .map(|b| b.capacity() * std::mem::size_of::<Deposit>())
+                .sum::<usize>() as u64;
+            w.stats.peak_buffer_bytes = w.stats.peak_buffer_bytes.max(bytes);
             w.stats.beams += w.tally.beams;
             w.stats.hits += w.tally.hits;
             w.stats.directions_written += w.tally.directions_written;

@@ -22,6 +22,8 @@ pub struct ThreadStats {
     pub lock_contentions: u64,
     /// Private buffers written back.
     pub buffer_flushes: u64,
+    /// Largest number of bytes this thread held in update or hit buffers.
+    pub peak_buffer_bytes: u64,
 }
 
 /// Counters of a run, per thread, and the phases (barriers) it went through.
@@ -52,6 +54,12 @@ impl RunStats {
     #[must_use]
     pub fn directions_written(&self) -> u64 {
         self.threads.iter().map(|t| t.directions_written).sum()
+    }
+
+    /// Bytes of buffers held at once, over all threads (sum of each thread's peak).
+    #[must_use]
+    pub fn buffer_bytes(&self) -> u64 {
+        self.threads.iter().map(|t| t.peak_buffer_bytes).sum()
     }
 
     /// Load imbalance: the busiest thread's directions written over the mean (1 = even).
