@@ -332,24 +332,7 @@ impl Engine {
                 };
                 out.flush();
             };
-            let start = Instant::now();
-            let workers = &mut self.workers;
-            self.pool.scope(|sc| {
-                for (i, w) in workers.iter_mut().enumerate() {
-                    let body = &body;
-                    sc.spawn(move |_| {
-                        let t = Instant::now();
-                        body(i, w);
-                        w.phase_busy = t.elapsed();
-                    });
-                }
-            });
-            let wall = start.elapsed();
-            for w in workers.iter_mut() {
-                w.stats.busy += w.phase_busy;
-                w.stats.barrier_wait += wall.saturating_sub(w.phase_busy);
-            }
-            self.barriers += 1;
+            self.phase(&body);
         }
         if matches!(write, Write::Pooled) {
             self.apply_pooled(&pending);
