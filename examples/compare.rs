@@ -1,0 +1,239 @@
+//! The paper's section 9 tables for every strategy: total time, serial time, speedup S,
+//! utilisation PU, scaled S' and PU', size, and the counters that explain them.
+//!
+//! `cargo run --release --example compare -- --preset small --repeats 3`
+//! Definitions (design note section 8): t_n is the median wall time on n threads, t_1 the plain
+//! serial solver's; S_n = t_1 / t_n; PU_n = S_n / n; s = time in serial parts (setup: octree,
+//! sources; and everything outside the strategy's balance_cell: scheduling, bookkeeping);
+//! S'_n = (t_1 - s) / (t_n - s); PU'_n = S'_n / n.
+
+use clap::Parser;
+use fiat::parallel::{self, RunStats, Strategy};
+use fiat::{Scratch, SolveOptions, Solver, Tally, Transport};
+use std::time::{Duration, Instant};
+
+#[derive(Parser, Debug)]
+#[command(about = "Compare FIAT's parallel strategies on the paper's scenes")]
+struct Args {
+    /// Scenes, comma separated.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "scene1,scene2,scene3,scene2a,scene3a"
+    )]
+    scenes: Vec<String>,
+    /// Strategies, comma separated (kebab-case names).
+    #[arg(long, value_delimiter = ',')]
+    strategies: Option<Vec<String>>,
+    /// Thread counts, comma separated (default 1 to the available cores).
+    #[arg(long, value_delimiter = ',')]
+    threads: Option<Vec<usize>>,
+    /// Runs per configuration; medians are quoted with min and max.
+    #[arg(long, default_value_t = 5)]
+    repeats: usize,
+    /// Settings: `small` (48 directions, 2x2 sexels, depth 2) or `default` (the library's).
+    #[arg(long, default_value = "default")]
+    preset: String,
+    /// Write one JSON record per (scene, strategy, threads) to this file.
+    #[arg(long)]
+    json: Option<std::path::PathBuf>,
+}
+
+/// Times the strategy's balance_cell calls, so the serial remainder can be measured.
+struct Timed<'a> {
+    inner: &'a mut dyn Strategy,
+    inside: Duration,
+}
+
+impl Strategy for Timed<'_> {
+    fn name(&self) -> &'static str {
+        self.inner.name()
+    }
+    fn threads(&self) -> usize {
+        self.inner.threads()
+    }
+    fn balance_cell(
+        &mut self,
+        tr: &Transport<'_>,
+        leaf: usize,
+        pending: &mut [fiat::glam::Vec3],
+        gathered: &mut [fiat::glam::Vec3],
+        tally: &mut Tally,
+        scratch: &mut Scratch,
+    ) {
+        let t = Instant::now();
+        self.inner
+            .balance_cell(tr, leaf, pending, gathered, tally, scratch);
+        self.inside += t.elapsed();
+    }
+    fn stats(&self) -> RunStats {
+        self.inner.stats()
+    }
+}
+
+fn options(preset: &str, scene: &str) -> Result<SolveOptions, String> {
+    let d = SolveOptions::default();
+    let base = match preset {
+        "small" => SolveOptions {
+            directions: 48,
+            sexels: 2,
+            max_depth: 2,
+            threshold: 1e-2,
+            ..d
+        },
+        "default" => d,
+        other => return Err(format!("--preset: `{other}` is not small or default")),
+    };
+    Ok(if scene == "scene1" {
+        SolveOptions {
+            max_depth: base.max_depth + 1,
+            max_objects: 8,
+            sexels: 2,
+            ..base
+        }
+    } else {
+        base
+    })
+}
+
+struct Sample {
+    total: f64,
+    serial: f64,
+    bytes: u64,
+    stats: RunStats,
+    balances: usize,
+}
+
+fn run_once(
+    scene: &fiat::Scene,
+    options: SolveOptions,
+    name: &str,
+    threads: usize,
+) -> Result<Sample, String> {
+    let mut strategy = parallel::by_name(name, threads).map_err(|e| e.to_string())?;
+    let start = Instant::now();
+    let mut solver = Solver::new(scene, options).map_err(|e| e.to_string())?;
+    let setup = start.elapsed();
+    let mut timed = Timed {
+        inner: strategy.as_mut(),
+        inside: Duration::ZERO,
+    };
+    let report = parallel::solve(&mut solver, &mut timed).map_err(|e| e.to_string())?;
+    let total = start.elapsed();
+    let stats = timed.stats();
+    let serial = total.saturating_sub(timed.inside).max(setup);
+    Ok(Sample {
+        total: total.as_secs_f64(),
+        serial: serial.as_secs_f64(),
+        bytes: solver.field().bytes() + stats.buffer_bytes(),
+        stats,
+        balances: report.balances,
+    })
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn main() {
+    if let Err(e) = run(Args::parse()) {
+        eprintln!("error: {e}");
+        std::process::exit(1);
+    }
+}
+
+fn run(args: Args) -> Result<(), String> {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let threads = args
+        .threads
+        .clone()
+        .unwrap_or_else(|| (1..=cores).collect());
+    let strategies: Vec<String> = args
+        .strategies
+        .clone()
+        .unwrap_or_else(|| parallel::NAMES.iter().map(|s| s.to_string()).collect());
+    let repeats = args.repeats.max(1);
+    let mut records = Vec::new();
+    for scene_name in &args.scenes {
+        let scene = fiat::io::scene_by_name_or_file(scene_name).map_err(|e| e.to_string())?;
+        let options = options(&args.preset, scene_name)?;
+        // t_1: the plain serial solver.
+        let serial: Vec<Sample> = (0..repeats)
+            .map(|_| run_once(&scene, options, "serial", 1))
+            .collect::<Result<_, _>>()?;
+        let t1 = median(serial.iter().map(|s| s.total).collect());
+        let s = median(serial.iter().map(|s| s.serial).collect());
+        println!("\n{scene_name} ({} preset): t_1 = {t1:.3} s (serial solver), s = {s:.3} s, {} balances", args.preset, serial[0].balances);
+        println!(
+            "{:<20} {:>3} {:>22} {:>8} {:>6} {:>5} {:>6} {:>5} {:>8} {:>9} {:>9} {:>7} {:>6}",
+            "strategy",
+            "n",
+            "t median [min, max] s",
+            "serial s",
+            "S",
+            "PU",
+            "S'",
+            "PU'",
+            "size MB",
+            "lock ms",
+            "barrier ms",
+            "flushes",
+            "imbal"
+        );
+        for name in &strategies {
+            for &n in &threads {
+                if name == "serial" && n > 1 {
+                    continue;
+                }
+                let samples: Vec<Sample> = (0..repeats)
+                    .map(|_| run_once(&scene, options, name, n))
+                    .collect::<Result<_, _>>()?;
+                let times: Vec<f64> = samples.iter().map(|x| x.total).collect();
+                let (tmin, tmax) = (
+                    times.iter().copied().fold(f64::INFINITY, f64::min),
+                    times.iter().copied().fold(0.0, f64::max),
+                );
+                let tn = median(times);
+                let sn = median(samples.iter().map(|x| x.serial).collect());
+                let speedup = t1 / tn;
+                let scaled = (t1 - s) / (tn - s).max(1e-9);
+                let st = &samples[samples.len() / 2].stats;
+                let lock: f64 = st
+                    .threads
+                    .iter()
+                    .map(|t| t.lock_wait.as_secs_f64())
+                    .sum::<f64>()
+                    * 1e3;
+                let barrier: f64 = st
+                    .threads
+                    .iter()
+                    .map(|t| t.barrier_wait.as_secs_f64())
+                    .sum::<f64>()
+                    * 1e3;
+                let flushes = st.buffer_flushes;
+                let over = if n > cores { " (oversubscribed)" } else { "" };
+                let mb = samples[0].bytes as f64 / 1e6;
+                println!(
+                    "{:<20} {:>3} {:>8.3} [{:.3}, {:.3}] {:>8.3} {:>6.2} {:>5.2} {:>6.2} {:>5.2} {:>8.1} {:>9.1} {:>9.1} {:>7} {:>6.2}{over}",
+                    name, n, tn, tmin, tmax, sn, speedup, speedup / n as f64, scaled, scaled / n as f64, mb, lock, barrier, flushes, st.imbalance()
+                );
+                records.push(serde_json::json!({
+                    "scene": scene_name, "strategy": name, "threads": n, "repeats": repeats,
+                    "t_median": tn, "t_min": tmin, "t_max": tmax, "serial_seconds": sn,
+                    "speedup": speedup, "utilisation": speedup / n as f64,
+                    "scaled_speedup": scaled, "scaled_utilisation": scaled / n as f64,
+                    "size_mb": mb, "oversubscribed": n > cores,
+                    "lock_wait_ms": lock, "barrier_wait_ms": barrier, "buffer_flushes": flushes,
+                    "imbalance": st.imbalance(), "beams": st.beams(), "hits": st.hits(),
+                    "directions_written": st.directions_written(), "buffer_bytes": st.buffer_bytes(),
+                }));
+            }
+        }
+    }
+    if let Some(path) = &args.json {
+        let text = serde_json::to_string_pretty(&records).map_err(|e| e.to_string())?;
+        std::fs::write(path, text).map_err(|e| format!("{}: {e}", path.display()))?;
+    }
+    Ok(())
+}
