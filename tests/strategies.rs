@@ -190,6 +190,22 @@ fn parallel_shading_gives_the_serial_image() {
     let mut lub = shader.new_lub();
     parallel::shading::shade_rayon(&shader, &view, &mut lub, &pool);
     assert_eq!(lub, serial, "rayon");
+    use parallel::shading::ShadeStrategy;
+    let mut strategies: Vec<Box<dyn ShadeStrategy>> = vec![
+        Box::new(parallel::shading::Interleaved { threads: 3 }),
+        Box::new(parallel::shading::RayonShade::new(2).unwrap()),
+    ];
+    for s in &mut strategies {
+        let mut lub = shader.new_lub();
+        let stats = s.shade(&shader, &view, &mut lub);
+        assert_eq!(lub, serial, "{}", s.name());
+        assert_eq!(
+            stats.pixels.iter().sum::<u64>(),
+            37 * 23,
+            "{}: pixels per thread add up",
+            s.name()
+        );
+    }
 }
 
 proptest::proptest! {

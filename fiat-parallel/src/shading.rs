@@ -55,3 +55,97 @@ pub fn shade_rayon(shader: &Shader, view: &LightView<'_>, lub: &mut Lub, pool: &
             .for_each(|(i, p)| *p = shader.shade_pixel(view, i));
     });
 }
+
+/// What a parallel shading pass did.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ShadeStats {
+    /// Wall time of the pass.
+    pub wall: std::time::Duration,
+    /// Pixels shaded per thread (work stealing decides for rayon; the split for interleaved).
+    pub pixels: Vec<u64>,
+}
+
+/// A way of shading the whole LUB, possibly on several threads.
+pub trait ShadeStrategy {
+    /// Kebab-case name.
+    fn name(&self) -> &'static str;
+    /// Shades every pixel of `lub` from `view`.
+    fn shade(&mut self, shader: &Shader, view: &LightView<'_>, lub: &mut Lub) -> ShadeStats;
+}
+
+/// The paper's interleaved pixels (Figure 8) on `threads` scoped threads.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Interleaved {
+    /// Threads.
+    pub threads: usize,
+}
+
+impl ShadeStrategy for Interleaved {
+    fn name(&self) -> &'static str {
+        "interleaved"
+    }
+
+    fn shade(&mut self, shader: &Shader, view: &LightView<'_>, lub: &mut Lub) -> ShadeStats {
+        let t = std::time::Instant::now();
+        shade_interleaved(shader, view, lub, self.threads);
+        let n = self.threads.max(1);
+        let (w, h) = (lub.width() as u64, lub.height() as u64);
+        let pixels = (0..n as u64)
+            .map(|i| h * ((w + n as u64 - 1 - i) / n as u64))
+            .collect();
+        ShadeStats {
+            wall: t.elapsed(),
+            pixels,
+        }
+    }
+}
+
+/// Rayon's work stealing over pixels, on a pool started once.
+#[derive(Debug)]
+pub struct RayonShade {
+    pool: rayon::ThreadPool,
+}
+
+impl RayonShade {
+    /// A pool of `threads` workers.
+    pub fn new(threads: usize) -> Result<Self, crate::ParallelError> {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads.max(1))
+            .build()
+            .map_err(|e| crate::ParallelError::Pool {
+                message: e.to_string(),
+            })?;
+        Ok(RayonShade { pool })
+    }
+}
+
+impl ShadeStrategy for RayonShade {
+    fn name(&self) -> &'static str {
+        "rayon"
+    }
+
+    fn shade(&mut self, shader: &Shader, view: &LightView<'_>, lub: &mut Lub) -> ShadeStats {
+        let t = std::time::Instant::now();
+        let n = self.pool.current_num_threads();
+        let counts: Vec<std::sync::atomic::AtomicU64> = (0..n)
+            .map(|_| std::sync::atomic::AtomicU64::new(0))
+            .collect();
+        self.pool.install(|| {
+            lub.pixels_mut()
+                .par_iter_mut()
+                .enumerate()
+                .for_each(|(i, p)| {
+                    *p = shader.shade_pixel(view, i);
+                    let k = rayon::current_thread_index().unwrap_or(0).min(n - 1);
+                    counts[k].fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                });
+        });
+        ShadeStats {
+            wall: t.elapsed(),
+            pixels: counts
+                .iter()
+                .map(|c| c.load(std::sync::atomic::Ordering::Relaxed))
+                .collect(),
+        }
+    }
+}
