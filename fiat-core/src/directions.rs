@@ -94,6 +94,8 @@ pub struct DirectionSet {
     dirs: Vec<Vec3>,
     /// World-from-HEALPix rotation.
     rotation: DMat3,
+    /// Direction index of each HEALPix (ring scheme) pixel.
+    index_of_pixel: Vec<u32>,
     /// For each cell, the cells whose centres may be nearer than its own to a point inside it.
     candidates: Vec<Vec<u16>>,
 }
@@ -113,13 +115,27 @@ impl DirectionSet {
     pub fn new(count: usize) -> Result<Self> {
         let nside = Self::check_count(count)?;
         let rotation = generic_rotation();
+        // Index k holds HEALPix pixel (k * stride) mod D, stride coprime to D near D / golden
+        // ratio^2: consecutive indices then sample the whole sphere, so a contiguous range of
+        // directions (what a thread owns under direction ownership) carries a fair share of the
+        // light, where ring order would hand each thread a band of latitudes.
+        let mut stride = ((count as f64) * 0.381_966).round().max(1.0) as usize;
+        while gcd(stride, count) != 1 {
+            stride += 1;
+        }
+        let pixel_of = |k: usize| (k * stride) % count;
+        let mut index_of_pixel = vec![0u32; count];
+        for k in 0..count {
+            index_of_pixel[pixel_of(k)] = k as u32;
+        }
         let dirs: Vec<Vec3> = (0..count)
-            .map(|p| (rotation * pix2vec_ring(nside, p as u64)).as_vec3())
+            .map(|k| (rotation * pix2vec_ring(nside, pixel_of(k) as u64)).as_vec3())
             .collect();
         let mut set = DirectionSet {
             nside,
             dirs,
             rotation,
+            index_of_pixel,
             candidates: Vec::new(),
         };
         set.candidates = set.build_candidates();
@@ -186,7 +202,7 @@ impl DirectionSet {
     #[must_use]
     pub fn cell_of(&self, w: Vec3) -> usize {
         let local = self.rotation.transpose() * w.as_dvec3().normalize_or(DVec3::Z);
-        vec2pix_ring(self.nside, local) as usize
+        self.index_of_pixel[vec2pix_ring(self.nside, local) as usize] as usize
     }
 
     /// The direction nearest to `w` (largest dot product), in O(1): the cell containing `w`,
@@ -227,7 +243,9 @@ impl DirectionSet {
         let mut radius = vec![0.0f64; n];
         for q in 0..fine_count {
             let v = self.rotation * pix2vec_ring(fine, q);
-            let p = vec2pix_ring(self.nside, self.rotation.transpose() * v) as usize;
+            let p = self.index_of_pixel
+                [vec2pix_ring(self.nside, self.rotation.transpose() * v) as usize]
+                as usize;
             let ang = v.dot(self.dirs[p].as_dvec3()).clamp(-1.0, 1.0).acos();
             radius[p] = radius[p].max(ang);
         }
@@ -243,6 +261,14 @@ impl DirectionSet {
                     .collect()
             })
             .collect()
+    }
+}
+
+fn gcd(a: usize, b: usize) -> usize {
+    if b == 0 {
+        a
+    } else {
+        gcd(b, a % b)
     }
 }
 
