@@ -8,6 +8,21 @@
 //! `mtllib`; `newmtl`, `Kd`, `Ks`, `Ns`, `Ke`) and line-precise errors, which the OBJ crates we
 //! looked at do not report. Other statements (`vn`, `vt`, `o`, `g`, `s`, `Ka`, `d`, `illum`, ...)
 //! are ignored.
+//!
+//! # Errors and warnings
+//! Nothing in a scene is changed silently: every problem below is an error
+//! ([`FiatError`]); there are no warnings yet.
+//! - reading: a missing or unreadable file (`Io`, with the path);
+//! - OBJ/MTL syntax (`Parse`, with `file:line`): a number that does not parse or is not finite, a
+//!   `v`/`Kd`/`Ks`/`Ke` with too few numbers, a face with fewer than 3 vertices, a face index that
+//!   is 0, out of range or not an integer, a face before any `usemtl`, an unknown `usemtl`, a
+//!   material defined twice, a material value before any `newmtl`;
+//! - JSON (`Parse`, with the line from serde_json): malformed JSON, a wrong type, an unknown
+//!   field, a triangle count that disagrees with the mesh, a non-finite light;
+//! - scene rules ([`Scene::validate`], with the triangle, material or camera field):
+//!   a non-finite or zero-area triangle, an unknown material index, Kd + Ks > 1, a negative or
+//!   non-finite albedo or emission, Ns <= 0, a degenerate camera (up parallel to the view, zero
+//!   field of view, empty image), an empty scene, a scene with no light.
 
 use crate::camera::Camera;
 use crate::error::{FiatError, Result};
