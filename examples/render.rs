@@ -63,6 +63,10 @@ struct Args {
     /// Image height (default: the scene camera's).
     #[arg(long)]
     height: Option<u32>,
+    /// Leave out zero-area triangles of a scene file (counted in a warning) instead of
+    /// refusing the file.
+    #[arg(long)]
+    skip_degenerate: bool,
     /// Radiance that maps to white is 1 / exposure.
     #[arg(long, default_value_t = 1.0)]
     exposure: f32,
@@ -70,7 +74,21 @@ struct Args {
 
 fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     let start = Instant::now();
-    let scene = fiat::io::scene_by_name_or_file(&args.scene)?;
+    let load = fiat::io::LoadOptions {
+        degenerate: if args.skip_degenerate {
+            fiat::io::Degenerate::Skip
+        } else {
+            fiat::io::Degenerate::Reject
+        },
+    };
+    let loaded = fiat::io::scene_by_name_or_file_with(&args.scene, load)?;
+    if let Some(first) = loaded.warnings.first() {
+        eprintln!(
+            "warning: {} zero-area triangles skipped (first: {first})",
+            loaded.skipped_triangles()
+        );
+    }
+    let scene = loaded.scene;
     let d = SolveOptions::default();
     let options = SolveOptions {
         directions: args.directions.unwrap_or(d.directions),

@@ -148,3 +148,47 @@ fn malformed_mtl_and_json_name_file_and_line() {
     }
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn zero_area_triangles_are_refused_or_skipped_with_a_warning() {
+    use fiat::core::io::{parse_obj_with, parse_scene_with, Degenerate, LoadOptions, Warning};
+    let mtl = "newmtl a\nKd 0.5 0.5 0.5\nKe 1 1 1\n";
+    let text =
+        "mtllib t.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nv 2 0 0\nusemtl a\nf 1 2 3\nf 1 2 4\nf 3 2 1\n";
+    // Refused by default, naming the line of the flat face.
+    assert_parse_error(obj(text), 8, "zero-area triangle");
+    // Skipped on request: the other two triangles stay, one warning names file and line.
+    let skip = LoadOptions {
+        degenerate: Degenerate::Skip,
+    };
+    let loaded = parse_obj_with(Path::new("t.obj"), text, skip, |_| {
+        parse_mtl(Path::new("t.mtl"), mtl)
+    })
+    .unwrap();
+    assert_eq!(loaded.scene.triangles.len(), 2);
+    assert_eq!(loaded.skipped_triangles(), 1);
+    assert_eq!(
+        loaded.warnings,
+        vec![Warning::SkippedDegenerate {
+            path: "t.obj".into(),
+            line: 8
+        }]
+    );
+    assert_eq!(
+        loaded.warnings[0].to_string(),
+        "t.obj:8: skipped a zero-area triangle"
+    );
+    loaded.scene.validate().unwrap();
+    // The sidecar's triangle count is the mesh's, skipped triangles included.
+    let read_mesh = |_: &Path| {
+        parse_obj_with(Path::new("t.obj"), text, skip, |_| {
+            parse_mtl(Path::new("t.mtl"), mtl)
+        })
+    };
+    let json = |n: usize| format!("{{\"name\": \"x\", \"mesh\": \"t.obj\", \"triangles\": {n}}}");
+    assert!(parse_scene_with(Path::new("t.json"), &json(3), read_mesh).is_ok());
+    match parse_scene_with(Path::new("t.json"), &json(2), read_mesh) {
+        Err(e @ FiatError::Parse { .. }) => assert!(e.to_string().contains("has 3"), "{e}"),
+        other => panic!("{other:?}"),
+    }
+}

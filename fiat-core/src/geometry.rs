@@ -154,6 +154,20 @@ impl Triangle {
         0.5 * self.scaled_normal().length()
     }
 
+    /// True when the area is zero (or not a number) at the precision of the vertices: below
+    /// 1e-12 of the squared largest coordinate. Such a triangle has no normal and catches no
+    /// light; scenes reject it (or a loader skips it, with a warning).
+    #[must_use]
+    pub fn is_degenerate(&self) -> bool {
+        let area = self.area();
+        let scale = self
+            .v
+            .iter()
+            .map(|v| v.abs().max_element())
+            .fold(0.0f32, f32::max) as f64;
+        area.is_nan() || area <= 1e-12 * scale.max(1e-6).powi(2)
+    }
+
     /// Unit normal (zero for a degenerate triangle).
     #[must_use]
     pub fn normal(&self) -> Vec3 {

@@ -10,15 +10,18 @@
 //! are ignored.
 //!
 //! # Errors and warnings
-//! Nothing in a scene is changed silently: every problem below is an error
-//! ([`FiatError`]); there are no warnings yet.
+//! Nothing in a scene is changed silently. Every problem below is an error ([`FiatError`]),
+//! with one exception a caller chooses: with [`Degenerate::Skip`] in [`LoadOptions`], a
+//! zero-area triangle is left out and reported as a [`Warning`] (file and line) in [`Loaded`].
 //! - reading: a missing or unreadable file (`Io`, with the path);
 //! - OBJ/MTL syntax (`Parse`, with `file:line`): a number that does not parse or is not finite, a
 //!   `v`/`Kd`/`Ks`/`Ke` with too few numbers, a face with fewer than 3 vertices, a face index that
 //!   is 0, out of range or not an integer, a face before any `usemtl`, an unknown `usemtl`, a
-//!   material defined twice, a material value before any `newmtl`;
+//!   material defined twice, a material value before any `newmtl`, a zero-area triangle (unless
+//!   skipped, above);
 //! - JSON (`Parse`, with the line from serde_json): malformed JSON, a wrong type, an unknown
-//!   field, a triangle count that disagrees with the mesh, a non-finite light;
+//!   field, a triangle count that disagrees with the mesh (skipped triangles count: the number
+//!   is the mesh's), a non-finite light;
 //! - scene rules ([`Scene::validate`], with the triangle, material or camera field):
 //!   a non-finite or zero-area triangle, an unknown material index, Kd + Ks > 1, a negative or
 //!   non-finite albedo or emission, Ns <= 0, a degenerate camera (up parallel to the view, zero
@@ -26,6 +29,7 @@
 
 use crate::camera::Camera;
 use crate::error::{FiatError, Result};
+use crate::geometry::Triangle;
 use crate::scene::{DirectionalLight, Material, Scene};
 use glam::Vec3;
 use serde::Deserialize;
@@ -43,6 +47,65 @@ fn parse_err(path: &Path, line: usize, message: impl Into<String>) -> FiatError 
         path: path.display().to_string(),
         line,
         message: message.into(),
+    }
+}
+
+/// What a loader does with a zero-area triangle.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Degenerate {
+    /// An error naming the file and line (the default).
+    #[default]
+    Reject,
+    /// Leave it out and report a [`Warning::SkippedDegenerate`].
+    Skip,
+}
+
+/// How scene files are read.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct LoadOptions {
+    /// Zero-area triangles: an error, or skipped with a warning.
+    pub degenerate: Degenerate,
+}
+
+/// Something a loader did to a scene that its user must hear about.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Warning {
+    /// A zero-area triangle was left out.
+    SkippedDegenerate {
+        /// The OBJ file.
+        path: String,
+        /// The line of its face (a polygon's fan may skip several triangles on one line).
+        line: usize,
+    },
+}
+
+impl std::fmt::Display for Warning {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Warning::SkippedDegenerate { path, line } => {
+                write!(f, "{path}:{line}: skipped a zero-area triangle")
+            }
+        }
+    }
+}
+
+/// A scene as read, with what the loader reports about it.
+#[derive(Clone, Debug)]
+pub struct Loaded {
+    /// The scene (not yet validated).
+    pub scene: Scene,
+    /// Every change made to the file's content, in file order.
+    pub warnings: Vec<Warning>,
+}
+
+impl Loaded {
+    /// Triangles the loader left out.
+    #[must_use]
+    pub fn skipped_triangles(&self) -> usize {
+        self.warnings
+            .iter()
+            .filter(|w| matches!(w, Warning::SkippedDegenerate { .. }))
+            .count()
     }
 }
 
@@ -138,19 +201,36 @@ pub fn parse_mtl(path: &Path, text: &str) -> Result<Vec<Material>> {
 }
 
 /// Reads an OBJ file and the MTL files it names (relative to it). Polygons are split into
-/// triangle fans.
+/// triangle fans. A zero-area triangle is an error.
 pub fn load_obj(path: &Path) -> Result<Scene> {
-    let text = read(path)?;
-    let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
-    parse_obj(path, &text, |name| load_mtl(&dir.join(name)))
+    load_obj_with(path, LoadOptions::default()).map(|l| l.scene)
 }
 
-/// Parses OBJ text; `mtllib` names are resolved by `load_mtl`.
+/// [`load_obj`] with [`LoadOptions`].
+pub fn load_obj_with(path: &Path, options: LoadOptions) -> Result<Loaded> {
+    let text = read(path)?;
+    let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
+    parse_obj_with(path, &text, options, |name| load_mtl(&dir.join(name)))
+}
+
+/// Parses OBJ text; `mtllib` names are resolved by `load_mtl`. A zero-area triangle is an
+/// error.
 pub fn parse_obj(
     path: &Path,
     text: &str,
-    mut load_mtl: impl FnMut(&str) -> Result<Vec<Material>>,
+    load_mtl: impl FnMut(&str) -> Result<Vec<Material>>,
 ) -> Result<Scene> {
+    parse_obj_with(path, text, LoadOptions::default(), load_mtl).map(|l| l.scene)
+}
+
+/// [`parse_obj`] with [`LoadOptions`].
+pub fn parse_obj_with(
+    path: &Path,
+    text: &str,
+    options: LoadOptions,
+    mut load_mtl: impl FnMut(&str) -> Result<Vec<Material>>,
+) -> Result<Loaded> {
+    let mut warnings = Vec::new();
     let name = path
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
@@ -219,18 +299,32 @@ pub fn parse_obj(
                     idx.push(resolved as usize);
                 }
                 for j in 1..idx.len() - 1 {
-                    scene.add_triangle(
-                        vertices[idx[0]],
-                        vertices[idx[j]],
-                        vertices[idx[j + 1]],
-                        material,
-                    );
+                    let (a, b, c) = (vertices[idx[0]], vertices[idx[j]], vertices[idx[j + 1]]);
+                    if Triangle::new(a, b, c).is_degenerate() {
+                        match options.degenerate {
+                            Degenerate::Reject => {
+                                return Err(parse_err(
+                                    path,
+                                    line,
+                                    format!("zero-area triangle ({a}, {b}, {c})"),
+                                ))
+                            }
+                            Degenerate::Skip => {
+                                warnings.push(Warning::SkippedDegenerate {
+                                    path: path.display().to_string(),
+                                    line,
+                                });
+                                continue;
+                            }
+                        }
+                    }
+                    scene.add_triangle(a, b, c, material);
                 }
             }
             _ => {}
         }
     }
-    Ok(scene)
+    Ok(Loaded { scene, warnings })
 }
 
 #[derive(Deserialize)]
@@ -268,8 +362,13 @@ struct JsonScene {
 /// Reads a scene: the JSON sidecar and the OBJ (and MTL) it names, relative to it. The scene
 /// is not validated here; the solver does that (and [`Scene::validate`] can be called early).
 pub fn load_scene(json: &Path) -> Result<Scene> {
+    load_scene_with(json, LoadOptions::default()).map(|l| l.scene)
+}
+
+/// [`load_scene`] with [`LoadOptions`].
+pub fn load_scene_with(json: &Path, options: LoadOptions) -> Result<Loaded> {
     let text = read(json)?;
-    parse_scene(json, &text, load_obj)
+    parse_scene_with(json, &text, |p| load_obj_with(p, options))
 }
 
 /// Parses a JSON sidecar's text (`json` names it in messages, and the mesh path is relative
@@ -279,6 +378,21 @@ pub fn parse_scene(
     text: &str,
     load_obj: impl FnOnce(&Path) -> Result<Scene>,
 ) -> Result<Scene> {
+    parse_scene_with(json, text, |p| {
+        load_obj(p).map(|scene| Loaded {
+            scene,
+            warnings: Vec::new(),
+        })
+    })
+    .map(|l| l.scene)
+}
+
+/// [`parse_scene`] with a mesh reader that reports warnings.
+pub fn parse_scene_with(
+    json: &Path,
+    text: &str,
+    load_obj: impl FnOnce(&Path) -> Result<Loaded>,
+) -> Result<Loaded> {
     let desc: JsonScene =
         serde_json::from_str(text).map_err(|e| parse_err(json, e.line(), e.to_string()))?;
     let mesh = json
@@ -286,21 +400,19 @@ pub fn parse_scene(
         .map(Path::to_path_buf)
         .unwrap_or_default()
         .join(&desc.mesh);
-    let mut scene = load_obj(&mesh)?;
+    let mut loaded = load_obj(&mesh)?;
     let _ = desc.description;
     if let Some(n) = desc.triangles {
-        if n != scene.triangles.len() {
+        let in_mesh = loaded.scene.triangles.len() + loaded.skipped_triangles();
+        if n != in_mesh {
             return Err(parse_err(
                 json,
                 0,
-                format!(
-                    "says {n} triangles, {} has {}",
-                    mesh.display(),
-                    scene.triangles.len()
-                ),
+                format!("says {n} triangles, {} has {in_mesh}", mesh.display()),
             ));
         }
     }
+    let scene = &mut loaded.scene;
     scene.name = desc.name;
     scene.camera = desc.camera.map(|c| Camera {
         position: c.position.into(),
@@ -324,20 +436,29 @@ pub fn parse_scene(
             irradiance: e,
         });
     }
-    Ok(scene)
+    Ok(loaded)
 }
 
 /// The built-in scene `name`, or the scene file `name` if it ends in `.json`.
 pub fn scene_by_name_or_file(name: &str) -> Result<Scene> {
+    scene_by_name_or_file_with(name, LoadOptions::default()).map(|l| l.scene)
+}
+
+/// [`scene_by_name_or_file`] with [`LoadOptions`] (built-in scenes have no warnings).
+pub fn scene_by_name_or_file_with(name: &str, options: LoadOptions) -> Result<Loaded> {
     if name.ends_with(".json") {
-        return load_scene(Path::new(name));
+        return load_scene_with(Path::new(name), options);
     }
-    crate::scenes::by_name(name).ok_or_else(|| FiatError::Parse {
+    let scene = crate::scenes::by_name(name).ok_or_else(|| FiatError::Parse {
         path: name.to_owned(),
         line: 0,
         message: format!(
             "not a built-in scene ({:?}) nor a .json scene file",
             crate::scenes::NAMES
         ),
+    })?;
+    Ok(Loaded {
+        scene,
+        warnings: Vec::new(),
     })
 }

@@ -193,17 +193,10 @@ impl Scene {
                     ),
                 });
             }
-            let area = t.triangle.area();
-            let scale = t
-                .triangle
-                .v
-                .iter()
-                .map(|v| v.abs().max_element())
-                .fold(0.0f32, f32::max) as f64;
-            if area.is_nan() || area <= 1e-12 * scale.max(1e-6).powi(2) {
+            if t.triangle.is_degenerate() {
                 return Err(FiatError::InvalidTriangle {
                     index,
-                    reason: format!("zero area ({area:e} m^2)"),
+                    reason: format!("zero area ({:e} m^2)", t.triangle.area()),
                 });
             }
         }
