@@ -17,11 +17,13 @@
 //! every number of threads (a test checks it). With a smaller buffer the rounds depend on how
 //! the directions are divided, and results agree to rounding only.
 
+use crate::phase::{self, Clocked};
 use crate::{ParallelError, RunStats, Strategy, ThreadStats};
 use fiat_core::glam::{DVec3, Vec3};
 use fiat_core::{BeamAt, DirectOutlet, Hit, HitBins, Scratch, Tally, Transport};
 use std::ops::Range;
-use std::time::{Duration, Instant};
+use std::sync::Arc;
+use std::time::Duration;
 
 /// Per-thread state, kept across cells.
 #[derive(Debug, Default)]
@@ -30,6 +32,12 @@ struct Worker {
     cursor: usize,
     stats: ThreadStats,
     phase_busy: Duration,
+}
+
+impl Clocked for Worker {
+    fn clock(&mut self) -> (&mut ThreadStats, &mut Duration) {
+        (&mut self.stats, &mut self.phase_busy)
+    }
 }
 
 /// What a thread owns: its run of the field, and the bookkeeping of its directions.
@@ -49,7 +57,7 @@ pub struct DirectionOwnership {
     /// Hits a thread buffers before a distribution phase (the paper's intersection buffer);
     /// `usize::MAX` (the default of [`DirectionOwnership::deterministic`]) buffers a whole cell.
     pub buffer_hits: usize,
-    pool: rayon::ThreadPool,
+    pool: Arc<rayon::ThreadPool>,
     workers: Vec<Worker>,
     tallies: Vec<Tally>,
     bins: Vec<HitBins>,
@@ -71,7 +79,7 @@ impl DirectionOwnership {
         Ok(DirectionOwnership {
             threads,
             buffer_hits: buffer_hits.max(1),
-            pool,
+            pool: Arc::new(pool),
             workers: (0..threads).map(|_| Worker::default()).collect(),
             tallies: Vec::new(),
             bins: Vec::new(),
@@ -83,31 +91,6 @@ impl DirectionOwnership {
     /// Buffers that hold a whole cell's hits: bit-identical results for any thread count.
     pub fn deterministic(threads: usize) -> Result<Self, ParallelError> {
         Self::new(threads, usize::MAX)
-    }
-
-    /// Runs `f` on every (part, worker) pair, one task per thread, and waits for all: one
-    /// barrier. Records each worker's busy time and its wait for the slowest.
-    fn phase<'p>(
-        pool: &rayon::ThreadPool,
-        parts: &mut [Part<'p>],
-        workers: &mut [Worker],
-        f: &(dyn Fn(&mut Part<'p>, &mut Worker) + Sync),
-    ) {
-        let start = Instant::now();
-        pool.scope(|s| {
-            for (part, w) in parts.iter_mut().zip(workers.iter_mut()) {
-                s.spawn(move |_| {
-                    let t = Instant::now();
-                    f(part, w);
-                    w.phase_busy = t.elapsed();
-                });
-            }
-        });
-        let wall = start.elapsed();
-        for w in workers.iter_mut() {
-            w.stats.busy += w.phase_busy;
-            w.stats.barrier_wait += wall.saturating_sub(w.phase_busy);
-        }
     }
 }
 
@@ -215,6 +198,31 @@ impl Strategy for DirectionOwnership {
         tally: &mut Tally,
         scratch: &mut Scratch,
     ) {
+        // One hand-over to the pool per cell; the phases inside run on its threads.
+        let pool = Arc::clone(&self.pool);
+        pool.install(|| self.balance_installed(tr, leaf, pending, gathered, tally, scratch));
+    }
+
+    fn stats(&self) -> RunStats {
+        RunStats {
+            threads: self.workers.iter().map(|w| w.stats).collect(),
+            barriers: self.barriers,
+            buffer_flushes: self.flushes,
+        }
+    }
+}
+
+impl DirectionOwnership {
+    /// The body of `balance_cell`, run on a thread of the pool.
+    fn balance_installed(
+        &mut self,
+        tr: &Transport<'_>,
+        leaf: usize,
+        pending: &mut [Vec3],
+        gathered: &mut [Vec3],
+        tally: &mut Tally,
+        scratch: &mut Scratch,
+    ) {
         let Some(slot) = tr.layout.slot(leaf) else {
             return;
         };
@@ -257,12 +265,12 @@ impl Strategy for DirectionOwnership {
             w.hits.clear();
         }
         let limit = self.buffer_hits;
-        let pool = &self.pool;
+        let pool = &*self.pool;
         let per_dir = tr.layout.beams_per_cell_direction();
         let mut shared: Vec<Vec<Hit>> = vec![Vec::new(); n];
         loop {
             // Phase 1: each thread intersects its own beams and buffers its hits.
-            Self::phase(pool, &mut parts, workers, &|part, w| {
+            phase::run(pool, &mut parts, workers, &|_, part, w| {
                 intersect_owned(tr, leaf, slot, part, w, limit)
             });
             self.barriers += 1;
@@ -279,7 +287,7 @@ impl Strategy for DirectionOwnership {
                     std::mem::swap(b, &mut w.hits);
                 }
                 let all: &[Vec<Hit>] = &shared;
-                Self::phase(pool, &mut parts, workers, &|part, _| {
+                phase::run(pool, &mut parts, workers, &|_, part, _| {
                     distribute_owned(tr, leaf, part, all.iter().flatten())
                 });
                 self.barriers += 1;
@@ -313,7 +321,7 @@ impl Strategy for DirectionOwnership {
                 for h in hits {
                     tr.book_hit(h, &mut parts[0].tallies[0]);
                 }
-                Self::phase(pool, &mut parts, workers, &|part, _| {
+                phase::run(pool, &mut parts, workers, &|_, part, _| {
                     distribute_owned(tr, leaf, part, hits.iter())
                 });
                 *barriers += 1;
@@ -330,14 +338,6 @@ impl Strategy for DirectionOwnership {
                 w.stats.directions_written += t.directions_written;
                 tally.absorb(t);
             }
-        }
-    }
-
-    fn stats(&self) -> RunStats {
-        RunStats {
-            threads: self.workers.iter().map(|w| w.stats).collect(),
-            barriers: self.barriers,
-            buffer_flushes: self.flushes,
         }
     }
 }

@@ -13,6 +13,7 @@
 #![deny(missing_docs)]
 
 mod direction_ownership;
+mod phase;
 mod rayon_reduce;
 mod serial;
 pub mod shading;

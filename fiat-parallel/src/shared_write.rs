@@ -4,10 +4,12 @@
 //! to another cell's sexel is synchronised: under that sexel's (striped) lock, or atomically.
 //! One engine; the strategies differ only in how beams are divided and how writes are made.
 
+use crate::phase::{self, Clocked};
 use crate::shared::{SharedBeams, Stripes};
 use crate::{ParallelError, RunStats, Strategy, ThreadStats};
 use fiat_core::glam::{DVec3, Vec3};
 use fiat_core::{BeamAt, Hit, HitBins, Outlet, Scratch, Tally, Transport};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 /// How the beams of a cell are divided among threads.
@@ -52,6 +54,12 @@ struct Worker {
     outbox: Vec<Vec<Deposit>>,
     stats: ThreadStats,
     phase_busy: Duration,
+}
+
+impl Clocked for Worker {
+    fn clock(&mut self) -> (&mut ThreadStats, &mut Duration) {
+        (&mut self.stats, &mut self.phase_busy)
+    }
 }
 
 /// The outlet of one thread: writes to the shared field under the engine's discipline.
@@ -153,7 +161,7 @@ pub(crate) struct Engine {
     threads: usize,
     split: Split,
     write: Write,
-    pool: rayon::ThreadPool,
+    pool: Arc<rayon::ThreadPool>,
     workers: Vec<Worker>,
     barriers: u64,
 }
@@ -178,7 +186,7 @@ impl Engine {
             threads,
             split,
             write,
-            pool,
+            pool: Arc::new(pool),
             workers: (0..threads).map(|_| Worker::default()).collect(),
             barriers: 0,
         })
@@ -215,26 +223,29 @@ impl Engine {
 
     /// Runs `f(i, worker)` on every worker, one task per thread; waits for all (a barrier).
     fn phase(&mut self, f: &(dyn Fn(usize, &mut Worker) + Sync)) {
-        let start = Instant::now();
-        let workers = &mut self.workers;
-        self.pool.scope(|s| {
-            for (i, w) in workers.iter_mut().enumerate() {
-                s.spawn(move |_| {
-                    let t = Instant::now();
-                    f(i, w);
-                    w.phase_busy = t.elapsed();
-                });
-            }
+        let mut tasks = vec![(); self.workers.len()];
+        phase::run(&self.pool, &mut tasks, &mut self.workers, &|i, _, w| {
+            f(i, w)
         });
-        let wall = start.elapsed();
-        for w in workers.iter_mut() {
-            w.stats.busy += w.phase_busy;
-            w.stats.barrier_wait += wall.saturating_sub(w.phase_busy);
-        }
         self.barriers += 1;
     }
 
     pub(crate) fn balance_cell(
+        &mut self,
+        tr: &Transport<'_>,
+        leaf: usize,
+        pending: &mut [Vec3],
+        gathered: &mut [Vec3],
+        tally: &mut Tally,
+        scratch: &mut Scratch,
+    ) {
+        // One hand-over to the pool per cell; the phases inside run on its threads.
+        let pool = Arc::clone(&self.pool);
+        pool.install(|| self.balance_installed(tr, leaf, pending, gathered, tally, scratch));
+    }
+
+    /// The body of `balance_cell`, run on a thread of the pool.
+    fn balance_installed(
         &mut self,
         tr: &Transport<'_>,
         leaf: usize,
