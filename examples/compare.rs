@@ -4,12 +4,13 @@
 //! `cargo run --release --example compare -- --preset small --repeats 3`
 //! Definitions (design note section 8): t_n is the median wall time on n threads, t_1 the plain
 //! serial solver's; S_n = t_1 / t_n; PU_n = S_n / n; s = time in serial parts (setup: octree,
-//! sources; and everything outside the strategy's balance_cell: scheduling, bookkeeping);
+//! emitter sampling; and everything outside the strategy's balance_cell and distribute:
+//! scheduling, bookkeeping);
 //! S'_n = (t_1 - s) / (t_n - s); PU'_n = S'_n / n.
 
 use clap::Parser;
 use fiat::parallel::{self, RunStats, Strategy};
-use fiat::{Scratch, SolveOptions, Solver, Tally, Transport};
+use fiat::{Scratch, SolveOptions, Tally, Transport};
 use std::time::{Duration, Instant};
 
 #[derive(Parser, Debug)]
@@ -66,6 +67,19 @@ impl Strategy for Timed<'_> {
             .balance_cell(tr, leaf, pending, gathered, tally, scratch);
         self.inside += t.elapsed();
     }
+    fn distribute(
+        &mut self,
+        tr: &Transport<'_>,
+        leaf: usize,
+        hits: &[fiat::Hit],
+        pending: &mut [fiat::glam::Vec3],
+        tally: &mut Tally,
+        bins: &mut fiat::HitBins,
+    ) {
+        let t = Instant::now();
+        self.inner.distribute(tr, leaf, hits, pending, tally, bins);
+        self.inside += t.elapsed();
+    }
     fn stats(&self) -> RunStats {
         self.inner.stats()
     }
@@ -112,16 +126,15 @@ fn run_once(
 ) -> Result<Sample, String> {
     let mut strategy = parallel::by_name(name, threads).map_err(|e| e.to_string())?;
     let start = Instant::now();
-    let mut solver = Solver::new(scene, options).map_err(|e| e.to_string())?;
-    let setup = start.elapsed();
     let mut timed = Timed {
         inner: strategy.as_mut(),
         inside: Duration::ZERO,
     };
+    let mut solver = parallel::solver(scene, options, &mut timed).map_err(|e| e.to_string())?;
     let report = parallel::solve(&mut solver, &mut timed).map_err(|e| e.to_string())?;
     let total = start.elapsed();
     let stats = timed.stats();
-    let serial = total.saturating_sub(timed.inside).max(setup);
+    let serial = total.saturating_sub(timed.inside);
     Ok(Sample {
         total: total.as_secs_f64(),
         serial: serial.as_secs_f64(),

@@ -5,7 +5,7 @@
 
 use clap::Parser;
 use fiat::output::{write_exr, write_png};
-use fiat::{Normalisation, Reconstruction, ShadeOptions, Shader, SolveOptions, Solver};
+use fiat::{Normalisation, Reconstruction, ShadeOptions, Shader, SolveOptions};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::ops::ControlFlow;
 use std::path::PathBuf;
@@ -120,7 +120,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     camera.width = args.width.unwrap_or(camera.width);
     camera.height = args.height.unwrap_or(camera.height);
     let mut strategy = fiat::parallel::by_name(&args.strategy, args.threads)?;
-    let mut solver = Solver::new(&scene, options)?;
+    let mut solver = fiat::parallel::solver(&scene, options, strategy.as_mut())?;
     let shader = Shader::new(&solver.transport(), camera, ShadeOptions { reconstruction })?;
     let setup = start.elapsed().as_secs_f64();
     if let Some(dir) = &args.snapshots {

@@ -39,7 +39,7 @@ struct Run {
 
 fn run(name: &str, normalisation: Normalisation, strategy: &mut dyn Strategy) -> Run {
     let scene = scenes::by_name(name).unwrap();
-    let mut solver = Solver::new(&scene, options(name, normalisation)).unwrap();
+    let mut solver = parallel::solver(&scene, options(name, normalisation), strategy).unwrap();
     let report = parallel::solve(&mut solver, strategy).unwrap();
     let camera = Camera {
         width: 24,
@@ -218,8 +218,8 @@ proptest::proptest! {
         let mut serial = Solver::new(&scene, options).unwrap();
         let reference = parallel::solve(&mut serial, &mut Serial::new()).unwrap();
         for name in parallel::NAMES {
-            let mut solver = Solver::new(&scene, options).unwrap();
             let mut strategy = parallel::by_name(name, threads).unwrap();
+            let mut solver = parallel::solver(&scene, options, strategy.as_mut()).unwrap();
             let report = parallel::solve(&mut solver, strategy.as_mut()).unwrap();
             common::assert_balanced(&solver, name);
             proptest::prop_assert_eq!(report.balances, reference.balances, "{}", name);

@@ -246,6 +246,10 @@ pub trait Outlet {
     fn deposit(&mut self, slot: usize, index: usize, power: DVec3);
     /// Power that met another triangle of the same cell: a hit of the next generation.
     fn hit(&mut self, arrival: Arrival);
+    /// `DistribLight` is about to send power along direction `d`: every call until the next
+    /// `begin_direction` concerns `d`. An outlet that keeps books per direction switches here.
+    #[inline]
+    fn begin_direction(&mut self, _d: usize) {}
     /// Power that left the root cube.
     #[inline]
     fn escape(&mut self, power: DVec3) {
@@ -426,6 +430,7 @@ impl Transport<'_> {
         let all = self.dirs.as_slice();
         let eps = 1e-5 * self.octree.leaf(leaf).side();
         for i in dirs {
+            out.begin_direction(i);
             let w = all[i];
             let (wd, ws) = if glossy {
                 lobe_weights(w, hit.m, hit.r, ns)
@@ -542,6 +547,29 @@ impl Transport<'_> {
         }
     }
 
+    /// `DistribLight` of every hit of `hits` (in `leaf`) into every direction, serially:
+    /// misses go to `pending`, arrivals on the cell's other triangles into `bins`. Books
+    /// nothing about the hits' arrival (see [`Self::book_hit`]).
+    pub fn distribute(
+        &self,
+        leaf: usize,
+        hits: &[Hit],
+        pending: &mut [Vec3],
+        tally: &mut Tally,
+        bins: &mut HitBins,
+    ) {
+        let mut out = DirectOutlet {
+            pending,
+            offset: 0,
+            tally,
+            bins,
+            transport: self,
+        };
+        for h in hits {
+            self.distrib_light(leaf, h, 0..self.dirs.len(), &mut out);
+        }
+    }
+
     /// Intra-cell inter-reflection: distributes the merged arrivals in `bins`, generation by
     /// generation, until none is left. What remains after `max_intra_bounces` generations, or
     /// once a generation carries less than [`INTRA_CUTOFF`] of the power that started the chain
@@ -564,15 +592,8 @@ impl Transport<'_> {
             |hits, tally, bins| {
                 for h in hits {
                     self.book_hit(h, tally);
-                    let mut out = DirectOutlet {
-                        pending: &mut *pending,
-                        offset: 0,
-                        tally: &mut *tally,
-                        bins: &mut *bins,
-                        transport: self,
-                    };
-                    self.distrib_light(leaf, h, 0..self.dirs.len(), &mut out);
                 }
+                self.distribute(leaf, hits, pending, tally, bins);
             },
         );
     }

@@ -4,7 +4,9 @@
 //! Owns the order of work and the budgets. The light transport itself is in [`crate::balance`];
 //! a parallel strategy replaces only the balancing of one cell ([`Solver::balance_with`]).
 
-use crate::balance::{DirectOutlet, Facet, IntraKey, KernelConfig, Outlet, Scratch, Transport};
+use crate::balance::{
+    DirectOutlet, Facet, Hit, HitBins, IntraKey, KernelConfig, Outlet, Scratch, Transport,
+};
 use crate::budget::{Budget, CellBudget, Tally};
 use crate::directions::{DirectionSet, Face};
 use crate::error::{FiatError, Result};
@@ -194,6 +196,20 @@ impl Solver {
     /// Validates scene and options, builds the octree and light field, and puts the power of
     /// every source into the field.
     pub fn new(scene: &Scene, options: SolveOptions) -> Result<Solver> {
+        Self::new_with(scene, options, |tr, leaf, hits, pending, tally, bins| {
+            tr.distribute(leaf, hits, pending, tally, bins)
+        })
+    }
+
+    /// [`Solver::new`] with `distribute` doing the `DistribLight` of the area emitters (and of
+    /// their light's intra-cell generations), a batch of hits per leaf: the hook through which
+    /// a parallel strategy shares the setup's light transport. It must do what
+    /// [`Transport::distribute`] does.
+    pub fn new_with(
+        scene: &Scene,
+        options: SolveOptions,
+        distribute: impl FnMut(&Transport<'_>, usize, &[Hit], &mut [Vec3], &mut Tally, &mut HitBins),
+    ) -> Result<Solver> {
         options.validate()?;
         scene.validate()?;
         let dirs = DirectionSet::new(options.directions)?;
@@ -254,7 +270,7 @@ impl Solver {
             cancelled: false,
         };
         solver.dirty = vec![true; solver.octree.leaves().len()];
-        solver.emit_area_lights(scene);
+        solver.emit_area_lights(scene, distribute);
         for l in &scene.directional_lights {
             solver.inject_directional(l.direction, l.irradiance.as_dvec3());
         }
@@ -289,8 +305,14 @@ impl Solver {
         (t, pending, gathered, &mut self.tally, &mut self.scratch)
     }
 
-    /// Each area emitter sends `pi Ke A` from its sample points (design note section 3).
-    fn emit_area_lights(&mut self, scene: &Scene) {
+    /// Each area emitter sends `pi Ke A` from its sample points (design note section 3). The
+    /// samples are batched per leaf (in leaf order, triangle order within a leaf) and each batch
+    /// is distributed by `distribute`, then inter-reflected within the leaf.
+    fn emit_area_lights(
+        &mut self,
+        scene: &Scene,
+        mut distribute: impl FnMut(&Transport<'_>, usize, &[Hit], &mut [Vec3], &mut Tally, &mut HitBins),
+    ) {
         let n = self.options.sexels;
         let spacing = self
             .octree
@@ -299,35 +321,57 @@ impl Solver {
             .map(|l| l.side())
             .fold(f32::INFINITY, f32::min)
             / n as f32;
-        for (ti, t) in scene.triangles.iter().enumerate() {
-            let ke = scene.materials[t.material as usize].ke.as_dvec3();
-            if ke.max_element() <= 0.0 {
-                continue;
+        let mut batches: Vec<(usize, Hit)> = Vec::new();
+        {
+            let (tr, ..) = self.parts();
+            for (ti, t) in scene.triangles.iter().enumerate() {
+                let ke = scene.materials[t.material as usize].ke.as_dvec3();
+                if ke.max_element() <= 0.0 {
+                    continue;
+                }
+                let total = ke * PI * t.triangle.area();
+                let normal = tr.facets[ti].normal;
+                for (point, share) in emitter_samples(&t.triangle, spacing, 64) {
+                    let leaf = tr.octree.locate(point, normal);
+                    batches.push((leaf, tr.emission(ti as u32, point, total * share)));
+                }
             }
-            let total = ke * PI * t.triangle.area();
-            let normal = self.facets[ti].normal;
-            for (point, share) in emitter_samples(&t.triangle, spacing, 64) {
-                let leaf = self.octree.locate(point, normal);
-                let (tr, pending, _, tally, scratch) = self.parts();
-                tally.clear();
-                let hit = tr.emission(ti as u32, point, total * share);
-                let mut bins = std::mem::take(&mut scratch.bins);
-                let mut out = DirectOutlet {
-                    pending,
-                    offset: 0,
-                    tally,
-                    bins: &mut bins,
-                    transport: &tr,
-                };
-                tr.distrib_light(leaf, &hit, 0..tr.dirs.len(), &mut out);
-                // What the emitter sent is emitted power, not reflected power.
-                let emitted = std::mem::take(&mut tally.reflected);
-                tr.inter_reflect(leaf, pending, tally, &mut bins, scratch, emitted);
-                scratch.bins = bins;
-                self.cells[leaf].emitted += emitted;
-                self.budget.emitted += emitted;
-                self.merge(leaf, DVec3::ZERO);
-            }
+        }
+        batches.sort_by_key(|&(leaf, _)| leaf);
+        let mut hits: Vec<Hit> = Vec::new();
+        let mut start = 0;
+        while start < batches.len() {
+            let leaf = batches[start].0;
+            let end = start + batches[start..].partition_point(|&(l, _)| l == leaf);
+            hits.clear();
+            hits.extend(batches[start..end].iter().map(|&(_, h)| h));
+            start = end;
+            let (tr, pending, _, tally, scratch) = self.parts();
+            tally.clear();
+            let mut bins = std::mem::take(&mut scratch.bins);
+            bins.clear();
+            distribute(&tr, leaf, &hits, pending, tally, &mut bins);
+            // What the emitters sent is emitted power, not reflected power.
+            let emitted = std::mem::take(&mut tally.reflected);
+            let mut store = std::mem::take(&mut scratch.hits);
+            tr.generations(
+                leaf,
+                tally,
+                &mut bins,
+                &mut store,
+                emitted,
+                |hits, tally, bins| {
+                    for h in hits {
+                        tr.book_hit(h, tally);
+                    }
+                    distribute(&tr, leaf, hits, pending, tally, bins);
+                },
+            );
+            scratch.hits = store;
+            scratch.bins = bins;
+            self.cells[leaf].emitted += emitted;
+            self.budget.emitted += emitted;
+            self.merge(leaf, DVec3::ZERO);
         }
     }
 

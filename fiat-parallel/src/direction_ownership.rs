@@ -20,7 +20,10 @@
 use crate::phase::{self, Clocked};
 use crate::{ParallelError, RunStats, Strategy, ThreadStats};
 use fiat_core::glam::{DVec3, Vec3};
-use fiat_core::{BeamAt, DirectOutlet, Hit, HitBins, Scratch, Tally, Transport};
+use fiat_core::{
+    balance::add_to_beam, Arrival, BeamAt, DirectOutlet, Hit, HitBins, Outlet, Scratch, Tally,
+    Transport,
+};
 use std::ops::Range;
 use std::sync::Arc;
 use std::time::Duration;
@@ -57,6 +60,10 @@ pub struct DirectionOwnership {
     /// Hits a thread buffers before a distribution phase (the paper's intersection buffer);
     /// `usize::MAX` (the default of [`DirectionOwnership::deterministic`]) buffers a whole cell.
     pub buffer_hits: usize,
+    /// An intra-cell generation with fewer than this many (hit, direction) pairs is
+    /// distributed by the calling thread alone, without a phase (same result; see
+    /// [`DirectionOwnership::DEFAULT_INLINE_BELOW`]).
+    pub inline_below: usize,
     pool: Arc<rayon::ThreadPool>,
     workers: Vec<Worker>,
     tallies: Vec<Tally>,
@@ -66,6 +73,9 @@ pub struct DirectionOwnership {
 }
 
 impl DirectionOwnership {
+    /// Default of [`DirectionOwnership::inline_below`].
+    pub const DEFAULT_INLINE_BELOW: usize = 0;
+
     /// A pool of `threads` workers (>= 1) and buffers of `buffer_hits` hits (>= 1).
     pub fn new(threads: usize, buffer_hits: usize) -> Result<Self, ParallelError> {
         let threads = threads.max(1);
@@ -79,6 +89,7 @@ impl DirectionOwnership {
         Ok(DirectionOwnership {
             threads,
             buffer_hits: buffer_hits.max(1),
+            inline_below: Self::DEFAULT_INLINE_BELOW,
             pool: Arc::new(pool),
             workers: (0..threads).map(|_| Worker::default()).collect(),
             tallies: Vec::new(),
@@ -148,25 +159,61 @@ fn intersect_owned(
     }
 }
 
+/// The outlet of phase 2: writes into the thread's run of the field, and books each direction
+/// in that direction's tally and bins (switched by `begin_direction`).
+struct OwnedOutlet<'a, 't> {
+    pending: &'a mut [Vec3],
+    offset: usize,
+    first: usize,
+    tallies: &'a mut [Tally],
+    bins: &'a mut [HitBins],
+    current: usize,
+    transport: &'a Transport<'t>,
+}
+
+impl Outlet for OwnedOutlet<'_, '_> {
+    #[inline]
+    fn tally(&mut self) -> &mut Tally {
+        &mut self.tallies[self.current]
+    }
+
+    #[inline]
+    fn begin_direction(&mut self, d: usize) {
+        self.current = d - self.first;
+    }
+
+    #[inline]
+    fn deposit(&mut self, slot: usize, index: usize, power: DVec3) {
+        let stored = add_to_beam(&mut self.pending[index - self.offset], power);
+        self.tallies[self.current].deposit(slot, power, stored);
+    }
+
+    #[inline]
+    fn hit(&mut self, arrival: Arrival) {
+        self.bins[self.current].add(arrival, self.transport);
+    }
+}
+
 /// Phase 2 for one thread: `hits` (in their global order) distributed into the thread's
-/// directions, each direction's writes and bookkeeping in that order.
+/// directions. Hit by hit, as the serial balancer does (the hit's data stays in cache); each
+/// direction still sees its writes and bookkeeping in hit order.
 fn distribute_owned<'h>(
     tr: &Transport<'_>,
     leaf: usize,
     part: &mut Part<'_>,
-    hits: impl Iterator<Item = &'h Hit> + Clone,
+    hits: impl Iterator<Item = &'h Hit>,
 ) {
-    for (local, d) in part.dirs.clone().enumerate() {
-        let mut out = DirectOutlet {
-            pending: &mut *part.pending,
-            offset: part.offset,
-            tally: &mut part.tallies[local],
-            bins: &mut part.bins[local],
-            transport: tr,
-        };
-        for h in hits.clone() {
-            tr.distrib_light(leaf, h, d..d + 1, &mut out);
-        }
+    let mut out = OwnedOutlet {
+        pending: &mut *part.pending,
+        offset: part.offset,
+        first: part.dirs.start,
+        tallies: &mut *part.tallies,
+        bins: &mut *part.bins,
+        current: 0,
+        transport: tr,
+    };
+    for h in hits {
+        tr.distrib_light(leaf, h, part.dirs.clone(), &mut out);
     }
 }
 
@@ -203,6 +250,29 @@ impl Strategy for DirectionOwnership {
         pool.install(|| self.balance_installed(tr, leaf, pending, gathered, tally, scratch));
     }
 
+    fn distribute(
+        &mut self,
+        tr: &Transport<'_>,
+        leaf: usize,
+        hits: &[Hit],
+        pending: &mut [Vec3],
+        tally: &mut Tally,
+        bins: &mut HitBins,
+    ) {
+        let pool = Arc::clone(&self.pool);
+        pool.install(|| {
+            let n = self.threads.min(tr.dirs.len());
+            let mut parts = split(tr, n, pending, &mut [], &mut self.tallies, &mut self.bins);
+            let workers = &mut self.workers[..n];
+            phase::run(&pool, &mut parts, workers, &|_, part, _| {
+                distribute_owned(tr, leaf, part, hits.iter())
+            });
+            self.barriers += 1;
+            gather_bins(&mut parts, bins);
+            finish(&parts, workers, tally);
+        });
+    }
+
     fn stats(&self) -> RunStats {
         RunStats {
             threads: self.workers.iter().map(|w| w.stats).collect(),
@@ -226,39 +296,8 @@ impl DirectionOwnership {
         let Some(slot) = tr.layout.slot(leaf) else {
             return;
         };
-        let dirs = tr.dirs.len();
-        let n = self.threads.min(dirs);
-        let cells = tr.layout.cells();
-        if self.tallies.len() != dirs || self.tallies[0].deposited.len() != cells {
-            self.tallies = (0..dirs).map(|_| Tally::new(cells)).collect();
-            self.bins = (0..dirs).map(|_| HitBins::default()).collect();
-        }
-        self.tallies.iter_mut().for_each(Tally::clear);
-        self.bins.iter_mut().for_each(HitBins::clear);
-        // Split the field and the per-direction bookkeeping into what each thread owns.
-        let mut parts = Vec::with_capacity(n);
-        let (mut p_rest, mut g_rest) = (pending, gathered);
-        let (mut t_rest, mut b_rest) = (&mut self.tallies[..], &mut self.bins[..]);
-        let mut consumed = 0;
-        for i in 0..n {
-            let range = i * dirs / n..(i + 1) * dirs / n;
-            let run = tr.layout.direction_run(range.clone());
-            debug_assert_eq!(run.start, consumed);
-            let (p, pt) = std::mem::take(&mut p_rest).split_at_mut(run.end - consumed);
-            let (g, gt) = std::mem::take(&mut g_rest).split_at_mut(run.end - consumed);
-            let (t, tt) = std::mem::take(&mut t_rest).split_at_mut(range.len());
-            let (b, bt) = std::mem::take(&mut b_rest).split_at_mut(range.len());
-            parts.push(Part {
-                pending: p,
-                gathered: g,
-                offset: run.start,
-                dirs: range,
-                tallies: t,
-                bins: b,
-            });
-            (p_rest, g_rest, t_rest, b_rest) = (pt, gt, tt, bt);
-            consumed = run.end;
-        }
+        let n = self.threads.min(tr.dirs.len());
+        let mut parts = split(tr, n, pending, gathered, &mut self.tallies, &mut self.bins);
         let workers = &mut self.workers[..n];
         for w in workers.iter_mut() {
             w.cursor = 0;
@@ -310,6 +349,7 @@ impl DirectionOwnership {
             .map(|t| t.processed)
             .sum();
         let barriers = &mut self.barriers;
+        let (dirs, inline_below) = (tr.dirs.len(), self.inline_below);
         tr.generations(
             leaf,
             tally,
@@ -321,23 +361,87 @@ impl DirectionOwnership {
                 for h in hits {
                     tr.book_hit(h, &mut parts[0].tallies[0]);
                 }
-                phase::run(pool, &mut parts, workers, &|_, part, _| {
-                    distribute_owned(tr, leaf, part, hits.iter())
-                });
-                *barriers += 1;
+                if hits.len() * dirs < inline_below {
+                    // Too little work to pay for waking the other threads: the calling thread
+                    // runs every part (same order per direction, so the same result).
+                    for part in parts.iter_mut() {
+                        distribute_owned(tr, leaf, part, hits.iter());
+                    }
+                } else {
+                    phase::run(pool, &mut parts, workers, &|_, part, _| {
+                        distribute_owned(tr, leaf, part, hits.iter())
+                    });
+                    *barriers += 1;
+                }
                 gather_bins(&mut parts, bins);
             },
         );
         scratch.bins = bins;
-        for (part, w) in parts.iter().zip(workers.iter_mut()) {
-            let bytes = (w.hits.capacity() * std::mem::size_of::<Hit>()) as u64;
-            w.stats.peak_buffer_bytes = w.stats.peak_buffer_bytes.max(bytes);
-            for t in part.tallies.iter() {
-                w.stats.beams += t.beams;
-                w.stats.hits += t.hits;
-                w.stats.directions_written += t.directions_written;
-                tally.absorb(t);
-            }
+        finish(&parts, workers, tally);
+    }
+}
+
+/// Clears the per-direction books (sized for `tr`) and splits the field and the books into what
+/// each of `n` threads owns: contiguous direction ranges. `gathered` may be empty (phase 2 does
+/// not touch it).
+fn split<'p>(
+    tr: &Transport<'_>,
+    n: usize,
+    pending: &'p mut [Vec3],
+    gathered: &'p mut [Vec3],
+    tallies: &'p mut Vec<Tally>,
+    bins: &'p mut Vec<HitBins>,
+) -> Vec<Part<'p>> {
+    let dirs = tr.dirs.len();
+    let cells = tr.layout.cells();
+    if tallies.len() != dirs || tallies[0].deposited.len() != cells {
+        *tallies = (0..dirs).map(|_| Tally::new(cells)).collect();
+        *bins = (0..dirs).map(|_| HitBins::default()).collect();
+    }
+    tallies.iter_mut().for_each(Tally::clear);
+    bins.iter_mut().for_each(HitBins::clear);
+    let with_gathered = !gathered.is_empty();
+    let mut parts = Vec::with_capacity(n);
+    let (mut p_rest, mut g_rest) = (pending, gathered);
+    let (mut t_rest, mut b_rest) = (&mut tallies[..], &mut bins[..]);
+    let mut consumed = 0;
+    for i in 0..n {
+        let range = i * dirs / n..(i + 1) * dirs / n;
+        let run = tr.layout.direction_run(range.clone());
+        debug_assert_eq!(run.start, consumed);
+        let (p, pt) = std::mem::take(&mut p_rest).split_at_mut(run.end - consumed);
+        let (g, gt) = if with_gathered {
+            std::mem::take(&mut g_rest).split_at_mut(run.end - consumed)
+        } else {
+            (&mut [][..], &mut [][..])
+        };
+        let (t, tt) = std::mem::take(&mut t_rest).split_at_mut(range.len());
+        let (b, bt) = std::mem::take(&mut b_rest).split_at_mut(range.len());
+        parts.push(Part {
+            pending: p,
+            gathered: g,
+            offset: run.start,
+            dirs: range,
+            tallies: t,
+            bins: b,
+        });
+        (p_rest, g_rest, t_rest, b_rest) = (pt, gt, tt, bt);
+        consumed = run.end;
+    }
+    parts
+}
+
+/// Merges the per-direction books into `tally` (in direction order) and each thread's
+/// counters into its stats.
+fn finish(parts: &[Part<'_>], workers: &mut [Worker], tally: &mut Tally) {
+    for (part, w) in parts.iter().zip(workers.iter_mut()) {
+        let bytes = (w.hits.capacity() * std::mem::size_of::<Hit>()) as u64;
+        w.stats.peak_buffer_bytes = w.stats.peak_buffer_bytes.max(bytes);
+        for t in part.tallies.iter() {
+            w.stats.beams += t.beams;
+            w.stats.hits += t.hits;
+            w.stats.directions_written += t.directions_written;
+            tally.absorb(t);
         }
     }
 }

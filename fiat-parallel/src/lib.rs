@@ -28,7 +28,10 @@ pub use shared_write::{Atomics, FaceSplit, Locks, PooledBuffers, PrivateBuffers,
 pub use stats::{RunStats, ThreadStats};
 
 use fiat_core::glam::Vec3;
-use fiat_core::{Budget, Lub, Scratch, Shader, SolveReport, Solver, Tally, Transport};
+use fiat_core::{
+    Budget, FiatError, Hit, HitBins, Lub, Scene, Scratch, Shader, SolveOptions, SolveReport,
+    Solver, Tally, Transport,
+};
 use std::ops::ControlFlow;
 
 /// A way of balancing one cell, possibly on several threads.
@@ -52,6 +55,20 @@ pub trait Strategy {
         tally: &mut Tally,
         scratch: &mut Scratch,
     );
+    /// `DistribLight` of a batch of `hits` of `leaf` into every direction, the work of the
+    /// setup's area emitters ([`Solver::new_with`], used by [`solver`]): what
+    /// [`Transport::distribute`] does (the default, serial), on the strategy's threads.
+    fn distribute(
+        &mut self,
+        tr: &Transport<'_>,
+        leaf: usize,
+        hits: &[Hit],
+        pending: &mut [Vec3],
+        tally: &mut Tally,
+        bins: &mut HitBins,
+    ) {
+        tr.distribute(leaf, hits, pending, tally, bins);
+    }
     /// What the strategy counted so far, per thread.
     fn stats(&self) -> RunStats;
 }
@@ -74,12 +91,31 @@ pub enum ParallelError {
         /// The name asked for.
         name: String,
     },
+    /// The scene or the options were refused.
+    #[error(transparent)]
+    Setup(#[from] FiatError),
     /// The worker pool could not be started.
     #[error("could not start the worker pool: {message}")]
     Pool {
         /// The system's reason.
         message: String,
     },
+}
+
+/// [`Solver::new`] with `strategy` distributing the area emitters' light, so that the setup's
+/// light transport runs on the strategy's threads too.
+pub fn solver(
+    scene: &Scene,
+    options: SolveOptions,
+    strategy: &mut dyn Strategy,
+) -> Result<Solver, ParallelError> {
+    let name = strategy.name();
+    guard(name, || {
+        Solver::new_with(scene, options, |tr, leaf, hits, pending, tally, bins| {
+            strategy.distribute(tr, leaf, hits, pending, tally, bins)
+        })
+    })?
+    .map_err(ParallelError::from)
 }
 
 /// Runs `solver` to its stop with `strategy` balancing every cell. A panicking worker becomes

@@ -71,6 +71,22 @@ impl RayonReduce {
         })
     }
 
+    /// Every hit of `hits` distributed into every direction (booked first when `book`), as
+    /// tasks of the pool, folded and reduced.
+    fn spread(&self, tr: &Transport<'_>, leaf: usize, hits: &[Hit], book: bool) -> Fold {
+        let dirs = tr.dirs.len();
+        self.fold_reduce(tr, hits, |acc, h| {
+            if book {
+                tr.book_hit(h, &mut acc.tally);
+            }
+            let mut out = DeferOutlet {
+                fold: acc,
+                transport: tr,
+            };
+            tr.distrib_light(leaf, h, 0..dirs, &mut out);
+        })
+    }
+
     /// Folds `work` over the pool and reduces the folds into one.
     fn fold_reduce<T: Sync>(
         &self,
@@ -219,14 +235,7 @@ impl Strategy for RayonReduce {
             &mut hits_store,
             source,
             |hits, tally, bins| {
-                let fold = this.fold_reduce(tr, hits, |acc, h| {
-                    tr.book_hit(h, &mut acc.tally);
-                    let mut out = DeferOutlet {
-                        fold: acc,
-                        transport: tr,
-                    };
-                    tr.distrib_light(leaf, h, 0..dirs, &mut out);
-                });
+                let fold = this.spread(tr, leaf, hits, true);
                 phases += 1;
                 apply(&fold, pending, tally, bins, &mut stats);
             },
@@ -236,6 +245,27 @@ impl Strategy for RayonReduce {
         scratch.bins = bins;
         self.beams = beams;
         // Work stealing: the time is the pool's, shared; charged to every thread alike.
+        let busy = t.elapsed();
+        for s in &mut stats {
+            s.busy += busy;
+        }
+        self.stats = stats;
+    }
+
+    fn distribute(
+        &mut self,
+        tr: &Transport<'_>,
+        leaf: usize,
+        hits: &[Hit],
+        pending: &mut [Vec3],
+        tally: &mut Tally,
+        bins: &mut HitBins,
+    ) {
+        let t = Instant::now();
+        let fold = self.spread(tr, leaf, hits, false);
+        let mut stats = std::mem::take(&mut self.stats);
+        apply(&fold, pending, tally, bins, &mut stats);
+        self.barriers += 1;
         let busy = t.elapsed();
         for s in &mut stats {
             s.busy += busy;

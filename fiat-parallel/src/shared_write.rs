@@ -257,16 +257,7 @@ impl Engine {
         let Some(slot) = tr.layout.slot(leaf) else {
             return;
         };
-        let cells = tr.layout.cells();
-        for w in &mut self.workers {
-            if w.tally.deposited.len() != cells {
-                w.tally = Tally::new(cells);
-            }
-            w.tally.clear();
-            w.bins.clear();
-            w.outbox.resize_with(self.threads, Vec::new);
-            w.outbox.iter_mut().for_each(Vec::clear);
-        }
+        self.reset(tr);
         let n = self.threads;
         let dirs = tr.dirs.len();
         let nn = tr.layout.sexels() * tr.layout.sexels();
@@ -363,43 +354,31 @@ impl Engine {
             &mut bins,
             &mut hits_store,
             source,
-            |hits, _tally, bins| {
-                let (pending, write) = (&pending, &write);
-                self.phase(&|i, w| {
-                    let Worker {
-                        tally,
-                        bins,
-                        stats,
-                        outbox,
-                        ..
-                    } = w;
-                    let mut out = SharedOutlet {
-                        beams: pending,
-                        write,
-                        tally,
-                        bins,
-                        transport: tr,
-                        stats,
-                        outbox,
-                    };
-                    for h in hits.iter().skip(i).step_by(n) {
-                        tr.book_hit(h, out.tally);
-                        tr.distrib_light(leaf, h, 0..dirs, &mut out);
-                    }
-                    out.flush();
-                });
-                if matches!(write, Write::Pooled) {
-                    self.apply_pooled(pending);
-                }
-                for w in &mut self.workers {
-                    bins.absorb(&w.bins);
-                    w.bins.clear();
-                }
-            },
+            |hits, _tally, bins| self.spread(tr, leaf, hits, &pending, &write, true, bins),
         );
         scratch.hits = hits_store;
         scratch.bins = bins;
         self.write = write;
+        self.finish(tally);
+    }
+
+    /// Clears every worker's books, sized for `tr`.
+    fn reset(&mut self, tr: &Transport<'_>) {
+        let cells = tr.layout.cells();
+        for w in &mut self.workers {
+            if w.tally.deposited.len() != cells {
+                w.tally = Tally::new(cells);
+            }
+            w.tally.clear();
+            w.bins.clear();
+            w.outbox.resize_with(self.threads, Vec::new);
+            w.outbox.iter_mut().for_each(Vec::clear);
+        }
+    }
+
+    /// Merges every worker's books into `tally` (in worker order) and its counters into its
+    /// stats.
+    fn finish(&mut self, tally: &mut Tally) {
         for w in &mut self.workers {
             let bytes = w
                 .outbox
@@ -412,6 +391,76 @@ impl Engine {
             w.stats.directions_written += w.tally.directions_written;
             tally.absorb(&w.tally);
         }
+    }
+
+    /// `hits` dealt round-robin to the threads, each distributed into every direction (booked
+    /// first when `book`: intra-cell generations are arrivals, emitters are not); arrivals
+    /// merged into `bins`.
+    #[allow(clippy::too_many_arguments)]
+    fn spread(
+        &mut self,
+        tr: &Transport<'_>,
+        leaf: usize,
+        hits: &[Hit],
+        pending: &SharedBeams<'_>,
+        write: &Write,
+        book: bool,
+        bins: &mut HitBins,
+    ) {
+        let (n, dirs) = (self.threads, tr.dirs.len());
+        self.phase(&|i, w| {
+            let Worker {
+                tally,
+                bins,
+                stats,
+                outbox,
+                ..
+            } = w;
+            let mut out = SharedOutlet {
+                beams: pending,
+                write,
+                tally,
+                bins,
+                transport: tr,
+                stats,
+                outbox,
+            };
+            for h in hits.iter().skip(i).step_by(n) {
+                if book {
+                    tr.book_hit(h, out.tally);
+                }
+                tr.distrib_light(leaf, h, 0..dirs, &mut out);
+            }
+            out.flush();
+        });
+        if matches!(write, Write::Pooled) {
+            self.apply_pooled(pending);
+        }
+        for w in &mut self.workers {
+            bins.absorb(&w.bins);
+            w.bins.clear();
+        }
+    }
+
+    /// [`Strategy::distribute`]: the emitters' hits dealt round-robin.
+    pub(crate) fn distribute(
+        &mut self,
+        tr: &Transport<'_>,
+        leaf: usize,
+        hits: &[Hit],
+        pending: &mut [Vec3],
+        tally: &mut Tally,
+        bins: &mut HitBins,
+    ) {
+        let pool = Arc::clone(&self.pool);
+        pool.install(|| {
+            self.reset(tr);
+            let pending = SharedBeams::new(pending);
+            let write = std::mem::replace(&mut self.write, Write::Atomic);
+            self.spread(tr, leaf, hits, &pending, &write, false, bins);
+            self.write = write;
+            self.finish(tally);
+        });
     }
 
     /// Pass 2 of pooled buffers: each owner applies every update filed for its cells.
@@ -487,6 +536,10 @@ macro_rules! shared_strategy {
 
             fn balance_cell(&mut self, tr: &Transport<'_>, leaf: usize, pending: &mut [Vec3], gathered: &mut [Vec3], tally: &mut Tally, scratch: &mut Scratch) {
                 self.engine.balance_cell(tr, leaf, pending, gathered, tally, scratch)
+            }
+
+            fn distribute(&mut self, tr: &Transport<'_>, leaf: usize, hits: &[Hit], pending: &mut [Vec3], tally: &mut Tally, bins: &mut HitBins) {
+                self.engine.distribute(tr, leaf, hits, pending, tally, bins)
             }
 
             fn stats(&self) -> RunStats {
