@@ -246,10 +246,6 @@ pub trait Outlet {
     fn deposit(&mut self, slot: usize, index: usize, power: DVec3);
     /// Power that met another triangle of the same cell: a hit of the next generation.
     fn hit(&mut self, arrival: Arrival);
-    /// `DistribLight` is about to send power along direction `d`: every call until the next
-    /// `begin_direction` concerns `d`. An outlet that keeps books per direction switches here.
-    #[inline]
-    fn begin_direction(&mut self, _d: usize) {}
     /// Power that left the root cube.
     #[inline]
     fn escape(&mut self, power: DVec3) {
@@ -430,7 +426,6 @@ impl Transport<'_> {
         let all = self.dirs.as_slice();
         let eps = 1e-5 * self.octree.leaf(leaf).side();
         for i in dirs {
-            out.begin_direction(i);
             let w = all[i];
             let (wd, ws) = if glossy {
                 lobe_weights(w, hit.m, hit.r, ns)

@@ -1,38 +1,43 @@
-//! `DirectionOwnership`: the paper's scheme (section 6, Figure 7).
+//! `DirectionOwnership`: the paper's scheme (section 6, Figure 7), with ownership dealt in
+//! chunks.
 //!
-//! Each thread owns a contiguous range of directions, and with it the contiguous run of the
-//! light field that holds every beam of those directions (the field is direction-major), so it
-//! writes with no lock. Phase 1: each thread intersects the beams of its directions, propagates
-//! misses (they stay in its directions) and buffers hits. When a buffer fills, or the cell's
-//! beams are done: a barrier (the end of a rayon scope), then phase 2: every thread runs through
-//! every buffer and distributes each hit into the directions it owns, normalised without
-//! knowing the other threads' directions (the Pu bound with `UpperBound`; with `Exact` the
-//! hit's scale was computed once when it was found). Intra-cell inter-reflection runs the same
-//! phase 2 on each generation of merged arrivals.
+//! The field is direction-major, so the beams of a contiguous range of directions are one
+//! contiguous run of it: whoever holds a range writes its run with no lock. The directions are
+//! cut into chunks (contiguous ranges, `chunks_per_thread` per thread), and in each phase the
+//! threads take chunks one at a time from a shared counter, owning each chunk for the phase.
+//! Phase 1: intersect the chunk's beams of the cell, propagate misses (they stay in the chunk's
+//! directions) and buffer hits. When a buffer fills, or the cell's beams are done: a barrier,
+//! then phase 2: every hit of every buffer is distributed into each chunk's directions,
+//! normalised without knowing other directions (the Pu bound with `UpperBound`; with `Exact`
+//! the hit's scale was computed once when it was found). Intra-cell inter-reflection runs the
+//! same phase 2 on each generation of merged arrivals.
 //!
-//! Determinism: every beam of direction d is written by d's owner in one order (its own misses
-//! in beam order, then every hit's contribution in the global beam order of the hits), and the
-//! bookkeeping is kept per direction and merged in direction order. So with a buffer that holds
-//! all of a cell's hits (the default) the budget, the field and the image are bit-identical for
-//! every number of threads (a test checks it). With a smaller buffer the rounds depend on how
-//! the directions are divided, and results agree to rounding only.
+//! The paper gives each processor one fixed set of directions. That balances phase 2 (every
+//! hit goes to every direction) but not phase 1, whose work is the cell's pending beams, which
+//! a directional light or a mirror puts into a few directions only. Chunks taken dynamically
+//! balance both; with one thread there is one chunk, and the scheme is the paper's.
+//!
+//! Determinism: every beam of direction d is written by one thread per phase, in one order (the
+//! cell's misses in beam order, then every hit's contribution in the global beam order of the
+//! hits), and the bookkeeping is kept per direction and merged in direction order. So with a
+//! buffer that holds all of a cell's hits (the default) the budget, the field and the image are
+//! bit-identical for every number of threads and every chunking (a test checks it). With a
+//! smaller buffer the rounds depend on the chunks, and results agree to rounding only.
 
 use crate::phase::{self, Clocked};
 use crate::{ParallelError, RunStats, Strategy, ThreadStats};
+use crossbeam_utils::CachePadded;
 use fiat_core::glam::{DVec3, Vec3};
-use fiat_core::{
-    balance::add_to_beam, Arrival, BeamAt, DirectOutlet, Hit, HitBins, Outlet, Scratch, Tally,
-    Transport,
-};
+use fiat_core::{BeamAt, DirectOutlet, Hit, HitBins, Scratch, Tally, Transport};
+use parking_lot::Mutex;
 use std::ops::Range;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
 /// Per-thread state, kept across cells.
 #[derive(Debug, Default)]
 struct Worker {
-    hits: Vec<Hit>,
-    cursor: usize,
     stats: ThreadStats,
     phase_busy: Duration,
 }
@@ -43,36 +48,61 @@ impl Clocked for Worker {
     }
 }
 
-/// What a thread owns: its run of the field, and the bookkeeping of its directions.
-struct Part<'p> {
+/// A chunk of directions: its run of the field, the books of its directions, and the hits its
+/// beams found (in beam order).
+struct Chunk<'p> {
     pending: &'p mut [Vec3],
     gathered: &'p mut [Vec3],
     offset: usize,
     dirs: Range<usize>,
-    tallies: &'p mut [Tally],
-    bins: &'p mut [HitBins],
+    tally: &'p mut Tally,
+    bins: &'p mut HitBins,
+    hits: Vec<Hit>,
+    cursor: usize,
+}
+
+impl Chunk<'_> {
+    /// (beams, hits, directions written) booked so far: what a thread adds to its counters
+    /// for the work it did on the chunk.
+    fn counters(&self) -> [u64; 3] {
+        let t = &self.tally;
+        [t.beams, t.hits, t.directions_written]
+    }
+
+    fn done(&self, per_dir: usize) -> bool {
+        self.cursor >= self.dirs.len() * per_dir
+    }
 }
 
 /// The paper's direction-ownership scheme on a pool of `threads` workers started once.
 #[derive(Debug)]
 pub struct DirectionOwnership {
     threads: usize,
-    /// Hits a thread buffers before a distribution phase (the paper's intersection buffer);
-    /// `usize::MAX` (the default of [`DirectionOwnership::deterministic`]) buffers a whole cell.
+    /// Hits buffered (over all chunks) before a distribution phase (the paper's intersection
+    /// buffer); `usize::MAX` (the default of [`DirectionOwnership::deterministic`]) buffers a
+    /// whole cell.
     pub buffer_hits: usize,
+    /// Chunks the directions are cut into (at most one per direction). As many as threads is
+    /// the paper's fixed ownership; more balance the load of phase 1. The count, not the
+    /// threads, decides the order of every sum: results are bit-identical across thread counts
+    /// at one chunk count.
+    pub chunks: usize,
     /// An intra-cell generation with fewer than this many (hit, direction) pairs is
-    /// distributed by the calling thread alone, without a phase (same result; see
-    /// [`DirectionOwnership::DEFAULT_INLINE_BELOW`]).
+    /// distributed by the calling thread alone, without a phase (same result).
     pub inline_below: usize,
     pool: Arc<rayon::ThreadPool>,
     workers: Vec<Worker>,
-    tallies: Vec<Tally>,
-    bins: Vec<HitBins>,
+    /// Books of each chunk, kept across cells.
+    tallies: Vec<CachePadded<Tally>>,
+    bins: Vec<CachePadded<HitBins>>,
+    hit_store: Vec<Vec<Hit>>,
     barriers: u64,
     flushes: u64,
 }
 
 impl DirectionOwnership {
+    /// Default of [`DirectionOwnership::chunks`].
+    pub const DEFAULT_CHUNKS: usize = 32;
     /// Default of [`DirectionOwnership::inline_below`].
     pub const DEFAULT_INLINE_BELOW: usize = 0;
 
@@ -89,11 +119,13 @@ impl DirectionOwnership {
         Ok(DirectionOwnership {
             threads,
             buffer_hits: buffer_hits.max(1),
+            chunks: Self::DEFAULT_CHUNKS,
             inline_below: Self::DEFAULT_INLINE_BELOW,
             pool: Arc::new(pool),
             workers: (0..threads).map(|_| Worker::default()).collect(),
             tallies: Vec::new(),
             bins: Vec::new(),
+            hit_store: Vec::new(),
             barriers: 0,
             flushes: 0,
         })
@@ -103,43 +135,66 @@ impl DirectionOwnership {
     pub fn deterministic(threads: usize) -> Result<Self, ParallelError> {
         Self::new(threads, usize::MAX)
     }
+
+    /// Chunks for `dirs` directions.
+    fn chunk_count(&self, dirs: usize) -> usize {
+        self.chunks.clamp(1, dirs)
+    }
 }
 
-/// Phase 1 for one thread: trace its beams of `leaf` from its cursor until its buffer holds
-/// `limit` hits or its beams are done. Bookkeeping goes to the beam's direction.
-fn intersect_owned(
-    tr: &Transport<'_>,
-    leaf: usize,
-    slot: usize,
-    part: &mut Part<'_>,
-    w: &mut Worker,
-    limit: usize,
+/// Runs `f` on every chunk, the threads taking chunks from a shared counter; one barrier. Each
+/// thread's counters get the work booked on the chunks it took.
+fn claim_phase(
+    pool: &rayon::ThreadPool,
+    chunks: &[CachePadded<Mutex<Chunk<'_>>>],
+    workers: &mut [Worker],
+    f: &(dyn Fn(&mut Chunk<'_>) + Sync),
 ) {
+    let next = AtomicUsize::new(0);
+    let mut units = vec![(); workers.len()];
+    phase::run(pool, &mut units, workers, &|_, _, w| loop {
+        let i = next.fetch_add(1, Ordering::Relaxed);
+        let Some(chunk) = chunks.get(i) else {
+            break;
+        };
+        // Never contended: the counter hands each chunk to one thread.
+        let mut c = chunk.lock();
+        let before = c.counters();
+        f(&mut c);
+        let after = c.counters();
+        w.stats.beams += after[0] - before[0];
+        w.stats.hits += after[1] - before[1];
+        w.stats.directions_written += after[2] - before[2];
+    });
+}
+
+/// Phase 1 for one chunk: trace its beams of `leaf` from its cursor until its buffer holds
+/// `limit` hits or its beams are done.
+fn intersect_owned(tr: &Transport<'_>, leaf: usize, slot: usize, c: &mut Chunk<'_>, limit: usize) {
     let layout = tr.layout;
     let nn = layout.sexels() * layout.sexels();
     let per_dir = layout.beams_per_cell_direction();
-    let total = part.dirs.len() * per_dir;
-    while w.cursor < total && w.hits.len() < limit {
-        let local = w.cursor / per_dir;
-        let d = part.dirs.start + local;
-        let k = w.cursor % per_dir;
-        w.cursor += 1;
-        let idx = layout.index(slot, d, 0, 0) + k - part.offset;
-        let p = part.pending[idx];
+    let total = c.dirs.len() * per_dir;
+    while c.cursor < total && c.hits.len() < limit {
+        let local = c.cursor / per_dir;
+        let d = c.dirs.start + local;
+        let k = c.cursor % per_dir;
+        c.cursor += 1;
+        let idx = layout.index(slot, d, 0, 0) + k - c.offset;
+        let p = c.pending[idx];
         if p == Vec3::ZERO {
             continue;
         }
-        part.pending[idx] = Vec3::ZERO;
-        part.gathered[idx] += p;
+        c.pending[idx] = Vec3::ZERO;
+        c.gathered[idx] += p;
         let power = p.as_dvec3();
-        let tally = &mut part.tallies[local];
-        tally.processed += power;
-        let before = w.hits.len();
+        c.tally.processed += power;
+        let before = c.hits.len();
         let mut out = DirectOutlet {
-            pending: &mut *part.pending,
-            offset: part.offset,
-            tally: &mut *tally,
-            bins: &mut part.bins[local],
+            pending: &mut *c.pending,
+            offset: c.offset,
+            tally: &mut *c.tally,
+            bins: &mut *c.bins,
             transport: tr,
         };
         tr.trace_beam(
@@ -151,80 +206,148 @@ fn intersect_owned(
             },
             power,
             &mut out,
-            &mut w.hits,
+            &mut c.hits,
         );
-        for h in &w.hits[before..] {
-            tr.book_hit(h, tally);
+        for h in &c.hits[before..] {
+            tr.book_hit(h, c.tally);
         }
     }
 }
 
-/// The outlet of phase 2: writes into the thread's run of the field, and books each direction
-/// in that direction's tally and bins (switched by `begin_direction`).
-struct OwnedOutlet<'a, 't> {
-    pending: &'a mut [Vec3],
-    offset: usize,
-    first: usize,
-    tallies: &'a mut [Tally],
-    bins: &'a mut [HitBins],
-    current: usize,
-    transport: &'a Transport<'t>,
-}
-
-impl Outlet for OwnedOutlet<'_, '_> {
-    #[inline]
-    fn tally(&mut self) -> &mut Tally {
-        &mut self.tallies[self.current]
-    }
-
-    #[inline]
-    fn begin_direction(&mut self, d: usize) {
-        self.current = d - self.first;
-    }
-
-    #[inline]
-    fn deposit(&mut self, slot: usize, index: usize, power: DVec3) {
-        let stored = add_to_beam(&mut self.pending[index - self.offset], power);
-        self.tallies[self.current].deposit(slot, power, stored);
-    }
-
-    #[inline]
-    fn hit(&mut self, arrival: Arrival) {
-        self.bins[self.current].add(arrival, self.transport);
-    }
-}
-
-/// Phase 2 for one thread: `hits` (in their global order) distributed into the thread's
-/// directions. Hit by hit, as the serial balancer does (the hit's data stays in cache); each
-/// direction still sees its writes and bookkeeping in hit order.
+/// Phase 2 for one chunk: `hits` (in their global order) distributed into the chunk's
+/// directions, hit by hit, as the serial balancer does (the hit's data stays in cache).
 fn distribute_owned<'h>(
     tr: &Transport<'_>,
     leaf: usize,
-    part: &mut Part<'_>,
+    c: &mut Chunk<'_>,
     hits: impl Iterator<Item = &'h Hit>,
 ) {
-    let mut out = OwnedOutlet {
-        pending: &mut *part.pending,
-        offset: part.offset,
-        first: part.dirs.start,
-        tallies: &mut *part.tallies,
-        bins: &mut *part.bins,
-        current: 0,
+    let mut out = DirectOutlet {
+        pending: &mut *c.pending,
+        offset: c.offset,
+        tally: &mut *c.tally,
+        bins: &mut *c.bins,
         transport: tr,
     };
     for h in hits {
-        tr.distrib_light(leaf, h, part.dirs.clone(), &mut out);
+        tr.distrib_light(leaf, h, c.dirs.clone(), &mut out);
     }
 }
 
 /// Merges the per-direction arrivals into `into`, in direction order.
-fn gather_bins(parts: &mut [Part<'_>], into: &mut HitBins) {
-    for part in parts.iter_mut() {
-        for b in part.bins.iter_mut() {
-            into.absorb(b);
-            b.clear();
-        }
+fn gather_bins(chunks: &mut [CachePadded<Mutex<Chunk<'_>>>], into: &mut HitBins) {
+    for c in chunks.iter_mut() {
+        let b = &mut c.get_mut().bins;
+        into.absorb(b);
+        b.clear();
     }
+}
+
+/// Phase 2 of `hits` over every chunk: a claimed phase, or, when `inline` (too little work to
+/// pay for waking other threads), the calling thread alone, with the same result.
+fn spread(
+    pool: &rayon::ThreadPool,
+    tr: &Transport<'_>,
+    leaf: usize,
+    chunks: &mut [CachePadded<Mutex<Chunk<'_>>>],
+    workers: &mut [Worker],
+    hits: &[Hit],
+    inline: bool,
+) -> u64 {
+    if inline {
+        for c in chunks.iter_mut() {
+            let c = c.get_mut();
+            let before = c.counters();
+            distribute_owned(tr, leaf, c, hits.iter());
+            workers[0].stats.directions_written += c.counters()[2] - before[2];
+        }
+        0
+    } else {
+        claim_phase(pool, chunks, workers, &|c| {
+            distribute_owned(tr, leaf, c, hits.iter())
+        });
+        1
+    }
+}
+
+/// Clears the per-direction books (sized for `tr`) and cuts the field, the books and the hit
+/// buffers into `count` chunks of contiguous directions. `gathered` may be empty (phase 2 does
+/// not touch it).
+#[allow(clippy::too_many_arguments)]
+fn split<'p>(
+    tr: &Transport<'_>,
+    count: usize,
+    pending: &'p mut [Vec3],
+    gathered: &'p mut [Vec3],
+    tallies: &'p mut Vec<CachePadded<Tally>>,
+    bins: &'p mut Vec<CachePadded<HitBins>>,
+    hit_store: &mut Vec<Vec<Hit>>,
+) -> Vec<CachePadded<Mutex<Chunk<'p>>>> {
+    let dirs = tr.dirs.len();
+    let cells = tr.layout.cells();
+    if tallies.len() != count || tallies[0].deposited.len() != cells {
+        *tallies = (0..count)
+            .map(|_| CachePadded::new(Tally::new(cells)))
+            .collect();
+        *bins = (0..count)
+            .map(|_| CachePadded::new(HitBins::default()))
+            .collect();
+    }
+    tallies.iter_mut().for_each(|t| t.clear());
+    bins.iter_mut().for_each(|b| b.clear());
+    hit_store.resize_with(count.max(hit_store.len()), Vec::new);
+    let with_gathered = !gathered.is_empty();
+    let mut chunks = Vec::with_capacity(count);
+    let (mut p_rest, mut g_rest) = (pending, gathered);
+    let (mut t_rest, mut b_rest) = (&mut tallies[..], &mut bins[..]);
+    let mut consumed = 0;
+    for i in 0..count {
+        let range = i * dirs / count..(i + 1) * dirs / count;
+        let run = tr.layout.direction_run(range.clone());
+        debug_assert_eq!(run.start, consumed);
+        let (p, pt) = std::mem::take(&mut p_rest).split_at_mut(run.end - consumed);
+        let (g, gt) = if with_gathered {
+            std::mem::take(&mut g_rest).split_at_mut(run.end - consumed)
+        } else {
+            (&mut [][..], &mut [][..])
+        };
+        let (t, tt) = std::mem::take(&mut t_rest).split_at_mut(1);
+        let (b, bt) = std::mem::take(&mut b_rest).split_at_mut(1);
+        let mut hits = std::mem::take(&mut hit_store[i]);
+        hits.clear();
+        chunks.push(CachePadded::new(Mutex::new(Chunk {
+            pending: p,
+            gathered: g,
+            offset: run.start,
+            dirs: range,
+            tally: &mut t[0],
+            bins: &mut b[0],
+            hits,
+            cursor: 0,
+        })));
+        (p_rest, g_rest, t_rest, b_rest) = (pt, gt, tt, bt);
+        consumed = run.end;
+    }
+    chunks
+}
+
+/// Merges the per-direction books into `tally` (in direction order) and gives the hit buffers
+/// back to `hit_store`.
+fn finish(
+    chunks: Vec<CachePadded<Mutex<Chunk<'_>>>>,
+    workers: &mut [Worker],
+    tally: &mut Tally,
+    hit_store: &mut [Vec<Hit>],
+) {
+    let mut bytes = 0;
+    for (i, c) in chunks.into_iter().enumerate() {
+        let c = CachePadded::into_inner(c).into_inner();
+        tally.absorb(c.tally);
+        bytes += (c.hits.capacity() * std::mem::size_of::<Hit>()) as u64;
+        hit_store[i] = c.hits;
+    }
+    let w = &mut workers[0].stats;
+    w.peak_buffer_bytes = w.peak_buffer_bytes.max(bytes);
 }
 
 impl Strategy for DirectionOwnership {
@@ -261,15 +384,13 @@ impl Strategy for DirectionOwnership {
     ) {
         let pool = Arc::clone(&self.pool);
         pool.install(|| {
-            let n = self.threads.min(tr.dirs.len());
-            let mut parts = split(tr, n, pending, &mut [], &mut self.tallies, &mut self.bins);
-            let workers = &mut self.workers[..n];
-            phase::run(&pool, &mut parts, workers, &|_, part, _| {
-                distribute_owned(tr, leaf, part, hits.iter())
-            });
-            self.barriers += 1;
-            gather_bins(&mut parts, bins);
-            finish(&parts, workers, tally);
+            let count = self.chunk_count(tr.dirs.len());
+            let (tallies, books, store) = (&mut self.tallies, &mut self.bins, &mut self.hit_store);
+            let mut chunks = split(tr, count, pending, &mut [], tallies, books, store);
+            let workers = &mut self.workers[..];
+            self.barriers += spread(&pool, tr, leaf, &mut chunks, workers, hits, false);
+            gather_bins(&mut chunks, bins);
+            finish(chunks, workers, tally, &mut self.hit_store);
         });
     }
 
@@ -296,152 +417,65 @@ impl DirectionOwnership {
         let Some(slot) = tr.layout.slot(leaf) else {
             return;
         };
-        let n = self.threads.min(tr.dirs.len());
-        let mut parts = split(tr, n, pending, gathered, &mut self.tallies, &mut self.bins);
-        let workers = &mut self.workers[..n];
-        for w in workers.iter_mut() {
-            w.cursor = 0;
-            w.hits.clear();
-        }
-        let limit = self.buffer_hits;
+        let dirs = tr.dirs.len();
+        let count = self.chunk_count(dirs);
+        let limit = (self.buffer_hits / count).max(1);
+        let inline_below = self.inline_below;
         let pool = &*self.pool;
+        let (tallies, books, store) = (&mut self.tallies, &mut self.bins, &mut self.hit_store);
+        let mut chunks = split(tr, count, pending, gathered, tallies, books, store);
+        let workers = &mut self.workers[..];
         let per_dir = tr.layout.beams_per_cell_direction();
-        let mut shared: Vec<Vec<Hit>> = vec![Vec::new(); n];
+        let mut shared: Vec<Hit> = std::mem::take(&mut scratch.hits);
         loop {
-            // Phase 1: each thread intersects its own beams and buffers its hits.
-            phase::run(pool, &mut parts, workers, &|_, part, w| {
-                intersect_owned(tr, leaf, slot, part, w, limit)
+            // Phase 1: the threads take chunks, intersect their beams and buffer the hits.
+            claim_phase(pool, &chunks, workers, &|c| {
+                intersect_owned(tr, leaf, slot, c, limit)
             });
             self.barriers += 1;
-            let done = workers
-                .iter()
-                .zip(&parts)
-                .all(|(w, p)| w.cursor >= p.dirs.len() * per_dir);
-            if workers.iter().any(|w| !w.hits.is_empty()) {
+            let done = chunks.iter_mut().all(|c| c.get_mut().done(per_dir));
+            // Every buffer, in chunk (so beam) order.
+            shared.clear();
+            for c in chunks.iter_mut() {
+                shared.append(&mut c.get_mut().hits);
+            }
+            if !shared.is_empty() {
                 if !done {
                     self.flushes += 1;
                 }
-                // Phase 2: every thread distributes every buffered hit into its directions.
-                for (b, w) in shared.iter_mut().zip(workers.iter_mut()) {
-                    std::mem::swap(b, &mut w.hits);
-                }
-                let all: &[Vec<Hit>] = &shared;
-                phase::run(pool, &mut parts, workers, &|_, part, _| {
-                    distribute_owned(tr, leaf, part, all.iter().flatten())
-                });
-                self.barriers += 1;
-                for (b, w) in shared.iter_mut().zip(workers.iter_mut()) {
-                    b.clear();
-                    std::mem::swap(b, &mut w.hits);
-                }
+                // Phase 2: every buffered hit into every chunk's directions.
+                self.barriers += spread(pool, tr, leaf, &mut chunks, workers, &shared, false);
             }
             if done {
                 break;
             }
         }
+        shared.clear();
         // Intra-cell inter-reflection, generation by generation, with the shared driver.
         let mut bins = std::mem::take(&mut scratch.bins);
         bins.clear();
-        gather_bins(&mut parts, &mut bins);
-        let source: DVec3 = parts
-            .iter()
-            .flat_map(|p| p.tallies.iter())
-            .map(|t| t.processed)
-            .sum();
+        gather_bins(&mut chunks, &mut bins);
+        let source: DVec3 = chunks.iter_mut().map(|c| c.get_mut().tally.processed).sum();
         let barriers = &mut self.barriers;
-        let (dirs, inline_below) = (tr.dirs.len(), self.inline_below);
         tr.generations(
             leaf,
             tally,
             &mut bins,
-            &mut scratch.hits,
+            &mut shared,
             source,
-            |hits, _tally, bins| {
-                // Book each hit once, in direction 0's tally (so thread 0's counters carry it).
+            |hits, _, bins| {
+                // Book each hit once, in chunk 0's tally (thread 0's counters carry it).
                 for h in hits {
-                    tr.book_hit(h, &mut parts[0].tallies[0]);
+                    tr.book_hit(h, chunks[0].get_mut().tally);
                 }
-                if hits.len() * dirs < inline_below {
-                    // Too little work to pay for waking the other threads: the calling thread
-                    // runs every part (same order per direction, so the same result).
-                    for part in parts.iter_mut() {
-                        distribute_owned(tr, leaf, part, hits.iter());
-                    }
-                } else {
-                    phase::run(pool, &mut parts, workers, &|_, part, _| {
-                        distribute_owned(tr, leaf, part, hits.iter())
-                    });
-                    *barriers += 1;
-                }
-                gather_bins(&mut parts, bins);
+                workers[0].stats.hits += hits.len() as u64;
+                let inline = hits.len() * dirs < inline_below;
+                *barriers += spread(pool, tr, leaf, &mut chunks, workers, hits, inline);
+                gather_bins(&mut chunks, bins);
             },
         );
         scratch.bins = bins;
-        finish(&parts, workers, tally);
-    }
-}
-
-/// Clears the per-direction books (sized for `tr`) and splits the field and the books into what
-/// each of `n` threads owns: contiguous direction ranges. `gathered` may be empty (phase 2 does
-/// not touch it).
-fn split<'p>(
-    tr: &Transport<'_>,
-    n: usize,
-    pending: &'p mut [Vec3],
-    gathered: &'p mut [Vec3],
-    tallies: &'p mut Vec<Tally>,
-    bins: &'p mut Vec<HitBins>,
-) -> Vec<Part<'p>> {
-    let dirs = tr.dirs.len();
-    let cells = tr.layout.cells();
-    if tallies.len() != dirs || tallies[0].deposited.len() != cells {
-        *tallies = (0..dirs).map(|_| Tally::new(cells)).collect();
-        *bins = (0..dirs).map(|_| HitBins::default()).collect();
-    }
-    tallies.iter_mut().for_each(Tally::clear);
-    bins.iter_mut().for_each(HitBins::clear);
-    let with_gathered = !gathered.is_empty();
-    let mut parts = Vec::with_capacity(n);
-    let (mut p_rest, mut g_rest) = (pending, gathered);
-    let (mut t_rest, mut b_rest) = (&mut tallies[..], &mut bins[..]);
-    let mut consumed = 0;
-    for i in 0..n {
-        let range = i * dirs / n..(i + 1) * dirs / n;
-        let run = tr.layout.direction_run(range.clone());
-        debug_assert_eq!(run.start, consumed);
-        let (p, pt) = std::mem::take(&mut p_rest).split_at_mut(run.end - consumed);
-        let (g, gt) = if with_gathered {
-            std::mem::take(&mut g_rest).split_at_mut(run.end - consumed)
-        } else {
-            (&mut [][..], &mut [][..])
-        };
-        let (t, tt) = std::mem::take(&mut t_rest).split_at_mut(range.len());
-        let (b, bt) = std::mem::take(&mut b_rest).split_at_mut(range.len());
-        parts.push(Part {
-            pending: p,
-            gathered: g,
-            offset: run.start,
-            dirs: range,
-            tallies: t,
-            bins: b,
-        });
-        (p_rest, g_rest, t_rest, b_rest) = (pt, gt, tt, bt);
-        consumed = run.end;
-    }
-    parts
-}
-
-/// Merges the per-direction books into `tally` (in direction order) and each thread's
-/// counters into its stats.
-fn finish(parts: &[Part<'_>], workers: &mut [Worker], tally: &mut Tally) {
-    for (part, w) in parts.iter().zip(workers.iter_mut()) {
-        let bytes = (w.hits.capacity() * std::mem::size_of::<Hit>()) as u64;
-        w.stats.peak_buffer_bytes = w.stats.peak_buffer_bytes.max(bytes);
-        for t in part.tallies.iter() {
-            w.stats.beams += t.beams;
-            w.stats.hits += t.hits;
-            w.stats.directions_written += t.directions_written;
-            tally.absorb(t);
-        }
+        scratch.hits = shared;
+        finish(chunks, workers, tally, &mut self.hit_store);
     }
 }
