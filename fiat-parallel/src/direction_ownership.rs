@@ -299,9 +299,12 @@ fn split<'p>(
     let with_gathered = !gathered.is_empty();
     let mut chunks = Vec::with_capacity(count);
     let (mut p_rest, mut g_rest) = (pending, gathered);
-    let (mut t_rest, mut b_rest) = (&mut tallies[..], &mut bins[..]);
     let mut consumed = 0;
-    for i in 0..count {
+    let books = tallies
+        .iter_mut()
+        .zip(bins.iter_mut())
+        .zip(hit_store.iter_mut());
+    for (i, ((tally, bins), store)) in books.enumerate().take(count) {
         let range = i * dirs / count..(i + 1) * dirs / count;
         let run = tr.layout.direction_run(range.clone());
         debug_assert_eq!(run.start, consumed);
@@ -311,21 +314,19 @@ fn split<'p>(
         } else {
             (&mut [][..], &mut [][..])
         };
-        let (t, tt) = std::mem::take(&mut t_rest).split_at_mut(1);
-        let (b, bt) = std::mem::take(&mut b_rest).split_at_mut(1);
-        let mut hits = std::mem::take(&mut hit_store[i]);
+        let mut hits = std::mem::take(store);
         hits.clear();
         chunks.push(CachePadded::new(Mutex::new(Chunk {
             pending: p,
             gathered: g,
             offset: run.start,
             dirs: range,
-            tally: &mut t[0],
-            bins: &mut b[0],
+            tally,
+            bins,
             hits,
             cursor: 0,
         })));
-        (p_rest, g_rest, t_rest, b_rest) = (pt, gt, tt, bt);
+        (p_rest, g_rest) = (pt, gt);
         consumed = run.end;
     }
     chunks
