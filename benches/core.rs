@@ -1,7 +1,8 @@
 //! Benchmarks of the serial kernels and of whole balances, on the paper's scene 2.
 //!
-//! `cargo bench --bench core`. Throughput is reported per outgoing direction (distrib_light)
-//! and per beam (balance).
+//! `cargo bench --bench core`. Throughput is reported per outgoing direction (distrib_light,
+//! propagate_light), per beam (balance) and per pixel (shading). The strategies are in
+//! `benches/strategies.rs`.
 
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion, Throughput};
 use fiat::glam::DVec3;
@@ -35,6 +36,34 @@ fn distrib_light(c: &mut Criterion) {
                 transport: &tr,
             };
             tr.distrib_light(leaf, black_box(&hit), 0..tr.dirs.len(), &mut out);
+            black_box(tally.directions_written)
+        })
+    });
+    // PropagateLight: every direction of the set leaving the same point, each to its
+    // destination sexel (through the octree, empty leaves included).
+    let dirs: Vec<(usize, fiat::Ray)> = (0..tr.dirs.len())
+        .filter(|&d| tr.dirs.get(d).y > 0.0)
+        .map(|d| {
+            (
+                d,
+                fiat::Ray::new(p + fiat::glam::Vec3::Y * 1e-3, tr.dirs.get(d)),
+            )
+        })
+        .collect();
+    group.throughput(Throughput::Elements(dirs.len() as u64));
+    group.bench_function("propagate_light/scene2-floor-upper-hemisphere", |b| {
+        b.iter(|| {
+            tally.clear();
+            let mut out = DirectOutlet {
+                pending: &mut pending,
+                offset: 0,
+                tally: &mut tally,
+                bins: &mut bins,
+                transport: &tr,
+            };
+            for (d, ray) in &dirs {
+                tr.propagate_light(leaf, black_box(ray), *d, DVec3::ONE, &mut out);
+            }
             black_box(tally.directions_written)
         })
     });

@@ -1,16 +1,19 @@
 //! The paper's section 9 tables for every strategy: total time, serial time, speedup S,
 //! utilisation PU, scaled S' and PU', size, and the counters that explain them.
 //!
-//! `cargo run --release --example compare -- --preset small --repeats 3`
+//! `cargo run --release --example compare -- --preset small --repeats 3 --plot plots`
 //! Definitions (design note section 8): t_n is the median wall time on n threads, t_1 the plain
 //! serial solver's; S_n = t_1 / t_n; PU_n = S_n / n; s = time in serial parts (setup: octree,
 //! emitter sampling; and everything outside the strategy's balance_cell and distribute:
 //! scheduling, bookkeeping);
 //! S'_n = (t_1 - s) / (t_n - s); PU'_n = S'_n / n.
 
+mod plot;
+
 use clap::Parser;
 use fiat::parallel::{self, RunStats, Strategy};
 use fiat::{Scratch, SolveOptions, Tally, Transport};
+use serde::Serialize;
 use std::time::{Duration, Instant};
 
 #[derive(Parser, Debug)]
@@ -38,6 +41,41 @@ struct Args {
     /// Write one JSON record per (scene, strategy, threads) to this file.
     #[arg(long)]
     json: Option<std::path::PathBuf>,
+    /// Write speedup and utilisation graphs (SVG and PNG, one per scene) into this folder.
+    #[arg(long)]
+    plot: Option<std::path::PathBuf>,
+}
+
+/// One row of a table: a (scene, strategy, threads) configuration over its repeats.
+#[derive(Clone, Debug, Serialize)]
+pub struct Record {
+    scene: String,
+    strategy: String,
+    threads: usize,
+    repeats: usize,
+    /// Median, min and max wall time, s.
+    t_median: f64,
+    t_min: f64,
+    t_max: f64,
+    /// Median time outside the strategy's balance_cell and distribute, s.
+    serial_seconds: f64,
+    speedup: f64,
+    utilisation: f64,
+    scaled_speedup: f64,
+    scaled_utilisation: f64,
+    /// Light field plus the strategy's buffers, MB.
+    size_mb: f64,
+    oversubscribed: bool,
+    /// Counters of the median run, summed over threads.
+    lock_wait_ms: f64,
+    barrier_wait_ms: f64,
+    barriers: u64,
+    buffer_flushes: u64,
+    imbalance: f64,
+    beams: u64,
+    hits: u64,
+    directions_written: u64,
+    buffer_bytes: u64,
 }
 
 /// Times the strategy's balance_cell calls, so the serial remainder can be measured.
@@ -179,7 +217,7 @@ fn run(args: Args) -> Result<(), String> {
         let s = median(serial.iter().map(|s| s.serial).collect());
         println!("\n{scene_name} ({} preset): t_1 = {t1:.3} s (serial solver), s = {s:.3} s, {} balances", args.preset, serial[0].balances);
         println!(
-            "{:<20} {:>3} {:>22} {:>8} {:>6} {:>5} {:>6} {:>5} {:>8} {:>9} {:>9} {:>7} {:>6}",
+            "{:<20} {:>3} {:>22} {:>8} {:>6} {:>5} {:>6} {:>5} {:>8} {:>9} {:>10} {:>8} {:>7} {:>6}",
             "strategy",
             "n",
             "t median [min, max] s",
@@ -191,6 +229,7 @@ fn run(args: Args) -> Result<(), String> {
             "size MB",
             "lock ms",
             "barrier ms",
+            "barriers",
             "flushes",
             "imbal"
         );
@@ -202,45 +241,19 @@ fn run(args: Args) -> Result<(), String> {
                 let samples: Vec<Sample> = (0..repeats)
                     .map(|_| run_once(&scene, options, name, n))
                     .collect::<Result<_, _>>()?;
-                let times: Vec<f64> = samples.iter().map(|x| x.total).collect();
-                let (tmin, tmax) = (
-                    times.iter().copied().fold(f64::INFINITY, f64::min),
-                    times.iter().copied().fold(0.0, f64::max),
-                );
-                let tn = median(times);
-                let sn = median(samples.iter().map(|x| x.serial).collect());
-                let speedup = t1 / tn;
-                let scaled = (t1 - s) / (tn - s).max(1e-9);
-                let st = &samples[samples.len() / 2].stats;
-                let lock: f64 = st
-                    .threads
-                    .iter()
-                    .map(|t| t.lock_wait.as_secs_f64())
-                    .sum::<f64>()
-                    * 1e3;
-                let barrier: f64 = st
-                    .threads
-                    .iter()
-                    .map(|t| t.barrier_wait.as_secs_f64())
-                    .sum::<f64>()
-                    * 1e3;
-                let flushes = st.buffer_flushes;
-                let over = if n > cores { " (oversubscribed)" } else { "" };
-                let mb = samples[0].bytes as f64 / 1e6;
+                let r = record(scene_name, name, n, cores, t1, s, &samples);
+                let over = if r.oversubscribed {
+                    " (oversubscribed)"
+                } else {
+                    ""
+                };
                 println!(
-                    "{:<20} {:>3} {:>8.3} [{:.3}, {:.3}] {:>8.3} {:>6.2} {:>5.2} {:>6.2} {:>5.2} {:>8.1} {:>9.1} {:>9.1} {:>7} {:>6.2}{over}",
-                    name, n, tn, tmin, tmax, sn, speedup, speedup / n as f64, scaled, scaled / n as f64, mb, lock, barrier, flushes, st.imbalance()
+                    "{:<20} {:>3} {:>8.3} [{:.3}, {:.3}] {:>8.3} {:>6.2} {:>5.2} {:>6.2} {:>5.2} {:>8.1} {:>9.1} {:>10.1} {:>8} {:>7} {:>6.2}{over}",
+                    r.strategy, r.threads, r.t_median, r.t_min, r.t_max, r.serial_seconds, r.speedup,
+                    r.utilisation, r.scaled_speedup, r.scaled_utilisation, r.size_mb, r.lock_wait_ms,
+                    r.barrier_wait_ms, r.barriers, r.buffer_flushes, r.imbalance
                 );
-                records.push(serde_json::json!({
-                    "scene": scene_name, "strategy": name, "threads": n, "repeats": repeats,
-                    "t_median": tn, "t_min": tmin, "t_max": tmax, "serial_seconds": sn,
-                    "speedup": speedup, "utilisation": speedup / n as f64,
-                    "scaled_speedup": scaled, "scaled_utilisation": scaled / n as f64,
-                    "size_mb": mb, "oversubscribed": n > cores,
-                    "lock_wait_ms": lock, "barrier_wait_ms": barrier, "buffer_flushes": flushes,
-                    "imbalance": st.imbalance(), "beams": st.beams(), "hits": st.hits(),
-                    "directions_written": st.directions_written(), "buffer_bytes": st.buffer_bytes(),
-                }));
+                records.push(r);
             }
         }
     }
@@ -248,5 +261,64 @@ fn run(args: Args) -> Result<(), String> {
         let text = serde_json::to_string_pretty(&records).map_err(|e| e.to_string())?;
         std::fs::write(path, text).map_err(|e| format!("{}: {e}", path.display()))?;
     }
+    if let Some(dir) = &args.plot {
+        let font = plot::load_font()?;
+        for f in plot::write(dir, &records)? {
+            println!("wrote {f}");
+        }
+        println!("(labels in {font})");
+    }
     Ok(())
+}
+
+/// The row of `samples` (the repeats of one configuration) against the serial `t1` and `s`.
+fn record(
+    scene: &str,
+    strategy: &str,
+    n: usize,
+    cores: usize,
+    t1: f64,
+    s: f64,
+    samples: &[Sample],
+) -> Record {
+    let times: Vec<f64> = samples.iter().map(|x| x.total).collect();
+    let t_min = times.iter().copied().fold(f64::INFINITY, f64::min);
+    let t_max = times.iter().copied().fold(0.0, f64::max);
+    let tn = median(times);
+    // The counters of the run whose time is the median.
+    let mid = samples
+        .iter()
+        .min_by(|a, b| (a.total - tn).abs().total_cmp(&(b.total - tn).abs()))
+        .unwrap_or(&samples[0]);
+    let st = &mid.stats;
+    let ms = |f: fn(&parallel::ThreadStats) -> Duration| {
+        st.threads.iter().map(|t| f(t).as_secs_f64()).sum::<f64>() * 1e3
+    };
+    let speedup = t1 / tn;
+    let scaled = (t1 - s) / (tn - s).max(1e-9);
+    Record {
+        scene: scene.to_owned(),
+        strategy: strategy.to_owned(),
+        threads: n,
+        repeats: samples.len(),
+        t_median: tn,
+        t_min,
+        t_max,
+        serial_seconds: median(samples.iter().map(|x| x.serial).collect()),
+        speedup,
+        utilisation: speedup / n as f64,
+        scaled_speedup: scaled,
+        scaled_utilisation: scaled / n as f64,
+        size_mb: mid.bytes as f64 / 1e6,
+        oversubscribed: n > cores,
+        lock_wait_ms: ms(|t| t.lock_wait),
+        barrier_wait_ms: ms(|t| t.barrier_wait),
+        barriers: st.barriers,
+        buffer_flushes: st.buffer_flushes,
+        imbalance: st.imbalance(),
+        beams: st.beams(),
+        hits: st.hits(),
+        directions_written: st.directions_written(),
+        buffer_bytes: st.buffer_bytes(),
+    }
 }
