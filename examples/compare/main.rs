@@ -140,6 +140,7 @@ fn options(preset: &str, scene: &str) -> Result<SolveOptions, String> {
         SolveOptions {
             max_depth: base.max_depth + 1,
             max_objects: 8,
+            threshold: base.threshold * 10.0,
             sexels: 2,
             ..base
         }
