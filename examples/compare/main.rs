@@ -13,7 +13,7 @@ mod plot;
 use clap::Parser;
 use fiat::parallel::{self, RunStats, Strategy};
 use fiat::{Scratch, SolveOptions, Tally, Transport};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::time::{Duration, Instant};
 
 #[derive(Parser, Debug)]
@@ -44,10 +44,13 @@ struct Args {
     /// Write speedup and utilisation graphs (SVG and PNG, one per scene) into this folder.
     #[arg(long)]
     plot: Option<std::path::PathBuf>,
+    /// Measure nothing: draw `--plot` from the records of earlier `--json` runs.
+    #[arg(long, value_delimiter = ',')]
+    from: Vec<std::path::PathBuf>,
 }
 
 /// One row of a table: a (scene, strategy, threads) configuration over its repeats.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Record {
     scene: String,
     strategy: String,
@@ -196,6 +199,21 @@ fn main() {
 }
 
 fn run(args: Args) -> Result<(), String> {
+    if !args.from.is_empty() {
+        let mut records: Vec<Record> = Vec::new();
+        for path in &args.from {
+            let text =
+                std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+            let mut more: Vec<Record> =
+                serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
+            records.append(&mut more);
+        }
+        let dir = args
+            .plot
+            .as_ref()
+            .ok_or("--from draws plots: give --plot DIR")?;
+        return plots(dir, &records);
+    }
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let threads = args
         .threads
@@ -263,12 +281,17 @@ fn run(args: Args) -> Result<(), String> {
         std::fs::write(path, text).map_err(|e| format!("{}: {e}", path.display()))?;
     }
     if let Some(dir) = &args.plot {
-        let font = plot::load_font()?;
-        for f in plot::write(dir, &records)? {
-            println!("wrote {f}");
-        }
-        println!("(labels in {font})");
+        plots(dir, &records)?;
     }
+    Ok(())
+}
+
+fn plots(dir: &std::path::Path, records: &[Record]) -> Result<(), String> {
+    let font = plot::load_font()?;
+    for f in plot::write(dir, records)? {
+        println!("wrote {f}");
+    }
+    println!("(labels in {font})");
     Ok(())
 }
 

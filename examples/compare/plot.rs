@@ -82,7 +82,13 @@ where
             .configure_mesh()
             .x_desc("threads n")
             .x_labels(max_n as usize + 1)
-            .x_label_formatter(&|x| format!("{x:.0}"))
+            .x_label_formatter(&|x| {
+                if (x - x.round()).abs() < 1e-6 {
+                    format!("{x:.0}")
+                } else {
+                    String::new()
+                }
+            })
             .label_style(("sans-serif", 13))
             .draw()
             .map_err(err)?;
