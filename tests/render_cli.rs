@@ -1,25 +1,33 @@
 //! The `render` example on bad input: exit status 1 and `error: ` with the message that names
 //! the place, never a panic or a backtrace.
 //!
-//! Runs the example binary that `cargo test --all-targets` (and plain `cargo test`) builds
-//! beside this test.
+//! Builds the example with cargo into its own target folder (`target/render-cli`, so it does not
+//! wait for the lock of the build running this test; `cargo test` builds examples as test
+//! harnesses, not as the programs users run), once per run of this file.
 
 use std::path::PathBuf;
 use std::process::{Command, Output};
+use std::sync::OnceLock;
 
 fn render_binary() -> PathBuf {
-    // This test runs from target/<profile>/deps; examples are in target/<profile>/examples.
-    let exe = std::env::current_exe().expect("test binary path");
-    let profile = exe.parent().and_then(|d| d.parent()).expect("target dir");
-    let bin = profile
-        .join("examples")
-        .join(format!("render{}", std::env::consts::EXE_SUFFIX));
-    assert!(
-        bin.exists(),
-        "{} is missing: run the tests with --all-targets (or `cargo build --release --example render`)",
-        bin.display()
-    );
-    bin
+    static BIN: OnceLock<PathBuf> = OnceLock::new();
+    BIN.get_or_init(|| {
+        let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+        let target = root.join("target").join("render-cli");
+        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_owned());
+        let status = Command::new(cargo)
+            .args(["build", "--quiet", "--example", "render"])
+            .env("CARGO_TARGET_DIR", &target)
+            .current_dir(&root)
+            .status()
+            .expect("run cargo");
+        assert!(status.success(), "building the render example failed");
+        target
+            .join("debug")
+            .join("examples")
+            .join(format!("render{}", std::env::consts::EXE_SUFFIX))
+    })
+    .clone()
 }
 
 fn render(args: &[&str]) -> Output {
