@@ -5,11 +5,14 @@
 //! schedules and synchronises them. The solver loop (which cell next, the budgets) is
 //! fiat-core's, the same for every strategy, so they run and compare on the same work.
 //!
-//! Implemented so far: [`Serial`] (the reference), [`FaceSplit`], [`SexelSplit`], [`Locks`],
+//! Strategies: [`Serial`] (the reference), [`FaceSplit`], [`SexelSplit`], [`Locks`],
 //! [`PrivateBuffers`], [`PooledBuffers`] (the paper's first-order schemes),
-//! [`DirectionOwnership`] (the paper's scheme, Figure 7), [`Atomics`] (lock-free
-//! accumulation) and [`RayonReduce`] (work stealing with folds and a reduce). `unsafe` lives in one module (`shared`), used only by
-//! the strategies whose threads write any sexel.
+//! [`DirectionOwnership`] (the paper's scheme, Figure 7, with ownership dealt in chunks),
+//! [`Atomics`] (lock-free accumulation) and [`RayonReduce`] (work stealing with folds and a
+//! reduce). Build the solver with [`solver`] so the setup's emitter light runs on the strategy's
+//! threads too ([`Strategy::distribute`]), then run it with [`solve`] or [`solve_progressive`].
+//! `unsafe` lives in one module (`shared`), used only by the strategies whose threads write any
+//! sexel; the timing of phases is one module (`phase`), shared by the pooled strategies.
 #![deny(missing_docs)]
 
 mod direction_ownership;
