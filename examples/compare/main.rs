@@ -72,6 +72,9 @@ pub struct Record {
     /// Counters of the median run, summed over threads.
     lock_wait_ms: f64,
     barrier_wait_ms: f64,
+    /// Summed delays from a phase's start to each thread's task starting (hand-over, wake-up).
+    #[serde(default)]
+    start_delay_ms: f64,
     barriers: u64,
     buffer_flushes: u64,
     imbalance: f64,
@@ -236,7 +239,7 @@ fn run(args: Args) -> Result<(), String> {
         let s = median(serial.iter().map(|s| s.serial).collect());
         println!("\n{scene_name} ({} preset): t_1 = {t1:.3} s (serial solver), s = {s:.3} s, {} balances", args.preset, serial[0].balances);
         println!(
-            "{:<20} {:>3} {:>22} {:>8} {:>6} {:>5} {:>6} {:>5} {:>8} {:>9} {:>10} {:>8} {:>7} {:>6}",
+            "{:<20} {:>3} {:>22} {:>8} {:>6} {:>5} {:>6} {:>5} {:>8} {:>9} {:>10} {:>8} {:>8} {:>7} {:>6}",
             "strategy",
             "n",
             "t median [min, max] s",
@@ -248,6 +251,7 @@ fn run(args: Args) -> Result<(), String> {
             "size MB",
             "lock ms",
             "barrier ms",
+            "start ms",
             "barriers",
             "flushes",
             "imbal"
@@ -267,10 +271,10 @@ fn run(args: Args) -> Result<(), String> {
                     ""
                 };
                 println!(
-                    "{:<20} {:>3} {:>8.3} [{:.3}, {:.3}] {:>8.3} {:>6.2} {:>5.2} {:>6.2} {:>5.2} {:>8.1} {:>9.1} {:>10.1} {:>8} {:>7} {:>6.2}{over}",
+                    "{:<20} {:>3} {:>8.3} [{:.3}, {:.3}] {:>8.3} {:>6.2} {:>5.2} {:>6.2} {:>5.2} {:>8.1} {:>9.1} {:>10.1} {:>8.1} {:>8} {:>7} {:>6.2}{over}",
                     r.strategy, r.threads, r.t_median, r.t_min, r.t_max, r.serial_seconds, r.speedup,
                     r.utilisation, r.scaled_speedup, r.scaled_utilisation, r.size_mb, r.lock_wait_ms,
-                    r.barrier_wait_ms, r.barriers, r.buffer_flushes, r.imbalance
+                    r.barrier_wait_ms, r.start_delay_ms, r.barriers, r.buffer_flushes, r.imbalance
                 );
                 records.push(r);
             }
@@ -337,6 +341,7 @@ fn record(
         oversubscribed: n > cores,
         lock_wait_ms: ms(|t| t.lock_wait),
         barrier_wait_ms: ms(|t| t.barrier_wait),
+        start_delay_ms: ms(|t| t.start_delay),
         barriers: st.barriers,
         buffer_flushes: st.buffer_flushes,
         imbalance: st.imbalance(),

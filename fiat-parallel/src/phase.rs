@@ -18,8 +18,8 @@ pub(crate) trait Clocked: Send {
 }
 
 /// Runs `f(i, &mut items[i], &mut workers[i])` for every `i` (the shorter slice decides) and
-/// returns when all are done: one barrier. Books each worker's busy time and its wait for the
-/// slowest.
+/// returns when all are done: one barrier. Books each worker's busy time, its wait for the
+/// slowest, and how long after the phase began its task started (a sleeping thread's wake-up).
 pub(crate) fn run<A: Send, W: Clocked>(
     pool: &rayon::ThreadPool,
     items: &mut [A],
@@ -28,11 +28,13 @@ pub(crate) fn run<A: Send, W: Clocked>(
 ) {
     fn timed<A, W: Clocked>(
         f: &(dyn Fn(usize, &mut A, &mut W) + Sync),
+        start: Instant,
         i: usize,
         a: &mut A,
         w: &mut W,
     ) {
         let t = Instant::now();
+        w.clock().0.start_delay += t.duration_since(start);
         f(i, a, w);
         *w.clock().1 = t.elapsed();
     }
@@ -42,10 +44,10 @@ pub(crate) fn run<A: Send, W: Clocked>(
         let mut tasks = items.iter_mut().zip(workers.iter_mut()).enumerate();
         let first = tasks.next();
         for (i, (a, w)) in tasks {
-            s.spawn(move |_| timed(f, i, a, w));
+            s.spawn(move |_| timed(f, start, i, a, w));
         }
         if let Some((i, (a, w))) = first {
-            timed(f, i, a, w);
+            timed(f, start, i, a, w);
         }
     });
     let wall = start.elapsed();
@@ -83,6 +85,7 @@ mod tests {
         let mut items = vec![0usize; 3];
         let mut workers: Vec<W> = (0..3).map(|_| W::default()).collect();
         let calls = AtomicUsize::new(0);
+        let start = std::time::Instant::now();
         pool.install(|| {
             let caller = rayon::current_thread_index();
             for _ in 0..50 {
@@ -96,7 +99,13 @@ mod tests {
                 });
             }
         });
+        let elapsed = start.elapsed();
         assert_eq!(calls.load(Ordering::Relaxed), 150);
+        // Every task's start delay and busy time lie inside the run.
+        for w in &workers {
+            assert!(w.stats.start_delay + w.stats.busy <= elapsed);
+            assert!(w.stats.barrier_wait <= elapsed);
+        }
         assert_eq!(items, vec![50, 100, 150]);
         assert!(workers.iter().all(|w| w.seen == 50));
     }

@@ -16,6 +16,9 @@ pub struct ThreadStats {
     pub busy: Duration,
     /// Time waiting at the end of a phase for the slowest thread (the barrier).
     pub barrier_wait: Duration,
+    /// Time from the start of a phase to the start of this thread's task in it: the hand-over
+    /// (and, for a sleeping thread, its wake-up). Part of the other threads' barrier wait.
+    pub start_delay: Duration,
     /// Time waiting for locks held by other threads.
     pub lock_wait: Duration,
     /// Lock acquisitions that found the lock taken.
