@@ -369,9 +369,15 @@ impl Strategy for DirectionOwnership {
         tally: &mut Tally,
         scratch: &mut Scratch,
     ) {
-        // One hand-over to the pool per cell; the phases inside run on its threads.
+        // One hand-over to the pool per cell; the phases inside run on its threads, which stay
+        // awake through the cell.
         let pool = Arc::clone(&self.pool);
-        pool.install(|| self.balance_installed(tr, leaf, pending, gathered, tally, scratch));
+        let threads = self.threads;
+        pool.install(|| {
+            phase::awake(threads, || {
+                self.balance_installed(tr, leaf, pending, gathered, tally, scratch)
+            })
+        });
     }
 
     fn distribute(

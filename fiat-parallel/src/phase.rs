@@ -9,6 +9,7 @@
 //! thread, most of direction ownership's deficit against the serial solver.
 
 use crate::ThreadStats;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 /// A worker whose phases are timed.
@@ -58,10 +59,57 @@ pub(crate) fn run<A: Send, W: Clocked>(
     }
 }
 
+/// Runs `body` (a cell's phases, on a thread of the current pool) while `threads - 1` other
+/// pool threads stay awake: each runs a job that executes the phases' tasks as they are spawned
+/// (`rayon::yield_now`) until `body` returns, instead of falling asleep between phases and
+/// waking for the next (measured: 86 us late per phase on scene 2a). Costs a spinning core
+/// between phases, so it is used only while a cell is balanced.
+pub(crate) fn awake<R: Send>(threads: usize, body: impl FnOnce() -> R + Send) -> R {
+    if threads <= 1 {
+        return body();
+    }
+    /// Sets the flag when dropped, so a panic in `body` releases the waiting jobs too.
+    struct Release<'a>(&'a AtomicBool);
+    impl Drop for Release<'_> {
+        fn drop(&mut self) {
+            self.0.store(true, Ordering::Release);
+        }
+    }
+    let done = AtomicBool::new(false);
+    let driver = rayon::current_thread_index();
+    let mut out = None;
+    rayon::scope(|s| {
+        let release = Release(&done);
+        for _ in 1..threads {
+            s.spawn(|_| keep_awake(&done, driver));
+        }
+        out = Some(body());
+        drop(release);
+    });
+    match out {
+        Some(r) => r,
+        None => unreachable!("rayon::scope returns only after its body ran"),
+    }
+}
+
+/// The job of [`awake`]: run the pool's pending tasks until `done`. Never on the driving thread
+/// (which would spin inside its own phase's wait).
+fn keep_awake(done: &AtomicBool, driver: Option<usize>) {
+    if rayon::current_thread_index() == driver {
+        return;
+    }
+    while !done.load(Ordering::Acquire) {
+        match rayon::yield_now() {
+            Some(rayon::Yield::Executed) => {}
+            _ => std::thread::yield_now(),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::sync::atomic::{AtomicUsize, Ordering};
+    use std::sync::atomic::AtomicUsize;
 
     #[derive(Default)]
     struct W {
@@ -108,5 +156,27 @@ mod tests {
         }
         assert_eq!(items, vec![50, 100, 150]);
         assert!(workers.iter().all(|w| w.seen == 50));
+    }
+
+    #[test]
+    fn awake_runs_the_phases_and_a_panic_in_them_does_not_hang() {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .build()
+            .unwrap();
+        let mut items = vec![0usize; 2];
+        let mut workers: Vec<W> = (0..2).map(|_| W::default()).collect();
+        let sum = pool.install(|| {
+            awake(2, || {
+                for _ in 0..20 {
+                    run(&pool, &mut items, &mut workers, &|i, a, _| *a += i + 1);
+                }
+                items.iter().sum::<usize>()
+            })
+        });
+        assert_eq!(sum, 60);
+        let caught =
+            pool.install(|| std::panic::catch_unwind(|| awake(2, || panic!("a kernel failed"))));
+        assert!(caught.is_err());
     }
 }

@@ -239,9 +239,15 @@ impl Engine {
         tally: &mut Tally,
         scratch: &mut Scratch,
     ) {
-        // One hand-over to the pool per cell; the phases inside run on its threads.
+        // One hand-over to the pool per cell; the phases inside run on its threads, which stay
+        // awake through the cell.
         let pool = Arc::clone(&self.pool);
-        pool.install(|| self.balance_installed(tr, leaf, pending, gathered, tally, scratch));
+        let threads = self.threads;
+        pool.install(|| {
+            phase::awake(threads, || {
+                self.balance_installed(tr, leaf, pending, gathered, tally, scratch)
+            })
+        });
     }
 
     /// The body of `balance_cell`, run on a thread of the pool.
