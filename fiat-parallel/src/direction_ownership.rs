@@ -87,9 +87,6 @@ pub struct DirectionOwnership {
     /// threads, decides the order of every sum: results are bit-identical across thread counts
     /// at one chunk count.
     pub chunks: usize,
-    /// An intra-cell generation with fewer than this many (hit, direction) pairs is
-    /// distributed by the calling thread alone, without a phase (same result).
-    pub inline_below: usize,
     pool: Arc<rayon::ThreadPool>,
     workers: Vec<Worker>,
     /// Books of each chunk, kept across cells.
@@ -103,8 +100,6 @@ pub struct DirectionOwnership {
 impl DirectionOwnership {
     /// Default of [`DirectionOwnership::chunks`].
     pub const DEFAULT_CHUNKS: usize = 32;
-    /// Default of [`DirectionOwnership::inline_below`].
-    pub const DEFAULT_INLINE_BELOW: usize = 0;
 
     /// A pool of `threads` workers (>= 1) and buffers of `buffer_hits` hits (>= 1).
     pub fn new(threads: usize, buffer_hits: usize) -> Result<Self, ParallelError> {
@@ -120,7 +115,6 @@ impl DirectionOwnership {
             threads,
             buffer_hits: buffer_hits.max(1),
             chunks: Self::DEFAULT_CHUNKS,
-            inline_below: Self::DEFAULT_INLINE_BELOW,
             pool: Arc::new(pool),
             workers: (0..threads).map(|_| Worker::default()).collect(),
             tallies: Vec::new(),
@@ -243,31 +237,18 @@ fn gather_bins(chunks: &mut [CachePadded<Mutex<Chunk<'_>>>], into: &mut HitBins)
     }
 }
 
-/// Phase 2 of `hits` over every chunk: a claimed phase, or, when `inline` (too little work to
-/// pay for waking other threads), the calling thread alone, with the same result.
+/// Phase 2 of `hits` over every chunk, as one claimed phase.
 fn spread(
     pool: &rayon::ThreadPool,
     tr: &Transport<'_>,
     leaf: usize,
-    chunks: &mut [CachePadded<Mutex<Chunk<'_>>>],
+    chunks: &[CachePadded<Mutex<Chunk<'_>>>],
     workers: &mut [Worker],
     hits: &[Hit],
-    inline: bool,
-) -> u64 {
-    if inline {
-        for c in chunks.iter_mut() {
-            let c = c.get_mut();
-            let before = c.counters();
-            distribute_owned(tr, leaf, c, hits.iter());
-            workers[0].stats.directions_written += c.counters()[2] - before[2];
-        }
-        0
-    } else {
-        claim_phase(pool, chunks, workers, &|c| {
-            distribute_owned(tr, leaf, c, hits.iter())
-        });
-        1
-    }
+) {
+    claim_phase(pool, chunks, workers, &|c| {
+        distribute_owned(tr, leaf, c, hits.iter())
+    });
 }
 
 /// Clears the per-direction books (sized for `tr`) and cuts the field, the books and the hit
@@ -369,14 +350,10 @@ impl Strategy for DirectionOwnership {
         tally: &mut Tally,
         scratch: &mut Scratch,
     ) {
-        // One hand-over to the pool per cell; the phases inside run on its threads, which stay
-        // awake through the cell.
         let pool = Arc::clone(&self.pool);
         let threads = self.threads;
-        pool.install(|| {
-            phase::awake(threads, || {
-                self.balance_installed(tr, leaf, pending, gathered, tally, scratch)
-            })
+        phase::cell(&pool, threads, || {
+            self.balance_installed(tr, leaf, pending, gathered, tally, scratch)
         });
     }
 
@@ -395,7 +372,8 @@ impl Strategy for DirectionOwnership {
             let (tallies, books, store) = (&mut self.tallies, &mut self.bins, &mut self.hit_store);
             let mut chunks = split(tr, count, pending, &mut [], tallies, books, store);
             let workers = &mut self.workers[..];
-            self.barriers += spread(&pool, tr, leaf, &mut chunks, workers, hits, false);
+            spread(&pool, tr, leaf, &chunks, workers, hits);
+            self.barriers += 1;
             gather_bins(&mut chunks, bins);
             finish(chunks, workers, tally, &mut self.hit_store);
         });
@@ -427,7 +405,6 @@ impl DirectionOwnership {
         let dirs = tr.dirs.len();
         let count = self.chunk_count(dirs);
         let limit = (self.buffer_hits / count).max(1);
-        let inline_below = self.inline_below;
         let pool = &*self.pool;
         let (tallies, books, store) = (&mut self.tallies, &mut self.bins, &mut self.hit_store);
         let mut chunks = split(tr, count, pending, gathered, tallies, books, store);
@@ -451,7 +428,8 @@ impl DirectionOwnership {
                     self.flushes += 1;
                 }
                 // Phase 2: every buffered hit into every chunk's directions.
-                self.barriers += spread(pool, tr, leaf, &mut chunks, workers, &shared, false);
+                spread(pool, tr, leaf, &chunks, workers, &shared);
+                self.barriers += 1;
             }
             if done {
                 break;
@@ -476,8 +454,8 @@ impl DirectionOwnership {
                     tr.book_hit(h, chunks[0].get_mut().tally);
                 }
                 workers[0].stats.hits += hits.len() as u64;
-                let inline = hits.len() * dirs < inline_below;
-                *barriers += spread(pool, tr, leaf, &mut chunks, workers, hits, inline);
+                spread(pool, tr, leaf, &chunks, workers, hits);
+                *barriers += 1;
                 gather_bins(&mut chunks, bins);
             },
         );

@@ -59,6 +59,16 @@ pub(crate) fn run<A: Send, W: Clocked>(
     }
 }
 
+/// Runs `body`, one cell's work, on a thread of `pool` (one hand-over per cell; the phases
+/// inside run on the pool's threads), with the pool's other threads kept awake ([`awake`]).
+pub(crate) fn cell<R: Send>(
+    pool: &rayon::ThreadPool,
+    threads: usize,
+    body: impl FnOnce() -> R + Send,
+) -> R {
+    pool.install(|| awake(threads, body))
+}
+
 /// Runs `body` (a cell's phases, on a thread of the current pool) while `threads - 1` other
 /// pool threads stay awake: each runs a job that executes the phases' tasks as they are spawned
 /// (`rayon::yield_now`) until `body` returns, instead of falling asleep between phases and

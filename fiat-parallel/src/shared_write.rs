@@ -239,14 +239,10 @@ impl Engine {
         tally: &mut Tally,
         scratch: &mut Scratch,
     ) {
-        // One hand-over to the pool per cell; the phases inside run on its threads, which stay
-        // awake through the cell.
         let pool = Arc::clone(&self.pool);
         let threads = self.threads;
-        pool.install(|| {
-            phase::awake(threads, || {
-                self.balance_installed(tr, leaf, pending, gathered, tally, scratch)
-            })
+        phase::cell(&pool, threads, || {
+            self.balance_installed(tr, leaf, pending, gathered, tally, scratch)
         });
     }
 
