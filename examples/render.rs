@@ -47,6 +47,9 @@ struct Args {
     /// Lobe normalisation: exact, conserving or upper-bound.
     #[arg(long, default_value = "exact")]
     normalisation: String,
+    /// Surfaces sampled m x m per triangle where intra-cell light is sent on (1..=64).
+    #[arg(long)]
+    surface_samples: Option<usize>,
     /// Reconstruction of beams between sexels: bilinear or nearest.
     #[arg(long, default_value = "bilinear")]
     reconstruction: String,
@@ -96,6 +99,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         max_depth: args.max_depth.unwrap_or(d.max_depth),
         max_objects: args.max_objects.unwrap_or(d.max_objects),
         threshold: args.threshold.unwrap_or(d.threshold),
+        surface_samples: args.surface_samples.unwrap_or(d.surface_samples),
         normalisation: match args.normalisation.as_str() {
             "exact" => Normalisation::Exact,
             "upper-bound" => Normalisation::UpperBound,

@@ -27,7 +27,7 @@ fn unit() -> impl Strategy<Value = Vec3> {
 fn sent(dirs: &DirectionSet, refl: &Reflectance, m: Vec3, r: Vec3, p: DVec3) -> DVec3 {
     let ns = refl.surface(0).ns;
     let diffuse_sum = fiat::core::reflectance::lobe_sum(dirs.as_slice(), m, Exponent::new(1.0));
-    let scales = refl.scales(dirs.as_slice(), 0, p, m, r, diffuse_sum);
+    let scales = refl.scales(dirs.as_slice(), 0, p, m, r, diffuse_sum, None);
     dirs.as_slice()
         .iter()
         .map(|&w| {

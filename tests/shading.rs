@@ -6,8 +6,8 @@ mod common;
 use common::closed_box;
 use fiat::glam::{DVec3, Vec3};
 use fiat::{
-    scenes, Camera, DirectionalLight, Material, Reconstruction, Scene, ShadeOptions, Shader,
-    SolveOptions, Solver,
+    scenes, Camera, DirectionalLight, Material, Normalisation, Reconstruction, Scene, ShadeOptions,
+    Shader, SolveOptions, Solver,
 };
 
 /// A diffuse square of albedo `rho` in the plane y = 0 (normal +y), light at `theta` degrees.
@@ -138,6 +138,62 @@ fn furnace_every_pixel_sees_le_over_one_minus_rho() {
     };
     let err = furnace_error(&furnace(0.5, 0.0, 1.0, 1.0), options);
     assert!(err < 0.02, "worst pixel off by {:.2}%", err * 100.0);
+}
+
+/// The furnace settings for glossy walls: one cell, the conserving normalisation, walls sampled
+/// `m x m` per triangle. 16 bounces inside the cell leave at most 0.6^16 = 3e-4 of the light.
+fn glossy_options(directions: usize, m: usize) -> SolveOptions {
+    SolveOptions {
+        directions,
+        sexels: 4,
+        max_depth: 0,
+        threshold: 1e-3,
+        max_intra_bounces: 16,
+        normalisation: Normalisation::Conserving,
+        surface_samples: m,
+        ..SolveOptions::default()
+    }
+}
+
+#[test]
+fn glossy_furnace_every_pixel_sees_le_over_one_minus_rho() {
+    // Under the conserving normalisation each hit sends out exactly Kd + Ks and the lobe is
+    // reciprocal, so the uniform field is the solution. Sent on from one point per triangle, a
+    // narrow lobe would lump the light by triangle: the walls are sampled finely.
+    for (directions, m, kd, ks, ns) in [
+        (48, 12, 0.3, 0.2, 10.0),
+        (48, 12, 0.0, 0.5, 10.0),
+        (48, 12, 0.2, 0.4, 20.0),
+        (192, 8, 0.2, 0.4, 20.0),
+    ] {
+        let err = furnace_error(&furnace(kd, ks, ns, 1.0), glossy_options(directions, m));
+        assert!(
+            err < 0.02,
+            "D {directions}, m {m}, Kd {kd} Ks {ks} n {ns}: worst pixel off by {:.2}%",
+            err * 100.0
+        );
+    }
+}
+
+#[test]
+fn the_glossy_furnace_needs_both_the_reciprocal_lobe_and_the_sampling() {
+    // Without either part the same furnace misses by more than the tolerance: each part fixes
+    // something real, and the test above does not pass by accident.
+    let scene = furnace(0.0, 0.5, 10.0, 1.0);
+    let exact_lobe = SolveOptions {
+        normalisation: Normalisation::Exact,
+        ..glossy_options(48, 12)
+    };
+    let one_point = glossy_options(48, 1);
+    for (what, options) in [("exact lobe", exact_lobe), ("one point", one_point)] {
+        let err = furnace_error(&scene, options);
+        println!("{what}: worst pixel off by {:.2}%", err * 100.0);
+        assert!(
+            err > 0.03,
+            "{what}: worst pixel off by only {:.2}%",
+            err * 100.0
+        );
+    }
 }
 
 #[test]

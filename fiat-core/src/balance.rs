@@ -30,12 +30,19 @@ pub struct Facet {
     pub diffuse_sum: [f64; 2],
     /// `normal . v0`: the plane, for a cheap rejection before the watertight test.
     pub plane_offset: f32,
+    /// The reciprocal lobe factors of each side ([`Reflectance::side_lobe`]).
+    pub lobe: [u32; 2],
 }
 
 impl Facet {
-    /// Prepares every triangle of `scene` for the direction set `dirs`.
+    /// Prepares every triangle of `scene` for the direction set `dirs`, computing in
+    /// `reflectance` the lobe factors its sides need.
     #[must_use]
-    pub fn prepare(scene: &Scene, dirs: &DirectionSet) -> Vec<Facet> {
+    pub fn prepare(
+        scene: &Scene,
+        dirs: &DirectionSet,
+        reflectance: &mut Reflectance,
+    ) -> Vec<Facet> {
         let one = crate::reflectance::Exponent::new(1.0);
         scene
             .triangles
@@ -51,6 +58,10 @@ impl Facet {
                         lobe_sum(dirs.as_slice(), -normal, one),
                     ],
                     plane_offset: normal.dot(t.triangle.v[0]),
+                    lobe: [
+                        reflectance.side_lobe(dirs, t.material, normal),
+                        reflectance.side_lobe(dirs, t.material, -normal),
+                    ],
                 }
             })
             .collect()
@@ -203,10 +214,23 @@ impl HitBins {
             let tri = &tr.facets[b.triangle as usize].triangle;
             // The triangle overlaps the leaf (it is in the leaf's list); the fallback covers a
             // clip that float rounding left empty.
+            let travel = tr.dirs.get(b.dir as usize);
+            let m = tr.config.surface_samples;
+            if m > 1 {
+                // The sub-triangle centroids inside the leaf, each with an equal share.
+                let inside = tri.sub_centroids(m).filter(|&p| bounds.contains(p)).count();
+                if inside > 0 {
+                    let share = b.power / inside as f64;
+                    for p in tri.sub_centroids(m).filter(|&p| bounds.contains(p)) {
+                        hits.push(tr.make_hit(b.triangle, p, travel, share));
+                    }
+                    continue;
+                }
+            }
             let point = tri
                 .clipped_centroid(&bounds)
                 .unwrap_or_else(|| bounds.center());
-            hits.push(tr.make_hit(b.triangle, point, tr.dirs.get(b.dir as usize), b.power));
+            hits.push(tr.make_hit(b.triangle, point, travel, b.power));
         }
         self.index.clear();
     }
@@ -305,6 +329,9 @@ pub struct KernelConfig {
     pub beam_rays: usize,
     /// Longest chain of hits inside one cell; longer chains are cut and booked as truncation.
     pub max_intra_bounces: u32,
+    /// A merged bin is sent on from its triangle's `surface_samples^2` sub-triangle centroids
+    /// inside the cell ([`HitBins::drain_into`]).
+    pub surface_samples: usize,
 }
 
 /// Everything read-only that balancing needs, borrowed: the shared input of every kernel.
@@ -375,6 +402,7 @@ impl Transport<'_> {
             m,
             r,
             f.diffuse_sum[back as usize],
+            self.reflectance.lobe_factors(f.lobe[back as usize]),
         );
         Hit {
             point,
@@ -420,15 +448,21 @@ impl Transport<'_> {
     /// `DistribLight` (Figure 3a) over directions `dirs`: `PowerCalc` for each, then the power
     /// goes to another triangle of the same cell (an [`Arrival`]), or to the destination sexel.
     pub fn distrib_light(&self, leaf: usize, hit: &Hit, dirs: Range<usize>, out: &mut impl Outlet) {
-        let material = self.facets[hit.triangle as usize].material;
-        let ns = self.reflectance.surface(material).ns;
+        let f = &self.facets[hit.triangle as usize];
+        let ns = self.reflectance.surface(f.material).ns;
         let glossy = hit.scales.specular != DVec3::ZERO;
+        let back = hit.m.dot(f.normal) < 0.0;
+        let lobe = self.reflectance.lobe_factors(f.lobe[back as usize]);
         let all = self.dirs.as_slice();
         let eps = 1e-5 * self.octree.leaf(leaf).side();
         for i in dirs {
             let w = all[i];
             let (wd, ws) = if glossy {
-                lobe_weights(w, hit.m, hit.r, ns)
+                let (wd, ws) = lobe_weights(w, hit.m, hit.r, ns);
+                match lobe {
+                    Some(t) => (wd, ws * wd * t[i]),
+                    None => (wd, ws),
+                }
             } else {
                 (w.dot(hit.m).max(0.0), 0.0)
             };

@@ -98,6 +98,8 @@ pub struct DirectionSet {
     index_of_pixel: Vec<u32>,
     /// For each cell, the cells whose centres may be nearer than its own to a point inside it.
     candidates: Vec<Vec<u16>>,
+    /// Index of `-d_i` for each `i` (HEALPix centres are antipodally symmetric).
+    antipodes: Vec<u32>,
 }
 
 /// The fixed generic rotation applied to the HEALPix centres. The Euler angles came from a search
@@ -137,8 +139,12 @@ impl DirectionSet {
             rotation,
             index_of_pixel,
             candidates: Vec::new(),
+            antipodes: Vec::new(),
         };
         set.candidates = set.build_candidates();
+        set.antipodes = (0..count)
+            .map(|i| set.nearest(-set.dirs[i]) as u32)
+            .collect();
         Ok(set)
     }
 
@@ -183,6 +189,13 @@ impl DirectionSet {
     #[must_use]
     pub fn get(&self, i: usize) -> Vec3 {
         self.dirs[i]
+    }
+
+    /// The index of `-d_i`: the direction a beam travelling along `d_i` comes from.
+    #[inline]
+    #[must_use]
+    pub fn antipode(&self, i: usize) -> usize {
+        self.antipodes[i] as usize
     }
 
     /// All directions, in index order.
@@ -409,6 +422,19 @@ mod tests {
                     v.abs().min_element() > 1e-3,
                     "D = {d}: {v} too close to an axis plane"
                 );
+            }
+        }
+    }
+
+    #[test]
+    fn every_direction_has_its_antipode_in_the_set() {
+        for count in SUPPORTED_DIRECTIONS {
+            let set = DirectionSet::new(count).unwrap();
+            for i in 0..count {
+                let a = set.antipode(i);
+                let dot = set.get(i).dot(set.get(a));
+                assert!(dot < -1.0 + 1e-6, "D {count}: {i} and {a}: {dot}");
+                assert_eq!(set.antipode(a), i);
             }
         }
     }

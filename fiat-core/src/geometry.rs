@@ -180,6 +180,21 @@ impl Triangle {
         self.v[0] + u * (self.v[1] - self.v[0]) + v * (self.v[2] - self.v[0])
     }
 
+    /// The centroids of the `m^2` congruent sub-triangles that cutting each edge into `m` equal
+    /// parts makes (`m >= 1`; `m = 1` gives the centroid). Each stands for `1 / m^2` of the area.
+    pub fn sub_centroids(&self, m: usize) -> impl Iterator<Item = Vec3> + '_ {
+        let m = m.max(1);
+        let mf = m as f32;
+        (0..m).flat_map(move |i| {
+            (0..m - i).flat_map(move |j| {
+                let up = self.point((i as f32 + 1.0 / 3.0) / mf, (j as f32 + 1.0 / 3.0) / mf);
+                let down = (i + j + 2 <= m)
+                    .then(|| self.point((i as f32 + 2.0 / 3.0) / mf, (j as f32 + 2.0 / 3.0) / mf));
+                std::iter::once(up).chain(down)
+            })
+        })
+    }
+
     /// Centroid of the part of the triangle inside `b` (Sutherland-Hodgman clipping), or `None`
     /// when nothing of it is inside. For a part of zero area, the mean of its vertices.
     #[must_use]

@@ -32,6 +32,7 @@ pub mod io;
 pub mod lights;
 pub mod octree;
 pub mod output;
+pub mod reciprocal;
 pub mod reflectance;
 pub mod scene;
 pub mod scenes;

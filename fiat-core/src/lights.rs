@@ -66,28 +66,21 @@ pub fn split_direction(dirs: &DirectionSet, d: Vec3) -> Vec<(usize, f64)> {
 }
 
 /// Sample points of an emitting triangle with their share of its power (shares sum to 1):
-/// the centroids of its `m^2` congruent sub-triangles, `m = ceil(sqrt(area) / spacing)`
-/// capped at `max_m`. Deterministic, and denser for larger triangles.
+/// the centroids of its `m^2` congruent sub-triangles ([`Triangle::sub_centroids`]),
+/// `m = ceil(sqrt(area) / spacing)` capped at `max_m`, and at least `min_m`. Deterministic, and
+/// denser for larger triangles.
 #[must_use]
-pub fn emitter_samples(tri: &Triangle, spacing: f32, max_m: usize) -> Vec<(Vec3, f64)> {
-    let m = ((tri.area().sqrt() as f32 / spacing).ceil() as usize).clamp(1, max_m.max(1));
+pub fn emitter_samples(
+    tri: &Triangle,
+    spacing: f32,
+    max_m: usize,
+    min_m: usize,
+) -> Vec<(Vec3, f64)> {
+    let m = ((tri.area().sqrt() as f32 / spacing).ceil() as usize)
+        .clamp(1, max_m.max(1))
+        .max(min_m);
     let share = 1.0 / (m * m) as f64;
-    let mf = m as f32;
-    let mut out = Vec::with_capacity(m * m);
-    for i in 0..m {
-        for j in 0..m - i {
-            out.push((
-                tri.point((i as f32 + 1.0 / 3.0) / mf, (j as f32 + 1.0 / 3.0) / mf),
-                share,
-            ));
-            if i + j + 2 <= m {
-                out.push((
-                    tri.point((i as f32 + 2.0 / 3.0) / mf, (j as f32 + 2.0 / 3.0) / mf),
-                    share,
-                ));
-            }
-        }
-    }
+    let out: Vec<(Vec3, f64)> = tri.sub_centroids(m).map(|p| (p, share)).collect();
     debug_assert_eq!(out.len(), m * m);
     out
 }
@@ -125,7 +118,7 @@ mod tests {
     #[test]
     fn samples_cover_the_triangle_evenly() {
         let t = Triangle::new(Vec3::ZERO, Vec3::X, Vec3::Y);
-        let s = emitter_samples(&t, 0.1, 64);
+        let s = emitter_samples(&t, 0.1, 64, 1);
         let total: f64 = s.iter().map(|x| x.1).sum();
         assert!((total - 1.0).abs() < 1e-12);
         let mean: Vec3 = s.iter().map(|x| x.0).sum::<Vec3>() / s.len() as f32;

@@ -15,9 +15,12 @@ pub enum Normalisation {
     /// of the power, less the part of the specular lobe below the horizon. Loses nothing.
     #[default]
     Exact,
-    /// Scale each lobe by `1 / sum_i w_i` over the directions above the surface only: sends out
-    /// exactly `Kd + Ks` of the power at every hit, nothing is clipped by the horizon, so only
-    /// `1 - Kd - Ks` is absorbed (the furnace test's normalisation). Per hit, like `Exact`.
+    /// Sends out exactly `Kd + Ks` of the power at every hit: nothing is clipped by the horizon,
+    /// so only `1 - Kd - Ks` is absorbed (the furnace test's normalisation). The specular lobe
+    /// is also reciprocal: the weight of outgoing direction `b` is `(d_b . r)+^n (d_b . m) t_b`
+    /// with the factors `t` of [`crate::reciprocal`] for the side's normal, normalised per hit
+    /// over the directions above the surface. A lobe both conserving and reciprocal maps a
+    /// uniform field to itself times `Ks`, so the closed furnace comes out uniform.
     Conserving,
     /// The parallel paper: scale by `1 / Pu(n)`, the precomputed discrete upper bound, so a thread
     /// that owns only some directions can normalise alone. Never creates power; loses
@@ -198,7 +201,16 @@ pub struct Reflectance {
     mode: Normalisation,
     surfaces: Vec<Surface>,
     pu_diffuse: f64,
+    /// Reciprocal lobe factors (`Conserving` only), D per (side normal, exponent), back to back.
+    lobes: Vec<f32>,
+    /// Which (normal bits, exponent bits) each block of `lobes` belongs to.
+    lobe_of: std::collections::HashMap<([u32; 3], u32), u32>,
+    /// D, the length of one block of `lobes`.
+    directions: usize,
 }
+
+/// The lobe id of a side that needs no reciprocal factors.
+pub const NO_LOBE: u32 = u32::MAX;
 
 impl Reflectance {
     /// Precomputes the model for `materials` (already validated).
@@ -232,7 +244,43 @@ impl Reflectance {
             mode,
             surfaces,
             pu_diffuse,
+            lobes: Vec::new(),
+            lobe_of: std::collections::HashMap::new(),
+            directions: dirs.len(),
         }
+    }
+
+    /// The id of the reciprocal lobe factors of `material` on a side with unit normal `m`,
+    /// computed on first use and shared by every side with the same normal and exponent; or
+    /// [`NO_LOBE`] where none are needed (not `Conserving`, or the material is not glossy).
+    pub fn side_lobe(&mut self, dirs: &DirectionSet, material: u32, m: Vec3) -> u32 {
+        let s = &self.surfaces[material as usize];
+        if self.mode != Normalisation::Conserving || !s.is_glossy() {
+            return NO_LOBE;
+        }
+        let key = (
+            [m.x.to_bits(), m.y.to_bits(), m.z.to_bits()],
+            s.ns.value().to_bits(),
+        );
+        if let Some(&id) = self.lobe_of.get(&key) {
+            return id;
+        }
+        let id = (self.lobes.len() / self.directions) as u32;
+        self.lobes
+            .extend(crate::reciprocal::lobe_factors(dirs.as_slice(), m, s.ns));
+        self.lobe_of.insert(key, id);
+        id
+    }
+
+    /// The reciprocal factors with id `id` (one per direction), or `None` for [`NO_LOBE`].
+    #[inline]
+    #[must_use]
+    pub fn lobe_factors(&self, id: u32) -> Option<&[f32]> {
+        if id == NO_LOBE {
+            return None;
+        }
+        let start = id as usize * self.directions;
+        self.lobes.get(start..start + self.directions)
     }
 
     /// The normalisation mode.
@@ -257,8 +305,10 @@ impl Reflectance {
     /// The factors of `PowerCalc` for a hit of power `power` on material `material`, with
     /// normal `m` facing the light and mirror direction `r`. With `Conserving`, a lobe wholly
     /// below the horizon sends nothing (that power is booked as clipped). `diffuse_sum` is
-    /// `sum_i (d_i . m)+` for this side of the triangle (precomputed per triangle side).
+    /// `sum_i (d_i . m)+` for this side of the triangle (precomputed per triangle side);
+    /// `lobe` is the side's reciprocal factors ([`Self::side_lobe`]), used by `Conserving`.
     #[must_use]
+    #[allow(clippy::too_many_arguments)]
     pub fn scales(
         &self,
         dirs: &[Vec3],
@@ -267,6 +317,7 @@ impl Reflectance {
         m: Vec3,
         r: Vec3,
         diffuse_sum: f64,
+        lobe: Option<&[f32]>,
     ) -> Scales {
         let s = &self.surfaces[material as usize];
         let (sd, ss) = match self.mode {
@@ -280,11 +331,25 @@ impl Reflectance {
             }
             Normalisation::Conserving => {
                 let ss = if s.is_glossy() {
-                    let above: f64 = dirs
-                        .iter()
-                        .filter(|w| w.dot(m) > 0.0)
-                        .map(|w| s.ns.lobe(w.dot(r)) as f64)
-                        .sum();
+                    let above: f64 = match lobe {
+                        Some(t) => dirs
+                            .iter()
+                            .zip(t)
+                            .map(|(w, &t)| {
+                                let c = w.dot(m);
+                                if c > 0.0 {
+                                    (s.ns.lobe(w.dot(r)) * c * t) as f64
+                                } else {
+                                    0.0
+                                }
+                            })
+                            .sum(),
+                        None => dirs
+                            .iter()
+                            .filter(|w| w.dot(m) > 0.0)
+                            .map(|w| s.ns.lobe(w.dot(r)) as f64)
+                            .sum(),
+                    };
                     if above > 0.0 {
                         1.0 / above
                     } else {

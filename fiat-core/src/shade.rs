@@ -257,9 +257,15 @@ fn gather(view: &LightView<'_>, v: &Visible, recon: Reconstruction) -> (DVec3, D
     let l = tr.octree.leaf(leaf);
     let area = sexel::area(l, tr.layout.sexels());
     let glossy = s.is_glossy();
-    let lobe = |travel: Vec3| {
+    // The side's reciprocal factors (`Conserving`), indexed by the direction light comes from.
+    let factors = tr.reflectance.lobe_factors(facet.lobe[!front as usize]);
+    let lobe = |d: usize| {
         if glossy {
-            s.ns.lobe(v.to_eye.dot(mirror(travel, m))) as f64
+            let w = s.ns.lobe(v.to_eye.dot(mirror(tr.dirs.get(d), m))) as f64;
+            match factors {
+                Some(t) => w * t[tr.dirs.antipode(d)] as f64,
+                None => w,
+            }
         } else {
             0.0
         }
@@ -272,7 +278,7 @@ fn gather(view: &LightView<'_>, v: &Visible, recon: Reconstruction) -> (DVec3, D
         if travel.dot(m) >= 0.0 {
             continue; // arrives on the other side
         }
-        let w = lobe(travel);
+        let w = lobe(d);
         lobe_norm += w * (-travel.dot(m)) as f64;
         if let Some((axis, pu, pv)) = find_hit_sexel(tr, leaf, v.triangle, v.point, d) {
             let power = beam_power(view, slot, d, axis, pu, pv, recon);
@@ -309,7 +315,7 @@ fn gather(view: &LightView<'_>, v: &Visible, recon: Reconstruction) -> (DVec3, D
                 let e = power / clip_area;
                 irradiance += e;
                 if key.dir != u32::MAX {
-                    specular += e * lobe(tr.dirs.get(key.dir as usize));
+                    specular += e * lobe(key.dir as usize);
                 }
             }
         }

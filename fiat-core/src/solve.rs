@@ -44,6 +44,13 @@ pub struct SolveOptions {
     pub skip_empty: bool,
     /// Longest chain of hits inside one cell, 1..=1000. Default 64.
     pub max_intra_bounces: u32,
+    /// Spatial sampling of surfaces, `m` in 1..=64: a merged intra-cell bin is sent on from the
+    /// centroids of the `m^2` congruent sub-triangles of its triangle that lie in the cell, and
+    /// every emitter is sampled at least that finely. Default 1: from the centroid of the
+    /// triangle's part in the cell. Larger `m` removes the lumping of intra-cell light by
+    /// triangle (what a narrow lobe shows most: the glossy furnace needs 8) at `m^2` times the
+    /// work of each intra-cell generation.
+    pub surface_samples: usize,
     /// Largest light field allowed, in bytes. Default 4 GiB.
     pub memory_limit_bytes: u64,
     /// Stop balancing once this much time has passed since the solver was built, if set.
@@ -64,6 +71,7 @@ impl Default for SolveOptions {
             beam_rays: 1,
             skip_empty: true,
             max_intra_bounces: 64,
+            surface_samples: 1,
             memory_limit_bytes: 4 << 30,
             time_limit: None,
         }
@@ -106,6 +114,13 @@ impl SolveOptions {
                 "max_intra_bounces",
                 self.max_intra_bounces,
                 "must be in 1..=1000",
+            ));
+        }
+        if !(1..=64).contains(&self.surface_samples) {
+            return Err(invalid(
+                "surface_samples",
+                self.surface_samples,
+                "must be in 1..=64",
             ));
         }
         if self.time_limit.is_some_and(|t| t.is_zero()) {
@@ -248,8 +263,8 @@ impl Solver {
             return Err(too_large(layout.cells() as u64));
         }
         let field = LightField::new(layout);
-        let reflectance = Reflectance::new(&scene.materials, &dirs, options.normalisation);
-        let facets = Facet::prepare(scene, &dirs);
+        let mut reflectance = Reflectance::new(&scene.materials, &dirs, options.normalisation);
+        let facets = Facet::prepare(scene, &dirs, &mut reflectance);
         let cells = vec![CellBudget::default(); octree.leaves().len()];
         let tally = Tally::new(field.layout().cells());
         let mut solver = Solver {
@@ -300,6 +315,7 @@ impl Solver {
             config: KernelConfig {
                 beam_rays: self.options.beam_rays,
                 max_intra_bounces: self.options.max_intra_bounces,
+                surface_samples: self.options.surface_samples,
             },
         };
         (t, pending, gathered, &mut self.tally, &mut self.scratch)
@@ -331,7 +347,8 @@ impl Solver {
                 }
                 let total = ke * PI * t.triangle.area();
                 let normal = tr.facets[ti].normal;
-                for (point, share) in emitter_samples(&t.triangle, spacing, 64) {
+                let samples = emitter_samples(&t.triangle, spacing, 64, tr.config.surface_samples);
+                for (point, share) in samples {
                     let leaf = tr.octree.locate(point, normal);
                     batches.push((leaf, tr.emission(ti as u32, point, total * share)));
                 }
@@ -620,6 +637,7 @@ impl Solver {
         KernelConfig {
             beam_rays: self.options.beam_rays,
             max_intra_bounces: self.options.max_intra_bounces,
+            surface_samples: self.options.surface_samples,
         }
     }
 

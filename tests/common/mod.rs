@@ -201,24 +201,35 @@ pub fn options() -> impl Strategy<Value = SolveOptions> {
         1usize..4,
         0u32..4,
         1usize..4,
-        prop::bool::ANY,
+        prop::sample::select(vec![
+            Normalisation::Exact,
+            Normalisation::Conserving,
+            Normalisation::UpperBound,
+        ]),
         prop::bool::ANY,
         1usize..3,
+        1usize..4,
     )
         .prop_map(
-            |(directions, sexels, max_depth, max_objects, ub, skip_empty, beam_rays)| {
+            |(
+                directions,
+                sexels,
+                max_depth,
+                max_objects,
+                normalisation,
+                skip_empty,
+                beam_rays,
+                surface_samples,
+            )| {
                 SolveOptions {
                     directions,
                     sexels,
                     max_depth,
                     max_objects,
-                    normalisation: if ub {
-                        Normalisation::UpperBound
-                    } else {
-                        Normalisation::Exact
-                    },
+                    normalisation,
                     skip_empty,
                     beam_rays,
+                    surface_samples,
                     threshold: 1e-4,
                     max_balances: Some(60),
                     ..SolveOptions::default()
