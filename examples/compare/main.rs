@@ -75,6 +75,10 @@ pub struct Record {
     /// Summed delays from a phase's start to each thread's task starting (hand-over, wake-up).
     #[serde(default)]
     start_delay_ms: f64,
+    /// Tasks started 100 us or more after their phase (the thread was not running then).
+    /// Absent from records written before it was counted.
+    #[serde(default)]
+    late_starts: u64,
     barriers: u64,
     buffer_flushes: u64,
     imbalance: f64,
@@ -239,7 +243,7 @@ fn run(args: Args) -> Result<(), String> {
         let s = median(serial.iter().map(|s| s.serial).collect());
         println!("\n{scene_name} ({} preset): t_1 = {t1:.3} s (serial solver), s = {s:.3} s, {} balances", args.preset, serial[0].balances);
         println!(
-            "{:<20} {:>3} {:>22} {:>8} {:>6} {:>5} {:>6} {:>5} {:>8} {:>9} {:>10} {:>8} {:>8} {:>7} {:>6}",
+            "{:<20} {:>3} {:>22} {:>8} {:>6} {:>5} {:>6} {:>5} {:>8} {:>9} {:>10} {:>8} {:>5} {:>8} {:>7} {:>6}",
             "strategy",
             "n",
             "t median [min, max] s",
@@ -252,6 +256,7 @@ fn run(args: Args) -> Result<(), String> {
             "lock ms",
             "barrier ms",
             "start ms",
+            "late",
             "barriers",
             "flushes",
             "imbal"
@@ -271,10 +276,10 @@ fn run(args: Args) -> Result<(), String> {
                     ""
                 };
                 println!(
-                    "{:<20} {:>3} {:>8.3} [{:.3}, {:.3}] {:>8.3} {:>6.2} {:>5.2} {:>6.2} {:>5.2} {:>8.1} {:>9.1} {:>10.1} {:>8.1} {:>8} {:>7} {:>6.2}{over}",
+                    "{:<20} {:>3} {:>8.3} [{:.3}, {:.3}] {:>8.3} {:>6.2} {:>5.2} {:>6.2} {:>5.2} {:>8.1} {:>9.1} {:>10.1} {:>8.1} {:>5} {:>8} {:>7} {:>6.2}{over}",
                     r.strategy, r.threads, r.t_median, r.t_min, r.t_max, r.serial_seconds, r.speedup,
                     r.utilisation, r.scaled_speedup, r.scaled_utilisation, r.size_mb, r.lock_wait_ms,
-                    r.barrier_wait_ms, r.start_delay_ms, r.barriers, r.buffer_flushes, r.imbalance
+                    r.barrier_wait_ms, r.start_delay_ms, r.late_starts, r.barriers, r.buffer_flushes, r.imbalance
                 );
                 records.push(r);
             }
@@ -342,6 +347,7 @@ fn record(
         lock_wait_ms: ms(|t| t.lock_wait),
         barrier_wait_ms: ms(|t| t.barrier_wait),
         start_delay_ms: ms(|t| t.start_delay),
+        late_starts: st.threads.iter().map(|t| t.late_starts).sum(),
         barriers: st.barriers,
         buffer_flushes: st.buffer_flushes,
         imbalance: st.imbalance(),

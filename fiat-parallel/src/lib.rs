@@ -28,7 +28,7 @@ pub use direction_ownership::DirectionOwnership;
 pub use rayon_reduce::RayonReduce;
 pub use serial::Serial;
 pub use shared_write::{Atomics, FaceSplit, Locks, PooledBuffers, PrivateBuffers, SexelSplit};
-pub use stats::{RunStats, ThreadStats};
+pub use stats::{RunStats, ThreadStats, LATE_START};
 
 use fiat_core::glam::Vec3;
 use fiat_core::{

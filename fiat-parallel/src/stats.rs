@@ -3,6 +3,11 @@
 
 use std::time::Duration;
 
+/// The start delay from which a task counts in [`ThreadStats::late_starts`]: 100 us, some
+/// twenty times a hand-over to a running thread (measured: under 5 us for 93% of the tasks of
+/// direction ownership on scene 2a at two threads).
+pub const LATE_START: Duration = Duration::from_micros(100);
+
 /// Counters of one worker thread.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct ThreadStats {
@@ -19,6 +24,10 @@ pub struct ThreadStats {
     /// Time from the start of a phase to the start of this thread's task in it: the hand-over
     /// (and, for a sleeping thread, its wake-up). Part of the other threads' barrier wait.
     pub start_delay: Duration,
+    /// Tasks that began [`LATE_START`] or more after their phase did: the thread was not
+    /// running when the phase began (descheduled by the system, or asleep), so the phase's
+    /// work fell to the others, or the task was run by the thread that spawned it.
+    pub late_starts: u64,
     /// Time waiting for locks held by other threads.
     pub lock_wait: Duration,
     /// Lock acquisitions that found the lock taken.
