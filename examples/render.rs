@@ -50,6 +50,10 @@ struct Args {
     /// Surfaces sampled m x m per triangle where intra-cell light is sent on (1..=64).
     #[arg(long)]
     surface_samples: Option<usize>,
+    /// Send each beam whole to the sexel of its central ray (the paper's FindDestinationSexel)
+    /// instead of splitting its footprint over the sexels it covers.
+    #[arg(long)]
+    central_rays: bool,
     /// Reconstruction of beams between sexels: bilinear or nearest.
     #[arg(long, default_value = "bilinear")]
     reconstruction: String,
@@ -100,6 +104,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         max_objects: args.max_objects.unwrap_or(d.max_objects),
         threshold: args.threshold.unwrap_or(d.threshold),
         surface_samples: args.surface_samples.unwrap_or(d.surface_samples),
+        beam_footprints: !args.central_rays && d.beam_footprints,
         normalisation: match args.normalisation.as_str() {
             "exact" => Normalisation::Exact,
             "upper-bound" => Normalisation::UpperBound,

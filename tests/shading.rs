@@ -57,7 +57,7 @@ fn lambertian_plane_under_a_directional_light() {
         let rho = 0.5;
         let scene = lit_plane(rho, theta);
         // One cell: the beams that reach the plane are the uniform field injected at the root
-        // faces (between cells, central-ray transfers make them lumpy: see the closing note).
+        // faces. Split over cells, the light is lumpier (see the footprint test below).
         let options = SolveOptions {
             max_depth: 0,
             sexels: 4,
@@ -84,6 +84,70 @@ fn lambertian_plane_under_a_directional_light() {
                 err * 100.0
             );
         }
+    }
+}
+
+/// Mean relative pixel error over the plane's interior, `lit_plane` raised off the root cube's
+/// centre plane (a speck of a triangle above a corner, outside the light's path to the
+/// interior) and split over a two-level octree.
+fn split_plane_error(theta: f32, beam_footprints: bool) -> f64 {
+    let rho = 0.5;
+    let mut scene = lit_plane(rho, theta);
+    let m = scene.triangles[0].material;
+    scene.add_triangle(
+        Vec3::new(0.49, 0.6, 0.49),
+        Vec3::new(0.495, 0.6, 0.49),
+        Vec3::new(0.49, 0.6, 0.495),
+        m,
+    );
+    let options = SolveOptions {
+        max_depth: 2,
+        max_objects: 1,
+        sexels: 4,
+        threshold: 1e-6,
+        beam_footprints,
+        ..SolveOptions::default()
+    };
+    let mut solver = Solver::new(&scene, options).unwrap();
+    solver.solve();
+    assert!(solver.octree().leaves().len() > 16, "the plane is split");
+    let shader = Shader::new(
+        &solver.transport(),
+        scene.camera.unwrap(),
+        ShadeOptions::default(),
+    )
+    .unwrap();
+    let pixels = seen(&solver, &shader, |p| p.x.abs() < 0.4 && p.z.abs() < 0.4);
+    let expect = DVec3::new(1.0, 2.0, 0.5)
+        * (rho as f64 * (theta as f64).to_radians().cos() / std::f64::consts::PI);
+    pixels
+        .iter()
+        .map(|(_, l)| ((*l - expect) / expect).abs().max_element())
+        .sum::<f64>()
+        / pixels.len() as f64
+}
+
+#[test]
+fn beam_footprints_unlump_a_plane_split_over_cells() {
+    // Central rays snap each beam to one sexel per cell crossed: the plane two cells down comes
+    // out a checkerboard (measured mean error 41% at 0 degrees, 58% at 30, 60% at 60).
+    // Footprints split by area: 1.6%, 19% and 19% (the oblique light still enters through
+    // side faces the plane cuts, whose sexels it lights only in part).
+    let straight = split_plane_error(0.0, true);
+    assert!(
+        straight < 0.03,
+        "0 degrees: mean error {:.1}%",
+        straight * 100.0
+    );
+    for theta in [0.0, 30.0, 60.0] {
+        let on = split_plane_error(theta, true);
+        let off = split_plane_error(theta, false);
+        assert!(
+            on < 0.5 * off,
+            "{theta} degrees: footprints {:.1}%, central rays {:.1}%",
+            on * 100.0,
+            off * 100.0
+        );
     }
 }
 

@@ -261,6 +261,55 @@ pub enum Destination {
     Escaped,
 }
 
+/// Where a ray that leaves a leaf enters the next leaf that holds light.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Entry {
+    /// The leaf entered.
+    pub leaf: usize,
+    /// Its storage slot.
+    pub slot: usize,
+    /// Axis of the face entered by.
+    pub axis: usize,
+    /// The point of entry, on that face.
+    pub point: Vec3,
+}
+
+/// The pieces of the interval `[lo, hi]` below `a`, inside `[a, b]` and above `b` (the empty
+/// ones left out).
+#[inline]
+fn parts(lo: f32, hi: f32, a: f32, b: f32) -> impl Iterator<Item = (f32, f32)> {
+    [(lo, hi.min(a)), (lo.max(a), hi.min(b)), (lo.max(b), hi)]
+        .into_iter()
+        .filter(|(x, y)| y > x)
+}
+
+/// The interval `[lo, hi]` in sexel units, clipped to the face `[0, n]`, with the first and
+/// last sexels it covers. A clip left empty (all of it beyond the face, or float rounding at a
+/// corner) becomes the nearest edge sexel.
+#[inline]
+fn cover(lo: f32, hi: f32, n: usize) -> (f32, f32, usize, usize) {
+    let nf = n as f32;
+    let (mut a, mut b) = (lo.max(0.0), hi.min(nf));
+    if b - a <= 1e-6 {
+        let k = (0.5 * (lo + hi)).clamp(0.0, nf - 1.0).floor();
+        (a, b) = (k, k + 1.0);
+    }
+    let first = (a.floor() as usize).min(n - 1);
+    let last = ((b.ceil() as usize).max(first + 1) - 1).min(n - 1);
+    (a, b, first, last)
+}
+
+/// Each covered sexel of a [`cover`] and its share of the interval (shares sum to 1).
+#[inline]
+fn overlaps((lo, hi, first, last): (f32, f32, usize, usize)) -> impl Iterator<Item = (usize, f64)> {
+    let len = (hi - lo) as f64;
+    (first..=last).filter_map(move |k| {
+        let a = lo.max(k as f32);
+        let b = hi.min(k as f32 + 1.0);
+        (b > a).then(|| (k, (b - a) as f64 / len))
+    })
+}
+
 /// Where the kernels send what they compute. Strategies implement it to decide how a write to
 /// the shared field is synchronised (directly, under a lock, into a buffer, atomically).
 pub trait Outlet {
@@ -332,6 +381,8 @@ pub struct KernelConfig {
     /// A merged bin is sent on from its triangle's `surface_samples^2` sub-triangle centroids
     /// inside the cell ([`HitBins::drain_into`]).
     pub surface_samples: usize,
+    /// Beams split by area among the sexels they arrive on ([`Transport::propagate_beam`]).
+    pub beam_footprints: bool,
 }
 
 /// Everything read-only that balancing needs, borrowed: the shared input of every kernel.
@@ -512,29 +563,208 @@ impl Transport<'_> {
     /// `leaf` (through empty leaves too, when misses are carried through them).
     #[must_use]
     pub fn destination_sexel(&self, leaf: usize, ray: &Ray, d: usize) -> Destination {
+        match self.entry(leaf, ray) {
+            None => Destination::Escaped,
+            Some(e) => {
+                let l = self.octree.leaf(e.leaf);
+                let s = sexel::containing(l, e.axis, self.layout.sexels(), e.point);
+                Destination::Beam {
+                    slot: e.slot,
+                    index: self.layout.index(e.slot, d, e.axis, s),
+                }
+            }
+        }
+    }
+
+    /// Where `ray`, leaving `leaf`, enters the next leaf that holds light (through empty
+    /// leaves too, when misses are carried through them); `None` when it leaves the root cube.
+    #[must_use]
+    pub fn entry(&self, leaf: usize, ray: &Ray) -> Option<Entry> {
         let mut from = leaf;
         let mut ray = *ray;
         loop {
             match self.octree.exit(from, &ray) {
-                Exit::Escaped => return Destination::Escaped,
+                Exit::Escaped => return None,
                 Exit::Enter {
                     leaf: next,
                     point,
                     axis,
                 } => match self.layout.slot(next) {
                     Some(slot) => {
-                        let l = self.octree.leaf(next);
-                        let s = sexel::containing(l, axis, self.layout.sexels(), point);
-                        return Destination::Beam {
+                        return Some(Entry {
+                            leaf: next,
                             slot,
-                            index: self.layout.index(slot, d, axis, s),
-                        };
+                            axis,
+                            point,
+                        })
                     }
                     None => {
                         from = next;
                         ray = Ray::new(point, ray.dir);
                     }
                 },
+            }
+        }
+    }
+
+    /// `PropagateLight` for a beam: a tube of square cross-section `width` on the face normal
+    /// to `axis` it entered by, its central ray `ray`, that meets nothing in `leaf`. It arrives
+    /// on the next leaf's face as its footprint (the same square moved, through a parallel
+    /// face; stretched along `axis`, through a perpendicular one), and its power is split among
+    /// the sexels the footprint covers, by area; a part beyond that leaf's face goes to the leaf
+    /// beyond, when that leaf's face lies in the same plane (otherwise it stays on the face's
+    /// edge). With `beam_footprints` off, the beam goes whole to the sexel of its central ray
+    /// ([`Self::propagate_light`]).
+    /// Snapping the square to one sexel aliases when beams cross several cells: on a lit plane
+    /// two cells down, sexels alternately took two beams and none (a +-50% checkerboard).
+    #[inline]
+    #[allow(clippy::too_many_arguments)]
+    pub fn propagate_beam(
+        &self,
+        leaf: usize,
+        ray: &Ray,
+        d: usize,
+        power: DVec3,
+        axis: usize,
+        width: f32,
+        out: &mut impl Outlet,
+    ) {
+        let Some(e) = self.entry(leaf, ray) else {
+            out.escape(power);
+            return;
+        };
+        let n = self.layout.sexels();
+        let l = self.octree.leaf(e.leaf);
+        if !self.config.beam_footprints {
+            let s = sexel::containing(l, e.axis, n, e.point);
+            out.deposit(e.slot, self.layout.index(e.slot, d, e.axis, s), power);
+            return;
+        }
+        let entered = e.axis;
+        let (u, v) = ((entered + 1) % 3, (entered + 2) % 3);
+        // The square's footprint on the face entered: the same square through a parallel face;
+        // through a perpendicular one, stretched by |d_axis / d_entered| along `axis` (the
+        // rectangle of the parallelogram's area, its shear by the third component left out).
+        let stretch = |a: usize| {
+            if a == axis && entered != axis {
+                width * (ray.dir[axis] / ray.dir[entered]).abs()
+            } else {
+                width
+            }
+        };
+        let (hu, hv) = (0.5 * stretch(u), 0.5 * stretch(v));
+        let axis = entered;
+        let (u0, u1) = (l.bounds.min[u], l.bounds.max[u]);
+        let (v0, v1) = (l.bounds.min[v], l.bounds.max[v]);
+        let area = (4.0 * hu * hv) as f64;
+        for (ulo, uhi) in parts(e.point[u] - hu, e.point[u] + hu, u0, u1) {
+            for (vlo, vhi) in parts(e.point[v] - hv, e.point[v] + hv, v0, v1) {
+                let share = power * (((uhi - ulo) * (vhi - vlo)) as f64 / area);
+                let on_face = ulo >= u0 && uhi <= u1 && vlo >= v0 && vhi <= v1;
+                let (mut slot, mut target) = (e.slot, l);
+                if !on_face {
+                    // The part lies in the same plane, beyond this leaf's face. It goes to the
+                    // leaf beyond only if its own centre line got there unblocked.
+                    let mut q = e.point;
+                    q[u] = 0.5 * (ulo + uhi);
+                    q[v] = 0.5 * (vlo + vhi);
+                    let origin = ray.origin + (q - e.point);
+                    if !self.clear_path(origin, q, ray.dir) {
+                        self.split_square(
+                            slot,
+                            target,
+                            axis,
+                            d,
+                            (ulo, uhi),
+                            (vlo, vhi),
+                            share,
+                            out,
+                        );
+                        continue;
+                    }
+                    if !self.octree.root().contains(q) {
+                        out.escape(share);
+                        continue;
+                    }
+                    let next = self.octree.locate(q, ray.dir);
+                    let nl = self.octree.leaf(next);
+                    let plane = e.point[axis];
+                    let shares_plane = nl.bounds.min[axis] == plane || nl.bounds.max[axis] == plane;
+                    match self.layout.slot(next) {
+                        Some(ns) if shares_plane => (slot, target) = (ns, nl),
+                        None if shares_plane => {
+                            // An empty leaf: the part travels on through it.
+                            self.propagate_light(next, &Ray::new(q, ray.dir), d, share, out);
+                            continue;
+                        }
+                        _ => {} // stays on this face's edge
+                    }
+                }
+                self.split_square(slot, target, axis, d, (ulo, uhi), (vlo, vhi), share, out);
+            }
+        }
+    }
+
+    /// Whether the segment from `from` to `to` (along `dir`) stays inside the root cube and meets
+    /// no triangle, walking the leaves it crosses.
+    fn clear_path(&self, from: Vec3, to: Vec3, dir: Vec3) -> bool {
+        let root = self.octree.root();
+        if !root.contains(from) || !root.contains(to) {
+            return false;
+        }
+        let length = (to - from).dot(dir);
+        let mut leaf = self.octree.locate(from, dir);
+        let mut ray = Ray::new(from, dir);
+        let mut travelled = 0.0f32;
+        loop {
+            let (t_exit, _) = self.octree.leaf(leaf).bounds.exit(&ray);
+            let eps = 1e-5 * self.octree.leaf(leaf).side();
+            if let Some((t, _)) = self.beam_intersect(leaf, &ray, eps, None) {
+                if travelled + t < length - eps {
+                    return false;
+                }
+            }
+            if travelled + t_exit >= length - eps {
+                return true;
+            }
+            match self.octree.exit(leaf, &ray) {
+                Exit::Escaped => return false,
+                Exit::Enter {
+                    leaf: next, point, ..
+                } => {
+                    travelled += (point - ray.origin).dot(dir);
+                    leaf = next;
+                    ray = Ray::new(point, dir);
+                }
+            }
+        }
+    }
+
+    /// Deposits `power` over the sexels of `leaf`'s face normal to `axis` (beams of direction
+    /// `d`) that the rectangle `u x v` (world coordinates of the face's two axes) covers, by
+    /// area; the rectangle is clipped to the face first (what lies beyond goes to the edge).
+    #[allow(clippy::too_many_arguments)]
+    fn split_square(
+        &self,
+        slot: usize,
+        leaf: &crate::octree::Leaf,
+        axis: usize,
+        d: usize,
+        u: (f32, f32),
+        v: (f32, f32),
+        power: DVec3,
+        out: &mut impl Outlet,
+    ) {
+        let n = self.layout.sexels();
+        let (ua, va) = ((axis + 1) % 3, (axis + 2) % 3);
+        let step = leaf.side() / n as f32;
+        let to = |x: f32, a: usize| (x - leaf.bounds.min[a]) / step;
+        let cu = cover(to(u.0, ua), to(u.1, ua), n);
+        let cv = cover(to(v.0, va), to(v.1, va), n);
+        for (i, wu) in overlaps(cu) {
+            for (j, wv) in overlaps(cv) {
+                let index = self.layout.index(slot, d, axis, i + n * j);
+                out.deposit(slot, index, power * (wu * wv));
             }
         }
     }
@@ -562,6 +792,7 @@ impl Transport<'_> {
         let l = self.octree.leaf(leaf);
         let face = Face::entered_by(w, axis);
         let n = self.layout.sexels();
+        let width = l.side() / (n * k) as f32;
         for a in 0..k {
             for b in 0..k {
                 let fu = (a as f32 + 0.5) / k as f32;
@@ -570,7 +801,7 @@ impl Transport<'_> {
                 out.tally().beams += 1;
                 match self.beam_intersect(leaf, &ray, 0.0, None) {
                     Some((t, tri)) => hits.push(self.make_hit(tri, ray.at(t), w, share)),
-                    None => self.propagate_light(leaf, &ray, d, share, out),
+                    None => self.propagate_beam(leaf, &ray, d, share, axis, width, out),
                 }
             }
         }

@@ -40,7 +40,7 @@ pub mod shade;
 pub mod solve;
 
 pub use balance::{
-    Arrival, BeamAt, Destination, DirectOutlet, Facet, Hit, HitBins, IntraKey, KernelConfig,
+    Arrival, BeamAt, Destination, DirectOutlet, Entry, Facet, Hit, HitBins, IntraKey, KernelConfig,
     Outlet, Scratch, Transport,
 };
 pub use budget::{Budget, CellBudget, Tally};

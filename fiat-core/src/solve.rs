@@ -51,6 +51,12 @@ pub struct SolveOptions {
     /// triangle (what a narrow lobe shows most: the glossy furnace needs 8) at `m^2` times the
     /// work of each intra-cell generation.
     pub surface_samples: usize,
+    /// A beam that leaves a cell arrives on the next cell's face as its footprint, split by
+    /// area among the sexels it covers ([`crate::Transport::propagate_beam`]); off, it goes
+    /// whole to the sexel of its central ray (the paper's `FindDestinationSexel`). Default
+    /// true: a lit plane split over cells is far less lumpy (mean error 41-60% -> 2-19%); a
+    /// solve of scene 2a costs 1.8 times the instructions, a render of scene 2 1.36 times.
+    pub beam_footprints: bool,
     /// Largest light field allowed, in bytes. Default 4 GiB.
     pub memory_limit_bytes: u64,
     /// Stop balancing once this much time has passed since the solver was built, if set.
@@ -72,6 +78,7 @@ impl Default for SolveOptions {
             skip_empty: true,
             max_intra_bounces: 64,
             surface_samples: 1,
+            beam_footprints: true,
             memory_limit_bytes: 4 << 30,
             time_limit: None,
         }
@@ -316,6 +323,7 @@ impl Solver {
                 beam_rays: self.options.beam_rays,
                 max_intra_bounces: self.options.max_intra_bounces,
                 surface_samples: self.options.surface_samples,
+                beam_footprints: self.options.beam_footprints,
             },
         };
         (t, pending, gathered, &mut self.tally, &mut self.scratch)
@@ -443,11 +451,13 @@ impl Solver {
                                             (a as f32 + 0.5) / k as f32,
                                             (b as f32 + 0.5) / k as f32,
                                         );
-                                        tr.propagate_light(
+                                        tr.propagate_beam(
                                             leaf,
                                             &Ray::new(p, w),
                                             d,
                                             share,
+                                            face.axis,
+                                            l.side() / (n * k) as f32,
                                             &mut out,
                                         );
                                     }
@@ -638,6 +648,7 @@ impl Solver {
             beam_rays: self.options.beam_rays,
             max_intra_bounces: self.options.max_intra_bounces,
             surface_samples: self.options.surface_samples,
+            beam_footprints: self.options.beam_footprints,
         }
     }
 
