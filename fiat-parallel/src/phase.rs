@@ -35,7 +35,10 @@ pub(crate) fn run<A: Send, W: Clocked>(
         w: &mut W,
     ) {
         let t = Instant::now();
-        w.clock().0.start_delay += t.duration_since(start);
+        let delay = t.duration_since(start);
+        let stats = w.clock().0;
+        stats.start_delay += delay;
+        stats.late_starts += u64::from(delay >= crate::stats::LATE_START);
         f(i, a, w);
         *w.clock().1 = t.elapsed();
     }
@@ -166,6 +169,36 @@ mod tests {
         }
         assert_eq!(items, vec![50, 100, 150]);
         assert!(workers.iter().all(|w| w.seen == 50));
+    }
+
+    #[test]
+    fn a_task_that_waits_for_a_busy_thread_counts_as_a_late_start() {
+        // The pool's other thread sleeps through the phase, so task 1 can start only after
+        // task 0 (2 ms) returns: one late start, booked on worker 1 only.
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .build()
+            .unwrap();
+        let mut items = vec![0usize; 2];
+        let mut workers: Vec<W> = (0..2).map(|_| W::default()).collect();
+        pool.install(|| {
+            rayon::scope(|s| {
+                s.spawn(|_| std::thread::sleep(Duration::from_millis(20)));
+                // Let the sleeper be taken by the other thread before the phase starts.
+                std::thread::sleep(Duration::from_millis(5));
+                run(&pool, &mut items, &mut workers, &|i, _, _| {
+                    if i == 0 {
+                        let t = Instant::now();
+                        while t.elapsed() < Duration::from_millis(2) {
+                            std::hint::spin_loop();
+                        }
+                    }
+                });
+            });
+        });
+        assert_eq!(workers[0].stats.late_starts, 0);
+        assert_eq!(workers[1].stats.late_starts, 1);
+        assert!(workers[1].stats.start_delay >= Duration::from_millis(2));
     }
 
     #[test]
