@@ -1,7 +1,7 @@
 //! Benchmarks of the serial kernels and of whole balances, on the paper's scene 2.
 //!
 //! `cargo bench --bench core`. Throughput is reported per outgoing direction (distrib_light,
-//! propagate_light), per beam (balance) and per pixel (shading). The strategies are in
+//! propagate_light, propagate_beam), per beam (balance) and per pixel (shading). The strategies are in
 //! `benches/strategies.rs`.
 
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion, Throughput};
@@ -63,6 +63,25 @@ fn distrib_light(c: &mut Criterion) {
             };
             for (d, ray) in &dirs {
                 tr.propagate_light(leaf, black_box(ray), *d, DVec3::ONE, &mut out);
+            }
+            black_box(tally.directions_written)
+        })
+    });
+    // PropagateLight for beams: the same rays as tubes one sexel wide that entered through the
+    // leaf's y face, each split over the sexels its footprint covers (beam footprints).
+    let width = tr.octree.leaf(leaf).side() / tr.layout.sexels() as f32;
+    group.bench_function("propagate_beam/scene2-floor-upper-hemisphere", |b| {
+        b.iter(|| {
+            tally.clear();
+            let mut out = DirectOutlet {
+                pending: &mut pending,
+                offset: 0,
+                tally: &mut tally,
+                bins: &mut bins,
+                transport: &tr,
+            };
+            for (d, ray) in &dirs {
+                tr.propagate_beam(leaf, black_box(ray), *d, DVec3::ONE, 1, width, &mut out);
             }
             black_box(tally.directions_written)
         })
