@@ -51,41 +51,32 @@ fn distrib_light(c: &mut Criterion) {
         })
         .collect();
     group.throughput(Throughput::Elements(dirs.len() as u64));
-    group.bench_function("propagate_light/scene2-floor-upper-hemisphere", |b| {
-        b.iter(|| {
-            tally.clear();
-            let mut out = DirectOutlet {
-                pending: &mut pending,
-                offset: 0,
-                tally: &mut tally,
-                bins: &mut bins,
-                transport: &tr,
-            };
-            for (d, ray) in &dirs {
-                tr.propagate_light(leaf, black_box(ray), *d, DVec3::ONE, &mut out);
-            }
-            black_box(tally.directions_written)
-        })
-    });
-    // PropagateLight for beams: the same rays as tubes one sexel wide that entered through the
-    // leaf's y face, each split over the sexels its footprint covers (beam footprints).
+    // The same rays as central rays (propagate_light) and as tubes one sexel wide that entered
+    // through the leaf's y face, split over the sexels their footprints cover (propagate_beam).
     let width = tr.octree.leaf(leaf).side() / tr.layout.sexels() as f32;
-    group.bench_function("propagate_beam/scene2-floor-upper-hemisphere", |b| {
-        b.iter(|| {
-            tally.clear();
-            let mut out = DirectOutlet {
-                pending: &mut pending,
-                offset: 0,
-                tally: &mut tally,
-                bins: &mut bins,
-                transport: &tr,
-            };
-            for (d, ray) in &dirs {
-                tr.propagate_beam(leaf, black_box(ray), *d, DVec3::ONE, 1, width, &mut out);
-            }
-            black_box(tally.directions_written)
-        })
-    });
+    for (name, footprint) in [("propagate_light", false), ("propagate_beam", true)] {
+        group.bench_function(format!("{name}/scene2-floor-upper-hemisphere"), |b| {
+            b.iter(|| {
+                tally.clear();
+                let mut out = DirectOutlet {
+                    pending: &mut pending,
+                    offset: 0,
+                    tally: &mut tally,
+                    bins: &mut bins,
+                    transport: &tr,
+                };
+                for (d, ray) in &dirs {
+                    let ray = black_box(ray);
+                    if footprint {
+                        tr.propagate_beam(leaf, ray, *d, DVec3::ONE, 1, width, &mut out);
+                    } else {
+                        tr.propagate_light(leaf, ray, *d, DVec3::ONE, &mut out);
+                    }
+                }
+                black_box(tally.directions_written)
+            })
+        });
+    }
     group.finish();
 }
 

@@ -51,6 +51,32 @@ fn seen(solver: &Solver, shader: &Shader, inside: impl Fn(Vec3) -> bool) -> Vec<
         .collect()
 }
 
+/// Solves a `lit_plane` scene and returns the radiance of every pixel that sees the plane's
+/// interior (|x|, |z| < 0.4), with the analytic radiance rho E cos(theta) / pi. Asserts that
+/// an octree of more than one level really split the plane.
+fn plane_interior(
+    scene: &Scene,
+    options: SolveOptions,
+    rho: f32,
+    theta: f32,
+) -> (Vec<(Vec3, DVec3)>, DVec3) {
+    let mut solver = Solver::new(scene, options).unwrap();
+    solver.solve();
+    if options.max_depth >= 2 {
+        assert!(solver.octree().leaves().len() > 16, "the plane is split");
+    }
+    let shader = Shader::new(
+        &solver.transport(),
+        scene.camera.unwrap(),
+        ShadeOptions::default(),
+    )
+    .unwrap();
+    let pixels = seen(&solver, &shader, |p| p.x.abs() < 0.4 && p.z.abs() < 0.4);
+    let expect = DVec3::new(1.0, 2.0, 0.5)
+        * (rho as f64 * (theta as f64).to_radians().cos() / std::f64::consts::PI);
+    (pixels, expect)
+}
+
 #[test]
 fn lambertian_plane_under_a_directional_light() {
     for theta in [0.0f32, 30.0, 60.0] {
@@ -64,18 +90,8 @@ fn lambertian_plane_under_a_directional_light() {
             threshold: 1e-6,
             ..SolveOptions::default()
         };
-        let mut solver = Solver::new(&scene, options).unwrap();
-        solver.solve();
-        let shader = Shader::new(
-            &solver.transport(),
-            scene.camera.unwrap(),
-            ShadeOptions::default(),
-        )
-        .unwrap();
-        let pixels = seen(&solver, &shader, |p| p.x.abs() < 0.4 && p.z.abs() < 0.4);
+        let (pixels, expect) = plane_interior(&scene, options, rho, theta);
         assert!(pixels.len() > 300, "{} pixels", pixels.len());
-        let expect = DVec3::new(1.0, 2.0, 0.5)
-            * (rho as f64 * (theta as f64).to_radians().cos() / std::f64::consts::PI);
         for (p, l) in pixels {
             let err = ((l - expect) / expect).abs().max_element();
             assert!(
@@ -108,18 +124,7 @@ fn split_plane_error(theta: f32, beam_footprints: bool) -> f64 {
         beam_footprints,
         ..SolveOptions::default()
     };
-    let mut solver = Solver::new(&scene, options).unwrap();
-    solver.solve();
-    assert!(solver.octree().leaves().len() > 16, "the plane is split");
-    let shader = Shader::new(
-        &solver.transport(),
-        scene.camera.unwrap(),
-        ShadeOptions::default(),
-    )
-    .unwrap();
-    let pixels = seen(&solver, &shader, |p| p.x.abs() < 0.4 && p.z.abs() < 0.4);
-    let expect = DVec3::new(1.0, 2.0, 0.5)
-        * (rho as f64 * (theta as f64).to_radians().cos() / std::f64::consts::PI);
+    let (pixels, expect) = plane_interior(&scene, options, rho, theta);
     pixels
         .iter()
         .map(|(_, l)| ((*l - expect) / expect).abs().max_element())

@@ -299,14 +299,16 @@ fn cover(lo: f32, hi: f32, n: usize) -> (f32, f32, usize, usize) {
     (a, b, first, last)
 }
 
-/// Each covered sexel of a [`cover`] and its share of the interval (shares sum to 1).
+/// Each covered sexel of a [`cover`] and its share of the interval: the pieces' lengths over
+/// their sum, in f64, so the shares sum to 1 to f64 rounding (the f32 pieces need not add up
+/// to the f32 length exactly).
 #[inline]
 fn overlaps((lo, hi, first, last): (f32, f32, usize, usize)) -> impl Iterator<Item = (usize, f64)> {
-    let len = (hi - lo) as f64;
+    let piece = move |k: usize| (hi.min(k as f32 + 1.0) - lo.max(k as f32)).max(0.0) as f64;
+    let total: f64 = (first..=last).map(piece).sum();
     (first..=last).filter_map(move |k| {
-        let a = lo.max(k as f32);
-        let b = hi.min(k as f32 + 1.0);
-        (b > a).then(|| (k, (b - a) as f64 / len))
+        let p = piece(k);
+        (p > 0.0).then(|| (k, p / total))
     })
 }
 
@@ -612,8 +614,8 @@ impl Transport<'_> {
     /// on the next leaf's face as its footprint (the same square moved, through a parallel
     /// face; stretched along `axis`, through a perpendicular one), and its power is split among
     /// the sexels the footprint covers, by area; a part beyond that leaf's face goes to the leaf
-    /// beyond, when that leaf's face lies in the same plane (otherwise it stays on the face's
-    /// edge). With `beam_footprints` off, the beam goes whole to the sexel of its central ray
+    /// beyond, when that leaf's face lies in the same plane (otherwise, or beyond the root cube,
+    /// it stays on the face's edge). With `beam_footprints` off, the beam goes whole to the sexel of its central ray
     /// ([`Self::propagate_light`]).
     /// Snapping the square to one sexel aliases when beams cross several cells: on a lit plane
     /// two cells down, sexels alternately took two beams and none (a +-50% checkerboard).
@@ -629,17 +631,15 @@ impl Transport<'_> {
         width: f32,
         out: &mut impl Outlet,
     ) {
+        if !self.config.beam_footprints {
+            self.propagate_light(leaf, ray, d, power, out);
+            return;
+        }
         let Some(e) = self.entry(leaf, ray) else {
             out.escape(power);
             return;
         };
-        let n = self.layout.sexels();
         let l = self.octree.leaf(e.leaf);
-        if !self.config.beam_footprints {
-            let s = sexel::containing(l, e.axis, n, e.point);
-            out.deposit(e.slot, self.layout.index(e.slot, d, e.axis, s), power);
-            return;
-        }
         let entered = e.axis;
         let (u, v) = ((entered + 1) % 3, (entered + 2) % 3);
         // The square's footprint on the face entered: the same square through a parallel face;
@@ -656,15 +656,23 @@ impl Transport<'_> {
         let axis = entered;
         let (u0, u1) = (l.bounds.min[u], l.bounds.max[u]);
         let (v0, v1) = (l.bounds.min[v], l.bounds.max[v]);
-        let area = (4.0 * hu * hv) as f64;
-        for (ulo, uhi) in parts(e.point[u] - hu, e.point[u] + hu, u0, u1) {
-            for (vlo, vhi) in parts(e.point[v] - hv, e.point[v] + hv, v0, v1) {
-                let share = power * (((uhi - ulo) * (vhi - vlo)) as f64 / area);
+        // Shares per axis in f64, normalised by the sum of the pieces: they sum to 1 to f64
+        // rounding (the f32 footprint area would leak power at 1e-7 of each beam).
+        let (pu, pv) = (e.point[u], e.point[v]);
+        let length = |lo: f32, hi: f32, a: f32, b: f32| -> f64 {
+            parts(lo, hi, a, b).map(|(x, y)| (y - x) as f64).sum()
+        };
+        let lu = length(pu - hu, pu + hu, u0, u1);
+        let lv = length(pv - hv, pv + hv, v0, v1);
+        for (ulo, uhi) in parts(pu - hu, pu + hu, u0, u1) {
+            for (vlo, vhi) in parts(pv - hv, pv + hv, v0, v1) {
+                let share = power * (((uhi - ulo) as f64 / lu) * ((vhi - vlo) as f64 / lv));
                 let on_face = ulo >= u0 && uhi <= u1 && vlo >= v0 && vhi <= v1;
                 let (mut slot, mut target) = (e.slot, l);
                 if !on_face {
                     // The part lies in the same plane, beyond this leaf's face. It goes to the
-                    // leaf beyond only if its own centre line got there unblocked.
+                    // leaf beyond only if its own centre line got there unblocked and inside
+                    // the root cube ([`Self::clear_path`] checks both).
                     let mut q = e.point;
                     q[u] = 0.5 * (ulo + uhi);
                     q[v] = 0.5 * (vlo + vhi);
@@ -680,10 +688,6 @@ impl Transport<'_> {
                             share,
                             out,
                         );
-                        continue;
-                    }
-                    if !self.octree.root().contains(q) {
-                        out.escape(share);
                         continue;
                     }
                     let next = self.octree.locate(q, ray.dir);

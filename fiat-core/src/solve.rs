@@ -312,6 +312,7 @@ impl Solver {
         &mut Tally,
         &mut Scratch,
     ) {
+        let config = self.kernel_config();
         let (layout, pending, gathered) = self.field.parts_mut();
         let t = Transport {
             dirs: &self.dirs,
@@ -319,12 +320,7 @@ impl Solver {
             reflectance: &self.reflectance,
             facets: &self.facets,
             layout,
-            config: KernelConfig {
-                beam_rays: self.options.beam_rays,
-                max_intra_bounces: self.options.max_intra_bounces,
-                surface_samples: self.options.surface_samples,
-                beam_footprints: self.options.beam_footprints,
-            },
+            config,
         };
         (t, pending, gathered, &mut self.tally, &mut self.scratch)
     }

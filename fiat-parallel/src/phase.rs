@@ -137,14 +137,18 @@ mod tests {
         }
     }
 
-    #[test]
-    fn every_task_runs_once_and_the_calling_thread_takes_the_first() {
+    /// A pool of `n` threads, `n` items and `n` fresh workers.
+    fn crew(n: usize) -> (rayon::ThreadPool, Vec<usize>, Vec<W>) {
         let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(3)
+            .num_threads(n)
             .build()
             .unwrap();
-        let mut items = vec![0usize; 3];
-        let mut workers: Vec<W> = (0..3).map(|_| W::default()).collect();
+        (pool, vec![0; n], (0..n).map(|_| W::default()).collect())
+    }
+
+    #[test]
+    fn every_task_runs_once_and_the_calling_thread_takes_the_first() {
+        let (pool, mut items, mut workers) = crew(3);
         let calls = AtomicUsize::new(0);
         let start = std::time::Instant::now();
         pool.install(|| {
@@ -175,12 +179,7 @@ mod tests {
     fn a_task_that_waits_for_a_busy_thread_counts_as_a_late_start() {
         // The pool's other thread sleeps through the phase, so task 1 can start only after
         // task 0 (2 ms) returns: one late start, booked on worker 1 only.
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(2)
-            .build()
-            .unwrap();
-        let mut items = vec![0usize; 2];
-        let mut workers: Vec<W> = (0..2).map(|_| W::default()).collect();
+        let (pool, mut items, mut workers) = crew(2);
         pool.install(|| {
             rayon::scope(|s| {
                 s.spawn(|_| std::thread::sleep(Duration::from_millis(20)));
@@ -203,12 +202,7 @@ mod tests {
 
     #[test]
     fn awake_runs_the_phases_and_a_panic_in_them_does_not_hang() {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(2)
-            .build()
-            .unwrap();
-        let mut items = vec![0usize; 2];
-        let mut workers: Vec<W> = (0..2).map(|_| W::default()).collect();
+        let (pool, mut items, mut workers) = crew(2);
         let sum = pool.install(|| {
             awake(2, || {
                 for _ in 0..20 {
