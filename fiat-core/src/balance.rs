@@ -373,6 +373,16 @@ impl Outlet for DirectOutlet<'_> {
     }
 }
 
+/// The per-hit setup of `DistribLight`: the specular exponent, whether the hit is glossy, the
+/// reciprocity factors of its lobe, and the self-intersection offset of its cell.
+#[derive(Clone, Copy, Debug)]
+struct HitLobe<'a> {
+    ns: crate::reflectance::Exponent,
+    glossy: bool,
+    factors: Option<&'a [f32]>,
+    eps: f32,
+}
+
 /// Kernel settings that come from `SolveOptions`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct KernelConfig {
@@ -501,46 +511,85 @@ impl Transport<'_> {
     /// `DistribLight` (Figure 3a) over directions `dirs`: `PowerCalc` for each, then the power
     /// goes to another triangle of the same cell (an [`Arrival`]), or to the destination sexel.
     pub fn distrib_light(&self, leaf: usize, hit: &Hit, dirs: Range<usize>, out: &mut impl Outlet) {
-        let f = &self.facets[hit.triangle as usize];
-        let ns = self.reflectance.surface(f.material).ns;
-        let glossy = hit.scales.specular != DVec3::ZERO;
-        let back = hit.m.dot(f.normal) < 0.0;
-        let lobe = self.reflectance.lobe_factors(f.lobe[back as usize]);
-        let all = self.dirs.as_slice();
-        let eps = 1e-5 * self.octree.leaf(leaf).side();
+        let lobe = self.hit_lobe(leaf, hit);
         for i in dirs {
-            let w = all[i];
-            let (wd, ws) = if glossy {
-                let (wd, ws) = lobe_weights(w, hit.m, hit.r, ns);
-                match lobe {
-                    Some(t) => (wd, ws * wd * t[i]),
-                    None => (wd, ws),
-                }
-            } else {
-                (w.dot(hit.m).max(0.0), 0.0)
-            };
-            if wd <= 0.0 {
-                // Below the horizon: the part of the specular lobe there is absorbed.
-                if ws > 0.0 {
-                    out.tally().clipped += hit.scales.specular * ws as f64;
-                }
-                continue;
+            self.distrib_direction(leaf, hit, &lobe, i, out);
+        }
+    }
+
+    /// [`Self::distrib_light`] of one hit over several ranges of directions, each into its own
+    /// outlet: the same light, write for write, as calling it on each (range, outlet) in turn,
+    /// with the hit's setup done once instead of once a range. For a thread that owns many
+    /// chunks of directions (direction ownership on one thread).
+    pub fn distrib_light_parts<O: Outlet>(
+        &self,
+        leaf: usize,
+        hit: &Hit,
+        parts: &mut [(Range<usize>, O)],
+    ) {
+        let lobe = self.hit_lobe(leaf, hit);
+        for (dirs, out) in parts {
+            for i in dirs.clone() {
+                self.distrib_direction(leaf, hit, &lobe, i, out);
             }
-            let p = power_calc(&hit.scales, wd, ws);
-            out.tally().reflected += p;
-            let ray = Ray::new(hit.point, w);
-            match self.beam_intersect(leaf, &ray, eps, Some(hit.triangle)) {
-                Some((t, tri)) => {
-                    out.tally().directions_written += 1;
-                    out.hit(Arrival {
-                        triangle: tri,
-                        dir: i as u32,
-                        point: ray.at(t),
-                        power: p,
-                    });
-                }
-                None => self.propagate_light(leaf, &ray, i, p, out),
+        }
+    }
+
+    /// What [`Self::distrib_direction`] needs of a hit beyond the hit itself.
+    #[inline]
+    fn hit_lobe(&self, leaf: usize, hit: &Hit) -> HitLobe<'_> {
+        let f = &self.facets[hit.triangle as usize];
+        let back = hit.m.dot(f.normal) < 0.0;
+        HitLobe {
+            ns: self.reflectance.surface(f.material).ns,
+            glossy: hit.scales.specular != DVec3::ZERO,
+            factors: self.reflectance.lobe_factors(f.lobe[back as usize]),
+            eps: 1e-5 * self.octree.leaf(leaf).side(),
+        }
+    }
+
+    /// The body of `DistribLight` for direction `i`: `PowerCalc`, then the power goes to
+    /// another triangle of the cell or to the destination sexel.
+    #[inline(always)]
+    fn distrib_direction(
+        &self,
+        leaf: usize,
+        hit: &Hit,
+        lobe: &HitLobe<'_>,
+        i: usize,
+        out: &mut impl Outlet,
+    ) {
+        let w = self.dirs.as_slice()[i];
+        let (wd, ws) = if lobe.glossy {
+            let (wd, ws) = lobe_weights(w, hit.m, hit.r, lobe.ns);
+            match lobe.factors {
+                Some(t) => (wd, ws * wd * t[i]),
+                None => (wd, ws),
             }
+        } else {
+            (w.dot(hit.m).max(0.0), 0.0)
+        };
+        if wd <= 0.0 {
+            // Below the horizon: the part of the specular lobe there is absorbed.
+            if ws > 0.0 {
+                out.tally().clipped += hit.scales.specular * ws as f64;
+            }
+            return;
+        }
+        let p = power_calc(&hit.scales, wd, ws);
+        out.tally().reflected += p;
+        let ray = Ray::new(hit.point, w);
+        match self.beam_intersect(leaf, &ray, lobe.eps, Some(hit.triangle)) {
+            Some((t, tri)) => {
+                out.tally().directions_written += 1;
+                out.hit(Arrival {
+                    triangle: tri,
+                    dir: i as u32,
+                    point: ray.at(t),
+                    power: p,
+                });
+            }
+            None => self.propagate_light(leaf, &ray, i, p, out),
         }
     }
 
