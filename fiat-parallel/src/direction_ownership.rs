@@ -3,8 +3,9 @@
 //!
 //! The field is direction-major, so the beams of a contiguous range of directions are one
 //! contiguous run of it: whoever holds a range writes its run with no lock. The directions are
-//! cut into chunks (contiguous ranges, `chunks_per_thread` per thread), and in each phase the
-//! threads take chunks one at a time from a shared counter, owning each chunk for the phase.
+//! cut into chunks (contiguous ranges, [`DirectionOwnership::chunks`] of them), and in each
+//! phase the threads take chunks one at a time from a shared counter, owning each chunk for
+//! the phase.
 //! Phase 1: intersect the chunk's beams of the cell, propagate misses (they stay in the chunk's
 //! directions) and buffer hits. When a buffer fills, or the cell's beams are done: a barrier,
 //! then phase 2: every hit of every buffer is distributed into each chunk's directions,
@@ -15,7 +16,8 @@
 //! The paper gives each processor one fixed set of directions. That balances phase 2 (every
 //! hit goes to every direction) but not phase 1, whose work is the cell's pending beams, which
 //! a directional light or a mirror puts into a few directions only. Chunks taken dynamically
-//! balance both; with one thread there is one chunk, and the scheme is the paper's.
+//! balance both. A lone thread owns every chunk and takes each hit of phase 2 over all of them
+//! in one pass, so on one processor the scheme is the paper's reorganised serial computation.
 //!
 //! Determinism: every beam of direction d is written by one thread per phase, in one order (the
 //! cell's misses in beam order, then every hit's contribution in the global beam order of the
@@ -237,7 +239,11 @@ fn gather_bins(chunks: &mut [CachePadded<Mutex<Chunk<'_>>>], into: &mut HitBins)
     }
 }
 
-/// Phase 2 of `hits` over every chunk, as one claimed phase.
+/// Phase 2 of `hits` over every chunk, as one claimed phase. A lone thread owns every chunk:
+/// it takes each hit over all of them in one pass ([`Transport::distrib_light_parts`]), the
+/// same writes in the same order as chunk by chunk, without redoing the hit's setup for each
+/// of the 32 chunks (callgrind, scene 2a on one thread: that setup made direction ownership
+/// 1.8% more instructions than the serial solver).
 fn spread(
     pool: &rayon::ThreadPool,
     tr: &Transport<'_>,
@@ -246,8 +252,40 @@ fn spread(
     workers: &mut [Worker],
     hits: &[Hit],
 ) {
-    claim_phase(pool, chunks, workers, &|c| {
-        distribute_owned(tr, leaf, c, hits.iter())
+    if workers.len() > 1 {
+        claim_phase(pool, chunks, workers, &|c| {
+            distribute_owned(tr, leaf, c, hits.iter())
+        });
+        return;
+    }
+    phase::run(pool, &mut [()], workers, &|_, _, w| {
+        // Never contended: this is the only thread.
+        let mut guards: Vec<_> = chunks.iter().map(|c| c.lock()).collect();
+        let before: Vec<[u64; 3]> = guards.iter().map(|c| c.counters()).collect();
+        let mut parts: Vec<_> = guards
+            .iter_mut()
+            .map(|c| {
+                let c = &mut **c;
+                let out = DirectOutlet {
+                    pending: &mut *c.pending,
+                    offset: c.offset,
+                    tally: &mut *c.tally,
+                    bins: &mut *c.bins,
+                    transport: tr,
+                };
+                (c.dirs.clone(), out)
+            })
+            .collect();
+        for h in hits {
+            tr.distrib_light_parts(leaf, h, &mut parts);
+        }
+        drop(parts);
+        for (c, b) in guards.iter().zip(before) {
+            let a = c.counters();
+            w.stats.beams += a[0] - b[0];
+            w.stats.hits += a[1] - b[1];
+            w.stats.directions_written += a[2] - b[2];
+        }
     });
 }
 
@@ -367,7 +405,8 @@ impl Strategy for DirectionOwnership {
         bins: &mut HitBins,
     ) {
         let pool = Arc::clone(&self.pool);
-        pool.install(|| {
+        let threads = self.threads;
+        phase::cell(&pool, threads, || {
             let count = self.chunk_count(tr.dirs.len());
             let (tallies, books, store) = (&mut self.tallies, &mut self.bins, &mut self.hit_store);
             let mut chunks = split(tr, count, pending, &mut [], tallies, books, store);

@@ -3,10 +3,10 @@
 //! time and barrier wait per thread); must not know what the tasks do.
 //!
 //! Task 0 runs on the calling thread and the others are spawned on the pool. Called from
-//! inside `pool.install` (the strategies install once per cell), a phase therefore hands no
-//! work across threads when the pool has one thread, and wakes only `n - 1` threads otherwise:
-//! handing every phase to the pool from outside cost 0.13 s of 1.15 s on scene 2a at one
-//! thread, most of direction ownership's deficit against the serial solver.
+//! inside `pool.install` (the strategies install once per cell), a phase wakes only `n - 1`
+//! threads: handing every phase to the pool from outside cost 0.13 s of 1.15 s on scene 2a at
+//! one thread. With one thread nothing is handed over at all: [`cell`] runs the cell on the
+//! calling thread and [`run`] runs its one task there.
 
 use crate::ThreadStats;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -44,16 +44,23 @@ pub(crate) fn run<A: Send, W: Clocked>(
     }
     let start = Instant::now();
     let n = items.len().min(workers.len());
-    pool.scope(|s| {
-        let mut tasks = items.iter_mut().zip(workers.iter_mut()).enumerate();
-        let first = tasks.next();
-        for (i, (a, w)) in tasks {
-            s.spawn(move |_| timed(f, start, i, a, w));
+    if n <= 1 {
+        // One task: run it here; a scope would cost a hand-over to the pool and back.
+        if let (Some(a), Some(w)) = (items.first_mut(), workers.first_mut()) {
+            timed(f, start, 0, a, w);
         }
-        if let Some((i, (a, w))) = first {
-            timed(f, start, i, a, w);
-        }
-    });
+    } else {
+        pool.scope(|s| {
+            let mut tasks = items.iter_mut().zip(workers.iter_mut()).enumerate();
+            let first = tasks.next();
+            for (i, (a, w)) in tasks {
+                s.spawn(move |_| timed(f, start, i, a, w));
+            }
+            if let Some((i, (a, w))) = first {
+                timed(f, start, i, a, w);
+            }
+        });
+    }
     let wall = start.elapsed();
     for w in &mut workers[..n] {
         let (stats, busy) = w.clock();
@@ -64,11 +71,16 @@ pub(crate) fn run<A: Send, W: Clocked>(
 
 /// Runs `body`, one cell's work, on a thread of `pool` (one hand-over per cell; the phases
 /// inside run on the pool's threads), with the pool's other threads kept awake ([`awake`]).
+/// With one thread `body` runs on the calling thread: no hand-over at all (measured on scene
+/// 3a: 60-100 ms of 1.7 s spent handing 158 cells to a one-thread pool and back).
 pub(crate) fn cell<R: Send>(
     pool: &rayon::ThreadPool,
     threads: usize,
     body: impl FnOnce() -> R + Send,
 ) -> R {
+    if threads <= 1 {
+        return body();
+    }
     pool.install(|| awake(threads, body))
 }
 
