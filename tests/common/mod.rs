@@ -11,6 +11,21 @@ pub fn rel(a: DVec3, b: DVec3) -> f64 {
     (a - b).abs().max_element() / scale
 }
 
+/// How far apart two solves' budgets are: the largest difference of their physical absorption
+/// (absorbed net of the booked f32 rounding) or their escaped power, relative to the larger
+/// of the two terms but never to less than 0.1 of the emitted power. So a term of a scene that
+/// absorbs (or lets escape) almost nothing is compared on the emitted power's scale: there it
+/// is the sum of many f32 roundings, whose order differs between strategies (1e-8 of the
+/// emitted power apart on random scenes, where 1e-5 of the term would ask for 1e-9).
+pub fn budget_gap(a: &Budget, b: &Budget) -> f64 {
+    let floor = 0.1 * a.emitted.abs().max(b.emitted.abs()).max_element();
+    let gap = |x: DVec3, y: DVec3| {
+        let scale = x.abs().max(y.abs()).max_element().max(floor).max(1e-300);
+        (x - y).abs().max_element() / scale
+    };
+    gap(a.absorbed - a.rounding, b.absorbed - b.rounding).max(gap(a.escaped, b.escaped))
+}
+
 /// Asserts the global and per-cell invariants, and that the tracked unprocessed power is what
 /// the field actually holds (measured independently by summing every beam).
 pub fn assert_balanced(solver: &Solver, what: &str) {
