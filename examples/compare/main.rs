@@ -7,6 +7,11 @@
 //! emitter sampling; and everything outside the strategy's balance_cell and distribute:
 //! scheduling, bookkeeping);
 //! S'_n = (t_1 - s) / (t_n - s); PU'_n = S'_n / n.
+//!
+//! The repeats are interleaved: each repeat runs every configuration once, t_1 included, so a
+//! change in the machine's speed during a table moves every row alike. Each table ends with the
+//! machine's ceiling (`independent-serial`): n serial solves at once, sharing nothing, whose
+//! PU = t_1 / t_n no strategy can beat here (`--no-ceiling` skips it).
 
 mod plot;
 
@@ -47,7 +52,14 @@ struct Args {
     /// Measure nothing: draw `--plot` from the records of earlier `--json` runs.
     #[arg(long, value_delimiter = ',')]
     from: Vec<std::path::PathBuf>,
+    /// Skip the machine's ceiling (n serial solves run at once, sharing nothing), which is
+    /// measured for every thread count above 1 by default.
+    #[arg(long)]
+    no_ceiling: bool,
 }
+
+/// The row name of the machine's ceiling: `n` independent serial solves at once.
+const CEILING: &str = "independent-serial";
 
 /// One row of a table: a (scene, strategy, threads) configuration over its repeats.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -193,6 +205,34 @@ fn run_once(
     })
 }
 
+/// The machine's ceiling on `n` threads: `n` serial solves of `scene` at once, on `n` threads
+/// of their own, sharing nothing but the machine (caches, memory, the host's other load). The
+/// wall time until all are done; `t_1` over it is the utilisation that no strategy can beat on
+/// this machine.
+fn run_independent(scene: &fiat::Scene, options: SolveOptions, n: usize) -> Result<Sample, String> {
+    let start = Instant::now();
+    let balances = std::thread::scope(|s| {
+        let solves: Vec<_> = (0..n)
+            .map(|_| s.spawn(|| run_once(scene, options, "serial", 1)))
+            .collect();
+        let mut balances = 0;
+        for solve in solves {
+            let sample = solve
+                .join()
+                .map_err(|_| "an independent serial solve panicked".to_owned())??;
+            balances = sample.balances;
+        }
+        Ok::<_, String>(balances)
+    })?;
+    Ok(Sample {
+        total: start.elapsed().as_secs_f64(),
+        serial: 0.0,
+        bytes: 0,
+        stats: RunStats::default(),
+        balances,
+    })
+}
+
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     v[v.len() / 2]
@@ -235,10 +275,35 @@ fn run(args: Args) -> Result<(), String> {
     for scene_name in &args.scenes {
         let scene = fiat::io::scene_by_name_or_file(scene_name).map_err(|e| e.to_string())?;
         let options = options(&args.preset, scene_name)?;
-        // t_1: the plain serial solver.
-        let serial: Vec<Sample> = (0..repeats)
-            .map(|_| run_once(&scene, options, "serial", 1))
-            .collect::<Result<_, _>>()?;
+        // Every configuration once per repeat, in turn, so that a drift of the machine's
+        // speed during a table falls on every row alike (not on whichever ran last). The
+        // first is t_1, the plain serial solver.
+        let mut configs: Vec<(&str, usize)> = vec![("serial", 1)];
+        for name in &strategies {
+            for &n in &threads {
+                if name != "serial" || n == 1 {
+                    configs.push((name, n));
+                }
+            }
+        }
+        let ceilings: Vec<usize> = if args.no_ceiling {
+            Vec::new()
+        } else {
+            threads.iter().copied().filter(|&n| n > 1).collect()
+        };
+        let mut samples: Vec<Vec<Sample>> = configs.iter().map(|_| Vec::new()).collect();
+        let mut ceiling: Vec<Vec<Sample>> = ceilings.iter().map(|_| Vec::new()).collect();
+        for rep in 0..repeats {
+            eprint!("\r{scene_name}: repeat {} of {repeats}", rep + 1);
+            for (&(name, n), out) in configs.iter().zip(&mut samples) {
+                out.push(run_once(&scene, options, name, n)?);
+            }
+            for (&n, out) in ceilings.iter().zip(&mut ceiling) {
+                out.push(run_independent(&scene, options, n)?);
+            }
+        }
+        eprintln!();
+        let serial = &samples[0];
         let t1 = median(serial.iter().map(|s| s.total).collect());
         let s = median(serial.iter().map(|s| s.serial).collect());
         println!("\n{scene_name} ({} preset): t_1 = {t1:.3} s (serial solver), s = {s:.3} s, {} balances", args.preset, serial[0].balances);
@@ -261,29 +326,37 @@ fn run(args: Args) -> Result<(), String> {
             "flushes",
             "imbal"
         );
-        for name in &strategies {
-            for &n in &threads {
-                if name == "serial" && n > 1 {
-                    continue;
-                }
-                let samples: Vec<Sample> = (0..repeats)
-                    .map(|_| run_once(&scene, options, name, n))
-                    .collect::<Result<_, _>>()?;
-                let r = record(scene_name, name, n, cores, t1, s, &samples);
-                let over = if r.oversubscribed {
-                    " (oversubscribed)"
-                } else {
-                    ""
-                };
-                println!(
-                    "{:<20} {:>3} {:>8.3} [{:.3}, {:.3}] {:>8.3} {:>6.2} {:>5.2} {:>6.2} {:>5.2} {:>8.1} {:>9.1} {:>10.1} {:>8.1} {:>5} {:>8} {:>7} {:>6.2}{over}",
-                    r.strategy, r.threads, r.t_median, r.t_min, r.t_max, r.serial_seconds, r.speedup,
-                    r.utilisation, r.scaled_speedup, r.scaled_utilisation, r.size_mb, r.lock_wait_ms,
-                    r.barrier_wait_ms, r.start_delay_ms, r.late_starts, r.barriers, r.buffer_flushes, r.imbalance
-                );
-                records.push(r);
-            }
+        let mut rows: Vec<Record> = configs[1..]
+            .iter()
+            .zip(&samples[1..])
+            .map(|(&(name, n), runs)| record(scene_name, name, n, cores, t1, s, runs))
+            .collect();
+        for (&n, runs) in ceilings.iter().zip(&ceiling) {
+            let mut r = record(scene_name, CEILING, n, cores, t1, 0.0, runs);
+            // n solves in t_n: as if one solve ran n times as fast.
+            r.speedup *= n as f64;
+            r.utilisation *= n as f64;
+            r.scaled_speedup = r.speedup;
+            r.scaled_utilisation = r.utilisation;
+            rows.push(r);
         }
+        for r in &rows {
+            let over = if r.oversubscribed {
+                " (oversubscribed)"
+            } else {
+                ""
+            };
+            println!(
+                "{:<20} {:>3} {:>8.3} [{:.3}, {:.3}] {:>8.3} {:>6.2} {:>5.2} {:>6.2} {:>5.2} {:>8.1} {:>9.1} {:>10.1} {:>8.1} {:>5} {:>8} {:>7} {:>6.2}{over}",
+                r.strategy, r.threads, r.t_median, r.t_min, r.t_max, r.serial_seconds, r.speedup,
+                r.utilisation, r.scaled_speedup, r.scaled_utilisation, r.size_mb, r.lock_wait_ms,
+                r.barrier_wait_ms, r.start_delay_ms, r.late_starts, r.barriers, r.buffer_flushes, r.imbalance
+            );
+        }
+        if !ceilings.is_empty() {
+            println!("({CEILING}: n serial solves at once, sharing nothing; its t is until all are done, its PU = t_1 / t: the most any strategy can reach on this machine)");
+        }
+        records.append(&mut rows);
     }
     if let Some(path) = &args.json {
         let text = serde_json::to_string_pretty(&records).map_err(|e| e.to_string())?;
