@@ -9,9 +9,11 @@
 //! S'_n = (t_1 - s) / (t_n - s); PU'_n = S'_n / n.
 //!
 //! The repeats are interleaved: each repeat runs every configuration once, t_1 included, so a
-//! change in the machine's speed during a table moves every row alike. Each table ends with the
-//! machine's ceiling (`independent-serial`): n serial solves at once, sharing nothing, whose
-//! PU = t_1 / t_n no strategy can beat here (`--no-ceiling` skips it).
+//! change in the machine's speed during a table moves every row alike. Each table ends with a
+//! reference row (`independent-serial`): n serial solves at once, sharing no data, with PU =
+//! t_1 / t_n. It is what the machine gives to work that never communicates, but each solve
+//! holds its own light field, so it also has n times the memory traffic of one solve: a
+//! strategy may beat it (`--no-reference` skips it).
 
 mod plot;
 
@@ -49,17 +51,21 @@ struct Args {
     /// Write speedup and utilisation graphs (SVG and PNG, one per scene) into this folder.
     #[arg(long)]
     plot: Option<std::path::PathBuf>,
-    /// Measure nothing: draw `--plot` from the records of earlier `--json` runs.
+    /// Print the tables as Markdown (for docs/results.md); with `--from`, of earlier records.
+    #[arg(long)]
+    markdown: bool,
+    /// Measure nothing: draw `--plot` (or print `--markdown`) from the records of earlier
+    /// `--json` runs.
     #[arg(long, value_delimiter = ',')]
     from: Vec<std::path::PathBuf>,
-    /// Skip the machine's ceiling (n serial solves run at once, sharing nothing), which is
-    /// measured for every thread count above 1 by default.
+    /// Skip the reference row `independent-serial` (n serial solves run at once, sharing no
+    /// data), measured for every thread count above 1 by default.
     #[arg(long)]
-    no_ceiling: bool,
+    no_reference: bool,
 }
 
-/// The row name of the machine's ceiling: `n` independent serial solves at once.
-const CEILING: &str = "independent-serial";
+/// The row name of the reference: `n` independent serial solves at once.
+const REFERENCE: &str = "independent-serial";
 
 /// One row of a table: a (scene, strategy, threads) configuration over its repeats.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -74,6 +80,14 @@ pub struct Record {
     t_max: f64,
     /// Median time outside the strategy's balance_cell and distribute, s.
     serial_seconds: f64,
+    /// The table's t_1 and s (the plain serial solver's), and its balances. Absent (0) from
+    /// records written before they were kept.
+    #[serde(default)]
+    t1: f64,
+    #[serde(default)]
+    t1_serial_seconds: f64,
+    #[serde(default)]
+    balances: usize,
     speedup: f64,
     utilisation: f64,
     scaled_speedup: f64,
@@ -205,10 +219,10 @@ fn run_once(
     })
 }
 
-/// The machine's ceiling on `n` threads: `n` serial solves of `scene` at once, on `n` threads
-/// of their own, sharing nothing but the machine (caches, memory, the host's other load). The
-/// wall time until all are done; `t_1` over it is the utilisation that no strategy can beat on
-/// this machine.
+/// The reference on `n` threads: `n` serial solves of `scene` at once, on `n` threads of their
+/// own, sharing no data, only the machine (caches, memory bandwidth, the host's other load).
+/// The wall time until all are done; `t_1` over it is the utilisation of work that never
+/// communicates (but moves `n` light fields through the caches, not one).
 fn run_independent(scene: &fiat::Scene, options: SolveOptions, n: usize) -> Result<Sample, String> {
     let start = Instant::now();
     let balances = std::thread::scope(|s| {
@@ -255,11 +269,16 @@ fn run(args: Args) -> Result<(), String> {
                 serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))?;
             records.append(&mut more);
         }
-        let dir = args
-            .plot
-            .as_ref()
-            .ok_or("--from draws plots: give --plot DIR")?;
-        return plots(dir, &records);
+        if args.markdown {
+            print!("{}", markdown(&records));
+        }
+        return match &args.plot {
+            Some(dir) => plots(dir, &records),
+            None if args.markdown => Ok(()),
+            None => {
+                Err("--from draws plots or prints tables: give --plot DIR or --markdown".into())
+            }
+        };
     }
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let threads = args
@@ -286,19 +305,19 @@ fn run(args: Args) -> Result<(), String> {
                 }
             }
         }
-        let ceilings: Vec<usize> = if args.no_ceiling {
+        let references: Vec<usize> = if args.no_reference {
             Vec::new()
         } else {
             threads.iter().copied().filter(|&n| n > 1).collect()
         };
         let mut samples: Vec<Vec<Sample>> = configs.iter().map(|_| Vec::new()).collect();
-        let mut ceiling: Vec<Vec<Sample>> = ceilings.iter().map(|_| Vec::new()).collect();
+        let mut reference: Vec<Vec<Sample>> = references.iter().map(|_| Vec::new()).collect();
         for rep in 0..repeats {
             eprint!("\r{scene_name}: repeat {} of {repeats}", rep + 1);
             for (&(name, n), out) in configs.iter().zip(&mut samples) {
                 out.push(run_once(&scene, options, name, n)?);
             }
-            for (&n, out) in ceilings.iter().zip(&mut ceiling) {
+            for (&n, out) in references.iter().zip(&mut reference) {
                 out.push(run_independent(&scene, options, n)?);
             }
         }
@@ -331,8 +350,8 @@ fn run(args: Args) -> Result<(), String> {
             .zip(&samples[1..])
             .map(|(&(name, n), runs)| record(scene_name, name, n, cores, t1, s, runs))
             .collect();
-        for (&n, runs) in ceilings.iter().zip(&ceiling) {
-            let mut r = record(scene_name, CEILING, n, cores, t1, 0.0, runs);
+        for (&n, runs) in references.iter().zip(&reference) {
+            let mut r = record(scene_name, REFERENCE, n, cores, t1, 0.0, runs);
             // n solves in t_n: as if one solve ran n times as fast.
             r.speedup *= n as f64;
             r.utilisation *= n as f64;
@@ -353,10 +372,13 @@ fn run(args: Args) -> Result<(), String> {
                 r.barrier_wait_ms, r.start_delay_ms, r.late_starts, r.barriers, r.buffer_flushes, r.imbalance
             );
         }
-        if !ceilings.is_empty() {
-            println!("({CEILING}: n serial solves at once, sharing nothing; its t is until all are done, its PU = t_1 / t: the most any strategy can reach on this machine)");
+        if !references.is_empty() {
+            println!("({REFERENCE}: n serial solves at once, sharing no data, each with its own light field; t until all are done, PU = t_1 / t)");
         }
         records.append(&mut rows);
+    }
+    if args.markdown {
+        print!("\n{}", markdown(&records));
     }
     if let Some(path) = &args.json {
         let text = serde_json::to_string_pretty(&records).map_err(|e| e.to_string())?;
@@ -375,6 +397,47 @@ fn plots(dir: &std::path::Path, records: &[Record]) -> Result<(), String> {
     }
     println!("(labels in {font})");
     Ok(())
+}
+
+/// The tables of `records` in Markdown, one per scene in the order first seen, direction
+/// ownership in bold.
+fn markdown(records: &[Record]) -> String {
+    use std::fmt::Write;
+    let mut out = String::new();
+    let mut scenes: Vec<&str> = Vec::new();
+    for r in records {
+        if !scenes.contains(&r.scene.as_str()) {
+            scenes.push(&r.scene);
+        }
+    }
+    for scene in scenes {
+        let rows: Vec<&Record> = records.iter().filter(|r| r.scene == scene).collect();
+        let first = rows[0];
+        let _ = writeln!(
+            out,
+            "### {scene}\n\nt_1 = {:.3} s (serial solver), s = {:.3} s, {} balances, {} repeats.\n",
+            first.t1, first.t1_serial_seconds, first.balances, first.repeats
+        );
+        out.push_str("| strategy | n | t median [min, max] s | serial s | S | PU | S' | PU' | size MB | lock ms | barrier ms | start ms | late | barriers | flushes | imbalance |\n");
+        out.push_str("| --- | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |\n");
+        for r in rows {
+            let name = if r.strategy == "direction-ownership" {
+                format!("**{}**", r.strategy)
+            } else {
+                r.strategy.clone()
+            };
+            let _ = writeln!(
+                out,
+                "| {name} | {} | {:.3} [{:.3}, {:.3}] | {:.3} | {:.2} | {:.2} | {:.2} | {:.2} | {:.1} | {:.1} | {:.1} | {:.1} | {} | {} | {} | {:.2} |",
+                r.threads, r.t_median, r.t_min, r.t_max, r.serial_seconds, r.speedup,
+                r.utilisation, r.scaled_speedup, r.scaled_utilisation, r.size_mb, r.lock_wait_ms,
+                r.barrier_wait_ms, r.start_delay_ms, r.late_starts, r.barriers, r.buffer_flushes,
+                r.imbalance
+            );
+        }
+        out.push('\n');
+    }
+    out
 }
 
 /// The row of `samples` (the repeats of one configuration) against the serial `t1` and `s`.
@@ -398,7 +461,8 @@ fn record(
         .unwrap_or(&samples[0]);
     let st = &mid.stats;
     let ms = |f: fn(&parallel::ThreadStats) -> Duration| {
-        st.threads.iter().map(|t| f(t).as_secs_f64()).sum::<f64>() * 1e3
+        // `+ 0.0`: an empty sum is -0.0.
+        st.threads.iter().map(|t| f(t).as_secs_f64()).sum::<f64>() * 1e3 + 0.0
     };
     let speedup = t1 / tn;
     let scaled = (t1 - s) / (tn - s).max(1e-9);
@@ -411,6 +475,9 @@ fn record(
         t_min,
         t_max,
         serial_seconds: median(samples.iter().map(|x| x.serial).collect()),
+        t1,
+        t1_serial_seconds: s,
+        balances: mid.balances,
         speedup,
         utilisation: speedup / n as f64,
         scaled_speedup: scaled,

@@ -4,8 +4,8 @@
 //! The field is direction-major, so the beams of a contiguous range of directions are one
 //! contiguous run of it: whoever holds a range writes its run with no lock. The directions are
 //! cut into chunks (contiguous ranges, [`DirectionOwnership::chunks`] of them), and in each
-//! phase the threads take chunks one at a time from a shared counter, owning each chunk for
-//! the phase.
+//! phase the threads take chunks from a shared counter (one at a time in phase 1, guided
+//! claims of several in phase 2), owning each chunk for the phase.
 //! Phase 1: intersect the chunk's beams of the cell, propagate misses (they stay in the chunk's
 //! directions) and buffer hits. When a buffer fills, or the cell's beams are done: a barrier,
 //! then phase 2: every hit of every buffer is distributed into each chunk's directions,
@@ -31,7 +31,7 @@ use crate::{ParallelError, RunStats, Strategy, ThreadStats};
 use crossbeam_utils::CachePadded;
 use fiat_core::glam::{DVec3, Vec3};
 use fiat_core::{BeamAt, DirectOutlet, Hit, HitBins, Scratch, Tally, Transport};
-use parking_lot::Mutex;
+use parking_lot::{Mutex, MutexGuard};
 use std::ops::Range;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
@@ -138,29 +138,83 @@ impl DirectionOwnership {
     }
 }
 
-/// Runs `f` on every chunk, the threads taking chunks from a shared counter; one barrier. Each
-/// thread's counters get the work booked on the chunks it took.
-fn claim_phase(
+/// How many chunks a thread takes from the shared counter at a time.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Claim {
+    /// One: for phase 1, whose work can sit in a few chunks (a light's or a mirror's
+    /// directions).
+    One,
+    /// Guided self-scheduling: a share of what is left, never less than one (on one thread,
+    /// [`SOLO_CLAIM`]). For phase 2, where every chunk does about the same work per hit; a
+    /// thread distributes each hit over all the chunks it took in one pass, so the hit's setup
+    /// is done once per claim, not once per chunk.
+    Guided,
+}
+
+/// Chunks a lone thread takes at a time in phase 2. All 32 at once touched every chunk's books
+/// for every hit: cachegrind counted 12.9 M L1 data misses against the serial solver's 3.1 M
+/// on scene 3a, and it ran 1-3% slower than serial; 8 at a time ran 3-10% faster (two
+/// interleaved runs of 5), with the hit's setup done 4 times instead of 32.
+const SOLO_CLAIM: usize = 8;
+
+impl Claim {
+    /// Chunks to take when `left` remain, on `threads` threads.
+    fn size(self, left: usize, threads: usize) -> usize {
+        match self {
+            Claim::One => 1,
+            Claim::Guided if threads <= 1 => left.min(SOLO_CLAIM),
+            Claim::Guided => (left / (2 * threads)).max(1),
+        }
+    }
+}
+
+/// Takes the next claim of `len` chunks from `next`: a range of chunk indices, or `None` when
+/// every chunk is taken.
+fn take(next: &AtomicUsize, len: usize, claim: Claim, threads: usize) -> Option<Range<usize>> {
+    let mut at = next.load(Ordering::Relaxed);
+    loop {
+        if at >= len {
+            return None;
+        }
+        let end = at + claim.size(len - at, threads);
+        match next.compare_exchange_weak(at, end, Ordering::Relaxed, Ordering::Relaxed) {
+            Ok(_) => return Some(at..end),
+            Err(now) => at = now,
+        }
+    }
+}
+
+/// A claim's chunks, locked (never contended: the counter hands each chunk to one thread).
+type Claimed<'g, 'p> = [MutexGuard<'g, Chunk<'p>>];
+
+/// Runs `f` on every chunk, the threads taking claims of chunks from a shared counter; one
+/// barrier. Each thread's counters get the work booked on the chunks it took.
+fn claim_phase<'p>(
     pool: &rayon::ThreadPool,
-    chunks: &[CachePadded<Mutex<Chunk<'_>>>],
+    chunks: &[CachePadded<Mutex<Chunk<'p>>>],
     workers: &mut [Worker],
-    f: &(dyn Fn(&mut Chunk<'_>) + Sync),
+    claim: Claim,
+    f: &(dyn for<'g> Fn(&mut Claimed<'g, 'p>) + Sync),
 ) {
     let next = AtomicUsize::new(0);
-    let mut units = vec![(); workers.len()];
-    phase::run(pool, &mut units, workers, &|_, _, w| loop {
-        let i = next.fetch_add(1, Ordering::Relaxed);
-        let Some(chunk) = chunks.get(i) else {
-            break;
-        };
-        // Never contended: the counter hands each chunk to one thread.
-        let mut c = chunk.lock();
-        let before = c.counters();
-        f(&mut c);
-        let after = c.counters();
-        w.stats.beams += after[0] - before[0];
-        w.stats.hits += after[1] - before[1];
-        w.stats.directions_written += after[2] - before[2];
+    let threads = workers.len();
+    let mut units = vec![(); threads];
+    phase::run(pool, &mut units, workers, &|_, _, w| {
+        let mut guards = Vec::new();
+        let mut before = Vec::new();
+        while let Some(range) = take(&next, chunks.len(), claim, threads) {
+            guards.clear();
+            guards.extend(chunks[range].iter().map(|c| c.lock()));
+            before.clear();
+            before.extend(guards.iter().map(|c| c.counters()));
+            f(&mut guards);
+            for (c, b) in guards.iter().zip(&before) {
+                let a = c.counters();
+                w.stats.beams += a[0] - b[0];
+                w.stats.hits += a[1] - b[1];
+                w.stats.directions_written += a[2] - b[2];
+            }
+        }
     });
 }
 
@@ -210,23 +264,27 @@ fn intersect_owned(tr: &Transport<'_>, leaf: usize, slot: usize, c: &mut Chunk<'
     }
 }
 
-/// Phase 2 for one chunk: `hits` (in their global order) distributed into the chunk's
-/// directions, hit by hit, as the serial balancer does (the hit's data stays in cache).
-fn distribute_owned<'h>(
-    tr: &Transport<'_>,
-    leaf: usize,
-    c: &mut Chunk<'_>,
-    hits: impl Iterator<Item = &'h Hit>,
-) {
-    let mut out = DirectOutlet {
-        pending: &mut *c.pending,
-        offset: c.offset,
-        tally: &mut *c.tally,
-        bins: &mut *c.bins,
-        transport: tr,
-    };
+/// Phase 2 for a claim of chunks: `hits` (in their global order) distributed into the chunks'
+/// directions, hit by hit as the serial balancer does (the hit's data stays in cache), each
+/// hit over all the claim's chunks in one pass ([`Transport::distrib_light_parts`]): the same
+/// writes, in the same order, as chunk by chunk.
+fn distribute_owned(tr: &Transport<'_>, leaf: usize, claimed: &mut Claimed<'_, '_>, hits: &[Hit]) {
+    let mut parts: Vec<_> = claimed
+        .iter_mut()
+        .map(|c| {
+            let c = &mut **c;
+            let out = DirectOutlet {
+                pending: &mut *c.pending,
+                offset: c.offset,
+                tally: &mut *c.tally,
+                bins: &mut *c.bins,
+                transport: tr,
+            };
+            (c.dirs.clone(), out)
+        })
+        .collect();
     for h in hits {
-        tr.distrib_light(leaf, h, c.dirs.clone(), &mut out);
+        tr.distrib_light_parts(leaf, h, &mut parts);
     }
 }
 
@@ -239,11 +297,9 @@ fn gather_bins(chunks: &mut [CachePadded<Mutex<Chunk<'_>>>], into: &mut HitBins)
     }
 }
 
-/// Phase 2 of `hits` over every chunk, as one claimed phase. A lone thread owns every chunk:
-/// it takes each hit over all of them in one pass ([`Transport::distrib_light_parts`]), the
-/// same writes in the same order as chunk by chunk, without redoing the hit's setup for each
-/// of the 32 chunks (callgrind, scene 2a on one thread: that setup made direction ownership
-/// 1.8% more instructions than the serial solver).
+/// Phase 2 of `hits` over every chunk, as one claimed phase (guided claims). Taking chunks one
+/// at a time redid each hit's setup for each of the 32 chunks: on one thread that made
+/// direction ownership 1.8% more instructions than the serial solver (callgrind, scene 2a).
 fn spread(
     pool: &rayon::ThreadPool,
     tr: &Transport<'_>,
@@ -252,40 +308,8 @@ fn spread(
     workers: &mut [Worker],
     hits: &[Hit],
 ) {
-    if workers.len() > 1 {
-        claim_phase(pool, chunks, workers, &|c| {
-            distribute_owned(tr, leaf, c, hits.iter())
-        });
-        return;
-    }
-    phase::run(pool, &mut [()], workers, &|_, _, w| {
-        // Never contended: this is the only thread.
-        let mut guards: Vec<_> = chunks.iter().map(|c| c.lock()).collect();
-        let before: Vec<[u64; 3]> = guards.iter().map(|c| c.counters()).collect();
-        let mut parts: Vec<_> = guards
-            .iter_mut()
-            .map(|c| {
-                let c = &mut **c;
-                let out = DirectOutlet {
-                    pending: &mut *c.pending,
-                    offset: c.offset,
-                    tally: &mut *c.tally,
-                    bins: &mut *c.bins,
-                    transport: tr,
-                };
-                (c.dirs.clone(), out)
-            })
-            .collect();
-        for h in hits {
-            tr.distrib_light_parts(leaf, h, &mut parts);
-        }
-        drop(parts);
-        for (c, b) in guards.iter().zip(before) {
-            let a = c.counters();
-            w.stats.beams += a[0] - b[0];
-            w.stats.hits += a[1] - b[1];
-            w.stats.directions_written += a[2] - b[2];
-        }
+    claim_phase(pool, chunks, workers, Claim::Guided, &|claimed| {
+        distribute_owned(tr, leaf, claimed, hits)
     });
 }
 
@@ -452,8 +476,10 @@ impl DirectionOwnership {
         let mut shared: Vec<Hit> = std::mem::take(&mut scratch.hits);
         loop {
             // Phase 1: the threads take chunks, intersect their beams and buffer the hits.
-            claim_phase(pool, &chunks, workers, &|c| {
-                intersect_owned(tr, leaf, slot, c, limit)
+            claim_phase(pool, &chunks, workers, Claim::One, &|claimed| {
+                for c in claimed.iter_mut() {
+                    intersect_owned(tr, leaf, slot, c, limit);
+                }
             });
             self.barriers += 1;
             let done = chunks.iter_mut().all(|c| c.get_mut().done(per_dir));
@@ -501,5 +527,51 @@ impl DirectionOwnership {
         scratch.bins = bins;
         scratch.hits = shared;
         finish(chunks, workers, tally, &mut self.hit_store);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn claims_hand_out_every_chunk_once_under_threads() {
+        for threads in 1..=4 {
+            for claim in [Claim::One, Claim::Guided] {
+                for len in [1, 5, 32, 33, 192] {
+                    let next = AtomicUsize::new(0);
+                    let mut ranges: Vec<Range<usize>> = std::thread::scope(|s| {
+                        let takers: Vec<_> = (0..threads)
+                            .map(|_| {
+                                s.spawn(|| {
+                                    let mut mine = Vec::new();
+                                    while let Some(r) = take(&next, len, claim, threads) {
+                                        mine.push(r);
+                                    }
+                                    mine
+                                })
+                            })
+                            .collect();
+                        takers.into_iter().flat_map(|t| t.join().unwrap()).collect()
+                    });
+                    ranges.sort_by_key(|r| r.start);
+                    let mut at = 0;
+                    for r in &ranges {
+                        assert_eq!(r.start, at, "{claim:?} x{threads} of {len}: gap or overlap");
+                        assert!(r.end > r.start, "{claim:?} x{threads}: an empty claim");
+                        if claim == Claim::One || threads == 1 {
+                            let most = if claim == Claim::One { 1 } else { SOLO_CLAIM };
+                            assert!(
+                                r.len() <= most,
+                                "{claim:?} x{threads}: claim of {}",
+                                r.len()
+                            );
+                        }
+                        at = r.end;
+                    }
+                    assert_eq!(at, len, "{claim:?} x{threads}: not every chunk taken");
+                }
+            }
+        }
     }
 }
