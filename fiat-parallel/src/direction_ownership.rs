@@ -4,8 +4,8 @@
 //! The field is direction-major, so the beams of a contiguous range of directions are one
 //! contiguous run of it: whoever holds a range writes its run with no lock. The directions are
 //! cut into chunks (contiguous ranges, [`DirectionOwnership::chunks`] of them), and in each
-//! phase the threads take chunks from a shared counter (one at a time in phase 1, guided
-//! claims of several in phase 2), owning each chunk for the phase.
+//! phase the threads take chunks from a shared counter (one at a time; a lone thread takes
+//! several at a time in phase 2), owning each chunk for the phase.
 //! Phase 1: intersect the chunk's beams of the cell, propagate misses (they stay in the chunk's
 //! directions) and buffer hits. When a buffer fills, or the cell's beams are done: a barrier,
 //! then phase 2: every hit of every buffer is distributed into each chunk's directions,
@@ -144,26 +144,27 @@ enum Claim {
     /// One: for phase 1, whose work can sit in a few chunks (a light's or a mirror's
     /// directions).
     One,
-    /// Guided self-scheduling: a share of what is left, never less than one (on one thread,
-    /// [`SOLO_CLAIM`]). For phase 2, where every chunk does about the same work per hit; a
-    /// thread distributes each hit over all the chunks it took in one pass, so the hit's setup
-    /// is done once per claim, not once per chunk.
-    Guided,
+    /// For phase 2 (every hit into the claimed chunks' directions, each hit over all of them in
+    /// one pass): one at a time on several threads, [`SOLO_CLAIM`] at a time on one. Guided
+    /// claims on two threads (a share of what is left: 8, 6, 4, ... of 32) did 2% fewer
+    /// instructions (callgrind, scene 2a: 18.05 G against 18.41 G) but ran slower: scene 2a,
+    /// three interleaved pairs of 5 repeats, 0.871 / 0.876 / 0.915 s against 0.844 / 0.800 /
+    /// 0.876 s one at a time.
+    Spread,
 }
 
 /// Chunks a lone thread takes at a time in phase 2. All 32 at once touched every chunk's books
 /// for every hit: cachegrind counted 12.9 M L1 data misses against the serial solver's 3.1 M
-/// on scene 3a, and it ran 1-3% slower than serial; 8 at a time ran 3-10% faster (two
-/// interleaved runs of 5), with the hit's setup done 4 times instead of 32.
+/// on scene 3a (3.4 M with 8), and it ran 1-3% slower than serial; 8 at a time ran 3-10%
+/// faster (two interleaved runs of 5), with the hit's setup done 4 times instead of 32.
 const SOLO_CLAIM: usize = 8;
 
 impl Claim {
     /// Chunks to take when `left` remain, on `threads` threads.
     fn size(self, left: usize, threads: usize) -> usize {
         match self {
-            Claim::One => 1,
-            Claim::Guided if threads <= 1 => left.min(SOLO_CLAIM),
-            Claim::Guided => (left / (2 * threads)).max(1),
+            Claim::Spread if threads <= 1 => left.min(SOLO_CLAIM),
+            Claim::One | Claim::Spread => 1,
         }
     }
 }
@@ -297,9 +298,9 @@ fn gather_bins(chunks: &mut [CachePadded<Mutex<Chunk<'_>>>], into: &mut HitBins)
     }
 }
 
-/// Phase 2 of `hits` over every chunk, as one claimed phase (guided claims). Taking chunks one
-/// at a time redid each hit's setup for each of the 32 chunks: on one thread that made
-/// direction ownership 1.8% more instructions than the serial solver (callgrind, scene 2a).
+/// Phase 2 of `hits` over every chunk, as one claimed phase ([`Claim::Spread`]). On one thread,
+/// taking chunks one at a time redid each hit's setup for each of the 32 chunks: 1.8% more
+/// instructions than the serial solver (callgrind, scene 2a).
 fn spread(
     pool: &rayon::ThreadPool,
     tr: &Transport<'_>,
@@ -308,7 +309,7 @@ fn spread(
     workers: &mut [Worker],
     hits: &[Hit],
 ) {
-    claim_phase(pool, chunks, workers, Claim::Guided, &|claimed| {
+    claim_phase(pool, chunks, workers, Claim::Spread, &|claimed| {
         distribute_owned(tr, leaf, claimed, hits)
     });
 }
@@ -537,7 +538,7 @@ mod tests {
     #[test]
     fn claims_hand_out_every_chunk_once_under_threads() {
         for threads in 1..=4 {
-            for claim in [Claim::One, Claim::Guided] {
+            for claim in [Claim::One, Claim::Spread] {
                 for len in [1, 5, 32, 33, 192] {
                     let next = AtomicUsize::new(0);
                     let mut ranges: Vec<Range<usize>> = std::thread::scope(|s| {
