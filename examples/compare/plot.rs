@@ -31,7 +31,7 @@ pub fn load_font() -> Result<String, String> {
     ))
 }
 
-const COLOURS: [RGBColor; 9] = [
+const COLOURS: [RGBColor; 10] = [
     RGBColor(0, 0, 0),
     RGBColor(230, 159, 0),
     RGBColor(86, 180, 233),
@@ -41,6 +41,7 @@ const COLOURS: [RGBColor; 9] = [
     RGBColor(204, 0, 0),
     RGBColor(204, 121, 167),
     RGBColor(120, 120, 120),
+    RGBColor(148, 103, 189),
 ];
 
 /// Draws the figure of `scene` from `records` (its rows) onto `root`.
