@@ -9,6 +9,22 @@ use fiat::glam::DVec3;
 use fiat::{scenes, DirectOutlet, HitBins, SolveOptions, Solver, Tally};
 use std::hint::black_box;
 
+/// An outlet over the whole field, as the serial solver's.
+fn outlet<'a>(
+    pending: &'a mut [fiat::glam::Vec3],
+    tally: &'a mut Tally,
+    bins: &'a mut HitBins,
+    transport: &'a fiat::Transport<'a>,
+) -> DirectOutlet<'a> {
+    DirectOutlet {
+        pending,
+        offset: 0,
+        tally,
+        bins,
+        transport,
+    }
+}
+
 fn distrib_light(c: &mut Criterion) {
     let solver = Solver::new(&scenes::scene2(), SolveOptions::default()).unwrap();
     let tr = solver.transport();
@@ -28,13 +44,7 @@ fn distrib_light(c: &mut Criterion) {
     group.bench_function("distrib_light/scene2-floor", |b| {
         b.iter(|| {
             tally.clear();
-            let mut out = DirectOutlet {
-                pending: &mut pending,
-                offset: 0,
-                tally: &mut tally,
-                bins: &mut bins,
-                transport: &tr,
-            };
+            let mut out = outlet(&mut pending, &mut tally, &mut bins, &tr);
             tr.distrib_light(leaf, black_box(&hit), 0..tr.dirs.len(), &mut out);
             black_box(tally.directions_written)
         })
@@ -58,13 +68,7 @@ fn distrib_light(c: &mut Criterion) {
         group.bench_function(format!("{name}/scene2-floor-upper-hemisphere"), |b| {
             b.iter(|| {
                 tally.clear();
-                let mut out = DirectOutlet {
-                    pending: &mut pending,
-                    offset: 0,
-                    tally: &mut tally,
-                    bins: &mut bins,
-                    transport: &tr,
-                };
+                let mut out = outlet(&mut pending, &mut tally, &mut bins, &tr);
                 for (d, ray) in &dirs {
                     let ray = black_box(ray);
                     if footprint {

@@ -138,72 +138,42 @@ impl DirectionOwnership {
     }
 }
 
-/// How many chunks a thread takes from the shared counter at a time.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum Claim {
-    /// One: for phase 1, whose work can sit in a few chunks (a light's or a mirror's
-    /// directions).
-    One,
-    /// For phase 2 (every hit into the claimed chunks' directions, each hit over all of them in
-    /// one pass): one at a time on several threads, [`SOLO_CLAIM`] at a time on one. Guided
-    /// claims on two threads (a share of what is left: 8, 6, 4, ... of 32) did 2% fewer
-    /// instructions (callgrind, scene 2a: 18.05 G against 18.41 G) but ran slower: scene 2a,
-    /// three interleaved pairs of 5 repeats, 0.871 / 0.876 / 0.915 s against 0.844 / 0.800 /
-    /// 0.876 s one at a time.
-    Spread,
-}
-
-/// Chunks a lone thread takes at a time in phase 2. All 32 at once touched every chunk's books
-/// for every hit: cachegrind counted 12.9 M L1 data misses against the serial solver's 3.1 M
-/// on scene 3a (3.4 M with 8), and it ran 1-3% slower than serial; 8 at a time ran 3-10%
-/// faster (two interleaved runs of 5), with the hit's setup done 4 times instead of 32.
+/// Chunks a lone thread takes at a time in phase 2 (each hit over all of them in one pass);
+/// several threads take one at a time in both phases. All 32 at once touched every chunk's
+/// books for every hit: cachegrind counted 12.9 M L1 data misses against the serial solver's
+/// 3.1 M on scene 3a (3.4 M with 8), and it ran 1-3.5% slower than serial; 8 at a time ran
+/// 3-9% faster (two interleaved runs of 5), with the hit's setup done 4 times instead of 32.
+/// Claims that shrink with what is left (8, 6, 4, ... of 32) on two threads did 2% fewer
+/// instructions (callgrind, scene 2a: 18.05 G against 18.41 G) but ran slower (three
+/// interleaved pairs of 5 repeats: 0.871 / 0.876 / 0.915 s against 0.844 / 0.800 / 0.876 s
+/// one at a time).
 const SOLO_CLAIM: usize = 8;
 
-impl Claim {
-    /// Chunks to take when `left` remain, on `threads` threads.
-    fn size(self, left: usize, threads: usize) -> usize {
-        match self {
-            Claim::Spread if threads <= 1 => left.min(SOLO_CLAIM),
-            Claim::One | Claim::Spread => 1,
-        }
-    }
-}
-
-/// Takes the next claim of `len` chunks from `next`: a range of chunk indices, or `None` when
-/// every chunk is taken.
-fn take(next: &AtomicUsize, len: usize, claim: Claim, threads: usize) -> Option<Range<usize>> {
-    let mut at = next.load(Ordering::Relaxed);
-    loop {
-        if at >= len {
-            return None;
-        }
-        let end = at + claim.size(len - at, threads);
-        match next.compare_exchange_weak(at, end, Ordering::Relaxed, Ordering::Relaxed) {
-            Ok(_) => return Some(at..end),
-            Err(now) => at = now,
-        }
-    }
+/// Takes the next claim of up to `size` of `len` chunks from `next`: a range of chunk
+/// indices, or `None` when every chunk is taken.
+fn take(next: &AtomicUsize, len: usize, size: usize) -> Option<Range<usize>> {
+    let start = next.fetch_add(size, Ordering::Relaxed);
+    (start < len).then(|| start..(start + size).min(len))
 }
 
 /// A claim's chunks, locked (never contended: the counter hands each chunk to one thread).
 type Claimed<'g, 'p> = [MutexGuard<'g, Chunk<'p>>];
 
-/// Runs `f` on every chunk, the threads taking claims of chunks from a shared counter; one
-/// barrier. Each thread's counters get the work booked on the chunks it took.
+/// Runs `f` on every chunk, the threads taking claims of `size` chunks from a shared counter;
+/// one barrier. Each thread's counters get the work booked on the chunks it took.
 fn claim_phase<'p>(
     pool: &rayon::ThreadPool,
     chunks: &[CachePadded<Mutex<Chunk<'p>>>],
     workers: &mut [Worker],
-    claim: Claim,
+    size: usize,
     f: &(dyn for<'g> Fn(&mut Claimed<'g, 'p>) + Sync),
 ) {
     let next = AtomicUsize::new(0);
-    let threads = workers.len();
-    let mut units = vec![(); threads];
+    let mut units = vec![(); workers.len()];
     phase::run(pool, &mut units, workers, &|_, _, w| {
         let mut guards = Vec::new();
         let mut before = Vec::new();
-        while let Some(range) = take(&next, chunks.len(), claim, threads) {
+        while let Some(range) = take(&next, chunks.len(), size) {
             guards.clear();
             guards.extend(chunks[range].iter().map(|c| c.lock()));
             before.clear();
@@ -298,9 +268,10 @@ fn gather_bins(chunks: &mut [CachePadded<Mutex<Chunk<'_>>>], into: &mut HitBins)
     }
 }
 
-/// Phase 2 of `hits` over every chunk, as one claimed phase ([`Claim::Spread`]). On one thread,
-/// taking chunks one at a time redid each hit's setup for each of the 32 chunks: 1.8% more
-/// instructions than the serial solver (callgrind, scene 2a).
+/// Phase 2 of `hits` over every chunk, as one claimed phase: one chunk a claim on several
+/// threads, [`SOLO_CLAIM`] on one. On one thread, taking chunks one at a time redid each hit's
+/// setup for each of the 32 chunks: 1.8% more instructions than the serial solver (callgrind,
+/// scene 2a).
 fn spread(
     pool: &rayon::ThreadPool,
     tr: &Transport<'_>,
@@ -309,7 +280,8 @@ fn spread(
     workers: &mut [Worker],
     hits: &[Hit],
 ) {
-    claim_phase(pool, chunks, workers, Claim::Spread, &|claimed| {
+    let size = if workers.len() == 1 { SOLO_CLAIM } else { 1 };
+    claim_phase(pool, chunks, workers, size, &|claimed| {
         distribute_owned(tr, leaf, claimed, hits)
     });
 }
@@ -477,7 +449,9 @@ impl DirectionOwnership {
         let mut shared: Vec<Hit> = std::mem::take(&mut scratch.hits);
         loop {
             // Phase 1: the threads take chunks, intersect their beams and buffer the hits.
-            claim_phase(pool, &chunks, workers, Claim::One, &|claimed| {
+            // One chunk a claim: phase 1's work can sit in a few chunks (a light's or a
+            // mirror's directions).
+            claim_phase(pool, &chunks, workers, 1, &|claimed| {
                 for c in claimed.iter_mut() {
                     intersect_owned(tr, leaf, slot, c, limit);
                 }
@@ -538,7 +512,7 @@ mod tests {
     #[test]
     fn claims_hand_out_every_chunk_once_under_threads() {
         for threads in 1..=4 {
-            for claim in [Claim::One, Claim::Spread] {
+            for size in [1, SOLO_CLAIM] {
                 for len in [1, 5, 32, 33, 192] {
                     let next = AtomicUsize::new(0);
                     let mut ranges: Vec<Range<usize>> = std::thread::scope(|s| {
@@ -546,7 +520,7 @@ mod tests {
                             .map(|_| {
                                 s.spawn(|| {
                                     let mut mine = Vec::new();
-                                    while let Some(r) = take(&next, len, claim, threads) {
+                                    while let Some(r) = take(&next, len, size) {
                                         mine.push(r);
                                     }
                                     mine
@@ -558,19 +532,16 @@ mod tests {
                     ranges.sort_by_key(|r| r.start);
                     let mut at = 0;
                     for r in &ranges {
-                        assert_eq!(r.start, at, "{claim:?} x{threads} of {len}: gap or overlap");
-                        assert!(r.end > r.start, "{claim:?} x{threads}: an empty claim");
-                        if claim == Claim::One || threads == 1 {
-                            let most = if claim == Claim::One { 1 } else { SOLO_CLAIM };
-                            assert!(
-                                r.len() <= most,
-                                "{claim:?} x{threads}: claim of {}",
-                                r.len()
-                            );
-                        }
+                        let what = format!("claims of {size} x{threads} of {len}");
+                        assert_eq!(r.start, at, "{what}: gap or overlap");
+                        assert!(r.end > r.start, "{what}: an empty claim");
+                        assert!(r.len() <= size, "{what}: a claim of {}", r.len());
                         at = r.end;
                     }
-                    assert_eq!(at, len, "{claim:?} x{threads}: not every chunk taken");
+                    assert_eq!(
+                        at, len,
+                        "claims of {size} x{threads}: not every chunk taken"
+                    );
                 }
             }
         }
