@@ -40,6 +40,20 @@ impl Normalisation {
     }
 }
 
+/// `c^k` by squaring, inlined (the library call `powi` costs a call per term).
+#[inline(always)]
+fn powi_inline(mut c: f64, mut k: u32) -> f64 {
+    let mut acc = 1.0;
+    while k > 0 {
+        if k & 1 == 1 {
+            acc *= c;
+        }
+        c *= c;
+        k >>= 1;
+    }
+    acc
+}
+
 /// A lobe exponent, with a fast path for integers.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Exponent {
@@ -59,6 +73,16 @@ impl Exponent {
     #[must_use]
     pub fn value(self) -> f32 {
         self.value
+    }
+
+    /// `c^n` in f64, for `c >= 0` (integer powers by squaring, inlined): the terms of the lobe
+    /// sums of [`upper_bound`].
+    #[inline]
+    fn pow64(self, c: f64) -> f64 {
+        match self.integer {
+            Some(k) if k >= 0 => powi_inline(c, k as u32),
+            _ => c.powf(f64::from(self.value)),
+        }
     }
 
     /// `max(0, c)^n`.
@@ -140,18 +164,11 @@ pub fn lobe_sum(dirs: &[Vec3], axis: Vec3, ns: Exponent) -> f64 {
 #[must_use]
 pub fn upper_bound(dirs: &DirectionSet, n: f32) -> f64 {
     let d64: Vec<DVec3> = dirs.as_slice().iter().map(|d| d.as_dvec3()).collect();
-    let nf = n as f64;
+    let ns = Exponent::new(n);
+    // The gradient's terms, c^(n-1) for c > 0.
+    let below = Exponent::new(n - 1.0);
     let eval = |r: DVec3| -> f64 {
-        d64.iter()
-            .map(|d| {
-                let c = d.dot(r);
-                if c > 0.0 {
-                    c.powf(nf)
-                } else {
-                    0.0
-                }
-            })
-            .sum()
+        d64.iter().map(|d| ns.pow64(d.dot(r).max(0.0))).sum()
     };
     let factor = if dirs.len() >= *SUPPORTED_DIRECTIONS.last().unwrap_or(&3072) {
         2
@@ -175,7 +192,7 @@ pub fn upper_bound(dirs: &DirectionSet, n: f32) -> f64 {
                 .map(|d| {
                     let c = d.dot(r);
                     if c > 0.0 {
-                        *d * c.powf(nf - 1.0)
+                        *d * below.pow64(c)
                     } else {
                         DVec3::ZERO
                     }
@@ -392,6 +409,22 @@ mod tests {
             for r in crate::directions::healpix_centres(32) {
                 let s = lobe_sum(dirs.as_slice(), r.as_vec3(), ns);
                 assert!(s <= pu, "n = {n}: sum {s} > Pu {pu}");
+            }
+        }
+    }
+
+    #[test]
+    fn integer_powers_by_squaring_agree_with_powf() {
+        for n in [0.0f32, 1.0, 2.0, 7.0, 50.0, 300.0, 4096.0] {
+            let e = Exponent::new(n);
+            assert_eq!(e.pow64(0.0), if n == 0.0 { 1.0 } else { 0.0 }, "0^{n}");
+            for c in [1e-3f64, 0.1, 0.5, 0.9, 0.999, 1.0] {
+                let want = c.powf(f64::from(n));
+                let got = e.pow64(c);
+                assert!(
+                    (got - want).abs() <= 1e-12 * want.max(1e-300),
+                    "{c}^{n}: {got} against powf {want}"
+                );
             }
         }
     }
