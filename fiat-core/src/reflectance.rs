@@ -40,19 +40,28 @@ impl Normalisation {
     }
 }
 
-/// `c^k` by squaring, inlined (the library call `powi` costs a call per term).
-#[inline(always)]
-fn powi_inline(mut c: f64, mut k: u32) -> f64 {
-    let mut acc = 1.0;
-    while k > 0 {
-        if k & 1 == 1 {
-            acc *= c;
+/// `c^k` by squaring, inlined: the multiplications of the library's `powi` (compiler-builtins'
+/// `__powisf2` / `__powidf2`), in the same order, so the same bits, without a call per term.
+macro_rules! powi_inline {
+    ($name:ident, $t:ty) => {
+        #[inline(always)]
+        fn $name(mut c: $t, mut k: u32) -> $t {
+            let mut acc = 1.0;
+            loop {
+                if k & 1 == 1 {
+                    acc *= c;
+                }
+                k >>= 1;
+                if k == 0 {
+                    return acc;
+                }
+                c *= c;
+            }
         }
-        c *= c;
-        k >>= 1;
-    }
-    acc
+    };
 }
+powi_inline!(powi_inline, f64);
+powi_inline!(powi_inline32, f32);
 
 /// A lobe exponent, with a fast path for integers.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -91,8 +100,8 @@ impl Exponent {
     pub fn lobe(self, c: f32) -> f32 {
         if c <= 0.0 {
             0.0
-        } else if let Some(k) = self.integer {
-            c.powi(k)
+        } else if let Some(k) = self.integer.filter(|&k| k >= 0) {
+            powi_inline32(c, k as u32)
         } else {
             c.powf(self.value)
         }
@@ -167,9 +176,7 @@ pub fn upper_bound(dirs: &DirectionSet, n: f32) -> f64 {
     let ns = Exponent::new(n);
     // The gradient's terms, c^(n-1) for c > 0.
     let below = Exponent::new(n - 1.0);
-    let eval = |r: DVec3| -> f64 {
-        d64.iter().map(|d| ns.pow64(d.dot(r).max(0.0))).sum()
-    };
+    let eval = |r: DVec3| -> f64 { d64.iter().map(|d| ns.pow64(d.dot(r).max(0.0))).sum() };
     let factor = if dirs.len() >= *SUPPORTED_DIRECTIONS.last().unwrap_or(&3072) {
         2
     } else {
@@ -424,6 +431,28 @@ mod tests {
                 assert!(
                     (got - want).abs() <= 1e-12 * want.max(1e-300),
                     "{c}^{n}: {got} against powf {want}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn inline_powers_are_the_library_powi_bit_for_bit() {
+        for k in [0u32, 1, 2, 3, 7, 10, 50, 51, 300, 4096] {
+            for i in 0..=200 {
+                let c = i as f32 / 200.0;
+                let (want, got) = (c.powi(k as i32), powi_inline32(c, k));
+                assert_eq!(
+                    got.to_bits(),
+                    want.to_bits(),
+                    "{c}^{k}: {got} against {want}"
+                );
+                let c = f64::from(c);
+                let (want, got) = (c.powi(k as i32), powi_inline(c, k));
+                assert_eq!(
+                    got.to_bits(),
+                    want.to_bits(),
+                    "{c}^{k}: {got} against {want}"
                 );
             }
         }
