@@ -207,10 +207,31 @@ impl HitBins {
             .extend(self.bins.iter().map(|b| (b.key, b.power)));
     }
 
+    /// Number of bins (at most one per triangle side, or per side and incoming direction on
+    /// glossy materials).
+    #[must_use]
+    pub fn len(&self) -> usize {
+        self.bins.len()
+    }
+
     /// Turns the bins into hits of `leaf` (in first-arrival order) and empties them.
     pub fn drain_into(&mut self, tr: &Transport<'_>, leaf: usize, hits: &mut Vec<Hit>) {
+        self.make_hits(tr, leaf, 0..self.bins.len(), hits);
+        self.clear();
+    }
+
+    /// Appends the hits of the bins in `range` (in first-arrival order) to `hits`, leaving the
+    /// bins as they are: the hits of consecutive ranges, concatenated, are those of
+    /// [`Self::drain_into`], so that several threads can make a generation's hits.
+    pub fn make_hits(
+        &self,
+        tr: &Transport<'_>,
+        leaf: usize,
+        range: Range<usize>,
+        hits: &mut Vec<Hit>,
+    ) {
         let bounds = tr.octree.leaf(leaf).bounds;
-        for b in self.bins.drain(..) {
+        for b in &self.bins[range] {
             let tri = &tr.facets[b.triangle as usize].triangle;
             // The triangle overlaps the leaf (it is in the leaf's list); the fallback covers a
             // clip that float rounding left empty.
@@ -232,7 +253,6 @@ impl HitBins {
                 .unwrap_or_else(|| bounds.center());
             hits.push(tr.make_hit(b.triangle, point, travel, b.power));
         }
-        self.index.clear();
     }
 }
 
@@ -925,19 +945,36 @@ impl Transport<'_> {
         source: DVec3,
         mut distribute: impl FnMut(&[Hit], &mut Tally, &mut HitBins),
     ) {
-        let mut generation = 0;
+        self.generations_with(tally, bins, hits, source, |bins, hits, tally| {
+            bins.drain_into(self, leaf, hits);
+            distribute(hits, tally, bins);
+        });
+    }
+
+    /// [`Self::generations`] with the turning of bins into hits left to `generation` too: it
+    /// gets a generation's (recorded) bins and must empty them into `hits` as
+    /// [`HitBins::drain_into`] does (a strategy may make the hits on several threads, with
+    /// [`HitBins::make_hits`]), then distribute the hits as `generations`' `distribute` does.
+    pub fn generations_with(
+        &self,
+        tally: &mut Tally,
+        bins: &mut HitBins,
+        hits: &mut Vec<Hit>,
+        source: DVec3,
+        mut generation: impl FnMut(&mut HitBins, &mut Vec<Hit>, &mut Tally),
+    ) {
+        let mut count = 0;
         let floor = INTRA_CUTOFF * source.element_sum();
         while !bins.is_empty() {
-            generation += 1;
-            if generation > self.config.max_intra_bounces || bins.power().element_sum() < floor {
+            count += 1;
+            if count > self.config.max_intra_bounces || bins.power().element_sum() < floor {
                 tally.truncated += bins.power();
-                bins.drain_into(self, leaf, hits);
-                hits.clear();
+                bins.clear();
                 return;
             }
             bins.record(tally);
-            bins.drain_into(self, leaf, hits);
-            distribute(hits, tally, bins);
+            hits.clear();
+            generation(bins, hits, tally);
             hits.clear();
         }
     }

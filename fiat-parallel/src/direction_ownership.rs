@@ -26,6 +26,7 @@
 //! bit-identical for every number of threads and every chunking (a test checks it). With a
 //! smaller buffer the rounds depend on the chunks, and results agree to rounding only.
 
+use crate::drain;
 use crate::phase::{self, Clocked};
 use crate::{ParallelError, RunStats, Strategy, ThreadStats};
 use crossbeam_utils::CachePadded;
@@ -482,23 +483,19 @@ impl DirectionOwnership {
         gather_bins(&mut chunks, &mut bins);
         let source: DVec3 = chunks.iter_mut().map(|c| c.get_mut().tally.processed).sum();
         let barriers = &mut self.barriers;
-        tr.generations(
-            leaf,
-            tally,
-            &mut bins,
-            &mut shared,
-            source,
-            |hits, _, bins| {
-                // Book each hit once, in chunk 0's tally (thread 0's counters carry it).
-                for h in hits {
-                    tr.book_hit(h, chunks[0].get_mut().tally);
-                }
-                workers[0].stats.hits += hits.len() as u64;
-                spread(pool, tr, leaf, &chunks, workers, hits);
+        tr.generations_with(tally, &mut bins, &mut shared, source, |bins, hits, _| {
+            if drain::drain(pool, workers, tr, leaf, bins, hits) {
                 *barriers += 1;
-                gather_bins(&mut chunks, bins);
-            },
-        );
+            }
+            // Book each hit once, in chunk 0's tally (thread 0's counters carry it).
+            for h in hits.iter() {
+                tr.book_hit(h, chunks[0].get_mut().tally);
+            }
+            workers[0].stats.hits += hits.len() as u64;
+            spread(pool, tr, leaf, &chunks, workers, hits);
+            *barriers += 1;
+            gather_bins(&mut chunks, bins);
+        });
         scratch.bins = bins;
         scratch.hits = shared;
         finish(chunks, workers, tally, &mut self.hit_store);

@@ -16,6 +16,7 @@
 #![deny(missing_docs)]
 
 mod direction_ownership;
+mod drain;
 mod phase;
 mod rayon_reduce;
 mod serial;

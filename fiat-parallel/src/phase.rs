@@ -132,12 +132,13 @@ fn keep_awake(done: &AtomicBool, driver: Option<usize>) {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use std::sync::atomic::AtomicUsize;
 
+    /// A worker that counts its tasks (for the tests of the modules that run phases too).
     #[derive(Default)]
-    struct W {
+    pub(crate) struct W {
         stats: ThreadStats,
         busy: Duration,
         seen: usize,

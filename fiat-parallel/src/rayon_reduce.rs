@@ -2,6 +2,7 @@
 //! beams (and over each generation's hits), each task folding into its own tally, arrivals and
 //! list of deferred writes; the folds are reduced, and the writes applied on one thread.
 
+use crate::drain;
 use crate::{ParallelError, RunStats, Strategy, ThreadStats};
 use fiat_core::glam::{DVec3, Vec3};
 use fiat_core::{Arrival, BeamAt, Hit, HitBins, Outlet, Scratch, Tally, Transport};
@@ -228,13 +229,15 @@ impl Strategy for RayonReduce {
         let mut hits_store = std::mem::take(&mut scratch.hits);
         let mut phases = 1;
         let this = &*self;
-        tr.generations(
-            leaf,
+        tr.generations_with(
             tally,
             &mut bins,
             &mut hits_store,
             source,
-            |hits, tally, bins| {
+            |bins, hits, tally| {
+                if drain::drain_stealing(&this.pool, this.threads, tr, leaf, bins, hits) {
+                    phases += 1;
+                }
                 let fold = this.spread(tr, leaf, hits, true);
                 phases += 1;
                 apply(&fold, pending, tally, bins, &mut stats);

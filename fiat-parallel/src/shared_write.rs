@@ -4,6 +4,7 @@
 //! to another cell's sexel is synchronised: under that sexel's (striped) lock, or atomically.
 //! One engine; the strategies differ only in how beams are divided and how writes are made.
 
+use crate::drain;
 use crate::phase::{self, Clocked};
 use crate::shared::{SharedBeams, Stripes};
 use crate::{ParallelError, RunStats, Strategy, ThreadStats};
@@ -350,13 +351,17 @@ impl Engine {
         }
         let source: DVec3 = self.workers.iter().map(|w| w.tally.processed).sum();
         let mut hits_store = std::mem::take(&mut scratch.hits);
-        tr.generations(
-            leaf,
+        tr.generations_with(
             tally,
             &mut bins,
             &mut hits_store,
             source,
-            |hits, _tally, bins| self.spread(tr, leaf, hits, &pending, &write, true, bins),
+            |bins, hits, _| {
+                if drain::drain(&self.pool, &mut self.workers, tr, leaf, bins, hits) {
+                    self.barriers += 1;
+                }
+                self.spread(tr, leaf, hits, &pending, &write, true, bins)
+            },
         );
         scratch.hits = hits_store;
         scratch.bins = bins;
