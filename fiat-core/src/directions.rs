@@ -355,6 +355,13 @@ fn vec2pix_ring(nside: u32, v: DVec3) -> u64 {
     }
 }
 
+/// Unrotated HEALPix centres at resolution `nside` (any power of two), for dense searches.
+pub(crate) fn healpix_centres(nside: u32) -> Vec<DVec3> {
+    (0..12 * (nside as u64) * (nside as u64))
+        .map(|p| pix2vec_ring(nside, p))
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -465,11 +472,4 @@ mod tests {
             assert_eq!(set.entering(face).count(), 96, "{face:?}");
         }
     }
-}
-
-/// Unrotated HEALPix centres at resolution `nside` (any power of two), for dense searches.
-pub(crate) fn healpix_centres(nside: u32) -> Vec<DVec3> {
-    (0..12 * (nside as u64) * (nside as u64))
-        .map(|p| pix2vec_ring(nside, p))
-        .collect()
 }
