@@ -4,8 +4,10 @@
 //! The field is direction-major, so the beams of a contiguous range of directions are one
 //! contiguous run of it: whoever holds a range writes its run with no lock. The directions are
 //! cut into chunks (contiguous ranges, [`DirectionOwnership::chunks`] of them), and in each
-//! phase the threads take chunks from a shared counter (one at a time; a lone thread takes
-//! several at a time in phase 2), owning each chunk for the phase.
+//! phase the threads take chunks from a shared counter, owning each chunk for the phase: one at
+//! a time, heaviest first by a cheap estimate of the phase's work in it (`claim_order`), so the
+//! last chunks taken, on which the other threads wait, are light ones; a lone thread takes
+//! several at a time, in index order, in phase 2.
 //! Phase 1: intersect the chunk's beams of the cell, propagate misses (they stay in the chunk's
 //! directions) and buffer hits. When a buffer fills, or the cell's beams are done: a barrier,
 //! then phase 2: every hit of every buffer is distributed into each chunk's directions,
@@ -26,12 +28,13 @@
 //! bit-identical for every number of threads and every chunking (a test checks it). With a
 //! smaller buffer the rounds depend on the chunks, and results agree to rounding only.
 
+use crate::claim_order::ClaimOrder;
 use crate::drain;
 use crate::phase::{self, Clocked};
 use crate::{ParallelError, RunStats, Strategy, ThreadStats};
 use crossbeam_utils::CachePadded;
 use fiat_core::glam::{DVec3, Vec3};
-use fiat_core::{BeamAt, DirectOutlet, Hit, HitBins, Scratch, Tally, Transport};
+use fiat_core::{BeamAt, DirectOutlet, FieldLayout, Hit, HitBins, Scratch, Tally, Transport};
 use parking_lot::{Mutex, MutexGuard};
 use std::ops::Range;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -72,6 +75,20 @@ impl Chunk<'_> {
         [t.beams, t.hits, t.directions_written]
     }
 
+    /// Beams of the cell (in slot `slot`) still holding power in the chunk's directions: phase
+    /// 1's work left, the cost by which the threads claim chunks heaviest first.
+    fn waiting(&self, layout: &FieldLayout, slot: usize) -> u64 {
+        let per_dir = layout.beams_per_cell_direction();
+        self.dirs
+            .clone()
+            .map(|d| {
+                let start = layout.index(slot, d, 0, 0) - self.offset;
+                let run = &self.pending[start..start + per_dir];
+                run.iter().filter(|p| **p != Vec3::ZERO).count() as u64
+            })
+            .sum()
+    }
+
     fn done(&self, per_dir: usize) -> bool {
         self.cursor >= self.dirs.len() * per_dir
     }
@@ -96,6 +113,7 @@ pub struct DirectionOwnership {
     tallies: Vec<CachePadded<Tally>>,
     bins: Vec<CachePadded<HitBins>>,
     hit_store: Vec<Vec<Hit>>,
+    order: ClaimOrder,
     barriers: u64,
     flushes: u64,
 }
@@ -123,6 +141,7 @@ impl DirectionOwnership {
             tallies: Vec::new(),
             bins: Vec::new(),
             hit_store: Vec::new(),
+            order: ClaimOrder::default(),
             barriers: 0,
             flushes: 0,
         })
@@ -160,23 +179,44 @@ fn take(next: &AtomicUsize, len: usize, size: usize) -> Option<Range<usize>> {
 /// A claim's chunks, locked (never contended: the counter hands each chunk to one thread).
 type Claimed<'g, 'p> = [MutexGuard<'g, Chunk<'p>>];
 
-/// Runs `f` on every chunk, the threads taking claims of `size` chunks from a shared counter;
-/// one barrier. Each thread's counters get the work booked on the chunks it took.
+/// How the chunks of a phase are claimed: how many at a time, and in which order.
+#[derive(Clone, Copy)]
+enum Claims<'o> {
+    /// Runs of `size` consecutive chunks, in index order (a lone thread).
+    Runs(usize),
+    /// One chunk at a time, in this order (several threads: heaviest first).
+    Each(&'o [usize]),
+}
+
+/// Runs `f` on every chunk, the threads taking claims from a shared counter; one barrier.
+/// Each thread's counters get the work booked on the chunks it took.
 fn claim_phase<'p>(
     pool: &rayon::ThreadPool,
     chunks: &[CachePadded<Mutex<Chunk<'p>>>],
     workers: &mut [Worker],
-    size: usize,
+    claims: Claims<'_>,
     f: &(dyn for<'g> Fn(&mut Claimed<'g, 'p>) + Sync),
 ) {
     let next = AtomicUsize::new(0);
+    let size = match claims {
+        Claims::Runs(size) => size,
+        Claims::Each(order) => {
+            debug_assert_eq!(order.len(), chunks.len());
+            1
+        }
+    };
     let mut units = vec![(); workers.len()];
     phase::run(pool, &mut units, workers, &|_, _, w| {
         let mut guards = Vec::new();
         let mut before = Vec::new();
         while let Some(range) = take(&next, chunks.len(), size) {
             guards.clear();
-            guards.extend(chunks[range].iter().map(|c| c.lock()));
+            match claims {
+                Claims::Runs(_) => guards.extend(chunks[range].iter().map(|c| c.lock())),
+                Claims::Each(order) => {
+                    guards.extend(order[range].iter().map(|&c| chunks[c].lock()))
+                }
+            }
             before.clear();
             before.extend(guards.iter().map(|c| c.counters()));
             f(&mut guards);
@@ -269,22 +309,36 @@ fn gather_bins(chunks: &mut [CachePadded<Mutex<Chunk<'_>>>], into: &mut HitBins)
     }
 }
 
-/// Phase 2 of `hits` over every chunk, as one claimed phase: one chunk a claim on several
-/// threads, [`SOLO_CLAIM`] on one. On one thread, taking chunks one at a time redid each hit's
-/// setup for each of the 32 chunks: 1.8% more instructions than the serial solver (callgrind,
-/// scene 2a).
+/// Phase 2 of `hits` over every chunk, as one claimed phase: on several threads one chunk a
+/// claim, the chunks with most directions above the hits' horizons first (`order` is the
+/// storage); [`SOLO_CLAIM`] at a time on one. On one thread, taking chunks one at a time redid
+/// each hit's setup for each of the 32 chunks: 1.8% more instructions than the serial solver
+/// (callgrind, scene 2a).
 fn spread(
     pool: &rayon::ThreadPool,
     tr: &Transport<'_>,
     leaf: usize,
     chunks: &[CachePadded<Mutex<Chunk<'_>>>],
     workers: &mut [Worker],
+    order: &mut ClaimOrder,
     hits: &[Hit],
 ) {
-    let size = if workers.len() == 1 { SOLO_CLAIM } else { 1 };
-    claim_phase(pool, chunks, workers, size, &|claimed| {
+    let claims = if workers.len() == 1 {
+        Claims::Runs(SOLO_CLAIM)
+    } else {
+        let count = chunks.len();
+        let dirs = tr.dirs.len();
+        let ranges = (0..count).map(|i| chunk_dirs(i, count, dirs));
+        Claims::Each(order.for_hits(tr.dirs.as_slice(), ranges, hits))
+    };
+    claim_phase(pool, chunks, workers, claims, &|claimed| {
         distribute_owned(tr, leaf, claimed, hits)
     });
+}
+
+/// The directions of chunk `i` of `count` over `dirs` directions.
+fn chunk_dirs(i: usize, count: usize, dirs: usize) -> Range<usize> {
+    i * dirs / count..(i + 1) * dirs / count
 }
 
 /// Clears the per-direction books (sized for `tr`) and cuts the field, the books and the hit
@@ -322,7 +376,7 @@ fn split<'p>(
         .zip(bins.iter_mut())
         .zip(hit_store.iter_mut());
     for (i, ((tally, bins), store)) in books.enumerate().take(count) {
-        let range = i * dirs / count..(i + 1) * dirs / count;
+        let range = chunk_dirs(i, count, dirs);
         let run = tr.layout.direction_run(range.clone());
         debug_assert_eq!(run.start, consumed);
         let (p, pt) = std::mem::take(&mut p_rest).split_at_mut(run.end - consumed);
@@ -409,7 +463,7 @@ impl Strategy for DirectionOwnership {
             let (tallies, books, store) = (&mut self.tallies, &mut self.bins, &mut self.hit_store);
             let mut chunks = split(tr, count, pending, &mut [], tallies, books, store);
             let workers = &mut self.workers[..];
-            spread(&pool, tr, leaf, &chunks, workers, hits);
+            spread(&pool, tr, leaf, &chunks, workers, &mut self.order, hits);
             self.barriers += 1;
             gather_bins(&mut chunks, bins);
             finish(chunks, workers, tally, &mut self.hit_store);
@@ -446,13 +500,21 @@ impl DirectionOwnership {
         let (tallies, books, store) = (&mut self.tallies, &mut self.bins, &mut self.hit_store);
         let mut chunks = split(tr, count, pending, gathered, tallies, books, store);
         let workers = &mut self.workers[..];
+        let order = &mut self.order;
         let per_dir = tr.layout.beams_per_cell_direction();
         let mut shared: Vec<Hit> = std::mem::take(&mut scratch.hits);
         loop {
             // Phase 1: the threads take chunks, intersect their beams and buffer the hits.
             // One chunk a claim: phase 1's work can sit in a few chunks (a light's or a
             // mirror's directions).
-            claim_phase(pool, &chunks, workers, 1, &|claimed| {
+            let claims = if workers.len() == 1 {
+                Claims::Runs(1)
+            } else {
+                let layout = tr.layout;
+                let waiting = chunks.iter_mut().map(|c| c.get_mut().waiting(layout, slot));
+                Claims::Each(order.by_cost(waiting))
+            };
+            claim_phase(pool, &chunks, workers, claims, &|claimed| {
                 for c in claimed.iter_mut() {
                     intersect_owned(tr, leaf, slot, c, limit);
                 }
@@ -469,7 +531,7 @@ impl DirectionOwnership {
                     self.flushes += 1;
                 }
                 // Phase 2: every buffered hit into every chunk's directions.
-                spread(pool, tr, leaf, &chunks, workers, &shared);
+                spread(pool, tr, leaf, &chunks, workers, order, &shared);
                 self.barriers += 1;
             }
             if done {
@@ -492,7 +554,7 @@ impl DirectionOwnership {
                 tr.book_hit(h, chunks[0].get_mut().tally);
             }
             workers[0].stats.hits += hits.len() as u64;
-            spread(pool, tr, leaf, &chunks, workers, hits);
+            spread(pool, tr, leaf, &chunks, workers, order, hits);
             *barriers += 1;
             gather_bins(&mut chunks, bins);
         });

@@ -15,6 +15,7 @@
 //! sexel; the timing of phases is one module (`phase`), shared by the pooled strategies.
 #![deny(missing_docs)]
 
+mod claim_order;
 mod direction_ownership;
 mod drain;
 mod phase;
