@@ -505,8 +505,8 @@ impl DirectionOwnership {
         let mut shared: Vec<Hit> = std::mem::take(&mut scratch.hits);
         loop {
             // Phase 1: the threads take chunks, intersect their beams and buffer the hits.
-            // One chunk a claim: phase 1's work can sit in a few chunks (a light's or a
-            // mirror's directions).
+            // One chunk a claim, most pending beams first: phase 1's work can sit in a few
+            // chunks (a light's or a mirror's directions).
             let claims = if workers.len() == 1 {
                 Claims::Runs(1)
             } else {
