@@ -222,7 +222,8 @@ impl HitBins {
 
     /// Appends the hits of the bins in `range` (in first-arrival order) to `hits`, leaving the
     /// bins as they are: the hits of consecutive ranges, concatenated, are those of
-    /// [`Self::drain_into`], so that several threads can make a generation's hits.
+    /// [`Self::drain_into`], so that several threads can make a generation's hits. Panics if
+    /// `range` is not within `0..self.len()`, as slicing does.
     pub fn make_hits(
         &self,
         tr: &Transport<'_>,
