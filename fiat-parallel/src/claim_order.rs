@@ -63,7 +63,7 @@ fn lit_pairs(
     hits: &[Hit],
     costs: &mut Vec<u64>,
 ) {
-    // Hits per normal: consecutive hits mostly share a triangle, so the last normal is tried
+    // Hits per normal: consecutive hits often share a triangle, so the last normal is tried
     // first.
     let mut normals: [(Vec3, u64); NORMALS] = [(Vec3::ZERO, 0); NORMALS];
     let mut len = 0;

@@ -18,17 +18,19 @@ const BLOCK: usize = 8;
 
 /// Fewest bins made on several threads; fewer are made on the calling thread, where a phase's
 /// hand-over would cost more than it saves. Scene 3a's generations hold 16 to 63 bins in 206
-/// of 273 cases (70% of its bins): from 16 its two-thread solve ran 1% faster than with the
-/// drain on one thread (medians of 15 interleaved runs, 0.854 s against 0.862 s).
-pub(crate) const PARALLEL_FROM: usize = 16;
+/// of 273 cases (70% of its bins). Against the drain on one thread, two A/B runs of scene 3a at
+/// two threads (15 interleaved runs each) gave medians 0.854 / 0.862 s and 0.855 / 0.852 s,
+/// fastest runs 0.839 / 0.846 s and 0.835 / 0.839 s: a gain of about 0.5% (the serial 12 ms it
+/// takes off predicts that), seen in the fastest runs, inside the noise of the medians.
+const PARALLEL_FROM: usize = 16;
 
 /// Blocks of [`BLOCK`] bins that `len` bins make.
-pub(crate) fn block_count(len: usize) -> usize {
+fn block_count(len: usize) -> usize {
     len.div_ceil(BLOCK)
 }
 
 /// The bins of block `b` of `len`.
-pub(crate) fn block(len: usize, b: usize) -> Range<usize> {
+fn block(len: usize, b: usize) -> Range<usize> {
     b * BLOCK..((b + 1) * BLOCK).min(len)
 }
 
