@@ -57,6 +57,10 @@ struct Args {
     /// Reconstruction of beams between sexels: bilinear or nearest.
     #[arg(long, default_value = "bilinear")]
     reconstruction: String,
+    /// How shading reads the beams' light: surface (the power they deposited, replayed) or
+    /// sexels (the paper's FindHitSexel and ShineBeam).
+    #[arg(long, default_value = "surface")]
+    gather: String,
     /// Balancing strategy: serial, face-split, sexel-split, locks, private-buffers,
     /// pooled-buffers, direction-ownership, atomics, rayon-reduce.
     #[arg(long, default_value = "serial")]
@@ -105,32 +109,23 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         threshold: args.threshold.unwrap_or(d.threshold),
         surface_samples: args.surface_samples.unwrap_or(d.surface_samples),
         beam_footprints: !args.central_rays && d.beam_footprints,
-        normalisation: match args.normalisation.as_str() {
-            "exact" => Normalisation::Exact,
-            "upper-bound" => Normalisation::UpperBound,
-            "conserving" => Normalisation::Conserving,
-            other => {
-                return Err(format!(
-                    "--normalisation: `{other}` is not exact, conserving or upper-bound"
-                )
-                .into())
-            }
-        },
+        normalisation: args.normalisation.parse::<Normalisation>()?,
         ..d
     };
-    let reconstruction = match args.reconstruction.as_str() {
-        "bilinear" => Reconstruction::Bilinear,
-        "nearest" => Reconstruction::Nearest,
-        other => {
-            return Err(format!("--reconstruction: `{other}` is not bilinear or nearest").into())
-        }
-    };
+    let reconstruction: Reconstruction = args.reconstruction.parse()?;
     let mut camera = scene.camera.ok_or("the scene has no camera")?;
     camera.width = args.width.unwrap_or(camera.width);
     camera.height = args.height.unwrap_or(camera.height);
     let mut strategy = fiat::parallel::by_name(&args.strategy, args.threads)?;
     let mut solver = fiat::parallel::solver(&scene, options, strategy.as_mut())?;
-    let shader = Shader::new(&solver.transport(), camera, ShadeOptions { reconstruction })?;
+    let shader = Shader::new(
+        &solver.transport(),
+        camera,
+        ShadeOptions {
+            reconstruction,
+            gather: args.gather.parse()?,
+        },
+    )?;
     let setup = start.elapsed().as_secs_f64();
     if let Some(dir) = &args.snapshots {
         std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;

@@ -6,8 +6,8 @@ mod common;
 use common::closed_box;
 use fiat::glam::{DVec3, Vec3};
 use fiat::{
-    scenes, Camera, DirectionalLight, Material, Normalisation, Reconstruction, Scene, ShadeOptions,
-    Shader, SolveOptions, Solver,
+    scenes, Camera, DirectionalLight, Gather, Material, Normalisation, Reconstruction, Scene,
+    ShadeOptions, Shader, SolveOptions, Solver,
 };
 
 /// A diffuse square of albedo `rho` in the plane y = 0 (normal +y), light at `theta` degrees.
@@ -57,6 +57,7 @@ fn seen(solver: &Solver, shader: &Shader, inside: impl Fn(Vec3) -> bool) -> Vec<
 fn plane_interior(
     scene: &Scene,
     options: SolveOptions,
+    gather: Gather,
     rho: f32,
     theta: f32,
 ) -> (Vec<(Vec3, DVec3)>, DVec3) {
@@ -65,12 +66,11 @@ fn plane_interior(
     if options.max_depth >= 2 {
         assert!(solver.octree().leaves().len() > 16, "the plane is split");
     }
-    let shader = Shader::new(
-        &solver.transport(),
-        scene.camera.unwrap(),
-        ShadeOptions::default(),
-    )
-    .unwrap();
+    let shade = ShadeOptions {
+        gather,
+        ..ShadeOptions::default()
+    };
+    let shader = Shader::new(&solver.transport(), scene.camera.unwrap(), shade).unwrap();
     let pixels = seen(&solver, &shader, |p| p.x.abs() < 0.4 && p.z.abs() < 0.4);
     let expect = DVec3::new(1.0, 2.0, 0.5)
         * (rho as f64 * (theta as f64).to_radians().cos() / std::f64::consts::PI);
@@ -90,16 +90,23 @@ fn lambertian_plane_under_a_directional_light() {
             threshold: 1e-6,
             ..SolveOptions::default()
         };
-        let (pixels, expect) = plane_interior(&scene, options, rho, theta);
-        assert!(pixels.len() > 300, "{} pixels", pixels.len());
-        for (p, l) in pixels {
-            let err = ((l - expect) / expect).abs().max_element();
-            assert!(
-                err < 0.02,
-                "theta {theta}: at {p} radiance {l:?}, expected {expect:?} ({:.1}%)",
-                err * 100.0
-            );
+        // Both readings: the field's beams (sexels), and direct light by shadow rays.
+        for gather in [Gather::Sexels, Gather::Surface] {
+            let (pixels, expect) = plane_interior(&scene, options, gather, rho, theta);
+            check_plane(&pixels, expect, theta);
         }
+    }
+}
+
+fn check_plane(pixels: &[(Vec3, DVec3)], expect: DVec3, theta: f32) {
+    assert!(pixels.len() > 300, "{} pixels", pixels.len());
+    for (p, l) in pixels {
+        let err = ((*l - expect) / expect).abs().max_element();
+        assert!(
+            err < 0.02,
+            "theta {theta}: at {p} radiance {l:?}, expected {expect:?} ({:.1}%)",
+            err * 100.0
+        );
     }
 }
 
@@ -124,7 +131,9 @@ fn split_plane_error(theta: f32, beam_footprints: bool) -> f64 {
         beam_footprints,
         ..SolveOptions::default()
     };
-    let (pixels, expect) = plane_interior(&scene, options, rho, theta);
+    // The beams' lumpiness across cells: read the beams themselves (direct light by shadow
+    // rays would hide it).
+    let (pixels, expect) = plane_interior(&scene, options, Gather::Sexels, rho, theta);
     pixels
         .iter()
         .map(|(_, l)| ((*l - expect) / expect).abs().max_element())
@@ -175,15 +184,14 @@ fn furnace(kd: f32, ks: f32, ns: f32, le: f32) -> Scene {
     s
 }
 
-fn furnace_error(scene: &Scene, options: SolveOptions) -> f64 {
+fn furnace_error(scene: &Scene, options: SolveOptions, gather: Gather) -> f64 {
     let mut solver = Solver::new(scene, options).unwrap();
     solver.solve();
-    let shader = Shader::new(
-        &solver.transport(),
-        scene.camera.unwrap(),
-        ShadeOptions::default(),
-    )
-    .unwrap();
+    let shade = ShadeOptions {
+        gather,
+        ..ShadeOptions::default()
+    };
+    let shader = Shader::new(&solver.transport(), scene.camera.unwrap(), shade).unwrap();
     let m = &scene.materials[0];
     let expect = m.ke.x as f64 / (1.0 - (m.kd.x + m.ks.x) as f64);
     let pixels = seen(&solver, &shader, |_| true);
@@ -205,8 +213,14 @@ fn furnace_every_pixel_sees_le_over_one_minus_rho() {
         threshold: 1e-5,
         ..SolveOptions::default()
     };
-    let err = furnace_error(&furnace(0.5, 0.0, 1.0, 1.0), options);
-    assert!(err < 0.02, "worst pixel off by {:.2}%", err * 100.0);
+    for gather in [Gather::Sexels, Gather::Surface] {
+        let err = furnace_error(&furnace(0.5, 0.0, 1.0, 1.0), options, gather);
+        assert!(
+            err < 0.02,
+            "{gather:?}: worst pixel off by {:.2}%",
+            err * 100.0
+        );
+    }
 }
 
 /// The furnace settings for glossy walls: one cell, the conserving normalisation, walls sampled
@@ -235,7 +249,13 @@ fn glossy_furnace_every_pixel_sees_le_over_one_minus_rho() {
         (48, 12, 0.2, 0.4, 20.0),
         (192, 8, 0.2, 0.4, 20.0),
     ] {
-        let err = furnace_error(&furnace(kd, ks, ns, 1.0), glossy_options(directions, m));
+        // The conserving model's own furnace: read the field as it is (direct light by shadow
+        // rays uses the continuous BRDF, whose albedo is not Kd + Ks at every angle).
+        let err = furnace_error(
+            &furnace(kd, ks, ns, 1.0),
+            glossy_options(directions, m),
+            Gather::Sexels,
+        );
         assert!(
             err < 0.02,
             "D {directions}, m {m}, Kd {kd} Ks {ks} n {ns}: worst pixel off by {:.2}%",
@@ -255,7 +275,7 @@ fn the_glossy_furnace_needs_both_the_reciprocal_lobe_and_the_sampling() {
     };
     let one_point = glossy_options(48, 1);
     for (what, options) in [("exact lobe", exact_lobe), ("one point", one_point)] {
-        let err = furnace_error(&scene, options);
+        let err = furnace_error(&scene, options, Gather::Sexels);
         println!("{what}: worst pixel off by {:.2}%", err * 100.0);
         assert!(
             err > 0.03,
@@ -356,6 +376,8 @@ fn reconstruction_modes_conserve_the_mean_and_bilinear_is_smoother() {
                 camera,
                 ShadeOptions {
                     reconstruction: recon,
+                    // Reconstruction is how sexels are read: read them.
+                    gather: Gather::Sexels,
                 },
             )
             .unwrap(),

@@ -843,6 +843,27 @@ impl Transport<'_> {
         }
     }
 
+    /// The `beam_rays^2` parallel sub-rays a beam is traced as (`BeamIntersect`), each with
+    /// the width of its square cross-section: the same rays for the balancer and for anything
+    /// that replays the balanced beams (the surface light of shading).
+    #[inline]
+    pub fn beam_rays(&self, leaf: usize, beam: BeamAt) -> impl Iterator<Item = (Ray, f32)> {
+        let k = self.config.beam_rays.max(1);
+        let w = self.dirs.get(beam.dir);
+        let l = *self.octree.leaf(leaf);
+        let face = Face::entered_by(w, beam.axis);
+        let n = self.layout.sexels();
+        let width = l.side() / (n * k) as f32;
+        (0..k * k).map(move |ab| {
+            let fu = ((ab / k) as f32 + 0.5) / k as f32;
+            let fv = ((ab % k) as f32 + 0.5) / k as f32;
+            (
+                Ray::new(sexel::point(&l, face, n, beam.sexel, fu, fv), w),
+                width,
+            )
+        })
+    }
+
     /// Traces one beam of power `power`, direction `d`, entering `leaf` through the face normal
     /// to `axis` at sexel `s`: `beam_rays^2` sub-rays, each hits a triangle (pushed on `hits`)
     /// or propagates.
@@ -855,28 +876,13 @@ impl Transport<'_> {
         out: &mut impl Outlet,
         hits: &mut Vec<Hit>,
     ) {
-        let BeamAt {
-            dir: d,
-            axis,
-            sexel: s,
-        } = beam;
         let k = self.config.beam_rays.max(1);
         let share = power / (k * k) as f64;
-        let w = self.dirs.get(d);
-        let l = self.octree.leaf(leaf);
-        let face = Face::entered_by(w, axis);
-        let n = self.layout.sexels();
-        let width = l.side() / (n * k) as f32;
-        for a in 0..k {
-            for b in 0..k {
-                let fu = (a as f32 + 0.5) / k as f32;
-                let fv = (b as f32 + 0.5) / k as f32;
-                let ray = Ray::new(sexel::point(l, face, n, s, fu, fv), w);
-                out.tally().beams += 1;
-                match self.beam_intersect(leaf, &ray, 0.0, None) {
-                    Some((t, tri)) => hits.push(self.make_hit(tri, ray.at(t), w, share)),
-                    None => self.propagate_beam(leaf, &ray, d, share, axis, width, out),
-                }
+        for (ray, width) in self.beam_rays(leaf, beam) {
+            out.tally().beams += 1;
+            match self.beam_intersect(leaf, &ray, 0.0, None) {
+                Some((t, tri)) => hits.push(self.make_hit(tri, ray.at(t), ray.dir, share)),
+                None => self.propagate_beam(leaf, &ray, beam.dir, share, beam.axis, width, out),
             }
         }
     }

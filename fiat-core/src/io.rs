@@ -453,8 +453,9 @@ pub fn scene_by_name_or_file_with(name: &str, options: LoadOptions) -> Result<Lo
         path: name.to_owned(),
         line: 0,
         message: format!(
-            "not a built-in scene ({:?}) nor a .json scene file",
-            crate::scenes::NAMES
+            "not a built-in scene ({:?} or {:?}) nor a .json scene file",
+            crate::scenes::NAMES,
+            crate::scenes::EXTRA_NAMES
         ),
     })?;
     Ok(Loaded {

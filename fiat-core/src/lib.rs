@@ -24,6 +24,7 @@
 pub mod balance;
 pub mod budget;
 pub mod camera;
+pub mod direct;
 pub mod directions;
 pub mod error;
 pub mod field;
@@ -38,6 +39,7 @@ pub mod scene;
 pub mod scenes;
 pub mod shade;
 pub mod solve;
+pub mod surface;
 
 pub use balance::{
     Arrival, BeamAt, Destination, DirectOutlet, Entry, Facet, Hit, HitBins, IntraKey, KernelConfig,
@@ -53,5 +55,6 @@ pub use glam;
 pub use octree::{Leaf, Octree};
 pub use reflectance::{Normalisation, Reflectance, Surface};
 pub use scene::{DirectionalLight, Material, Scene, SceneTriangle};
-pub use shade::{Lub, Reconstruction, ShadeOptions, Shader};
+pub use shade::{Gather, Lub, Reconstruction, ShadeOptions, Shader};
 pub use solve::{IntraLight, SolveOptions, SolveReport, Solver, StopReason};
+pub use surface::SurfaceLight;

@@ -40,6 +40,26 @@ impl Normalisation {
     }
 }
 
+impl std::str::FromStr for Normalisation {
+    type Err = crate::FiatError;
+
+    /// Parses the kebab-case [`Normalisation::name`].
+    fn from_str(s: &str) -> crate::Result<Self> {
+        [
+            Normalisation::Exact,
+            Normalisation::Conserving,
+            Normalisation::UpperBound,
+        ]
+        .into_iter()
+        .find(|n| n.name() == s)
+        .ok_or_else(|| crate::FiatError::InvalidOption {
+            field: "normalisation",
+            value: s.to_owned(),
+            bound: "must be exact, conserving or upper-bound".to_owned(),
+        })
+    }
+}
+
 /// `c^k` by squaring, inlined: the multiplications of the library's `powi` (compiler-builtins'
 /// `__powisf2` / `__powidf2`), in the same order, so the same bits, without a call per term.
 macro_rules! powi_inline {

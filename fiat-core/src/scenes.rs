@@ -194,6 +194,154 @@ pub fn scene3a() -> Scene {
     open_room("scene3a", shiny("ceiling"))
 }
 
+/// The Cornell box in metres, from the published Cornell measurements (floor, ceiling, back,
+/// red and green walls, the two rotated blocks; 32 triangles), open at the front, lit by its
+/// ceiling light. The light is lowered 0.5 mm below the ceiling so that the two do not share a
+/// plane. Reflectances are the usual RGB fits of the measured spectra; `tall` is the tall
+/// block's material.
+fn cornell(name: &str, tall: Material) -> Scene {
+    let mut s = Scene::new(name);
+    let white = s.add_material(Material::diffuse("white", Vec3::new(0.725, 0.71, 0.68)));
+    let red = s.add_material(Material::diffuse("red", Vec3::new(0.63, 0.065, 0.05)));
+    let green = s.add_material(Material::diffuse("green", Vec3::new(0.14, 0.45, 0.091)));
+    let lamp = s.add_material(
+        Material::diffuse("light", Vec3::splat(0.78)).with_emission(Vec3::new(17.0, 12.0, 4.0)),
+    );
+    let tall = s.add_material(tall);
+    let mm = |x: f32, y: f32, z: f32| Vec3::new(x, y, z) * 1e-3;
+    let quads: [([f32; 12], u32); 17] = [
+        (
+            [
+                552.8, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 559.2, 549.6, 0.0, 559.2,
+            ],
+            white,
+        ), // floor
+        (
+            [
+                556.0, 548.8, 0.0, 556.0, 548.8, 559.2, 0.0, 548.8, 559.2, 0.0, 548.8, 0.0,
+            ],
+            white,
+        ), // ceiling
+        (
+            [
+                549.6, 0.0, 559.2, 0.0, 0.0, 559.2, 0.0, 548.8, 559.2, 556.0, 548.8, 559.2,
+            ],
+            white,
+        ), // back
+        (
+            [
+                0.0, 0.0, 559.2, 0.0, 0.0, 0.0, 0.0, 548.8, 0.0, 0.0, 548.8, 559.2,
+            ],
+            green,
+        ), // right
+        (
+            [
+                552.8, 0.0, 0.0, 549.6, 0.0, 559.2, 556.0, 548.8, 559.2, 556.0, 548.8, 0.0,
+            ],
+            red,
+        ), // left
+        (
+            [
+                343.0, 548.3, 227.0, 343.0, 548.3, 332.0, 213.0, 548.3, 332.0, 213.0, 548.3, 227.0,
+            ],
+            lamp,
+        ),
+        (
+            [
+                130.0, 165.0, 65.0, 82.0, 165.0, 225.0, 240.0, 165.0, 272.0, 290.0, 165.0, 114.0,
+            ],
+            white,
+        ),
+        (
+            [
+                290.0, 0.0, 114.0, 290.0, 165.0, 114.0, 240.0, 165.0, 272.0, 240.0, 0.0, 272.0,
+            ],
+            white,
+        ),
+        (
+            [
+                130.0, 0.0, 65.0, 130.0, 165.0, 65.0, 290.0, 165.0, 114.0, 290.0, 0.0, 114.0,
+            ],
+            white,
+        ),
+        (
+            [
+                82.0, 0.0, 225.0, 82.0, 165.0, 225.0, 130.0, 165.0, 65.0, 130.0, 0.0, 65.0,
+            ],
+            white,
+        ),
+        (
+            [
+                240.0, 0.0, 272.0, 240.0, 165.0, 272.0, 82.0, 165.0, 225.0, 82.0, 0.0, 225.0,
+            ],
+            white,
+        ),
+        (
+            [
+                423.0, 330.0, 247.0, 265.0, 330.0, 296.0, 314.0, 330.0, 456.0, 472.0, 330.0, 406.0,
+            ],
+            tall,
+        ),
+        (
+            [
+                423.0, 0.0, 247.0, 423.0, 330.0, 247.0, 472.0, 330.0, 406.0, 472.0, 0.0, 406.0,
+            ],
+            tall,
+        ),
+        (
+            [
+                472.0, 0.0, 406.0, 472.0, 330.0, 406.0, 314.0, 330.0, 456.0, 314.0, 0.0, 456.0,
+            ],
+            tall,
+        ),
+        (
+            [
+                314.0, 0.0, 456.0, 314.0, 330.0, 456.0, 265.0, 330.0, 296.0, 265.0, 0.0, 296.0,
+            ],
+            tall,
+        ),
+        (
+            [
+                265.0, 0.0, 296.0, 265.0, 330.0, 296.0, 423.0, 330.0, 247.0, 423.0, 0.0, 247.0,
+            ],
+            tall,
+        ),
+        ([0.0; 12], u32::MAX), // (no more quads)
+    ];
+    for (q, m) in quads.iter().filter(|(_, m)| *m != u32::MAX) {
+        let v = |k: usize| mm(q[3 * k], q[3 * k + 1], q[3 * k + 2]);
+        s.add_quad(v(0), v(1), v(2), v(3), *m);
+    }
+    s.camera = Some(Camera {
+        position: mm(278.0, 273.0, -800.0),
+        target: mm(278.0, 273.0, 0.0),
+        up: Vec3::Y,
+        // A 35 mm lens on a 25 mm film.
+        vfov_deg: 39.3077,
+        width: 256,
+        height: 256,
+    });
+    s
+}
+
+/// The Cornell box with diffuse blocks (not one of the paper's scenes; for accuracy studies).
+#[must_use]
+pub fn cornell_box() -> Scene {
+    cornell(
+        "cornell",
+        Material::diffuse("tall block", Vec3::new(0.725, 0.71, 0.68)),
+    )
+}
+
+/// The Cornell box with a glossy tall block (Kd 0.2, Ks 0.6, Ns 30).
+#[must_use]
+pub fn cornell_glossy() -> Scene {
+    cornell(
+        "cornell-glossy",
+        Material::glossy("glossy block", Vec3::splat(0.2), Vec3::splat(0.6), 30.0),
+    )
+}
+
 /// The built-in scene called `name` (`scene1`, `scene2`, `scene3`, `scene2a`, `scene3a`).
 #[must_use]
 pub fn by_name(name: &str) -> Option<Scene> {
@@ -203,9 +351,14 @@ pub fn by_name(name: &str) -> Option<Scene> {
         "scene3" => Some(scene3()),
         "scene2a" => Some(scene2a()),
         "scene3a" => Some(scene3a()),
+        "cornell" => Some(cornell_box()),
+        "cornell-glossy" => Some(cornell_glossy()),
         _ => None,
     }
 }
 
-/// Names of the built-in scenes.
+/// Names of the paper's five built-in scenes (each also in `scenes/` as files).
 pub const NAMES: [&str; 5] = ["scene1", "scene2", "scene3", "scene2a", "scene3a"];
+
+/// Names of the built-in scenes that are not the paper's (accuracy studies).
+pub const EXTRA_NAMES: [&str; 2] = ["cornell", "cornell-glossy"];

@@ -7,12 +7,14 @@
 
 use crate::balance::{IntraKey, Transport};
 use crate::camera::Camera;
+use crate::direct::DirectLight;
 use crate::error::Result;
 use crate::field::sexel;
 use crate::geometry::Ray;
 use crate::octree::Exit;
 use crate::reflectance::mirror;
 use crate::solve::IntraLight;
+use crate::surface::SurfaceLight;
 use glam::{DVec3, Vec3};
 use std::f64::consts::PI;
 
@@ -28,6 +30,23 @@ pub enum Reconstruction {
     /// reconstruction test measures both).
     #[default]
     Bilinear,
+}
+
+impl std::str::FromStr for Reconstruction {
+    type Err = crate::FiatError;
+
+    /// Parses `nearest` or `bilinear`.
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "nearest" => Ok(Reconstruction::Nearest),
+            "bilinear" => Ok(Reconstruction::Bilinear),
+            _ => Err(crate::FiatError::InvalidOption {
+                field: "reconstruction",
+                value: s.to_owned(),
+                bound: "must be bilinear or nearest".to_owned(),
+            }),
+        }
+    }
 }
 
 /// The light update buffer: linear radiance, W/(m^2 sr), per pixel, row-major from the top.
@@ -79,17 +98,107 @@ impl Lub {
     }
 }
 
-/// What shading reads: the kernels' scene data, both beam arrays, and the intra-cell light.
+/// How shading reads the light that beams bring to a visible point.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum Gather {
+    /// The paper's `FindHitSexel` + `ShineBeam`: every direction's beam read as a uniform flux
+    /// over its sexel. Reads dark where a triangle cuts a cell's side face (light passes only
+    /// part of the sexel): the closed furnace at depth 3 by 3.3%.
+    Sexels,
+    /// The power the beams deposited on the triangle, replayed along the balancer's own rays
+    /// ([`crate::surface`]): the irradiance integrates to what the budget booked. Glossy
+    /// surfaces keep the sexels' directional distribution, scaled to that irradiance.
+    #[default]
+    Surface,
+}
+
+impl std::str::FromStr for Gather {
+    type Err = crate::FiatError;
+
+    /// Parses `surface` or `sexels`.
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "surface" => Ok(Gather::Surface),
+            "sexels" => Ok(Gather::Sexels),
+            _ => Err(crate::FiatError::InvalidOption {
+                field: "gather",
+                value: s.to_owned(),
+                bound: "must be surface or sexels".to_owned(),
+            }),
+        }
+    }
+}
+
+/// One solve's light, as shading reads it: both beam arrays and the intra-cell light.
 #[derive(Clone, Copy, Debug)]
-pub struct LightView<'a> {
-    /// Scene data.
-    pub transport: Transport<'a>,
+pub struct FieldView<'a> {
     /// Pending power per beam.
     pub pending: &'a [Vec3],
     /// Balanced power per beam.
     pub gathered: &'a [Vec3],
     /// Intra-cell light per (leaf, bin).
     pub intra: &'a IntraLight,
+}
+
+/// What shading reads: the kernels' scene data, the solve's light, its first flight (the same
+/// scene solved black, [`crate::Solver::first_flight`]), the light sources, and the surface
+/// light replayed from the beams that have bounced at least once.
+#[derive(Clone, Debug)]
+pub struct LightView<'a> {
+    /// Scene data.
+    pub transport: Transport<'a>,
+    /// The solve's light.
+    pub field: FieldView<'a>,
+    /// Its first flight, if known: [`Gather::Surface`] subtracts it and adds direct light.
+    pub first: Option<FieldView<'a>>,
+    /// The light sources, for direct light.
+    pub direct: DirectLight,
+    /// The bounced beams' power on each triangle side and leaf ([`Gather::Surface`]).
+    pub surface: SurfaceLight,
+}
+
+impl<'a> LightView<'a> {
+    /// A view of `field` (and its first flight `first`) as they are now, with the directional
+    /// lights (travel direction, irradiance); replays the bounced beams into the surface light.
+    #[must_use]
+    pub fn new(
+        transport: Transport<'a>,
+        field: FieldView<'a>,
+        first: Option<FieldView<'a>>,
+        directional: &[(Vec3, DVec3)],
+    ) -> Self {
+        let mut view = LightView {
+            transport,
+            field,
+            first,
+            direct: DirectLight::new(&transport, directional),
+            surface: SurfaceLight::default(),
+        };
+        view.surface = SurfaceLight::build(
+            &transport,
+            |k| view.beam(k, true),
+            transport.layout.sexels(),
+        );
+        view
+    }
+
+    /// The accumulated power (balanced + pending) of beam `k`; with `bounced`, less its first
+    /// flight when that is known.
+    #[inline]
+    #[must_use]
+    pub fn beam(&self, k: usize, bounced: bool) -> Vec3 {
+        let all = self.field.gathered[k] + self.field.pending[k];
+        match (&self.first, bounced) {
+            (Some(f), true) => all - f.gathered[k] - f.pending[k],
+            _ => all,
+        }
+    }
+
+    /// Whether shading in `mode` adds direct light and reads only bounced light from the field.
+    #[must_use]
+    pub fn splits_direct(&self, mode: Gather) -> bool {
+        mode == Gather::Surface && self.first.is_some()
+    }
 }
 
 /// The eye ray through the centre of pixel (x, y), unit direction.
@@ -173,22 +282,22 @@ pub fn find_hit_sexel(
     ))
 }
 
-/// Power of the beam of direction `d` in `slot` on the face normal to `axis` at sexel
-/// coordinates (`pu`, `pv`), accumulated (balanced + pending), reconstructed by `recon`.
+/// Power of the beam of direction `d` in `slot` at `(axis, pu, pv)`: on the face normal to
+/// `axis` at sexel coordinates (`pu`, `pv`), as [`find_hit_sexel`] gives it; accumulated
+/// (balanced + pending, less the first flight when `bounced`), reconstructed by `recon`.
 fn beam_power(
     view: &LightView<'_>,
     slot: usize,
     d: usize,
-    axis: usize,
-    pu: f32,
-    pv: f32,
+    (axis, pu, pv): (usize, f32, f32),
     recon: Reconstruction,
+    bounced: bool,
 ) -> DVec3 {
     let layout = view.transport.layout;
     let n = layout.sexels();
     let at = |i: usize, j: usize| {
         let k = layout.index(slot, d, axis, i + n * j);
-        (view.gathered[k] + view.pending[k]).as_dvec3()
+        view.beam(k, bounced).as_dvec3()
     };
     let cell = |x: f32| (x.max(0.0) as usize).min(n - 1);
     match recon {
@@ -231,19 +340,22 @@ pub fn shine_beam(travel: Vec3, m: Vec3, axis: usize, area: f32, power: DVec3) -
 /// instead misses a uniform field by 5-6% at n = 20 (measured with the furnace); normalised, a
 /// uniform field reflects exactly `Ks`.
 #[must_use]
-pub fn shade_point(view: &LightView<'_>, v: &Visible, recon: Reconstruction) -> DVec3 {
-    gather(view, v, recon).0
+pub fn shade_point(view: &LightView<'_>, v: &Visible, options: ShadeOptions) -> DVec3 {
+    gather(view, v, options).0
 }
 
 /// The irradiance (W/m^2) on the side of a visible point that the eye sees: every beam that
 /// reaches it and the intra-cell light on its triangle. View independent, unlike the radiance.
 #[must_use]
-pub fn irradiance(view: &LightView<'_>, v: &Visible, recon: Reconstruction) -> DVec3 {
-    gather(view, v, recon).1
+pub fn irradiance(view: &LightView<'_>, v: &Visible, options: ShadeOptions) -> DVec3 {
+    gather(view, v, options).1
 }
 
 /// (radiance to the eye, irradiance) of a visible point.
-fn gather(view: &LightView<'_>, v: &Visible, recon: Reconstruction) -> (DVec3, DVec3) {
+fn gather(view: &LightView<'_>, v: &Visible, options: ShadeOptions) -> (DVec3, DVec3) {
+    let recon = options.reconstruction;
+    let surface = options.gather == Gather::Surface;
+    let split = view.splits_direct(options.gather);
     let tr = &view.transport;
     let leaf = v.leaf as usize;
     let facet = &tr.facets[v.triangle as usize];
@@ -273,7 +385,9 @@ fn gather(view: &LightView<'_>, v: &Visible, recon: Reconstruction) -> (DVec3, D
     let mut irradiance = DVec3::ZERO;
     let mut specular = DVec3::ZERO;
     let mut lobe_norm = 0.0;
-    for d in 0..tr.dirs.len() {
+    // Diffuse surfaces read the surface light alone; glossy ones need the beams' directions.
+    let directions = if glossy || !surface { tr.dirs.len() } else { 0 };
+    for d in 0..directions {
         let travel = tr.dirs.get(d);
         if travel.dot(m) >= 0.0 {
             continue; // arrives on the other side
@@ -281,13 +395,24 @@ fn gather(view: &LightView<'_>, v: &Visible, recon: Reconstruction) -> (DVec3, D
         let w = lobe(d);
         lobe_norm += w * (-travel.dot(m)) as f64;
         if let Some((axis, pu, pv)) = find_hit_sexel(tr, leaf, v.triangle, v.point, d) {
-            let power = beam_power(view, slot, d, axis, pu, pv, recon);
+            let power = beam_power(view, slot, d, (axis, pu, pv), recon, split);
             if power != DVec3::ZERO {
                 let e = shine_beam(travel, m, axis, area, power);
                 irradiance += e;
                 specular += e * w;
             }
         }
+    }
+    if surface {
+        let e = view.surface.irradiance(v.leaf, v.triangle, !front, v.point);
+        // The directions as the sexels read them, the amount as deposited: per channel.
+        let ratio = |a: f64, b: f64| if b > 0.0 { a / b } else { 0.0 };
+        specular *= DVec3::new(
+            ratio(e.x, irradiance.x),
+            ratio(e.y, irradiance.y),
+            ratio(e.z, irradiance.z),
+        );
+        irradiance = e;
     }
     // Intra-cell light on this side of the triangle, spread over its part inside the leaf (as
     // the balancer's bins spread it).
@@ -307,12 +432,16 @@ fn gather(view: &LightView<'_>, v: &Visible, recon: Reconstruction) -> (DVec3, D
             dir: u32::MAX,
         },
     );
-    let mut bins = view.intra.range(lo..=hi).peekable();
+    let mut bins = view.field.intra.range(lo..=hi).peekable();
     if bins.peek().is_some() {
         let clip_area = facet.triangle.clipped(&l.bounds).map_or(0.0, |(_, a)| a);
         if clip_area > 0.0 {
             for (&(_, key), &power) in bins {
-                let e = power / clip_area;
+                let first = match (&view.first, split) {
+                    (Some(f), true) => f.intra.get(&(v.leaf, key)).copied().unwrap_or_default(),
+                    _ => DVec3::ZERO,
+                };
+                let e = (power - first) / clip_area;
                 irradiance += e;
                 if key.dir != u32::MAX {
                     specular += e * lobe(key.dir as usize);
@@ -321,6 +450,13 @@ fn gather(view: &LightView<'_>, v: &Visible, recon: Reconstruction) -> (DVec3, D
         }
     }
     radiance += s.kd / PI * irradiance;
+    if split {
+        let (l, e) = view
+            .direct
+            .reflected(tr, leaf, v.triangle, v.point, m, v.to_eye);
+        radiance += l;
+        irradiance += e;
+    }
     lobe_norm *= tr.dirs.solid_angle();
     if glossy && lobe_norm > 1e-12 {
         radiance += s.ks * specular / lobe_norm;
@@ -333,6 +469,8 @@ fn gather(view: &LightView<'_>, v: &Visible, recon: Reconstruction) -> (DVec3, D
 pub struct ShadeOptions {
     /// How beams are read between sexel centres.
     pub reconstruction: Reconstruction,
+    /// How the light of beams is read at a visible point.
+    pub gather: Gather,
 }
 
 /// A camera's view of a scene: the visible point of every pixel, and the pixels of each leaf.
@@ -402,16 +540,14 @@ impl Shader {
     #[must_use]
     pub fn shade_pixel(&self, view: &LightView<'_>, i: usize) -> Vec3 {
         self.visible[i].map_or(Vec3::ZERO, |v| {
-            shade_point(view, &v, self.options.reconstruction).as_vec3()
+            shade_point(view, &v, self.options).as_vec3()
         })
     }
 
     /// The irradiance at the visible point of pixel `i` (zero where the eye ray meets nothing).
     #[must_use]
     pub fn irradiance_at(&self, view: &LightView<'_>, i: usize) -> DVec3 {
-        self.visible[i].map_or(DVec3::ZERO, |v| {
-            irradiance(view, &v, self.options.reconstruction)
-        })
+        self.visible[i].map_or(DVec3::ZERO, |v| irradiance(view, &v, self.options))
     }
 
     /// `ShadeCell` (Figure 3b): re-shades the pixels whose visible point lies in `leaf`.

@@ -196,6 +196,23 @@ pub struct Solver {
     dirty: Vec<bool>,
     started: std::time::Instant,
     cancelled: bool,
+    /// Directional lights (travel direction, irradiance), for shading's direct light.
+    directional: Vec<(Vec3, DVec3)>,
+    /// The scene with every surface black, whose solve is the light's first flight alone
+    /// ([`Solver::first_flight`]); `None` in that solver itself.
+    black: Option<Box<Scene>>,
+    first_flight: std::sync::OnceLock<Option<Box<Solver>>>,
+}
+
+/// `scene` with every material black (emission kept): its light stops at the first hit.
+fn black_copy(scene: &Scene) -> Scene {
+    let mut black = scene.clone();
+    for m in &mut black.materials {
+        m.kd = Vec3::ZERO;
+        m.ks = Vec3::ZERO;
+    }
+    black.camera = None;
+    black
 }
 
 /// Intra-cell light that arrived, per leaf and bin, accumulated over the solve: what shading
@@ -290,6 +307,13 @@ impl Solver {
             dirty: Vec::new(),
             started: std::time::Instant::now(),
             cancelled: false,
+            directional: scene
+                .directional_lights
+                .iter()
+                .map(|l| (l.direction, l.irradiance.as_dvec3()))
+                .collect(),
+            black: None,
+            first_flight: std::sync::OnceLock::new(),
         };
         solver.dirty = vec![true; solver.octree.leaves().len()];
         solver.emit_area_lights(scene, distribute);
@@ -299,7 +323,32 @@ impl Solver {
         if solver.budget.emitted.max_element() <= 0.0 {
             return Err(FiatError::NoLight);
         }
+        solver.black = Some(Box::new(black_copy(scene)));
         Ok(solver)
+    }
+
+    /// The solve of the same scene with every surface black, run once on first use: the light
+    /// of the emitters and directional lights up to its first hit, beam for beam as this
+    /// solver's field holds it (the kernels are linear, and black surfaces send nothing on).
+    /// Shading subtracts it from the field and adds direct light exactly instead
+    /// ([`crate::direct`]). `None` in a first-flight solver itself.
+    pub fn first_flight(&self) -> Option<&Solver> {
+        let black = self.black.as_ref()?;
+        self.first_flight
+            .get_or_init(|| {
+                let options = SolveOptions {
+                    max_balances: None,
+                    time_limit: None,
+                    ..self.options
+                };
+                // The same geometry and options as this solver, which validated them; a
+                // failure here leaves shading without the split (the field's light as it is).
+                let mut first = Solver::new(black, options).ok()?;
+                first.black = None;
+                first.solve();
+                Some(Box::new(first))
+            })
+            .as_deref()
     }
 
     /// The kernels' view of this solver's data, and the field arrays to write.
@@ -651,12 +700,21 @@ impl Solver {
     /// What shading reads: the beams (balanced and pending) and the intra-cell light.
     #[must_use]
     pub fn light_view(&self) -> crate::shade::LightView<'_> {
-        crate::shade::LightView {
-            transport: self.transport(),
-            pending: self.field.pending(),
-            gathered: self.field.gathered(),
-            intra: &self.intra,
-        }
+        let first = self.first_flight().map(|f| crate::shade::FieldView {
+            pending: f.field.pending(),
+            gathered: f.field.gathered(),
+            intra: &f.intra,
+        });
+        crate::shade::LightView::new(
+            self.transport(),
+            crate::shade::FieldView {
+                pending: self.field.pending(),
+                gathered: self.field.gathered(),
+                intra: &self.intra,
+            },
+            first,
+            &self.directional,
+        )
     }
 
     /// Shades the whole image of `shader` from the light field as it is now.

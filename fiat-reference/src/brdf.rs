@@ -135,7 +135,12 @@ mod tests {
     use std::f64::consts::PI;
 
     fn glossy(ns: f32) -> Brdf {
-        Brdf::new(&Material::glossy("g", Vec3::splat(0.3), Vec3::splat(0.6), ns))
+        Brdf::new(&Material::glossy(
+            "g",
+            Vec3::splat(0.3),
+            Vec3::splat(0.6),
+            ns,
+        ))
     }
 
     /// Bins of the sphere in (cos theta, phi) about the z axis: equal area each.
@@ -197,11 +202,18 @@ mod tests {
     #[test]
     fn sampling_matches_the_density_chi_square() {
         for ns in [1.0, 10.0, 50.0] {
-            for wo in [Vec3::Z, Vec3::new(0.6, 0.0, 0.8), Vec3::new(0.95, 0.1, 0.2).normalize()] {
+            for wo in [
+                Vec3::Z,
+                Vec3::new(0.6, 0.0, 0.8),
+                Vec3::new(0.95, 0.1, 0.2).normalize(),
+            ] {
                 let (chi, dof) = chi_square(&glossy(ns), &glossy(ns), wo);
                 // Wilson-Hilferty: the 1e-3 tail of chi-square(dof), about dof + 4.4 sqrt(2 dof).
                 let limit = dof as f64 + 4.4 * (2.0 * dof as f64).sqrt();
-                assert!(chi < limit, "n {ns}, wo {wo}: chi2 {chi:.0} over {dof} dof, limit {limit:.0}");
+                assert!(
+                    chi < limit,
+                    "n {ns}, wo {wo}: chi2 {chi:.0} over {dof} dof, limit {limit:.0}"
+                );
             }
         }
     }
@@ -213,7 +225,10 @@ mod tests {
         let wo = Vec3::new(0.6, 0.0, 0.8);
         let (chi, dof) = chi_square(&glossy(20.0), &glossy(16.0), wo);
         let limit = dof as f64 + 4.4 * (2.0 * dof as f64).sqrt();
-        assert!(chi > 2.0 * limit, "chi2 {chi:.0} over {dof} dof should fail");
+        assert!(
+            chi > 2.0 * limit,
+            "chi2 {chi:.0} over {dof} dof should fail"
+        );
     }
 
     #[test]

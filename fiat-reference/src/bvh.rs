@@ -84,7 +84,11 @@ impl Bvh {
         if end - start <= LEAF_SIZE {
             return index;
         }
-        let cb = Aabb::around(self.order[start..end].iter().map(|&i| centroids[i as usize]));
+        let cb = Aabb::around(
+            self.order[start..end]
+                .iter()
+                .map(|&i| centroids[i as usize]),
+        );
         let extent = cb.size();
         let axis = if extent.x >= extent.y && extent.x >= extent.z {
             0
@@ -244,7 +248,9 @@ mod tests {
                 .enumerate()
                 .filter_map(|(i, t)| t.intersect(&ray, 0.0, 10.0).map(|t| (t, i as u32)))
                 .min_by(|a, b| a.0.total_cmp(&b.0));
-            let got = bvh.closest(&ray, 0.0, 10.0, None).map(|h| (h.t, h.triangle));
+            let got = bvh
+                .closest(&ray, 0.0, 10.0, None)
+                .map(|h| (h.t, h.triangle));
             assert_eq!(got, brute);
             assert_eq!(bvh.occluded(&ray, 0.0, 10.0, None), brute.is_some());
         }

@@ -28,7 +28,9 @@ impl Rng {
     /// same keys always give the same numbers.
     #[must_use]
     pub fn new(keys: &[u64]) -> Self {
-        let h = keys.iter().fold(0x853c_49e6_748f_ea9b_u64, |h, &k| mix64(h ^ k));
+        let h = keys
+            .iter()
+            .fold(0x853c_49e6_748f_ea9b_u64, |h, &k| mix64(h ^ k));
         let mut r = Rng {
             state: 0,
             inc: (mix64(h ^ 0xda3e_39cb_94b9_5bdb) << 1) | 1,
@@ -101,9 +103,18 @@ mod tests {
 
     #[test]
     fn streams_are_reproducible_and_distinct() {
-        let a: Vec<u32> = (0..4).map(|_| 0).scan(Rng::new(&[1, 2, 3]), |r, _| Some(r.next_u32())).collect();
-        let b: Vec<u32> = (0..4).map(|_| 0).scan(Rng::new(&[1, 2, 3]), |r, _| Some(r.next_u32())).collect();
-        let c: Vec<u32> = (0..4).map(|_| 0).scan(Rng::new(&[1, 2, 4]), |r, _| Some(r.next_u32())).collect();
+        let a: Vec<u32> = (0..4)
+            .map(|_| 0)
+            .scan(Rng::new(&[1, 2, 3]), |r, _| Some(r.next_u32()))
+            .collect();
+        let b: Vec<u32> = (0..4)
+            .map(|_| 0)
+            .scan(Rng::new(&[1, 2, 3]), |r, _| Some(r.next_u32()))
+            .collect();
+        let c: Vec<u32> = (0..4)
+            .map(|_| 0)
+            .scan(Rng::new(&[1, 2, 4]), |r, _| Some(r.next_u32()))
+            .collect();
         assert_eq!(a, b);
         assert_ne!(a, c);
     }

@@ -10,12 +10,48 @@ fn cube(wall: Material) -> Scene {
     let mut s = Scene::new("cube");
     let m = s.add_material(wall);
     let p = Vec3::new;
-    s.add_quad(p(0., 0., 0.), p(0., 0., 1.), p(1., 0., 1.), p(1., 0., 0.), m);
-    s.add_quad(p(0., 1., 0.), p(1., 1., 0.), p(1., 1., 1.), p(0., 1., 1.), m);
-    s.add_quad(p(0., 0., 0.), p(1., 0., 0.), p(1., 1., 0.), p(0., 1., 0.), m);
-    s.add_quad(p(0., 0., 0.), p(0., 1., 0.), p(0., 1., 1.), p(0., 0., 1.), m);
-    s.add_quad(p(1., 0., 0.), p(1., 0., 1.), p(1., 1., 1.), p(1., 1., 0.), m);
-    s.add_quad(p(0., 0., 1.), p(0., 1., 1.), p(1., 1., 1.), p(1., 0., 1.), m);
+    s.add_quad(
+        p(0., 0., 0.),
+        p(0., 0., 1.),
+        p(1., 0., 1.),
+        p(1., 0., 0.),
+        m,
+    );
+    s.add_quad(
+        p(0., 1., 0.),
+        p(1., 1., 0.),
+        p(1., 1., 1.),
+        p(0., 1., 1.),
+        m,
+    );
+    s.add_quad(
+        p(0., 0., 0.),
+        p(1., 0., 0.),
+        p(1., 1., 0.),
+        p(0., 1., 0.),
+        m,
+    );
+    s.add_quad(
+        p(0., 0., 0.),
+        p(0., 1., 0.),
+        p(0., 1., 1.),
+        p(0., 0., 1.),
+        m,
+    );
+    s.add_quad(
+        p(1., 0., 0.),
+        p(1., 0., 1.),
+        p(1., 1., 1.),
+        p(1., 1., 0.),
+        m,
+    );
+    s.add_quad(
+        p(0., 0., 1.),
+        p(0., 1., 1.),
+        p(1., 1., 1.),
+        p(1., 0., 1.),
+        m,
+    );
     s
 }
 
@@ -107,7 +143,11 @@ fn glossy_surface_under_uniform_light_reflects_its_albedo() {
             }
         }
         let err = (got - want).abs() / want;
-        assert!(err < 0.005, "Kd {kd} Ks {ks} n {ns}: {got} vs {want} ({:.2}%)", err * 100.0);
+        assert!(
+            err < 0.005,
+            "Kd {kd} Ks {ks} n {ns}: {got} vs {want} ({:.2}%)",
+            err * 100.0
+        );
     }
 }
 
@@ -132,11 +172,21 @@ fn lambertian_plane_under_a_directional_light() {
         let tracer = PathTracer::new(&s).unwrap();
         let cam = camera(Vec3::new(0.0, 1.5, 0.3), Vec3::ZERO, 30.0, 8);
         let img = tracer
-            .render(&cam, ReferenceOptions { samples_per_half: 2, ..Default::default() })
+            .render(
+                &cam,
+                ReferenceOptions {
+                    samples_per_half: 2,
+                    ..Default::default()
+                },
+            )
             .unwrap();
         let want = rho as f64 * 2.0 * (t.cos() as f64) / std::f64::consts::PI;
         for p in img.mean() {
-            assert!((p.x - want).abs() < 1e-4 * want, "theta {theta}: {} vs {want}", p.x);
+            assert!(
+                (p.x - want).abs() < 1e-4 * want,
+                "theta {theta}: {} vs {want}",
+                p.x
+            );
         }
     }
 }
@@ -147,13 +197,19 @@ fn deterministic_progressive_and_thread_independent() {
     let mut cam = scene.camera.unwrap();
     (cam.width, cam.height) = (12, 10);
     let tracer = PathTracer::new(&scene).unwrap();
-    let opts = ReferenceOptions { samples_per_half: 5, ..Default::default() };
+    let opts = ReferenceOptions {
+        samples_per_half: 5,
+        ..Default::default()
+    };
     let once = tracer.render(&cam, opts).unwrap();
     let mut steps = fiat_reference::ReferenceImage::new(&cam, opts).unwrap();
     steps.refine(&tracer, 2);
     steps.refine(&tracer, 3);
     assert_eq!(once.mean(), steps.mean());
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
     let single = pool.install(|| tracer.render(&cam, opts).unwrap());
     assert_eq!(once.mean(), single.mean());
     // The halves are independent draws: they differ.
@@ -165,7 +221,10 @@ fn bad_options_and_cameras_are_refused() {
     let scene = fiat_core::scenes::scene2a();
     let tracer = PathTracer::new(&scene).unwrap();
     let mut cam = scene.camera.unwrap();
-    let zero = ReferenceOptions { samples_per_half: 0, ..Default::default() };
+    let zero = ReferenceOptions {
+        samples_per_half: 0,
+        ..Default::default()
+    };
     assert!(tracer.render(&cam, zero).is_err());
     cam.width = 0;
     assert!(tracer.render(&cam, ReferenceOptions::default()).is_err());

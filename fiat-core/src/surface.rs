@@ -1,0 +1,374 @@
+//! Surface light: the power that the balanced beams deposited on each triangle of each leaf, on
+//! a grid of texels, and the irradiance shading reads from it (issue 13).
+//!
+//! Why: the paper's `FindHitSexel` + `ShineBeam` read a beam as a uniform flux over its whole
+//! sexel. Where a triangle cuts a side face of its cell (every wall a little inside the root
+//! cube, every object crossing a cell), light passes through only part of the sexel, and the
+//! uniform reading spreads the power over area that is not lit: at depth 3 the closed furnace
+//! read 3.3% dark, and the loss grew with the gap between wall and root face. This module reads
+//! instead exactly what the balancer deposited: by linearity the accumulated power of every
+//! beam, traced again along the balancer's own sub-rays ([`Transport::beam_rays`]), meets the
+//! same triangle at the same point, so the irradiance integrated over a triangle equals the
+//! power the budget booked on it. Each arrival is spread over its beam's footprint on the
+//! triangle's plane (the sub-ray's square, projected along the beam), by area over the texels.
+//!
+//! Owns the replay and the texel grids. Reads the light field and never writes it; knows
+//! nothing of cameras. Intra-cell light (already a uniform density per triangle and leaf) is not
+//! here: shading adds it as before.
+
+use crate::balance::{BeamAt, Transport};
+use glam::{DVec3, Vec3};
+use std::collections::HashMap;
+
+/// The texel grid of one side of one plane within one leaf (the coplanar triangles of the leaf
+/// together, so that a quad's diagonal is no edge): `res x res` texels over the bounding
+/// rectangle of their part in the leaf, in the two axes across the plane's dominant normal
+/// axis. An axis-aligned wall is covered whole by every texel.
+#[derive(Clone, Debug)]
+struct Patch {
+    /// The dominant axis of the plane's normal; texels span the other two.
+    axis: usize,
+    /// Lower corner of the grid in the two axes, and the texel sides.
+    origin: [f32; 2],
+    step: [f32; 2],
+    res: usize,
+    /// Area of the triangle (m^2) inside the leaf and each texel's prism.
+    area: Vec<f32>,
+    /// Power deposited per texel.
+    power: Vec<DVec3>,
+}
+
+impl Patch {
+    fn uv(&self, p: Vec3) -> (f32, f32) {
+        let (u, v) = ((self.axis + 1) % 3, (self.axis + 2) % 3);
+        (
+            (p[u] - self.origin[0]) / self.step[0],
+            (p[v] - self.origin[1]) / self.step[1],
+        )
+    }
+
+    /// The texel with area nearest to grid position (x, y) (texel units).
+    fn nearest(&self, x: f32, y: f32) -> Option<usize> {
+        let n = self.res;
+        let clamp = |c: f32| (c.max(0.0) as usize).min(n - 1);
+        let k = clamp(x) + n * clamp(y);
+        if self.area[k] > 0.0 {
+            return Some(k);
+        }
+        (0..n * n).filter(|&k| self.area[k] > 0.0).min_by(|&a, &b| {
+            let d = |k: usize| {
+                let (cx, cy) = ((k % n) as f32 + 0.5 - x, (k / n) as f32 + 0.5 - y);
+                cx * cx + cy * cy
+            };
+            d(a).total_cmp(&d(b))
+        })
+    }
+
+    /// Spreads `power` over the texels that the rectangle `[x0, x1] x [y0, y1]` (texel units)
+    /// covers, weighted by overlap times the triangle's share of each texel, so all of it stays
+    /// on the triangle; falls back to the texel nearest the centre.
+    fn deposit(&mut self, rect: [f32; 4], centre: (f32, f32), power: DVec3) {
+        let n = self.res;
+        let [x0, x1, y0, y1] = rect;
+        let full = (self.step[0] * self.step[1]) as f64;
+        let range = |lo: f32, hi: f32| {
+            let a = (lo.floor().max(0.0) as usize).min(n);
+            let b = (hi.ceil().max(0.0) as usize).min(n);
+            a..b
+        };
+        let weight = |i: usize, j: usize, area: &[f32]| {
+            let ou = (x1.min(i as f32 + 1.0) - x0.max(i as f32)).max(0.0) as f64;
+            let ov = (y1.min(j as f32 + 1.0) - y0.max(j as f32)).max(0.0) as f64;
+            ou * ov * area[i + n * j] as f64 / full
+        };
+        let mut total = 0.0;
+        for j in range(y0, y1) {
+            for i in range(x0, x1) {
+                total += weight(i, j, &self.area);
+            }
+        }
+        if total > 0.0 {
+            for j in range(y0, y1) {
+                for i in range(x0, x1) {
+                    let w = weight(i, j, &self.area);
+                    if w > 0.0 {
+                        self.power[i + n * j] += power * (w / total);
+                    }
+                }
+            }
+        } else if let Some(k) = self.nearest(centre.0, centre.1) {
+            self.power[k] += power;
+        }
+    }
+
+    /// Irradiance at `p`: the texel densities interpolated bilinearly between texel centres,
+    /// over the texels the triangle covers.
+    fn irradiance(&self, p: Vec3) -> DVec3 {
+        let n = self.res;
+        let (x, y) = self.uv(p);
+        let (cx, cy) = (x - 0.5, y - 0.5);
+        let (i0, j0) = (cx.floor(), cy.floor());
+        let (fx, fy) = ((cx - i0) as f64, (cy - j0) as f64);
+        let mut sum = DVec3::ZERO;
+        let mut wsum = 0.0;
+        for (di, dj, w) in [
+            (0, 0, (1.0 - fx) * (1.0 - fy)),
+            (1, 0, fx * (1.0 - fy)),
+            (0, 1, (1.0 - fx) * fy),
+            (1, 1, fx * fy),
+        ] {
+            let (i, j) = (i0 as isize + di, j0 as isize + dj);
+            if i < 0 || j < 0 || i >= n as isize || j >= n as isize {
+                continue;
+            }
+            let k = i as usize + n * j as usize;
+            if self.area[k] > 0.0 && w > 0.0 {
+                sum += self.power[k] / self.area[k] as f64 * w;
+                wsum += w;
+            }
+        }
+        if wsum > 0.0 {
+            return sum / wsum;
+        }
+        self.nearest(x, y)
+            .map_or(DVec3::ZERO, |k| self.power[k] / self.area[k] as f64)
+    }
+}
+
+/// The replayed surface light of every leaf: per (leaf, plane, side), a texel grid of power.
+#[derive(Clone, Debug, Default)]
+pub struct SurfaceLight {
+    /// The plane of each (leaf, triangle): the first triangle of the leaf in that plane.
+    plane: HashMap<(u32, u32), u32>,
+    patches: HashMap<(u32, u32, bool), Patch>,
+}
+
+/// Whether two unit normals and plane offsets describe the same plane with the same
+/// orientation (so the same sides), to `tol` metres.
+fn same_plane(n1: Vec3, o1: f32, n2: Vec3, o2: f32, tol: f32) -> bool {
+    n1.dot(n2) > 1.0 - 1e-6 && (o1 - o2).abs() <= tol
+}
+
+impl SurfaceLight {
+    /// Replays every beam of `beams` (accumulated power per beam, the field's layout) in every
+    /// leaf: `res x res` texels per triangle side and leaf.
+    #[must_use]
+    pub fn build(tr: &Transport<'_>, beams: impl Fn(usize) -> Vec3, res: usize) -> Self {
+        let mut out = SurfaceLight::default();
+        let res = res.max(1);
+        for leaf in 0..tr.octree.leaves().len() {
+            let Some(slot) = tr.layout.slot(leaf) else {
+                continue;
+            };
+            if tr.octree.leaf(leaf).is_empty() {
+                continue;
+            }
+            out.group_planes(tr, leaf);
+            let nn = tr.layout.sexels() * tr.layout.sexels();
+            let k = tr.config.beam_rays.max(1);
+            for d in 0..tr.dirs.len() {
+                for (b, index) in tr.layout.cell_direction(slot, d).enumerate() {
+                    let p = beams(index);
+                    if p == Vec3::ZERO {
+                        continue;
+                    }
+                    let share = p.as_dvec3() / (k * k) as f64;
+                    let beam = BeamAt {
+                        dir: d,
+                        axis: b / nn,
+                        sexel: b % nn,
+                    };
+                    for (ray, width) in tr.beam_rays(leaf, beam) {
+                        if let Some((t, tri)) = tr.beam_intersect(leaf, &ray, 0.0, None) {
+                            out.arrive(
+                                tr,
+                                leaf,
+                                tri,
+                                ray.at(t),
+                                ray.dir,
+                                beam.axis,
+                                width,
+                                share,
+                                res,
+                            );
+                        }
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    /// Groups the triangles of `leaf` by plane.
+    fn group_planes(&mut self, tr: &Transport<'_>, leaf: usize) {
+        let tol = 1e-5 * tr.octree.leaf(leaf).side();
+        let tris = tr.octree.leaf_triangles(leaf);
+        for (k, &t) in tris.iter().enumerate() {
+            let f = &tr.facets[t as usize];
+            let first = tris[..k]
+                .iter()
+                .copied()
+                .find(|&o| {
+                    let g = &tr.facets[o as usize];
+                    same_plane(f.normal, f.plane_offset, g.normal, g.plane_offset, tol)
+                })
+                .map_or(t, |o| self.plane[&(leaf as u32, o)]);
+            self.plane.insert((leaf as u32, t), first);
+        }
+    }
+
+    /// The triangles of `leaf` in the plane of `plane` (its first triangle).
+    fn members<'t>(
+        &'t self,
+        tr: &'t Transport<'_>,
+        leaf: usize,
+        plane: u32,
+    ) -> impl Iterator<Item = u32> + 't {
+        tr.octree
+            .leaf_triangles(leaf)
+            .iter()
+            .copied()
+            .filter(move |&t| self.plane.get(&(leaf as u32, t)) == Some(&plane))
+    }
+
+    fn patch(&self, tr: &Transport<'_>, leaf: usize, plane: u32, res: usize) -> Patch {
+        let l = tr.octree.leaf(leaf);
+        let nrm = tr.facets[plane as usize].normal.abs();
+        let axis = if nrm.x >= nrm.y && nrm.x >= nrm.z {
+            0
+        } else if nrm.y >= nrm.z {
+            1
+        } else {
+            2
+        };
+        let (u, v) = ((axis + 1) % 3, (axis + 2) % 3);
+        // The bounding rectangle of the plane's triangles, within the leaf.
+        let mut lo = [f32::INFINITY; 2];
+        let mut hi = [f32::NEG_INFINITY; 2];
+        for t in self.members(tr, leaf, plane) {
+            for p in tr.facets[t as usize].triangle.v {
+                for (k, a) in [u, v].into_iter().enumerate() {
+                    lo[k] = lo[k].min(p[a].max(l.bounds.min[a]));
+                    hi[k] = hi[k].max(p[a].min(l.bounds.max[a]));
+                }
+            }
+        }
+        let tiny = 1e-6 * l.side();
+        let step = [0, 1].map(|k| ((hi[k] - lo[k]).max(tiny)) / res as f32);
+        let mut area = vec![0.0f32; res * res];
+        for j in 0..res {
+            for i in 0..res {
+                let mut b = l.bounds;
+                b.min[u] = if i == 0 {
+                    l.bounds.min[u]
+                } else {
+                    lo[0] + i as f32 * step[0]
+                };
+                b.max[u] = if i + 1 == res {
+                    l.bounds.max[u]
+                } else {
+                    lo[0] + (i + 1) as f32 * step[0]
+                };
+                b.min[v] = if j == 0 {
+                    l.bounds.min[v]
+                } else {
+                    lo[1] + j as f32 * step[1]
+                };
+                b.max[v] = if j + 1 == res {
+                    l.bounds.max[v]
+                } else {
+                    lo[1] + (j + 1) as f32 * step[1]
+                };
+                area[i + res * j] = self
+                    .members(tr, leaf, plane)
+                    .filter_map(|t| tr.facets[t as usize].triangle.clipped(&b))
+                    .map(|(_, a)| a as f32)
+                    .sum();
+            }
+        }
+        Patch {
+            axis,
+            origin: lo,
+            step,
+            res,
+            power: vec![DVec3::ZERO; res * res],
+            area,
+        }
+    }
+
+    /// Books a sub-ray's `power`, travelling along `dir` through a square of side `width` on
+    /// the face normal to `face_axis`, arriving at `point` on `tri`.
+    #[allow(clippy::too_many_arguments)]
+    fn arrive(
+        &mut self,
+        tr: &Transport<'_>,
+        leaf: usize,
+        tri: u32,
+        point: Vec3,
+        dir: Vec3,
+        face_axis: usize,
+        width: f32,
+        power: DVec3,
+        res: usize,
+    ) {
+        let plane = self.plane[&(leaf as u32, tri)];
+        let normal = tr.facets[plane as usize].normal;
+        let back = dir.dot(normal) > 0.0;
+        if !self.patches.contains_key(&(leaf as u32, plane, back)) {
+            let p = self.patch(tr, leaf, plane, res);
+            self.patches.insert((leaf as u32, plane, back), p);
+        }
+        let Some(patch) = self.patches.get_mut(&(leaf as u32, plane, back)) else {
+            return;
+        };
+        // The square's edges, projected along `dir` onto the triangle's plane, then onto the
+        // texel grid's axes: the footprint's bounding rectangle, in texel units.
+        let (u, v) = ((patch.axis + 1) % 3, (patch.axis + 2) % 3);
+        let nd = normal.dot(dir);
+        let mut half = [0.0f32; 2];
+        for a in [(face_axis + 1) % 3, (face_axis + 2) % 3] {
+            let mut e = Vec3::ZERO;
+            e[a] = width;
+            let ep = e - dir * (normal.dot(e) / nd);
+            half[0] += 0.5 * ep[u].abs();
+            half[1] += 0.5 * ep[v].abs();
+        }
+        let (x, y) = patch.uv(point);
+        let (hx, hy) = (half[0] / patch.step[0], half[1] / patch.step[1]);
+        patch.deposit([x - hx, x + hx, y - hy, y + hy], (x, y), power);
+    }
+
+    /// Irradiance (W/m^2) at `point` on side `back` of `tri` in `leaf` from the beams that
+    /// reached it (not the intra-cell light).
+    #[must_use]
+    pub fn irradiance(&self, leaf: u32, tri: u32, back: bool, point: Vec3) -> DVec3 {
+        let Some(&plane) = self.plane.get(&(leaf, tri)) else {
+            return DVec3::ZERO;
+        };
+        self.patches
+            .get(&(leaf, plane, back))
+            .map_or(DVec3::ZERO, |p| p.irradiance(point))
+    }
+
+    /// The power held per plane, as (leaf, the plane's first triangle, side, power).
+    pub fn planes(&self) -> impl Iterator<Item = (u32, u32, bool, DVec3)> + '_ {
+        self.patches
+            .iter()
+            .map(|(&(leaf, plane, back), p)| (leaf, plane, back, p.power.iter().sum()))
+    }
+
+    /// Total power held (W), for conservation checks.
+    #[must_use]
+    pub fn power(&self) -> DVec3 {
+        self.patches.values().flat_map(|p| p.power.iter()).sum()
+    }
+
+    /// Memory held by the texel grids, in bytes.
+    #[must_use]
+    pub fn bytes(&self) -> usize {
+        self.patches
+            .values()
+            .map(|p| p.area.len() * (4 + 24) + std::mem::size_of::<Patch>())
+            .sum()
+    }
+}
