@@ -145,10 +145,23 @@ impl PathTracer {
     /// One path's estimate of the radiance arriving along `ray` (unit direction) at its origin.
     #[must_use]
     pub fn radiance(&self, ray: Ray, max_bounces: u32, rng: &mut Rng) -> Vec3 {
+        self.radiance_from(ray, None, max_bounces, rng)
+    }
+
+    /// One estimate of the irradiance (W/m^2) on side `m` (unit normal) of the point `p` of
+    /// triangle `tri`: pi times the radiance along a cosine-distributed direction.
+    #[must_use]
+    pub fn irradiance(&self, p: Vec3, m: Vec3, tri: u32, max_bounces: u32, rng: &mut Rng) -> Vec3 {
+        let w = crate::sampling::cosine_hemisphere(m, rng.uniform(), rng.uniform());
+        std::f32::consts::PI * self.radiance_from(Ray::new(p, w), Some(tri), max_bounces, rng)
+    }
+
+    /// [`Self::radiance`] for a ray leaving triangle `skip`.
+    fn radiance_from(&self, ray: Ray, skip: Option<u32>, max_bounces: u32, rng: &mut Rng) -> Vec3 {
         let mut l = Vec3::ZERO;
         let mut beta = Vec3::ONE;
         let mut ray = ray;
-        let mut skip = None;
+        let mut skip = skip;
         // Density of the BRDF draw that made `ray`, for MIS on emitters it hits (None: an eye ray).
         let mut bsdf_pdf: Option<f32> = None;
         for bounce in 0..max_bounces {
@@ -215,7 +228,9 @@ impl PathTracer {
                     let f = brdf.eval(wo, wi, m);
                     let ray = Ray::new(p, wi);
                     if f.max_element() > 0.0
-                        && !self.bvh.occluded(&ray, self.eps, dist * (1.0 - 1e-4), Some(tri))
+                        && !self
+                            .bvh
+                            .occluded(&ray, self.eps, dist * (1.0 - 1e-4), Some(tri))
                     {
                         let pl = self.pick_density[e as usize] * dist2 / cos_l;
                         let w = power_heuristic(pl, brdf.pdf(wo, wi, m));

@@ -23,6 +23,7 @@
 
 pub mod brdf;
 pub mod bvh;
+pub mod compare;
 pub mod integrator;
 pub mod sampling;
 
