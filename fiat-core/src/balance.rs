@@ -640,12 +640,64 @@ impl Transport<'_> {
             Some(e) => {
                 let l = self.octree.leaf(e.leaf);
                 let s = sexel::containing(l, e.axis, self.layout.sexels(), e.point);
+                let face = Face::entered_by(ray.dir, e.axis);
+                let s = self.same_side_sexel(e.leaf, face, e.point, s);
                 Destination::Beam {
                     slot: e.slot,
                     index: self.layout.index(e.slot, d, e.axis, s),
                 }
             }
         }
+    }
+
+    /// The sexel of `leaf`'s `face` that light arriving at `from` (on that face) is stored in:
+    /// `s` (the sexel holding `from`), unless a triangle of the leaf separates `from` from the
+    /// centre of `s`, where the beam is launched again when the leaf is balanced. Then the
+    /// nearest neighbour of `s` whose centre lies on `from`'s side: launched from the other
+    /// side, the light would start inside the object the triangle bounds (a block on the
+    /// floor of the Cornell box held 2.4% of all beam power inside it).
+    #[inline]
+    #[must_use]
+    pub fn same_side_sexel(&self, leaf: usize, face: Face, from: Vec3, s: usize) -> usize {
+        let tris = self.octree.leaf_triangles(leaf);
+        if tris.is_empty() {
+            return s;
+        }
+        let l = self.octree.leaf(leaf);
+        let n = self.layout.sexels();
+        let clear = |k: usize| {
+            let c = sexel::point(l, face, n, k, 0.5, 0.5);
+            let ray = Ray::new(from, c - from);
+            !tris.iter().any(|&t| {
+                let f = &self.facets[t as usize];
+                // Only a triangle whose plane has the two points on opposite sides can
+                // separate them: two dot products rule out most.
+                let (a, b) = (
+                    f.normal.dot(from) - f.plane_offset,
+                    f.normal.dot(c) - f.plane_offset,
+                );
+                (a > 0.0) != (b > 0.0) && f.triangle.intersect(&ray, 0.0, 1.0).is_some()
+            })
+        };
+        if clear(s) {
+            return s;
+        }
+        let (i, j) = ((s % n) as isize, (s / n) as isize);
+        let mut best: Option<(f32, usize)> = None;
+        for dj in -1..=1isize {
+            for di in -1..=1isize {
+                let (a, b) = (i + di, j + dj);
+                if (di, dj) == (0, 0) || a < 0 || b < 0 || a >= n as isize || b >= n as isize {
+                    continue;
+                }
+                let k = (a + b * n as isize) as usize;
+                let d = (sexel::point(l, face, n, k, 0.5, 0.5) - from).length_squared();
+                if best.is_none_or(|(bd, _)| d < bd) && clear(k) {
+                    best = Some((d, k));
+                }
+            }
+        }
+        best.map_or(s, |(_, k)| k)
     }
 
     /// Where `ray`, leaving `leaf`, enters the next leaf that holds light (through empty
@@ -739,6 +791,9 @@ impl Transport<'_> {
                 let share = power * (((uhi - ulo) as f64 / lu) * ((vhi - vlo) as f64 / lv));
                 let on_face = ulo >= u0 && uhi <= u1 && vlo >= v0 && vhi <= v1;
                 let (mut slot, mut target) = (e.slot, l);
+                // Where the part's light is known to be: the central ray's entry, or the part's
+                // own centre once it is carried beyond this face.
+                let mut from = e.point;
                 if !on_face {
                     // The part lies in the same plane, beyond this leaf's face. It goes to the
                     // leaf beyond only if its own centre line got there unblocked and inside
@@ -755,6 +810,7 @@ impl Transport<'_> {
                             d,
                             (ulo, uhi),
                             (vlo, vhi),
+                            from,
                             share,
                             out,
                         );
@@ -765,7 +821,7 @@ impl Transport<'_> {
                     let plane = e.point[axis];
                     let shares_plane = nl.bounds.min[axis] == plane || nl.bounds.max[axis] == plane;
                     match self.layout.slot(next) {
-                        Some(ns) if shares_plane => (slot, target) = (ns, nl),
+                        Some(ns) if shares_plane => (slot, target, from) = (ns, nl, q),
                         None if shares_plane => {
                             // An empty leaf: the part travels on through it.
                             self.propagate_light(next, &Ray::new(q, ray.dir), d, share, out);
@@ -774,7 +830,17 @@ impl Transport<'_> {
                         _ => {} // stays on this face's edge
                     }
                 }
-                self.split_square(slot, target, axis, d, (ulo, uhi), (vlo, vhi), share, out);
+                self.split_square(
+                    slot,
+                    target,
+                    axis,
+                    d,
+                    (ulo, uhi),
+                    (vlo, vhi),
+                    from,
+                    share,
+                    out,
+                );
             }
         }
     }
@@ -817,6 +883,9 @@ impl Transport<'_> {
     /// Deposits `power` over the sexels of `leaf`'s face normal to `axis` (beams of direction
     /// `d`) that the rectangle `u x v` (world coordinates of the face's two axes) covers, by
     /// area; the rectangle is clipped to the face first (what lies beyond goes to the edge).
+    /// A sexel whose centre a triangle of the leaf separates from `from` (where the light is
+    /// known to be) passes its share to a neighbour on `from`'s side
+    /// ([`Self::same_side_sexel`]).
     #[allow(clippy::too_many_arguments)]
     fn split_square(
         &self,
@@ -826,6 +895,7 @@ impl Transport<'_> {
         d: usize,
         u: (f32, f32),
         v: (f32, f32),
+        from: Vec3,
         power: DVec3,
         out: &mut impl Outlet,
     ) {
@@ -835,9 +905,12 @@ impl Transport<'_> {
         let to = |x: f32, a: usize| (x - leaf.bounds.min[a]) / step;
         let cu = cover(to(u.0, ua), to(u.1, ua), n);
         let cv = cover(to(v.0, va), to(v.1, va), n);
+        let face = Face::entered_by(self.dirs.get(d), axis);
+        let leaf_index = self.layout.leaf_of(slot);
         for (i, wu) in overlaps(cu) {
             for (j, wv) in overlaps(cv) {
-                let index = self.layout.index(slot, d, axis, i + n * j);
+                let s = self.same_side_sexel(leaf_index, face, from, i + n * j);
+                let index = self.layout.index(slot, d, axis, s);
                 out.deposit(slot, index, power * (wu * wv));
             }
         }
