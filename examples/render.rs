@@ -204,6 +204,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
             "seconds_total": total,
             "seconds_serial": setup,
             "light_field_bytes": solver.field().bytes(),
+            "first_flight_bytes": solver.first_flight().map_or(0, |f| f.field().bytes()),
         });
         std::fs::write(path, serde_json::to_string_pretty(&stats)?)
             .map_err(|e| format!("{}: {e}", path.display()))?;

@@ -143,12 +143,16 @@ impl SolveOptions {
         Ok(())
     }
 
-    /// Bytes one cell's beams take at these settings.
+    /// Bytes one cell's beams take at these settings: the solve's light field and the field
+    /// of its first flight ([`Solver::first_flight`]), which shading allocates once.
     #[must_use]
     pub fn bytes_per_cell(&self) -> u64 {
-        LightField::estimate_bytes(1, self.directions, self.sexels)
+        FIELDS * LightField::estimate_bytes(1, self.directions, self.sexels)
     }
 }
+
+/// Light fields a solver holds at most: its own and its first flight's.
+const FIELDS: u64 = 2;
 
 /// Why a solve stopped.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -282,7 +286,7 @@ impl Solver {
             options.sexels,
             options.skip_empty,
         );
-        let estimate = layout.len() as u64 * BYTES_PER_BEAM;
+        let estimate = FIELDS * layout.len() as u64 * BYTES_PER_BEAM;
         if estimate > options.memory_limit_bytes {
             return Err(too_large(layout.cells() as u64));
         }
