@@ -2,6 +2,8 @@
 //! scene 2a against the reference path tracer, so that a change that brings the dark bias back
 //! fails here.
 
+mod common;
+
 use fiat::glam::{DVec3, Vec3};
 use fiat::reference::{compare, PathTracer, ReferenceOptions};
 use fiat::{scenes, Camera, Gather, Material, Scene, ShadeOptions, Shader, SolveOptions, Solver};
@@ -9,54 +11,13 @@ use fiat::{scenes, Camera, Gather, Material, Scene, ShadeOptions, Shader, SolveO
 /// The closed unit cube, all 12 triangles emitting `Le = 1` inward with `Kd = 0.5`: the exact
 /// radiance is 2 everywhere. The camera of issue 13.
 fn furnace() -> Scene {
-    let mut s = Scene::new("furnace");
-    let m = s.add_material(Material::diffuse("wall", Vec3::splat(0.5)).with_emission(Vec3::ONE));
-    let p = Vec3::new;
-    s.add_quad(
-        p(0., 0., 0.),
-        p(0., 0., 1.),
-        p(1., 0., 1.),
-        p(1., 0., 0.),
-        m,
-    );
-    s.add_quad(
-        p(0., 1., 0.),
-        p(1., 1., 0.),
-        p(1., 1., 1.),
-        p(0., 1., 1.),
-        m,
-    );
-    s.add_quad(
-        p(0., 0., 0.),
-        p(1., 0., 0.),
-        p(1., 1., 0.),
-        p(0., 1., 0.),
-        m,
-    );
-    s.add_quad(
-        p(0., 0., 0.),
-        p(0., 1., 0.),
-        p(0., 1., 1.),
-        p(0., 0., 1.),
-        m,
-    );
-    s.add_quad(
-        p(1., 0., 0.),
-        p(1., 0., 1.),
-        p(1., 1., 1.),
-        p(1., 1., 0.),
-        m,
-    );
-    s.add_quad(
-        p(0., 0., 1.),
-        p(0., 1., 1.),
-        p(1., 1., 1.),
-        p(1., 0., 1.),
-        m,
-    );
+    let mut s = common::closed_box(0.5, 1.0);
+    for m in &mut s.materials {
+        *m = Material::diffuse(&m.name, Vec3::splat(0.5)).with_emission(Vec3::ONE);
+    }
     s.camera = Some(Camera {
-        position: p(0.3, 0.4, 0.7),
-        target: p(0.8, 0.6, 0.1),
+        position: Vec3::new(0.3, 0.4, 0.7),
+        target: Vec3::new(0.8, 0.6, 0.1),
         up: Vec3::Y,
         vfov_deg: 90.0,
         width: 64,

@@ -282,6 +282,17 @@ pub enum Destination {
     Escaped,
 }
 
+/// How a walked segment ends ([`Transport::walk_segment`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SegmentEnd {
+    /// It reached its end meeting nothing.
+    Clear,
+    /// A triangle met it first.
+    Blocked,
+    /// It left the root cube first.
+    Escaped,
+}
+
 /// Where a ray that leaves a leaf enters the next leaf that holds light.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Entry {
@@ -802,32 +813,24 @@ impl Transport<'_> {
                     q[u] = 0.5 * (ulo + uhi);
                     q[v] = 0.5 * (vlo + vhi);
                     let origin = ray.origin + (q - e.point);
-                    if !self.clear_path(origin, q, ray.dir) {
-                        self.split_square(
-                            slot,
-                            target,
-                            axis,
-                            d,
-                            (ulo, uhi),
-                            (vlo, vhi),
-                            from,
-                            share,
-                            out,
-                        );
-                        continue;
-                    }
-                    let next = self.octree.locate(q, ray.dir);
-                    let nl = self.octree.leaf(next);
-                    let plane = e.point[axis];
-                    let shares_plane = nl.bounds.min[axis] == plane || nl.bounds.max[axis] == plane;
-                    match self.layout.slot(next) {
-                        Some(ns) if shares_plane => (slot, target, from) = (ns, nl, q),
-                        None if shares_plane => {
-                            // An empty leaf: the part travels on through it.
-                            self.propagate_light(next, &Ray::new(q, ray.dir), d, share, out);
-                            continue;
+                    // Blocked or outside the root cube: it stays on this face's edge.
+                    let next = self
+                        .clear_path(origin, q, ray.dir)
+                        .then(|| self.octree.locate(q, ray.dir));
+                    if let Some(next) = next {
+                        let nl = self.octree.leaf(next);
+                        let plane = e.point[axis];
+                        let shares_plane =
+                            nl.bounds.min[axis] == plane || nl.bounds.max[axis] == plane;
+                        match self.layout.slot(next) {
+                            Some(ns) if shares_plane => (slot, target, from) = (ns, nl, q),
+                            None if shares_plane => {
+                                // An empty leaf: the part travels on through it.
+                                self.propagate_light(next, &Ray::new(q, ray.dir), d, share, out);
+                                continue;
+                            }
+                            _ => {} // stays on this face's edge
                         }
-                        _ => {} // stays on this face's edge
                     }
                 }
                 self.split_square(
@@ -845,30 +848,47 @@ impl Transport<'_> {
         }
     }
 
-    /// Whether the segment from `from` to `to` (along `dir`) stays inside the root cube and meets
-    /// no triangle, walking the leaves it crosses.
+    /// Whether the segment from `from` to `to` (along unit `dir`) stays inside the root cube
+    /// and meets no triangle.
     fn clear_path(&self, from: Vec3, to: Vec3, dir: Vec3) -> bool {
         let root = self.octree.root();
         if !root.contains(from) || !root.contains(to) {
             return false;
         }
-        let length = (to - from).dot(dir);
-        let mut leaf = self.octree.locate(from, dir);
+        let leaf = self.octree.locate(from, dir);
+        self.walk_segment(leaf, from, dir, (to - from).dot(dir), None) == SegmentEnd::Clear
+    }
+
+    /// Walks the segment from `from` (in `leaf`) along unit `dir` for `length` metres (an
+    /// infinite length: to the root cube's boundary) through the leaves it crosses: whether a
+    /// triangle other than `exclude` meets it first, it leaves the root cube first, or it gets
+    /// there. Hits within `1e-5` of a leaf's side of either end do not count. Shading's shadow
+    /// rays use it too ([`crate::direct`]).
+    #[must_use]
+    pub fn walk_segment(
+        &self,
+        leaf: usize,
+        from: Vec3,
+        dir: Vec3,
+        length: f32,
+        exclude: Option<u32>,
+    ) -> SegmentEnd {
+        let mut leaf = leaf;
         let mut ray = Ray::new(from, dir);
         let mut travelled = 0.0f32;
         loop {
             let (t_exit, _) = self.octree.leaf(leaf).bounds.exit(&ray);
             let eps = 1e-5 * self.octree.leaf(leaf).side();
-            if let Some((t, _)) = self.beam_intersect(leaf, &ray, eps, None) {
+            if let Some((t, _)) = self.beam_intersect(leaf, &ray, eps, exclude) {
                 if travelled + t < length - eps {
-                    return false;
+                    return SegmentEnd::Blocked;
                 }
             }
             if travelled + t_exit >= length - eps {
-                return true;
+                return SegmentEnd::Clear;
             }
             match self.octree.exit(leaf, &ray) {
-                Exit::Escaped => return false,
+                Exit::Escaped => return SegmentEnd::Escaped,
                 Exit::Enter {
                     leaf: next, point, ..
                 } => {

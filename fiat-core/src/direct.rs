@@ -12,9 +12,7 @@
 //! Owns visibility between two points and the direct-light sum. Reads the scene data of
 //! [`Transport`]; knows nothing of the light field.
 
-use crate::balance::Transport;
-use crate::geometry::Ray;
-use crate::octree::Exit;
+use crate::balance::{SegmentEnd, Transport};
 use crate::reflectance::{mirror, Surface};
 use glam::{DVec3, Vec3};
 use std::f64::consts::PI;
@@ -137,33 +135,7 @@ impl DirectLight {
         dir: Vec3,
         length: f32,
     ) -> bool {
-        let mut leaf = leaf;
-        let mut ray = Ray::new(p, dir);
-        let mut travelled = 0.0f32;
-        let end = length * (1.0 - 1e-4);
-        loop {
-            let eps = 1e-5 * tr.octree.leaf(leaf).side();
-            let t_min = if travelled == 0.0 { eps } else { 0.0 };
-            if let Some((t, _)) = tr.beam_intersect(leaf, &ray, t_min, Some(tri)) {
-                if travelled + t < end {
-                    return false;
-                }
-            }
-            let (t_exit, _) = tr.octree.leaf(leaf).bounds.exit(&ray);
-            if travelled + t_exit >= end {
-                return true;
-            }
-            match tr.octree.exit(leaf, &ray) {
-                Exit::Escaped => return true,
-                Exit::Enter {
-                    leaf: next, point, ..
-                } => {
-                    travelled += (point - ray.origin).dot(dir);
-                    leaf = next;
-                    ray = Ray::new(point, dir);
-                }
-            }
-        }
+        tr.walk_segment(leaf, p, dir, length, Some(tri)) != SegmentEnd::Blocked
     }
 }
 

@@ -43,7 +43,7 @@ pub mod surface;
 
 pub use balance::{
     Arrival, BeamAt, Destination, DirectOutlet, Entry, Facet, Hit, HitBins, IntraKey, KernelConfig,
-    Outlet, Scratch, Transport,
+    Outlet, Scratch, SegmentEnd, Transport,
 };
 pub use budget::{Budget, CellBudget, Tally};
 pub use camera::Camera;

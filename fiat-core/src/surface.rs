@@ -258,27 +258,16 @@ impl SurfaceLight {
         let mut area = vec![0.0f32; res * res];
         for j in 0..res {
             for i in 0..res {
+                // The texel's prism within the leaf; the outer texels reach the leaf's faces.
                 let mut b = l.bounds;
-                b.min[u] = if i == 0 {
-                    l.bounds.min[u]
-                } else {
-                    lo[0] + i as f32 * step[0]
-                };
-                b.max[u] = if i + 1 == res {
-                    l.bounds.max[u]
-                } else {
-                    lo[0] + (i + 1) as f32 * step[0]
-                };
-                b.min[v] = if j == 0 {
-                    l.bounds.min[v]
-                } else {
-                    lo[1] + j as f32 * step[1]
-                };
-                b.max[v] = if j + 1 == res {
-                    l.bounds.max[v]
-                } else {
-                    lo[1] + (j + 1) as f32 * step[1]
-                };
+                for (a, k, c) in [(u, i, 0), (v, j, 1)] {
+                    if k > 0 {
+                        b.min[a] = lo[c] + k as f32 * step[c];
+                    }
+                    if k + 1 < res {
+                        b.max[a] = lo[c] + (k + 1) as f32 * step[c];
+                    }
+                }
                 area[i + res * j] = self
                     .members(tr, leaf, plane)
                     .filter_map(|t| tr.facets[t as usize].triangle.clipped(&b))
