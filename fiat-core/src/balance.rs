@@ -145,7 +145,11 @@ impl HitBins {
         let back = tr.dirs.get(a.dir as usize).dot(f.normal) > 0.0;
         let glossy = tr.reflectance.surface(f.material).is_glossy();
         // A diffuse bin keeps the first arrival's direction: only its side matters.
-        let dir_key = if glossy { a.dir } else { u32::MAX };
+        let dir_key = if glossy || tr.config.intra_by_direction {
+            a.dir
+        } else {
+            u32::MAX
+        };
         let key = ((a.triangle as u64) << 33) | ((back as u64) << 32) | dir_key as u64;
         let next = self.bins.len() as u32;
         let i = *self.index.entry(key).or_insert(next) as usize;
@@ -427,6 +431,10 @@ pub struct KernelConfig {
     pub surface_samples: usize,
     /// Beams split by area among the sexels they arrive on ([`Transport::propagate_beam`]).
     pub beam_footprints: bool,
+    /// Intra-cell light binned by incoming direction on every material, not only on glossy
+    /// ones: the first-flight solve ([`crate::Solver::first_flight`]), whose surfaces are all
+    /// black, bins so that shading can subtract it from any material's bins.
+    pub intra_by_direction: bool,
 }
 
 /// Everything read-only that balancing needs, borrowed: the shared input of every kernel.

@@ -437,7 +437,12 @@ fn gather(view: &LightView<'_>, v: &Visible, options: ShadeOptions) -> (DVec3, D
         let clip_area = facet.triangle.clipped(&l.bounds).map_or(0.0, |(_, a)| a);
         if clip_area > 0.0 {
             for (&(_, key), &power) in bins {
+                // The first flight's bins are per direction on every material
+                // ([`crate::KernelConfig::intra_by_direction`]): a diffuse bin takes them all.
                 let first = match (&view.first, split) {
+                    (Some(f), true) if key.dir == u32::MAX => {
+                        f.intra.range(lo..=hi).map(|(_, p)| *p).sum::<DVec3>()
+                    }
                     (Some(f), true) => f.intra.get(&(v.leaf, key)).copied().unwrap_or_default(),
                     _ => DVec3::ZERO,
                 };

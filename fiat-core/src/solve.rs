@@ -205,6 +205,8 @@ pub struct Solver {
     /// The scene with every surface black, whose solve is the light's first flight alone
     /// ([`Solver::first_flight`]); `None` in that solver itself.
     black: Option<Box<Scene>>,
+    /// Whether this is a first-flight solve itself.
+    is_first_flight: bool,
     first_flight: std::sync::OnceLock<Option<Box<Solver>>>,
 }
 
@@ -252,6 +254,18 @@ impl Solver {
         scene: &Scene,
         options: SolveOptions,
         distribute: impl FnMut(&Transport<'_>, usize, &[Hit], &mut [Vec3], &mut Tally, &mut HitBins),
+    ) -> Result<Solver> {
+        Self::construct(scene, options, distribute, false)
+    }
+
+    /// [`Solver::new_with`]; `first_flight` builds the black solve of
+    /// [`Solver::first_flight`] (its intra-cell light binned by direction, no black copy of
+    /// its own).
+    fn construct(
+        scene: &Scene,
+        options: SolveOptions,
+        distribute: impl FnMut(&Transport<'_>, usize, &[Hit], &mut [Vec3], &mut Tally, &mut HitBins),
+        first_flight: bool,
     ) -> Result<Solver> {
         options.validate()?;
         scene.validate()?;
@@ -317,6 +331,7 @@ impl Solver {
                 .map(|l| (l.direction, l.irradiance.as_dvec3()))
                 .collect(),
             black: None,
+            is_first_flight: first_flight,
             first_flight: std::sync::OnceLock::new(),
         };
         solver.dirty = vec![true; solver.octree.leaves().len()];
@@ -327,7 +342,9 @@ impl Solver {
         if solver.budget.emitted.max_element() <= 0.0 {
             return Err(FiatError::NoLight);
         }
-        solver.black = Some(Box::new(black_copy(scene)));
+        if !first_flight {
+            solver.black = Some(Box::new(black_copy(scene)));
+        }
         Ok(solver)
     }
 
@@ -347,8 +364,15 @@ impl Solver {
                 };
                 // The same geometry and options as this solver, which validated them; a
                 // failure here leaves shading without the split (the field's light as it is).
-                let mut first = Solver::new(black, options).ok()?;
-                first.black = None;
+                let distribute = |tr: &Transport<'_>,
+                                  leaf,
+                                  hits: &[Hit],
+                                  pending: &mut [Vec3],
+                                  tally: &mut Tally,
+                                  bins: &mut HitBins| {
+                    tr.distribute(leaf, hits, pending, tally, bins)
+                };
+                let mut first = Solver::construct(black, options, distribute, true).ok()?;
                 first.solve();
                 Some(Box::new(first))
             })
@@ -698,6 +722,7 @@ impl Solver {
             max_intra_bounces: self.options.max_intra_bounces,
             surface_samples: self.options.surface_samples,
             beam_footprints: self.options.beam_footprints,
+            intra_by_direction: self.is_first_flight,
         }
     }
 
