@@ -10,10 +10,14 @@
 //! where FIAT is darker, red where brighter, full at 25%) into `--out`.
 
 use clap::Parser;
+
+#[path = "shared/solve_args.rs"]
+mod solve_args;
 use fiat::output::{read_exr, write_exr, write_png};
 use fiat::reference::{compare, PathTracer, ReferenceImage, ReferenceOptions};
-use fiat::{glam::DVec3, glam::Vec3, Camera, Lub, Normalisation, Reconstruction, Scene};
-use fiat::{ShadeOptions, Shader, SolveOptions};
+use fiat::Shader;
+use fiat::{glam::DVec3, glam::Vec3, Camera, Lub, Scene};
+use solve_args::SolveArgs;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -23,34 +27,6 @@ struct Args {
     /// Scenes: built-in names or .json files, comma separated.
     #[arg(long, default_value = "scene2a", value_delimiter = ',')]
     scenes: Vec<String>,
-    /// Number of directions (12, 48, 192, 768, 3072).
-    #[arg(long)]
-    directions: Option<usize>,
-    /// Sexels per face side.
-    #[arg(long)]
-    sexels: Option<usize>,
-    /// Deepest octree subdivision.
-    #[arg(long)]
-    max_depth: Option<u32>,
-    /// Stop when unprocessed power < threshold x emitted.
-    #[arg(long)]
-    threshold: Option<f64>,
-    /// Lobe normalisation: exact, conserving or upper-bound.
-    #[arg(long, default_value = "exact")]
-    normalisation: String,
-    /// Reconstruction of beams between sexels: bilinear or nearest.
-    #[arg(long, default_value = "bilinear")]
-    reconstruction: String,
-    /// How shading reads the beams' light: surface (the power they deposited, replayed) or
-    /// sexels (the paper's FindHitSexel and ShineBeam).
-    #[arg(long, default_value = "surface")]
-    gather: String,
-    /// Balancing strategy (as `render --strategy`) and its threads.
-    #[arg(long, default_value = "serial")]
-    strategy: String,
-    /// Worker threads of the strategy.
-    #[arg(long, default_value_t = 1)]
-    threads: usize,
     /// Image width and height (default: the scene camera's).
     #[arg(long)]
     size: Option<u32>,
@@ -72,6 +48,8 @@ struct Args {
     /// Write one JSON record per scene to this file.
     #[arg(long)]
     json: Option<PathBuf>,
+    #[command(flatten)]
+    solve: SolveArgs,
 }
 
 /// FNV-1a over the bits of everything that determines a reference image.
@@ -226,8 +204,8 @@ fn false_colour(e: f64) -> Vec3 {
 }
 
 fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
-    let normalisation: Normalisation = args.normalisation.parse()?;
-    let reconstruction: Reconstruction = args.reconstruction.parse()?;
+    let options = args.solve.solve_options()?;
+    let shade = args.solve.shade_options()?;
     if args.spp == 0 {
         return Err("--spp: must be at least 1".into());
     }
@@ -241,26 +219,10 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         if let Some(s) = args.size {
             (camera.width, camera.height) = (s, s);
         }
-        let d = SolveOptions::default();
-        let options = SolveOptions {
-            directions: args.directions.unwrap_or(d.directions),
-            sexels: args.sexels.unwrap_or(d.sexels),
-            max_depth: args.max_depth.unwrap_or(d.max_depth),
-            threshold: args.threshold.unwrap_or(d.threshold),
-            normalisation,
-            ..d
-        };
         let start = Instant::now();
-        let mut strategy = fiat::parallel::by_name(&args.strategy, args.threads)?;
+        let mut strategy = fiat::parallel::by_name(&args.solve.strategy, args.solve.threads)?;
         let mut solver = fiat::parallel::solver(&scene, options, strategy.as_mut())?;
-        let shader = Shader::new(
-            &solver.transport(),
-            camera,
-            ShadeOptions {
-                reconstruction,
-                gather: args.gather.parse()?,
-            },
-        )?;
+        let shader = Shader::new(&solver.transport(), camera, shade)?;
         fiat::parallel::solve(&mut solver, strategy.as_mut())?;
         let lub = solver.render(&shader);
         let fiat_secs = start.elapsed().as_secs_f64();
@@ -352,7 +314,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
             "sexels": options.sexels,
             "max_depth": options.max_depth,
             "threshold": options.threshold,
-            "normalisation": normalisation.name(),
+            "normalisation": options.normalisation.name(),
             "width": camera.width,
             "height": camera.height,
             "block_l1": block,

@@ -4,9 +4,13 @@
 //! `cargo run --release --example render` renders the built-in scene 2; `--help` lists flags.
 
 use clap::Parser;
+
+#[path = "shared/solve_args.rs"]
+mod solve_args;
 use fiat::output::{write_exr, write_png};
-use fiat::{Normalisation, Reconstruction, ShadeOptions, Shader, SolveOptions};
+use fiat::Shader;
 use indicatif::{ProgressBar, ProgressStyle};
+use solve_args::SolveArgs;
 use std::ops::ControlFlow;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -29,45 +33,6 @@ struct Args {
     /// Balances between snapshots.
     #[arg(long, default_value_t = 100)]
     snapshot_every: usize,
-    /// Number of directions (12, 48, 192, 768, 3072).
-    #[arg(long)]
-    directions: Option<usize>,
-    /// Sexels per face side.
-    #[arg(long)]
-    sexels: Option<usize>,
-    /// Deepest octree subdivision.
-    #[arg(long)]
-    max_depth: Option<u32>,
-    /// Triangles a cell may hold before it is split.
-    #[arg(long)]
-    max_objects: Option<usize>,
-    /// Stop when unprocessed power < threshold x emitted.
-    #[arg(long)]
-    threshold: Option<f64>,
-    /// Lobe normalisation: exact, conserving or upper-bound.
-    #[arg(long, default_value = "exact")]
-    normalisation: String,
-    /// Surfaces sampled m x m per triangle where intra-cell light is sent on (1..=64).
-    #[arg(long)]
-    surface_samples: Option<usize>,
-    /// Send each beam whole to the sexel of its central ray (the paper's FindDestinationSexel)
-    /// instead of splitting its footprint over the sexels it covers.
-    #[arg(long)]
-    central_rays: bool,
-    /// Reconstruction of beams between sexels: bilinear or nearest.
-    #[arg(long, default_value = "bilinear")]
-    reconstruction: String,
-    /// How shading reads the beams' light: surface (the power they deposited, replayed) or
-    /// sexels (the paper's FindHitSexel and ShineBeam).
-    #[arg(long, default_value = "surface")]
-    gather: String,
-    /// Balancing strategy: serial, face-split, sexel-split, locks, private-buffers,
-    /// pooled-buffers, direction-ownership, atomics, rayon-reduce.
-    #[arg(long, default_value = "serial")]
-    strategy: String,
-    /// Worker threads of the strategy.
-    #[arg(long, default_value_t = 1)]
-    threads: usize,
     /// Image width (default: the scene camera's).
     #[arg(long)]
     width: Option<u32>,
@@ -81,6 +46,8 @@ struct Args {
     /// Radiance that maps to white is 1 / exposure.
     #[arg(long, default_value_t = 1.0)]
     exposure: f32,
+    #[command(flatten)]
+    solve: SolveArgs,
 }
 
 fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
@@ -100,32 +67,14 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         );
     }
     let scene = loaded.scene;
-    let d = SolveOptions::default();
-    let options = SolveOptions {
-        directions: args.directions.unwrap_or(d.directions),
-        sexels: args.sexels.unwrap_or(d.sexels),
-        max_depth: args.max_depth.unwrap_or(d.max_depth),
-        max_objects: args.max_objects.unwrap_or(d.max_objects),
-        threshold: args.threshold.unwrap_or(d.threshold),
-        surface_samples: args.surface_samples.unwrap_or(d.surface_samples),
-        beam_footprints: !args.central_rays && d.beam_footprints,
-        normalisation: args.normalisation.parse::<Normalisation>()?,
-        ..d
-    };
-    let reconstruction: Reconstruction = args.reconstruction.parse()?;
+    let options = args.solve.solve_options()?;
+    let shade = args.solve.shade_options()?;
     let mut camera = scene.camera.ok_or("the scene has no camera")?;
     camera.width = args.width.unwrap_or(camera.width);
     camera.height = args.height.unwrap_or(camera.height);
-    let mut strategy = fiat::parallel::by_name(&args.strategy, args.threads)?;
+    let mut strategy = fiat::parallel::by_name(&args.solve.strategy, args.solve.threads)?;
     let mut solver = fiat::parallel::solver(&scene, options, strategy.as_mut())?;
-    let shader = Shader::new(
-        &solver.transport(),
-        camera,
-        ShadeOptions {
-            reconstruction,
-            gather: args.gather.parse()?,
-        },
-    )?;
+    let shader = Shader::new(&solver.transport(), camera, shade)?;
     let setup = start.elapsed().as_secs_f64();
     if let Some(dir) = &args.snapshots {
         std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
