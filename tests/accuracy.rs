@@ -127,3 +127,32 @@ fn scene2a_stays_close_to_the_reference() {
         }
     }
 }
+
+#[test]
+fn the_surface_light_replays_exactly_the_incident_power() {
+    // Every beam's balanced power, traced again along the balancer's own rays, plus the
+    // intra-cell light, is the power the budget booked as arriving on surfaces.
+    // The Cornell box one level shallower, to keep the suite quick: blocks still cut its cells.
+    let shallow = SolveOptions {
+        max_depth: 2,
+        ..SolveOptions::default()
+    };
+    for (scene, options) in [
+        (furnace(), SolveOptions::default()),
+        (scenes::cornell_box(), shallow),
+    ] {
+        let mut solver = Solver::new(&scene, options).unwrap();
+        solver.solve();
+        let (tr, gathered) = (solver.transport(), solver.field().gathered());
+        let surface = fiat::SurfaceLight::build(&tr, |k| gathered[k], tr.layout.sexels());
+        let intra: DVec3 = solver.intra_light().values().copied().sum();
+        let replayed = surface.power() + intra;
+        let incident = solver.budget().incident;
+        let gap = ((replayed - incident).abs() / incident).max_element();
+        println!(
+            "{}: replayed {replayed:?}, incident {incident:?}",
+            scene.name
+        );
+        assert!(gap < 1e-6, "{}: replay off by {gap:e}", scene.name);
+    }
+}

@@ -351,13 +351,4 @@ impl SurfaceLight {
     pub fn power(&self) -> DVec3 {
         self.patches.values().flat_map(|p| p.power.iter()).sum()
     }
-
-    /// Memory held by the texel grids, in bytes.
-    #[must_use]
-    pub fn bytes(&self) -> usize {
-        self.patches
-            .values()
-            .map(|p| p.area.len() * (4 + 24) + std::mem::size_of::<Patch>())
-            .sum()
-    }
 }
