@@ -27,11 +27,11 @@ struct Args {
     /// Scenes: built-in names or .json files, comma separated.
     #[arg(long, default_value = "scene2a", value_delimiter = ',')]
     scenes: Vec<String>,
-    /// Image width and height (default: the scene camera's).
-    #[arg(long)]
+    /// Image width and height, 1..=32768 (default: the scene camera's).
+    #[arg(long, value_parser = solve_args::image_side)]
     size: Option<u32>,
-    /// Reference paths per pixel in each of its two halves.
-    #[arg(long, default_value_t = 256)]
+    /// Reference paths per pixel in each of its two halves (1..=2^30).
+    #[arg(long, default_value_t = 256, value_parser = solve_args::count)]
     spp: u32,
     /// Folder of cached reference images (keyed by scene, camera and reference settings).
     #[arg(long, default_value = "target/accuracy-cache")]
@@ -43,7 +43,7 @@ struct Args {
     /// deposits and the intra-cell light) against the reference's (irradiance integrated over
     /// each triangle, `N` points a triangle, both sides): where the light goes, apart from how
     /// it is read.
-    #[arg(long, value_name = "N")]
+    #[arg(long, value_name = "N", value_parser = solve_args::count)]
     incident: Option<u32>,
     /// Write one JSON record per scene to this file.
     #[arg(long)]
@@ -204,12 +204,16 @@ fn false_colour(e: f64) -> Vec3 {
 }
 
 fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
-    let options = args.solve.solve_options()?;
-    let shade = args.solve.shade_options()?;
-    if args.spp == 0 {
-        return Err("--spp: must be at least 1".into());
-    }
+    let mut options = args.solve.solve_options();
+    let shade = args.solve.shade_options();
     std::fs::create_dir_all(&args.out).map_err(|e| format!("{}: {e}", args.out.display()))?;
+    if let Some(path) = &args.json {
+        let folder = path.parent().filter(|p| !p.as_os_str().is_empty());
+        if folder.is_some_and(|f| !f.is_dir()) {
+            return Err(format!("--json: the folder of {} does not exist", path.display()).into());
+        }
+    }
+    let limit = args.solve.memory_limit_bytes();
     let mut records = Vec::new();
     for name in &args.scenes {
         let scene = fiat::io::scene_by_name_or_file(name)?;
@@ -219,6 +223,22 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         if let Some(s) = args.size {
             (camera.width, camera.height) = (s, s);
         }
+        camera.validate()?;
+        // The FIAT image and the reference's two halves (f32 RGB) with their f64 copies.
+        let mut plan = fiat::MemoryPlan::for_image(&camera);
+        let pixels = u64::from(camera.width) * u64::from(camera.height);
+        plan.add(
+            "the reference's halves and their copies",
+            format!("--size {}", camera.width),
+            pixels * (2 * 12 + 4 * 24),
+        );
+        plan.check(limit).map_err(|e| {
+            format!(
+                "{name}: {e}; set by --size, within --memory-limit-mib {}",
+                args.solve.memory_limit_mib
+            )
+        })?;
+        options.memory_limit_bytes = plan.left(limit).max(1);
         let start = Instant::now();
         let mut strategy = fiat::parallel::by_name(&args.solve.strategy, args.solve.threads)?;
         let mut solver = fiat::parallel::solver(&scene, options, strategy.as_mut())?;
@@ -333,7 +353,16 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
 }
 
 fn main() {
-    if let Err(e) = run(Args::parse()) {
+    let args = match Args::try_parse() {
+        Ok(args) => args,
+        Err(e) if !e.use_stderr() => e.exit(),
+        Err(e) => {
+            // clap's message starts with `error: ` and names the flag; bad input exits 1.
+            eprint!("{}", e.render());
+            std::process::exit(1);
+        }
+    };
+    if let Err(e) = run(args) {
         eprintln!("error: {e}");
         std::process::exit(1);
     }

@@ -82,3 +82,43 @@ fn balance_and_time_limits_stop_with_a_balanced_budget() {
     assert_balanced(&solver, "time limit");
     assert!(report.budget.unprocessed.element_sum() > 0.0);
 }
+
+#[test]
+fn an_interrupt_from_another_thread_stops_at_a_balance_and_the_solve_continues() {
+    let scene = scenes::scene3a();
+    let straight = Solver::new(&scene, options()).unwrap().solve();
+    let mut solver = Solver::new(&scene, options()).unwrap();
+    let interrupt = fiat::Interrupt::new();
+    solver.set_interrupt(interrupt.clone());
+    // Raised before the first balance: nothing is balanced, and the budget holds.
+    interrupt.raise();
+    let report = solver.solve();
+    assert_eq!((report.stop, report.balances), (StopReason::Interrupted, 0));
+    assert_balanced(&solver, "interrupted before balancing");
+    // Raised by another thread while a parallel strategy balances.
+    interrupt.clear();
+    let mut strategy = fiat::parallel::DirectionOwnership::deterministic(2).unwrap();
+    let raiser = {
+        let interrupt = interrupt.clone();
+        std::thread::spawn(move || {
+            std::thread::sleep(std::time::Duration::from_millis(5));
+            interrupt.raise();
+        })
+    };
+    let report = fiat::parallel::solve(&mut solver, &mut strategy).unwrap();
+    raiser.join().unwrap();
+    if report.stop == StopReason::Interrupted {
+        assert!(report.balances < straight.balances);
+        assert!(report.budget.unprocessed.element_sum() > 0.0);
+    } else {
+        // The solve was quicker than the raising thread.
+        assert_eq!(report.stop, straight.stop);
+    }
+    assert_balanced(&solver, "interrupted by a thread");
+    // Cleared, it goes on to where an uninterrupted solve ends.
+    interrupt.clear();
+    let resumed = solver.solve();
+    assert_eq!(resumed.stop, straight.stop);
+    // Part of it ran on another strategy, whose sums round in another order.
+    assert!(rel(resumed.budget.absorbed, straight.budget.absorbed) < 1e-6);
+}

@@ -1,60 +1,9 @@
 //! The `render` example on bad input: exit status 1 and `error: ` with the message that names
-//! the place, never a panic or a backtrace.
-//!
-//! Builds the example with cargo into its own target folder (`target/render-cli`, so it does not
-//! wait for the lock of the build running this test; `cargo test` builds examples as test
-//! harnesses, not as the programs users run), once per run of this file.
+//! the place, never a panic or a backtrace (the program is built by `common::cli`).
 
-use std::path::PathBuf;
-use std::process::{Command, Output};
-use std::sync::OnceLock;
+mod common;
 
-fn render_binary() -> PathBuf {
-    static BIN: OnceLock<PathBuf> = OnceLock::new();
-    BIN.get_or_init(|| {
-        let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-        let target = root.join("target").join("render-cli");
-        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_owned());
-        let status = Command::new(cargo)
-            .args(["build", "--quiet", "--example", "render"])
-            .env("CARGO_TARGET_DIR", &target)
-            .current_dir(&root)
-            .status()
-            .expect("run cargo");
-        assert!(status.success(), "building the render example failed");
-        target
-            .join("debug")
-            .join("examples")
-            .join(format!("render{}", std::env::consts::EXE_SUFFIX))
-    })
-    .clone()
-}
-
-fn render(args: &[&str]) -> Output {
-    Command::new(render_binary())
-        .args(args)
-        .env("RUST_BACKTRACE", "1")
-        .output()
-        .expect("run render")
-}
-
-fn assert_fails_naming(args: &[&str], words: &[&str]) {
-    let out = render(args);
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(1), "{args:?}: stderr {err}");
-    assert!(err.starts_with("error: "), "{args:?}: {err}");
-    assert!(!err.contains("panicked"), "{args:?}: {err}");
-    assert!(!err.contains("backtrace"), "{args:?}: {err}");
-    for w in words {
-        assert!(err.contains(w), "{args:?}: `{err}` should mention {w}");
-    }
-}
-
-fn temp_dir(tag: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("fiat-render-cli-{tag}-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
+use common::cli::{assert_fails_naming, render, temp_dir};
 
 #[test]
 fn bad_input_exits_1_with_the_message() {

@@ -1,57 +1,155 @@
 //! The solver and shading flags that `render` and `accuracy` share, and their parsing: one
 //! definition, so the two examples take the same options and refuse bad ones the same way.
+//! Every flag is checked when it is parsed, the flag and its range named in the error.
 
-use fiat::{Normalisation, Reconstruction, ShadeOptions, SolveOptions};
+use fiat::{Gather, Normalisation, Reconstruction, ShadeOptions, SolveOptions};
+
+/// A number in `lo..=hi`, or an error that names the range.
+fn in_range<T>(s: &str, lo: T, hi: T) -> Result<T, String>
+where
+    T: std::str::FromStr + PartialOrd + std::fmt::Display + Copy,
+{
+    let v: T = s
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{s}` is not a number in {lo}..={hi}"))?;
+    if v < lo || v > hi {
+        return Err(format!("{v} is outside {lo}..={hi}"));
+    }
+    Ok(v)
+}
+
+/// An image width, height or size: 1..=`fiat::camera::MAX_IMAGE_SIDE`.
+pub fn image_side(s: &str) -> Result<u32, String> {
+    in_range(s, 1, fiat::camera::MAX_IMAGE_SIDE)
+}
+
+/// A count of 1..=2^30 (intervals, samples).
+pub fn count(s: &str) -> Result<u32, String> {
+    in_range(s, 1, 1 << 30)
+}
+
+fn directions(s: &str) -> Result<usize, String> {
+    let v: usize = s
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{s}` is not one of {:?}", fiat::SUPPORTED_DIRECTIONS))?;
+    fiat::DirectionSet::check_count(v).map_err(|e| e.to_string())?;
+    Ok(v)
+}
+
+fn sexels(s: &str) -> Result<usize, String> {
+    in_range(s, 1, 256)
+}
+
+fn max_depth(s: &str) -> Result<u32, String> {
+    in_range(s, 0, fiat::octree::MAX_SUPPORTED_DEPTH)
+}
+
+fn max_objects(s: &str) -> Result<usize, String> {
+    in_range(s, 1, 1 << 20)
+}
+
+fn threshold(s: &str) -> Result<f64, String> {
+    let v: f64 = s
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{s}` is not a number in (0, 1)"))?;
+    if !(v > 0.0 && v < 1.0) {
+        return Err(format!("{v} is outside (0, 1)"));
+    }
+    Ok(v)
+}
+
+fn surface_samples(s: &str) -> Result<usize, String> {
+    in_range(s, 1, 64)
+}
+
+fn threads(s: &str) -> Result<usize, String> {
+    let max = fiat::parallel::max_threads();
+    in_range(s, 0, max).map_err(|e| {
+        format!(
+            "{e} (0: one per core; the bound is 64 or 8 per core, of the {} here)",
+            fiat::parallel::available_cores()
+        )
+    })
+}
+
+fn strategy(s: &str) -> Result<String, String> {
+    if fiat::parallel::NAMES.contains(&s) {
+        Ok(s.to_owned())
+    } else {
+        Err(format!(
+            "unknown strategy `{s}`; known: {}",
+            fiat::parallel::NAMES.join(", ")
+        ))
+    }
+}
+
+fn parsed<T: std::str::FromStr>(s: &str) -> Result<T, String>
+where
+    T::Err: std::fmt::Display,
+{
+    s.parse::<T>().map_err(|e| e.to_string())
+}
 
 /// FIAT's discretisation, stopping, normalisation, shading and strategy flags.
 #[derive(clap::Args, Debug)]
 pub struct SolveArgs {
     /// Number of directions (12, 48, 192, 768, 3072).
-    #[arg(long)]
+    #[arg(long, value_parser = directions)]
     pub directions: Option<usize>,
-    /// Sexels per face side.
-    #[arg(long)]
+    /// Sexels per face side (1..=256).
+    #[arg(long, value_parser = sexels)]
     pub sexels: Option<usize>,
-    /// Deepest octree subdivision.
-    #[arg(long)]
+    /// Deepest octree subdivision (0..=16).
+    #[arg(long, value_parser = max_depth)]
     pub max_depth: Option<u32>,
-    /// Triangles a cell may hold before it is split.
-    #[arg(long)]
+    /// Triangles a cell may hold before it is split (1..=2^20).
+    #[arg(long, value_parser = max_objects)]
     pub max_objects: Option<usize>,
-    /// Stop when unprocessed power < threshold x emitted.
-    #[arg(long)]
+    /// Stop when unprocessed power < threshold x emitted, in (0, 1).
+    #[arg(long, value_parser = threshold)]
     pub threshold: Option<f64>,
     /// Lobe normalisation: exact, conserving or upper-bound.
-    #[arg(long, default_value = "exact")]
-    pub normalisation: String,
+    #[arg(long, default_value = "exact", value_parser = parsed::<Normalisation>)]
+    pub normalisation: Normalisation,
     /// Surfaces sampled m x m per triangle where intra-cell light is sent on (1..=64).
-    #[arg(long)]
+    #[arg(long, value_parser = surface_samples)]
     pub surface_samples: Option<usize>,
     /// Send each beam whole to the sexel of its central ray (the paper's FindDestinationSexel)
     /// instead of splitting its footprint over the sexels it covers.
     #[arg(long)]
     pub central_rays: bool,
     /// Reconstruction of beams between sexels: bilinear or nearest.
-    #[arg(long, default_value = "bilinear")]
-    pub reconstruction: String,
+    #[arg(long, default_value = "bilinear", value_parser = parsed::<Reconstruction>)]
+    pub reconstruction: Reconstruction,
     /// How shading reads the beams' light: surface (the power they deposited, replayed) or
     /// sexels (the paper's FindHitSexel and ShineBeam).
-    #[arg(long, default_value = "surface")]
-    pub gather: String,
+    #[arg(long, default_value = "surface", value_parser = parsed::<Gather>)]
+    pub gather: Gather,
     /// Balancing strategy: serial, face-split, sexel-split, locks, private-buffers,
     /// pooled-buffers, direction-ownership, atomics, rayon-reduce.
-    #[arg(long, default_value = "serial")]
+    #[arg(long, default_value = "serial", value_parser = strategy)]
     pub strategy: String,
-    /// Worker threads of the strategy.
-    #[arg(long, default_value_t = 1)]
+    /// Worker threads of the strategy: 0 is one per core; at most 64 or 8 per core.
+    #[arg(long, default_value_t = 1, value_parser = threads)]
     pub threads: usize,
+    /// Memory the run may use, in MiB (1..=2^24): the light field, the image and the
+    /// shader's buffers together, estimated and refused before they are allocated.
+    #[arg(long, default_value_t = 4096, value_parser = memory_limit_mib)]
+    pub memory_limit_mib: u64,
+}
+
+fn memory_limit_mib(s: &str) -> Result<u64, String> {
+    in_range(s, 1, 1 << 24)
 }
 
 impl SolveArgs {
     /// The solver's options: the defaults, overridden by the flags given.
-    pub fn solve_options(&self) -> fiat::Result<SolveOptions> {
+    pub fn solve_options(&self) -> SolveOptions {
         let d = SolveOptions::default();
-        Ok(SolveOptions {
+        SolveOptions {
             directions: self.directions.unwrap_or(d.directions),
             sexels: self.sexels.unwrap_or(d.sexels),
             max_depth: self.max_depth.unwrap_or(d.max_depth),
@@ -59,16 +157,22 @@ impl SolveArgs {
             threshold: self.threshold.unwrap_or(d.threshold),
             surface_samples: self.surface_samples.unwrap_or(d.surface_samples),
             beam_footprints: !self.central_rays && d.beam_footprints,
-            normalisation: self.normalisation.parse::<Normalisation>()?,
+            normalisation: self.normalisation,
+            memory_limit_bytes: self.memory_limit_bytes(),
             ..d
-        })
+        }
     }
 
     /// Shading's options.
-    pub fn shade_options(&self) -> fiat::Result<ShadeOptions> {
-        Ok(ShadeOptions {
-            reconstruction: self.reconstruction.parse::<Reconstruction>()?,
-            gather: self.gather.parse()?,
-        })
+    pub fn shade_options(&self) -> ShadeOptions {
+        ShadeOptions {
+            reconstruction: self.reconstruction,
+            gather: self.gather,
+        }
+    }
+
+    /// `--memory-limit-mib` in bytes.
+    pub fn memory_limit_bytes(&self) -> u64 {
+        self.memory_limit_mib << 20
     }
 }

@@ -6,6 +6,9 @@
 use crate::error::{FiatError, Result};
 use glam::Vec3;
 
+/// Largest image width or height [`Camera::validate`] accepts: pixel indices stay in `u32`.
+pub const MAX_IMAGE_SIDE: u32 = 1 << 15;
+
 /// A pinhole camera: position, target, up, vertical field of view, image size.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Camera {
@@ -17,15 +20,15 @@ pub struct Camera {
     pub up: Vec3,
     /// Vertical field of view in degrees, in (0, 180).
     pub vfov_deg: f32,
-    /// Image width in pixels.
+    /// Image width in pixels, 1..=[`MAX_IMAGE_SIDE`].
     pub width: u32,
-    /// Image height in pixels.
+    /// Image height in pixels, 1..=[`MAX_IMAGE_SIDE`].
     pub height: u32,
 }
 
 impl Camera {
     /// Checks that the camera can form an image: finite, a view direction, `up` not parallel to
-    /// it, a field of view in (0, 180) degrees and a non-empty image.
+    /// it, a field of view in (0, 180) degrees and an image of 1..=[`MAX_IMAGE_SIDE`] pixels a side.
     pub fn validate(&self) -> Result<()> {
         let bad = |field: &'static str, reason: String| FiatError::InvalidCamera { field, reason };
         for (field, v) in [
@@ -63,6 +66,14 @@ impl Camera {
                 "width",
                 format!("image size {}x{} is empty", self.width, self.height),
             ));
+        }
+        for (field, v) in [("width", self.width), ("height", self.height)] {
+            if v > MAX_IMAGE_SIDE {
+                return Err(bad(
+                    field,
+                    format!("= {v} is over the largest image side, {MAX_IMAGE_SIDE}"),
+                ));
+            }
         }
         Ok(())
     }

@@ -90,6 +90,24 @@ pub enum FiatError {
         /// Sexels per face side.
         sexels: usize,
     },
+    /// A run would allocate more than its memory limit ([`crate::limits::MemoryPlan`]).
+    #[error("the run needs about {estimate_bytes} bytes, over the memory limit of {limit_bytes} bytes; the largest part is {largest}")]
+    OverMemory {
+        /// Estimated bytes of the whole plan.
+        estimate_bytes: u64,
+        /// The limit.
+        limit_bytes: u64,
+        /// The largest allocation, its size and the input that sizes it.
+        largest: String,
+    },
+    /// The system refused an allocation that the estimates allowed.
+    #[error("could not allocate {bytes} bytes for {what}")]
+    AllocationFailed {
+        /// What was being allocated.
+        what: &'static str,
+        /// Its size.
+        bytes: u64,
+    },
 }
 
 /// Result with [`FiatError`].

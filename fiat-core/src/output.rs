@@ -25,6 +25,14 @@ fn io_err(path: &Path, e: impl std::fmt::Display) -> FiatError {
     }
 }
 
+/// Bytes that writing an image of `width x height` allocates at most at once: the 8-bit PNG
+/// buffer, or the EXR's f32 copy and its encoder's (for [`crate::limits::MemoryPlan`]).
+#[must_use]
+pub fn encoding_bytes(width: u32, height: u32) -> u64 {
+    let pixels = u64::from(width) * u64::from(height);
+    (pixels * 3).max(pixels * 12 * 2)
+}
+
 /// 8-bit sRGB pixels of `lub`: radiance times `exposure`, clipped at 1, sRGB encoded.
 #[must_use]
 pub fn to_srgb8(lub: &Lub, exposure: f32) -> Vec<u8> {

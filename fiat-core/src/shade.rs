@@ -8,7 +8,7 @@
 use crate::balance::{IntraKey, Transport};
 use crate::camera::Camera;
 use crate::direct::DirectLight;
-use crate::error::Result;
+use crate::error::{FiatError, Result};
 use crate::field::sexel;
 use crate::geometry::Ray;
 use crate::octree::Exit;
@@ -64,8 +64,14 @@ impl Lub {
         Lub {
             width,
             height,
-            pixels: vec![Vec3::ZERO; (width * height) as usize],
+            pixels: vec![Vec3::ZERO; width as usize * height as usize],
         }
+    }
+
+    /// Bytes a LUB of `width x height` holds (for [`crate::limits::MemoryPlan`]).
+    #[must_use]
+    pub fn bytes_for(width: u32, height: u32) -> u64 {
+        u64::from(width) * u64::from(height) * std::mem::size_of::<Vec3>() as u64
     }
 
     /// Width in pixels.
@@ -493,7 +499,13 @@ impl Shader {
     pub fn new(tr: &Transport<'_>, camera: Camera, options: ShadeOptions) -> Result<Self> {
         camera.validate()?;
         let mut pixels_of_leaf = vec![Vec::new(); tr.octree.leaves().len()];
-        let mut visible = Vec::with_capacity((camera.width * camera.height) as usize);
+        let mut visible = Vec::new();
+        visible
+            .try_reserve_exact(camera.width as usize * camera.height as usize)
+            .map_err(|_| FiatError::AllocationFailed {
+                what: "visible points of the eye rays",
+                bytes: Self::bytes_for(&camera),
+            })?;
         for y in 0..camera.height {
             for x in 0..camera.width {
                 let ray = eye_ray(&camera, x, y);
@@ -515,6 +527,14 @@ impl Shader {
             visible,
             pixels_of_leaf,
         })
+    }
+
+    /// Bytes a shader of `camera` holds: a visible point and a leaf-list entry per pixel
+    /// (for [`crate::limits::MemoryPlan`]).
+    #[must_use]
+    pub fn bytes_for(camera: &Camera) -> u64 {
+        let per_pixel = std::mem::size_of::<Option<Visible>>() + std::mem::size_of::<u32>();
+        u64::from(camera.width) * u64::from(camera.height) * per_pixel as u64
     }
 
     /// The camera.

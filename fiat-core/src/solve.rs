@@ -156,6 +156,7 @@ const FIELDS: u64 = 2;
 
 /// Why a solve stopped.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[non_exhaustive]
 pub enum StopReason {
     /// Unprocessed power fell below the threshold.
     Converged,
@@ -167,6 +168,8 @@ pub enum StopReason {
     TimeLimit,
     /// The observer of a progressive solve asked to stop.
     Cancelled,
+    /// The solver's [`crate::Interrupt`] was raised (another thread, or Ctrl-C in `render`).
+    Interrupted,
     /// Not stopped: the report was taken between balances of a running solve.
     Running,
 }
@@ -200,6 +203,8 @@ pub struct Solver {
     dirty: Vec<bool>,
     started: std::time::Instant,
     cancelled: bool,
+    /// Checked before every balance ([`Solver::set_interrupt`]).
+    interrupt: Option<crate::interrupt::Interrupt>,
     /// Directional lights (travel direction, irradiance), for shading's direct light.
     directional: Vec<(Vec3, DVec3)>,
     /// The scene with every surface black, whose solve is the light's first flight alone
@@ -325,6 +330,7 @@ impl Solver {
             dirty: Vec::new(),
             started: std::time::Instant::now(),
             cancelled: false,
+            interrupt: None,
             directional: scene
                 .directional_lights
                 .iter()
@@ -642,6 +648,8 @@ impl Solver {
             Some(StopReason::Converged)
         } else if self.cancelled {
             Some(StopReason::Cancelled)
+        } else if self.interrupt.as_ref().is_some_and(|i| i.is_raised()) {
+            Some(StopReason::Interrupted)
         } else if self
             .options
             .max_balances
@@ -683,6 +691,13 @@ impl Solver {
             f(tr, leaf, pending, gathered, tally, scratch)
         });
         Some(leaf)
+    }
+
+    /// Stops this solve at its next balance once `interrupt` is raised (from any thread), with
+    /// [`StopReason::Interrupted`]: the budget stays balanced and the light so far is kept.
+    /// A raised flag stops every later step too, until it is cleared.
+    pub fn set_interrupt(&mut self, interrupt: crate::interrupt::Interrupt) {
+        self.interrupt = Some(interrupt);
     }
 
     /// Balances cells, largest unprocessed power first, until converged or a limit is hit.

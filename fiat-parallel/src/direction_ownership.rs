@@ -122,9 +122,10 @@ impl DirectionOwnership {
     /// Default of [`DirectionOwnership::chunks`].
     pub const DEFAULT_CHUNKS: usize = 32;
 
-    /// A pool of `threads` workers (>= 1) and buffers of `buffer_hits` hits (>= 1).
+    /// A pool of `threads` workers (0: one per core; at most [`crate::max_threads`]) and
+    /// buffers of `buffer_hits` hits (>= 1).
     pub fn new(threads: usize, buffer_hits: usize) -> Result<Self, ParallelError> {
-        let threads = threads.max(1);
+        let threads = crate::worker_count(threads)?;
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .thread_name(|i| format!("fiat-direction-{i}"))

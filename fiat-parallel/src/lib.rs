@@ -25,12 +25,14 @@ pub mod shading;
 mod shared;
 mod shared_write;
 mod stats;
+mod threads;
 
 pub use direction_ownership::DirectionOwnership;
 pub use rayon_reduce::RayonReduce;
 pub use serial::Serial;
 pub use shared_write::{Atomics, FaceSplit, Locks, PooledBuffers, PrivateBuffers, SexelSplit};
 pub use stats::{RunStats, ThreadStats, LATE_START};
+pub use threads::{available_cores, max_threads, worker_count};
 
 use fiat_core::glam::Vec3;
 use fiat_core::{
@@ -99,6 +101,16 @@ pub enum ParallelError {
     /// The scene or the options were refused.
     #[error(transparent)]
     Setup(#[from] FiatError),
+    /// More threads were asked for than [`max_threads`] allows.
+    #[error("{asked} threads asked for, over the bound of {max} (64, or 8 per core of the {cores} here)")]
+    TooManyThreads {
+        /// Threads asked for.
+        asked: usize,
+        /// The bound, [`max_threads`].
+        max: usize,
+        /// Cores of this machine.
+        cores: usize,
+    },
     /// The worker pool could not be started.
     #[error("could not start the worker pool: {message}")]
     Pool {
@@ -193,7 +205,8 @@ pub const NAMES: [&str; 9] = [
     "rayon-reduce",
 ];
 
-/// The strategy called `name` on `threads` threads, with its default tunables.
+/// The strategy called `name` on `threads` threads (0: one per core; at most
+/// [`max_threads`]), with its default tunables.
 pub fn by_name(name: &str, threads: usize) -> Result<Box<dyn Strategy>, ParallelError> {
     match name {
         "serial" => Ok(Box::new(Serial::new())),

@@ -53,9 +53,9 @@ pub struct RayonReduce {
 }
 
 impl RayonReduce {
-    /// A rayon pool of `threads` workers (>= 1).
+    /// A rayon pool of `threads` workers (0: one per core; at most [`crate::max_threads`]).
     pub fn new(threads: usize) -> Result<Self, ParallelError> {
-        let threads = threads.max(1);
+        let threads = crate::worker_count(threads)?;
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .thread_name(|i| format!("fiat-rayon-{i}"))

@@ -110,7 +110,7 @@ impl RayonShade {
     /// A pool of `threads` workers.
     pub fn new(threads: usize) -> Result<Self, crate::ParallelError> {
         let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads.max(1))
+            .num_threads(crate::worker_count(threads)?)
             .build()
             .map_err(|e| crate::ParallelError::Pool {
                 message: e.to_string(),

@@ -174,7 +174,7 @@ impl Engine {
         split: Split,
         write: Write,
     ) -> Result<Self, ParallelError> {
-        let threads = threads.max(1);
+        let threads = crate::worker_count(threads)?;
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .thread_name(move |i| format!("fiat-{name}-{i}"))

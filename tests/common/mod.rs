@@ -1,6 +1,8 @@
 //! Scenes and checks shared by the integration tests.
 #![allow(dead_code)]
 
+pub mod cli;
+
 use fiat::glam::{DVec3, Vec3};
 use fiat::{Budget, DirectionalLight, Material, Normalisation, Scene, SolveOptions, Solver};
 use proptest::prelude::*;

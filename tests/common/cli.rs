@@ -1,0 +1,61 @@
+//! Running the `render` example as a user does: built once per test binary with cargo into its
+//! own target folder (`target/render-cli`, so it does not wait for the lock of the build
+//! running the tests; `cargo test` builds examples as test harnesses, not as programs).
+
+use std::path::PathBuf;
+use std::process::{Command, Output};
+use std::sync::OnceLock;
+
+/// The path of the built `render` program.
+pub fn render_binary() -> PathBuf {
+    static BIN: OnceLock<PathBuf> = OnceLock::new();
+    BIN.get_or_init(|| {
+        let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+        let target = root.join("target").join("render-cli");
+        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_owned());
+        let status = Command::new(cargo)
+            .args(["build", "--quiet", "--example", "render"])
+            .env("CARGO_TARGET_DIR", &target)
+            .current_dir(&root)
+            .status()
+            .expect("run cargo");
+        assert!(status.success(), "building the render example failed");
+        target
+            .join("debug")
+            .join("examples")
+            .join(format!("render{}", std::env::consts::EXE_SUFFIX))
+    })
+    .clone()
+}
+
+/// `render` with `args`, run to its end.
+pub fn render(args: &[&str]) -> Output {
+    Command::new(render_binary())
+        .args(args)
+        .env("RUST_BACKTRACE", "1")
+        .output()
+        .expect("run render")
+}
+
+/// Asserts that `render args` exits 1 with an `error: ` message (no panic, no backtrace) that
+/// contains every one of `words`; returns the message.
+pub fn assert_fails_naming(args: &[&str], words: &[&str]) -> String {
+    let out = render(args);
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert_eq!(out.status.code(), Some(1), "{args:?}: stderr {err}");
+    assert!(err.starts_with("error: "), "{args:?}: {err}");
+    assert!(!err.contains("panicked"), "{args:?}: {err}");
+    assert!(!err.contains("backtrace"), "{args:?}: {err}");
+    for w in words {
+        assert!(err.contains(w), "{args:?}: `{err}` should mention {w}");
+    }
+    err
+}
+
+/// A fresh folder of this test process under the temporary folder.
+pub fn temp_dir(tag: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("fiat-render-cli-{tag}-{}", std::process::id()));
+    std::fs::remove_dir_all(&dir).ok();
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
