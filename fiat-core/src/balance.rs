@@ -828,14 +828,35 @@ impl Transport<'_> {
                     if let Some(next) = next {
                         let nl = self.octree.leaf(next);
                         let plane = e.point[axis];
-                        let shares_plane =
-                            nl.bounds.min[axis] == plane || nl.bounds.max[axis] == plane;
+                        // The leaf beyond the plane, on the side the light travels to.
+                        let beyond = if ray.dir[axis] > 0.0 {
+                            nl.bounds.min[axis] == plane
+                        } else {
+                            nl.bounds.max[axis] == plane
+                        };
+                        // Never back into the balanced leaf: the part's centre line is moved
+                        // sideways, and a large leaf can reach past the plane beside the one
+                        // entered. Light stored there would be leaving it, and the leaf's
+                        // books (zeroed after its balance) would lose it.
+                        let source = self.layout.slot(leaf);
                         match self.layout.slot(next) {
-                            Some(ns) if shares_plane => (slot, target, from) = (ns, nl, q),
-                            None if shares_plane => {
+                            Some(ns) if beyond && next != leaf => {
+                                (slot, target, from) = (ns, nl, q);
+                            }
+                            None if beyond => {
                                 // An empty leaf: the part travels on through it.
-                                self.propagate_light(next, &Ray::new(q, ray.dir), d, share, out);
-                                continue;
+                                let on = Ray::new(q, ray.dir);
+                                match self.destination_sexel(next, &on, d) {
+                                    Destination::Beam { slot: s, index } if Some(s) != source => {
+                                        out.deposit(s, index, share);
+                                        continue;
+                                    }
+                                    Destination::Escaped => {
+                                        out.escape(share);
+                                        continue;
+                                    }
+                                    Destination::Beam { .. } => {} // stays on this face's edge
+                                }
                             }
                             _ => {} // stays on this face's edge
                         }
