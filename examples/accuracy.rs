@@ -204,7 +204,6 @@ fn false_colour(e: f64) -> Vec3 {
 }
 
 fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
-    let mut options = args.solve.solve_options();
     let shade = args.solve.shade_options();
     std::fs::create_dir_all(&args.out).map_err(|e| format!("{}: {e}", args.out.display()))?;
     if let Some(path) = &args.json {
@@ -213,7 +212,6 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
             return Err(format!("--json: the folder of {} does not exist", path.display()).into());
         }
     }
-    let limit = args.solve.memory_limit_bytes();
     let mut records = Vec::new();
     for name in &args.scenes {
         let scene = fiat::io::scene_by_name_or_file(name)?;
@@ -232,13 +230,10 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
             format!("--size {}", camera.width),
             pixels * (2 * 12 + 4 * 24),
         );
-        plan.check(limit).map_err(|e| {
-            format!(
-                "{name}: {e}; set by --size, within --memory-limit-mib {}",
-                args.solve.memory_limit_mib
-            )
-        })?;
-        options.memory_limit_bytes = plan.left(limit).max(1);
+        let options = args
+            .solve
+            .solve_options_within(&plan, "--size")
+            .map_err(|e| format!("{name}: {e}"))?;
         let start = Instant::now();
         let mut strategy = fiat::parallel::by_name(&args.solve.strategy, args.solve.threads)?;
         let mut solver = fiat::parallel::solver(&scene, options, strategy.as_mut())?;

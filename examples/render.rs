@@ -118,7 +118,6 @@ fn run(args: Args, interrupt: Interrupt) -> Result<bool, Box<dyn std::error::Err
         );
     }
     let scene = loaded.scene;
-    let mut options = args.solve.solve_options();
     let shade = args.solve.shade_options();
     let mut camera = scene.camera.ok_or("the scene has no camera")?;
     camera.width = args.width.unwrap_or(camera.width);
@@ -141,13 +140,9 @@ fn run(args: Args, interrupt: Interrupt) -> Result<bool, Box<dyn std::error::Err
         format!("--threads {threads}"),
         threads as u64 * THREAD_STACK_BYTES,
     );
-    plan.check(limit).map_err(|e| {
-        format!(
-            "{e}; set by --width, --height and --threads, within --memory-limit-mib {}",
-            args.solve.memory_limit_mib
-        )
-    })?;
-    options.memory_limit_bytes = plan.left(limit).max(1);
+    let options = args
+        .solve
+        .solve_options_within(&plan, "--width, --height and --threads")?;
 
     let mut strategy = fiat::parallel::by_name(&args.solve.strategy, threads)?;
     let mut solver =

@@ -12,6 +12,22 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::mpsc;
 use std::time::Duration;
 
+/// A render that takes a moment: scene 2a, 12 directions, one sexel, depth 1, 8 x 8 pixels.
+const TINY: &[&str] = &[
+    "--scene",
+    "scene2a",
+    "--directions",
+    "12",
+    "--sexels",
+    "1",
+    "--max-depth",
+    "1",
+    "--width",
+    "8",
+    "--height",
+    "8",
+];
+
 #[test]
 fn every_numeric_flag_is_checked_when_parsed() {
     let max_threads = fiat::parallel::max_threads().to_string();
@@ -113,26 +129,20 @@ fn missing_or_unwritable_outputs_are_refused_before_the_solve() {
     // A snapshot folder that does not exist yet is created.
     let snaps = dir.join("new").join("snaps");
     let out = dir.join("x.png");
-    let run = render(&[
-        "--scene",
-        "scene2a",
-        "--directions",
-        "12",
-        "--sexels",
-        "1",
-        "--max-depth",
-        "1",
-        "--width",
-        "8",
-        "--height",
-        "8",
-        "--snapshot-every",
-        "1",
-        "--snapshots",
-        snaps.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let run = render(
+        &[
+            TINY,
+            &[
+                "--snapshot-every",
+                "1",
+                "--snapshots",
+                snaps.to_str().unwrap(),
+                "--out",
+                out.to_str().unwrap(),
+            ],
+        ]
+        .concat(),
+    );
     assert!(
         run.status.success(),
         "{}",
@@ -146,28 +156,22 @@ fn missing_or_unwritable_outputs_are_refused_before_the_solve() {
 fn zero_threads_is_one_per_core() {
     let dir = temp_dir("threads");
     let stats = dir.join("s.json");
-    let run = render(&[
-        "--scene",
-        "scene2a",
-        "--directions",
-        "12",
-        "--sexels",
-        "1",
-        "--max-depth",
-        "1",
-        "--width",
-        "8",
-        "--height",
-        "8",
-        "--strategy",
-        "direction-ownership",
-        "--threads",
-        "0",
-        "--out",
-        dir.join("x.png").to_str().unwrap(),
-        "--stats",
-        stats.to_str().unwrap(),
-    ]);
+    let run = render(
+        &[
+            TINY,
+            &[
+                "--strategy",
+                "direction-ownership",
+                "--threads",
+                "0",
+                "--out",
+                dir.join("x.png").to_str().unwrap(),
+                "--stats",
+                stats.to_str().unwrap(),
+            ],
+        ]
+        .concat(),
+    );
     assert!(
         run.status.success(),
         "{}",

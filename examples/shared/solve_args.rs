@@ -171,6 +171,27 @@ impl SolveArgs {
         }
     }
 
+    /// [`Self::solve_options`] within what `plan` (the run's other allocations, sized by the
+    /// flags `inputs` names) leaves of `--memory-limit-mib`: refused when the plan alone is
+    /// over it; otherwise the light field may take the rest.
+    pub fn solve_options_within(
+        &self,
+        plan: &fiat::MemoryPlan,
+        inputs: &str,
+    ) -> Result<SolveOptions, String> {
+        let limit = self.memory_limit_bytes();
+        plan.check(limit).map_err(|e| {
+            format!(
+                "{e}; set by {inputs}, within --memory-limit-mib {}",
+                self.memory_limit_mib
+            )
+        })?;
+        Ok(SolveOptions {
+            memory_limit_bytes: plan.left(limit).max(1),
+            ..self.solve_options()
+        })
+    }
+
     /// `--memory-limit-mib` in bytes.
     pub fn memory_limit_bytes(&self) -> u64 {
         self.memory_limit_mib << 20
