@@ -39,12 +39,20 @@ fn linearity_scaling_the_emitters_scales_everything() {
         let k = k as f64;
         assert!(rel(ra.budget.absorbed * k, rb.budget.absorbed) < 1e-5);
         assert!(rel(ra.budget.escaped * k, rb.budget.escaped) < 1e-5);
+        // Every beam to 1e-5 of itself, or of 1e-4 of the largest beam: the patches' emission
+        // points are power-weighted means, which the f32 rounding of the scaled powers moves
+        // by about 1e-8 of a patch, enough to shift a sliver of a faint beam's light between
+        // sexels (2.7e-5 of a beam 1e-6 W, seen).
+        let largest = b
+            .field()
+            .gathered()
+            .iter()
+            .map(|y| y.max_element() as f64)
+            .fold(0.0, f64::max);
         for (x, y) in a.field().gathered().iter().zip(b.field().gathered()) {
             let (x, y) = (x.as_dvec3() * k, y.as_dvec3());
-            assert!(
-                (x - y).abs().max_element() <= 1e-5 * y.abs().max_element().max(1e-12),
-                "{x} vs {y}"
-            );
+            let scale = y.abs().max_element().max(1e-4 * largest);
+            assert!((x - y).abs().max_element() <= 1e-5 * scale, "{x} vs {y}");
         }
     }
 }

@@ -127,10 +127,7 @@ macro_rules! agrees_with_serial {
 }
 
 agrees_with_serial!(direction_ownership_agrees_with_serial, |t| {
-    DirectionOwnership::new(t, 64).unwrap()
-});
-agrees_with_serial!(direction_ownership_big_buffers_agrees_with_serial, |t| {
-    DirectionOwnership::new(t, 1 << 20).unwrap()
+    DirectionOwnership::new(t).unwrap()
 });
 agrees_with_serial!(locks_agrees_with_serial, |t| fiat::parallel::Locks::new(
     t, 4096

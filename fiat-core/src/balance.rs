@@ -9,7 +9,7 @@
 use crate::budget::Tally;
 use crate::directions::{DirectionSet, Face};
 use crate::field::{sexel, FieldLayout};
-use crate::geometry::{Ray, Triangle};
+use crate::geometry::{Aabb, Ray, Triangle};
 use crate::octree::{Exit, Octree};
 use crate::reflectance::{lobe_sum, lobe_weights, mirror, power_calc, Reflectance, Scales};
 use crate::scene::Scene;
@@ -32,6 +32,20 @@ pub struct Facet {
     pub plane_offset: f32,
     /// The reciprocal lobe factors of each side ([`Reflectance::side_lobe`]).
     pub lobe: [u32; 2],
+    /// The axis the normal is most nearly along: patches are squares across the other two.
+    pub dominant: usize,
+}
+
+/// The axis `n` is most nearly along (the first of equals).
+fn dominant_axis(n: Vec3) -> usize {
+    let a = n.abs();
+    if a.x >= a.y && a.x >= a.z {
+        0
+    } else if a.y >= a.z {
+        1
+    } else {
+        2
+    }
 }
 
 impl Facet {
@@ -58,6 +72,7 @@ impl Facet {
                         lobe_sum(dirs.as_slice(), -normal, one),
                     ],
                     plane_offset: normal.dot(t.triangle.v[0]),
+                    dominant: dominant_axis(normal),
                     lobe: [
                         reflectance.side_lobe(dirs, t.material, normal),
                         reflectance.side_lobe(dirs, t.material, -normal),
@@ -83,6 +98,18 @@ pub struct Hit {
     pub scales: Scales,
     /// Triangle hit.
     pub triangle: u32,
+    /// The patch the hit stands for, as the axis its square is normal to and its side: the
+    /// light it sends into a direction leaves as that square's tube, split over the sexels
+    /// its footprint covers ([`Transport::propagate_beam`]). `None`: a point.
+    pub footprint: Option<(usize, f32)>,
+}
+
+impl Hit {
+    /// Whether the hit sends nothing out (a black surface): distributing it is skipped.
+    #[must_use]
+    pub fn is_black(&self) -> bool {
+        self.scales.diffuse == DVec3::ZERO && self.scales.specular == DVec3::ZERO
+    }
 }
 
 /// Power that left a hit and met another triangle of the same cell: a hit of the next
@@ -97,14 +124,38 @@ pub struct Arrival {
     pub point: Vec3,
     /// Power.
     pub power: DVec3,
+    /// The patch of the triangle the point lies in, for a beam's hit ([`Transport::patch_of`]);
+    /// [`Arrival::INTRA`] for intra-cell light, merged over the triangle's part in the cell.
+    pub patch: u32,
+}
+
+impl Arrival {
+    /// The `patch` of intra-cell light: no patch, the whole part of the triangle in the cell.
+    pub const INTRA: u32 = u32::MAX;
 }
 
 #[derive(Clone, Copy, Debug)]
 struct Bin {
     triangle: u32,
     dir: u32,
+    patch: u32,
     key: IntraKey,
     power: DVec3,
+    /// Sum of the beams' hit points weighted by their power (channel sum), and that weight:
+    /// a patch's light leaves from where it arrived (on a floor beside a block, the patch's
+    /// centroid can lie under the block).
+    moment: DVec3,
+    weight: f64,
+}
+
+/// The index key of a bin: triangle and side, incoming direction (or `u32::MAX`), patch.
+type BinKey = (u64, u32);
+
+fn bin_key(key: &IntraKey, patch: u32) -> BinKey {
+    (
+        ((key.triangle as u64) << 33) | ((key.back as u64) << 32) | key.dir as u64,
+        patch,
+    )
 }
 
 /// Which intra-cell light a bin holds, within its cell: the triangle, the side the light
@@ -124,16 +175,30 @@ pub struct IntraKey {
 /// per incoming direction on glossy materials, whose lobe depends on it), each bin sent on from
 /// the centroid of the part of its triangle inside the cell.
 ///
+/// The first generation of a balance is the beams' own hits ([`Transport::trace_beam`]),
+/// merged the same way but per patch too: a square of the leaf's sexel grid across the
+/// triangle ([`Transport::patch_of`]), sent on from the power-weighted mean of its hit points
+/// as a tube of the patch's width. A diffuse patch is distributed once however many beams hit it
+/// (the paper distributes every beam's hit: 4,000 hits x 192 directions in a lit cell of scene
+/// 2), and the light stays where it arrived to within a sexel. Why the mean and not the patch's
+/// centroid: a patch of a floor beside a block can have its centroid under the block, and
+/// light sent from there lit the block from inside (the Cornell box's tall block read 1 point
+/// darker). The mean makes the light of a patch depend on which beams one balance takes
+/// together, so the answer depends on the order of the balances, as the solver's choice of
+/// the next cell already made it; scaling every emitter still scales everything, to the f32
+/// rounding of the weights (a mean that counts hits instead read the tall block 0.890 and
+/// scene 3a's ceiling 0.973, against 0.892 and 0.976).
+///
 /// Why merge: every hit sends power into about D/2 directions, and in a cell with several
 /// triangles a fraction of those meet another triangle; distributed one by one, the number of
 /// hits grows like (D/2 x that fraction)^generation. Merged, a generation has at most
-/// `2 x triangles` bins (diffuse) and the work per generation is bounded. Why a fixed point and
-/// not the power-weighted mean: the result stays linear in the arrivals, so balancing cells in
-/// another order gives the same answer (a test checks it). The merge moves light within one
-/// triangle of one cell, an error of the order of the cell size; power is conserved exactly.
+/// `2 x triangles` bins (diffuse) and the work per generation is bounded. An intra-cell bin
+/// leaves from a fixed point, so its light is linear in its arrivals. The merge moves light
+/// within one triangle of one cell, an error of the order of the cell size; power is conserved
+/// exactly.
 #[derive(Clone, Debug, Default)]
 pub struct HitBins {
-    index: std::collections::HashMap<u64, u32>,
+    index: std::collections::HashMap<BinKey, u32>,
     bins: Vec<Bin>,
 }
 
@@ -150,23 +215,39 @@ impl HitBins {
         } else {
             u32::MAX
         };
-        let key = ((a.triangle as u64) << 33) | ((back as u64) << 32) | dir_key as u64;
+        let key = IntraKey {
+            triangle: a.triangle,
+            back,
+            dir: dir_key,
+        };
         let next = self.bins.len() as u32;
-        let i = *self.index.entry(key).or_insert(next) as usize;
+        let i = *self.index.entry(bin_key(&key, a.patch)).or_insert(next) as usize;
         if i == self.bins.len() {
-            let key = IntraKey {
-                triangle: a.triangle,
-                back,
-                dir: dir_key,
-            };
             self.bins.push(Bin {
                 triangle: a.triangle,
                 dir: a.dir,
+                patch: a.patch,
                 key,
                 power: DVec3::ZERO,
+                moment: DVec3::ZERO,
+                weight: 0.0,
             });
         }
-        self.bins[i].power += a.power;
+        let b = &mut self.bins[i];
+        b.power += a.power;
+        if a.patch != Arrival::INTRA {
+            let w = a.power.element_sum();
+            b.moment += a.point.as_dvec3() * w;
+            b.weight += w;
+        }
+    }
+
+    /// Bytes the bins hold (their storage and index), for the strategies' buffer counters.
+    #[must_use]
+    pub fn bytes(&self) -> u64 {
+        let bin = std::mem::size_of::<Bin>();
+        let entry = std::mem::size_of::<(BinKey, u32)>() + 1;
+        (self.bins.capacity() * bin + self.index.capacity() * entry) as u64
     }
 
     /// Whether there is no arrival.
@@ -184,17 +265,21 @@ impl HitBins {
     /// Adds the bins of `other` (merging equal keys; new keys in `other`'s order).
     pub fn absorb(&mut self, other: &HitBins) {
         for b in &other.bins {
-            let k =
-                ((b.key.triangle as u64) << 33) | ((b.key.back as u64) << 32) | b.key.dir as u64;
+            let k = bin_key(&b.key, b.patch);
             let next = self.bins.len() as u32;
             let i = *self.index.entry(k).or_insert(next) as usize;
             if i == self.bins.len() {
                 self.bins.push(Bin {
                     power: DVec3::ZERO,
+                    moment: DVec3::ZERO,
+                    weight: 0.0,
                     ..*b
                 });
             }
-            self.bins[i].power += b.power;
+            let into = &mut self.bins[i];
+            into.power += b.power;
+            into.moment += b.moment;
+            into.weight += b.weight;
         }
     }
 
@@ -204,15 +289,25 @@ impl HitBins {
         self.index.clear();
     }
 
-    /// Books every bin as intra-cell light that arrived (for shading, see [`Tally::intra`]).
+    /// Books every bin of intra-cell light as light that arrived (for shading, see
+    /// [`Tally::intra`]). Beams' hits are not booked: shading reads them from the beams.
     pub fn record(&self, tally: &mut Tally) {
-        tally
-            .intra
-            .extend(self.bins.iter().map(|b| (b.key, b.power)));
+        tally.intra.extend(
+            self.bins
+                .iter()
+                .filter(|b| b.patch == Arrival::INTRA)
+                .map(|b| (b.key, b.power)),
+        );
+    }
+
+    /// Whether the bins hold beams' hits (a balance's first generation), not intra-cell light.
+    #[must_use]
+    pub fn is_primary(&self) -> bool {
+        self.bins.iter().any(|b| b.patch != Arrival::INTRA)
     }
 
     /// Number of bins (at most one per triangle side, or per side and incoming direction on
-    /// glossy materials).
+    /// glossy materials; for the beams' hits, per patch too).
     #[must_use]
     pub fn len(&self) -> usize {
         self.bins.len()
@@ -238,9 +333,23 @@ impl HitBins {
         let bounds = tr.octree.leaf(leaf).bounds;
         for b in &self.bins[range] {
             let tri = &tr.facets[b.triangle as usize].triangle;
+            let travel = tr.dirs.get(b.dir as usize);
+            if b.patch != Arrival::INTRA {
+                let (patch, axis, width) = tr.patch_box(leaf, b.triangle, b.patch);
+                let point = if b.weight > 0.0 {
+                    (b.moment / b.weight).as_vec3()
+                } else {
+                    tri.clipped_centroid(&patch)
+                        .or_else(|| tri.clipped_centroid(&bounds))
+                        .unwrap_or_else(|| bounds.center())
+                };
+                let mut hit = tr.make_hit(b.triangle, point, travel, b.power);
+                hit.footprint = Some((axis, width));
+                hits.push(hit);
+                continue;
+            }
             // The triangle overlaps the leaf (it is in the leaf's list); the fallback covers a
             // clip that float rounding left empty.
-            let travel = tr.dirs.get(b.dir as usize);
             let m = tr.config.surface_samples;
             if m > 1 {
                 // The sub-triangle centroids inside the leaf, each with an equal share.
@@ -514,6 +623,7 @@ impl Transport<'_> {
             power,
             scales,
             triangle: tri,
+            footprint: None,
         }
     }
 
@@ -533,6 +643,7 @@ impl Transport<'_> {
             power,
             scales,
             triangle: tri,
+            footprint: None,
         }
     }
 
@@ -551,6 +662,9 @@ impl Transport<'_> {
     /// `DistribLight` (Figure 3a) over directions `dirs`: `PowerCalc` for each, then the power
     /// goes to another triangle of the same cell (an [`Arrival`]), or to the destination sexel.
     pub fn distrib_light(&self, leaf: usize, hit: &Hit, dirs: Range<usize>, out: &mut impl Outlet) {
+        if hit.is_black() {
+            return;
+        }
         let lobe = self.hit_lobe(leaf, hit);
         for i in dirs {
             self.distrib_direction(leaf, hit, &lobe, i, out);
@@ -567,6 +681,9 @@ impl Transport<'_> {
         hit: &Hit,
         parts: &mut [(Range<usize>, O)],
     ) {
+        if hit.is_black() {
+            return;
+        }
         let lobe = self.hit_lobe(leaf, hit);
         for (dirs, out) in parts {
             for i in dirs.clone() {
@@ -627,9 +744,13 @@ impl Transport<'_> {
                     dir: i as u32,
                     point: ray.at(t),
                     power: p,
+                    patch: Arrival::INTRA,
                 });
             }
-            None => self.propagate_light(leaf, &ray, i, p, out),
+            None => match hit.footprint {
+                Some((axis, width)) => self.propagate_beam(leaf, &ray, i, p, axis, width, out),
+                None => self.propagate_light(leaf, &ray, i, p, out),
+            },
         }
     }
 
@@ -987,26 +1108,69 @@ impl Transport<'_> {
     }
 
     /// Traces one beam of power `power`, direction `d`, entering `leaf` through the face normal
-    /// to `axis` at sexel `s`: `beam_rays^2` sub-rays, each hits a triangle (pushed on `hits`)
-    /// or propagates.
+    /// to `axis` at sexel `s`: `beam_rays^2` sub-rays, each hits a triangle (an [`Arrival`] on
+    /// the patch it meets, distributed with the balance's first generation) or propagates.
     #[inline]
-    pub fn trace_beam(
-        &self,
-        leaf: usize,
-        beam: BeamAt,
-        power: DVec3,
-        out: &mut impl Outlet,
-        hits: &mut Vec<Hit>,
-    ) {
+    pub fn trace_beam(&self, leaf: usize, beam: BeamAt, power: DVec3, out: &mut impl Outlet) {
         let k = self.config.beam_rays.max(1);
         let share = power / (k * k) as f64;
         for (ray, width) in self.beam_rays(leaf, beam) {
             out.tally().beams += 1;
             match self.beam_intersect(leaf, &ray, 0.0, None) {
-                Some((t, tri)) => hits.push(self.make_hit(tri, ray.at(t), ray.dir, share)),
+                Some((t, tri)) => {
+                    let point = ray.at(t);
+                    out.hit(Arrival {
+                        triangle: tri,
+                        dir: beam.dir as u32,
+                        point,
+                        power: share,
+                        patch: self.patch_of(leaf, tri, point),
+                    });
+                }
                 None => self.propagate_beam(leaf, &ray, beam.dir, share, beam.axis, width, out),
             }
         }
+    }
+
+    /// The patch of triangle `tri` in `leaf` that holds `p`: the square of a grid across the
+    /// triangle's dominant axis ([`Facet::dominant`]), [`PATCH_SPLIT`] squares to a sexel's
+    /// side, numbered `i + n j`.
+    #[inline]
+    #[must_use]
+    pub fn patch_of(&self, leaf: usize, tri: u32, p: Vec3) -> u32 {
+        let a = self.facets[tri as usize].dominant;
+        let (u, v) = ((a + 1) % 3, (a + 2) % 3);
+        let l = self.octree.leaf(leaf);
+        let n = self.layout.sexels() * PATCH_SPLIT;
+        let step = l.side() / n as f32;
+        let cell = |x: usize| (((p[x] - l.bounds.min[x]) / step) as usize).min(n - 1);
+        (cell(u) + n * cell(v)) as u32
+    }
+
+    /// The box of `patch` of triangle `tri` in `leaf` (the leaf's bounds, narrowed to the
+    /// square across the dominant axis), that axis, and the square's side.
+    #[must_use]
+    pub fn patch_box(&self, leaf: usize, tri: u32, patch: u32) -> (Aabb, usize, f32) {
+        let a = self.facets[tri as usize].dominant;
+        let (u, v) = ((a + 1) % 3, (a + 2) % 3);
+        let l = self.octree.leaf(leaf);
+        let n = self.layout.sexels() * PATCH_SPLIT;
+        let step = l.side() / n as f32;
+        let (i, j) = (patch as usize % n, patch as usize / n);
+        let mut b = l.bounds;
+        b.min[u] = l.bounds.min[u] + i as f32 * step;
+        b.max[u] = if i + 1 == n {
+            l.bounds.max[u]
+        } else {
+            b.min[u] + step
+        };
+        b.min[v] = l.bounds.min[v] + j as f32 * step;
+        b.max[v] = if j + 1 == n {
+            l.bounds.max[v]
+        } else {
+            b.min[v] + step
+        };
+        (b, a, step)
     }
 
     /// `DistribLight` of every hit of `hits` (in `leaf`) into every direction, serially:
@@ -1095,11 +1259,14 @@ impl Transport<'_> {
         let mut count = 0;
         let floor = INTRA_CUTOFF * source.element_sum();
         while !bins.is_empty() {
-            count += 1;
-            if count > self.config.max_intra_bounces || bins.power().element_sum() < floor {
-                tally.truncated += bins.power();
-                bins.clear();
-                return;
+            // The beams' own hits are no bounce inside the cell, and always distributed.
+            if !bins.is_primary() {
+                count += 1;
+                if count > self.config.max_intra_bounces || bins.power().element_sum() < floor {
+                    tally.truncated += bins.power();
+                    bins.clear();
+                    return;
+                }
             }
             bins.record(tally);
             hits.clear();
@@ -1153,12 +1320,7 @@ impl Transport<'_> {
                     },
                     power,
                     &mut out,
-                    &mut scratch.hits,
                 );
-                for h in scratch.hits.drain(..) {
-                    self.book_hit(&h, out.tally);
-                    self.distrib_light(leaf, &h, 0..self.dirs.len(), &mut out);
-                }
             }
         }
         let source = tally.processed;
@@ -1166,6 +1328,10 @@ impl Transport<'_> {
         scratch.bins = bins;
     }
 }
+
+/// Patches to a sexel's side ([`Transport::patch_of`]). With one, scene 3a's ceiling read 0.4
+/// points darker than with the paper's distribution of every hit; with two, 0.1 (docs/speed.md).
+pub const PATCH_SPLIT: usize = 2;
 
 /// Intra-cell inter-reflection stops when a generation carries less than this fraction of the
 /// power that entered the cell (the rest is booked as truncation loss, and reported).

@@ -108,6 +108,7 @@ mod tests {
             power: Default::default(),
             scales: Default::default(),
             triangle: 0,
+            footprint: None,
         }
     }
 

@@ -9,11 +9,13 @@
 //! last chunks taken, on which the other threads wait, are light ones; a lone thread takes
 //! several at a time, in index order, in phase 2.
 //! Phase 1: intersect the chunk's beams of the cell, propagate misses (they stay in the chunk's
-//! directions) and buffer hits. When a buffer fills, or the cell's beams are done: a barrier,
-//! then phase 2: every hit of every buffer is distributed into each chunk's directions,
-//! normalised without knowing other directions (the Pu bound with `UpperBound`; with `Exact`
-//! the hit's scale was computed once when it was found). Intra-cell inter-reflection runs the
-//! same phase 2 on each generation of merged arrivals.
+//! directions) and merge the beams' hits into the chunk's bins, per patch (the paper's
+//! intersection buffer; it holds at most a bin per patch and side, so it never fills). Then a
+//! barrier, and phase 2: the bins of every chunk, merged in chunk order, are the first
+//! generation, each of its hits distributed into each chunk's directions, normalised without
+//! knowing other directions (the Pu bound with `UpperBound`; with `Exact` the hit's scale was
+//! computed once when it was made). Intra-cell inter-reflection runs the same phase 2 on each
+//! later generation of merged arrivals.
 //!
 //! The paper gives each processor one fixed set of directions. That balances phase 2 (every
 //! hit goes to every direction) but not phase 1, whose work is the cell's pending beams, which
@@ -22,11 +24,10 @@
 //! in one pass, so on one processor the scheme is the paper's reorganised serial computation.
 //!
 //! Determinism: every beam of direction d is written by one thread per phase, in one order (the
-//! cell's misses in beam order, then every hit's contribution in the global beam order of the
-//! hits), and the bookkeeping is kept per direction and merged in direction order. So with a
-//! buffer that holds all of a cell's hits (the default) the budget, the field and the image are
-//! bit-identical for every number of threads and every chunking (a test checks it). With a
-//! smaller buffer the rounds depend on the chunks, and results agree to rounding only.
+//! cell's misses in beam order, then every hit's contribution in the order of the merged
+//! bins), and the bookkeeping is kept per direction and merged in direction order. So the
+//! budget, the field and the image are bit-identical for every number of threads at one chunk
+//! count (a test checks it).
 
 use crate::claim_order::ClaimOrder;
 use crate::drain;
@@ -54,8 +55,8 @@ impl Clocked for Worker {
     }
 }
 
-/// A chunk of directions: its run of the field, the books of its directions, and the hits its
-/// beams found (in beam order).
+/// A chunk of directions: its run of the field, the books of its directions, and the arrivals
+/// its beams' hits and its directions' light made (merged, [`HitBins`]).
 struct Chunk<'p> {
     pending: &'p mut [Vec3],
     gathered: &'p mut [Vec3],
@@ -63,8 +64,6 @@ struct Chunk<'p> {
     dirs: Range<usize>,
     tally: &'p mut Tally,
     bins: &'p mut HitBins,
-    hits: Vec<Hit>,
-    cursor: usize,
 }
 
 impl Chunk<'_> {
@@ -88,20 +87,12 @@ impl Chunk<'_> {
             })
             .sum()
     }
-
-    fn done(&self, per_dir: usize) -> bool {
-        self.cursor >= self.dirs.len() * per_dir
-    }
 }
 
 /// The paper's direction-ownership scheme on a pool of `threads` workers started once.
 #[derive(Debug)]
 pub struct DirectionOwnership {
     threads: usize,
-    /// Hits buffered (over all chunks) before a distribution phase (the paper's intersection
-    /// buffer); `usize::MAX` (the default of [`DirectionOwnership::deterministic`]) buffers a
-    /// whole cell.
-    pub buffer_hits: usize,
     /// Chunks the directions are cut into (at most one per direction). As many as threads is
     /// the paper's fixed ownership; more balance the load of phase 1. The count, not the
     /// threads, decides the order of every sum: results are bit-identical across thread counts
@@ -112,19 +103,16 @@ pub struct DirectionOwnership {
     /// Books of each chunk, kept across cells.
     tallies: Vec<CachePadded<Tally>>,
     bins: Vec<CachePadded<HitBins>>,
-    hit_store: Vec<Vec<Hit>>,
     order: ClaimOrder,
     barriers: u64,
-    flushes: u64,
 }
 
 impl DirectionOwnership {
     /// Default of [`DirectionOwnership::chunks`].
     pub const DEFAULT_CHUNKS: usize = 32;
 
-    /// A pool of `threads` workers (0: one per core; at most [`crate::max_threads`]) and
-    /// buffers of `buffer_hits` hits (>= 1).
-    pub fn new(threads: usize, buffer_hits: usize) -> Result<Self, ParallelError> {
+    /// A pool of `threads` workers (0: one per core; at most [`crate::max_threads`]).
+    pub fn new(threads: usize) -> Result<Self, ParallelError> {
         let threads = crate::worker_count(threads)?;
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
@@ -135,22 +123,20 @@ impl DirectionOwnership {
             })?;
         Ok(DirectionOwnership {
             threads,
-            buffer_hits: buffer_hits.max(1),
             chunks: Self::DEFAULT_CHUNKS,
             pool: Arc::new(pool),
             workers: (0..threads).map(|_| Worker::default()).collect(),
             tallies: Vec::new(),
             bins: Vec::new(),
-            hit_store: Vec::new(),
             order: ClaimOrder::default(),
             barriers: 0,
-            flushes: 0,
         })
     }
 
-    /// Buffers that hold a whole cell's hits: bit-identical results for any thread count.
+    /// [`DirectionOwnership::new`]: results bit-identical for any thread count. (The name is
+    /// from when a smaller hit buffer could be chosen, which made them differ in rounding.)
     pub fn deterministic(threads: usize) -> Result<Self, ParallelError> {
-        Self::new(threads, usize::MAX)
+        Self::new(threads)
     }
 
     /// Chunks for `dirs` directions.
@@ -231,48 +217,41 @@ fn claim_phase<'p>(
     });
 }
 
-/// Phase 1 for one chunk: trace its beams of `leaf` from its cursor until its buffer holds
-/// `limit` hits or its beams are done.
-fn intersect_owned(tr: &Transport<'_>, leaf: usize, slot: usize, c: &mut Chunk<'_>, limit: usize) {
+/// Phase 1 for one chunk: trace its beams of `leaf`; their hits merge into the chunk's bins.
+fn intersect_owned(tr: &Transport<'_>, leaf: usize, slot: usize, c: &mut Chunk<'_>) {
     let layout = tr.layout;
     let nn = layout.sexels() * layout.sexels();
     let per_dir = layout.beams_per_cell_direction();
-    let total = c.dirs.len() * per_dir;
-    while c.cursor < total && c.hits.len() < limit {
-        let local = c.cursor / per_dir;
+    for local in 0..c.dirs.len() {
         let d = c.dirs.start + local;
-        let k = c.cursor % per_dir;
-        c.cursor += 1;
-        let idx = layout.index(slot, d, 0, 0) + k - c.offset;
-        let p = c.pending[idx];
-        if p == Vec3::ZERO {
-            continue;
-        }
-        c.pending[idx] = Vec3::ZERO;
-        c.gathered[idx] += p;
-        let power = p.as_dvec3();
-        c.tally.processed += power;
-        let before = c.hits.len();
-        let mut out = DirectOutlet {
-            pending: &mut *c.pending,
-            offset: c.offset,
-            tally: &mut *c.tally,
-            bins: &mut *c.bins,
-            transport: tr,
-        };
-        tr.trace_beam(
-            leaf,
-            BeamAt {
-                dir: d,
-                axis: k / nn,
-                sexel: k % nn,
-            },
-            power,
-            &mut out,
-            &mut c.hits,
-        );
-        for h in &c.hits[before..] {
-            tr.book_hit(h, c.tally);
+        let start = layout.index(slot, d, 0, 0) - c.offset;
+        for k in 0..per_dir {
+            let idx = start + k;
+            let p = c.pending[idx];
+            if p == Vec3::ZERO {
+                continue;
+            }
+            c.pending[idx] = Vec3::ZERO;
+            c.gathered[idx] += p;
+            let power = p.as_dvec3();
+            c.tally.processed += power;
+            let mut out = DirectOutlet {
+                pending: &mut *c.pending,
+                offset: c.offset,
+                tally: &mut *c.tally,
+                bins: &mut *c.bins,
+                transport: tr,
+            };
+            tr.trace_beam(
+                leaf,
+                BeamAt {
+                    dir: d,
+                    axis: k / nn,
+                    sexel: k % nn,
+                },
+                power,
+                &mut out,
+            );
         }
     }
 }
@@ -342,8 +321,8 @@ fn chunk_dirs(i: usize, count: usize, dirs: usize) -> Range<usize> {
     i * dirs / count..(i + 1) * dirs / count
 }
 
-/// Clears the per-direction books (sized for `tr`) and cuts the field, the books and the hit
-/// buffers into `count` chunks of contiguous directions. `gathered` may be empty (phase 2 does
+/// Clears the per-direction books (sized for `tr`) and cuts the field and the books into
+/// `count` chunks of contiguous directions. `gathered` may be empty (phase 2 does
 /// not touch it).
 #[allow(clippy::too_many_arguments)]
 fn split<'p>(
@@ -353,7 +332,6 @@ fn split<'p>(
     gathered: &'p mut [Vec3],
     tallies: &'p mut Vec<CachePadded<Tally>>,
     bins: &'p mut Vec<CachePadded<HitBins>>,
-    hit_store: &mut Vec<Vec<Hit>>,
 ) -> Vec<CachePadded<Mutex<Chunk<'p>>>> {
     let dirs = tr.dirs.len();
     let cells = tr.layout.cells();
@@ -367,16 +345,12 @@ fn split<'p>(
     }
     tallies.iter_mut().for_each(|t| t.clear());
     bins.iter_mut().for_each(|b| b.clear());
-    hit_store.resize_with(count.max(hit_store.len()), Vec::new);
     let with_gathered = !gathered.is_empty();
     let mut chunks = Vec::with_capacity(count);
     let (mut p_rest, mut g_rest) = (pending, gathered);
     let mut consumed = 0;
-    let books = tallies
-        .iter_mut()
-        .zip(bins.iter_mut())
-        .zip(hit_store.iter_mut());
-    for (i, ((tally, bins), store)) in books.enumerate().take(count) {
+    let books = tallies.iter_mut().zip(bins.iter_mut());
+    for (i, (tally, bins)) in books.enumerate().take(count) {
         let range = chunk_dirs(i, count, dirs);
         let run = tr.layout.direction_run(range.clone());
         debug_assert_eq!(run.start, consumed);
@@ -386,8 +360,6 @@ fn split<'p>(
         } else {
             (&mut [][..], &mut [][..])
         };
-        let mut hits = std::mem::take(store);
-        hits.clear();
         chunks.push(CachePadded::new(Mutex::new(Chunk {
             pending: p,
             gathered: g,
@@ -395,8 +367,6 @@ fn split<'p>(
             dirs: range,
             tally,
             bins,
-            hits,
-            cursor: 0,
         })));
         (p_rest, g_rest) = (pt, gt);
         consumed = run.end;
@@ -404,20 +374,14 @@ fn split<'p>(
     chunks
 }
 
-/// Merges the per-direction books into `tally` (in direction order) and gives the hit buffers
-/// back to `hit_store`.
-fn finish(
-    chunks: Vec<CachePadded<Mutex<Chunk<'_>>>>,
-    workers: &mut [Worker],
-    tally: &mut Tally,
-    hit_store: &mut [Vec<Hit>],
-) {
+/// Merges the per-direction books into `tally` (in direction order), and counts the chunks'
+/// bins as the buffers they are.
+fn finish(chunks: Vec<CachePadded<Mutex<Chunk<'_>>>>, workers: &mut [Worker], tally: &mut Tally) {
     let mut bytes = 0;
-    for (i, c) in chunks.into_iter().enumerate() {
+    for c in chunks {
         let c = CachePadded::into_inner(c).into_inner();
+        bytes += c.bins.bytes();
         tally.absorb(c.tally);
-        bytes += (c.hits.capacity() * std::mem::size_of::<Hit>()) as u64;
-        hit_store[i] = c.hits;
     }
     let w = &mut workers[0].stats;
     w.peak_buffer_bytes = w.peak_buffer_bytes.max(bytes);
@@ -461,13 +425,13 @@ impl Strategy for DirectionOwnership {
         let threads = self.threads;
         phase::cell(&pool, threads, || {
             let count = self.chunk_count(tr.dirs.len());
-            let (tallies, books, store) = (&mut self.tallies, &mut self.bins, &mut self.hit_store);
-            let mut chunks = split(tr, count, pending, &mut [], tallies, books, store);
+            let (tallies, books) = (&mut self.tallies, &mut self.bins);
+            let mut chunks = split(tr, count, pending, &mut [], tallies, books);
             let workers = &mut self.workers[..];
             spread(&pool, tr, leaf, &chunks, workers, &mut self.order, hits);
             self.barriers += 1;
             gather_bins(&mut chunks, bins);
-            finish(chunks, workers, tally, &mut self.hit_store);
+            finish(chunks, workers, tally);
         });
     }
 
@@ -475,7 +439,7 @@ impl Strategy for DirectionOwnership {
         RunStats {
             threads: self.workers.iter().map(|w| w.stats).collect(),
             barriers: self.barriers,
-            buffer_flushes: self.flushes,
+            buffer_flushes: 0,
         }
     }
 }
@@ -496,51 +460,31 @@ impl DirectionOwnership {
         };
         let dirs = tr.dirs.len();
         let count = self.chunk_count(dirs);
-        let limit = (self.buffer_hits / count).max(1);
         let pool = &*self.pool;
-        let (tallies, books, store) = (&mut self.tallies, &mut self.bins, &mut self.hit_store);
-        let mut chunks = split(tr, count, pending, gathered, tallies, books, store);
+        let (tallies, books) = (&mut self.tallies, &mut self.bins);
+        let mut chunks = split(tr, count, pending, gathered, tallies, books);
         let workers = &mut self.workers[..];
         let order = &mut self.order;
-        let per_dir = tr.layout.beams_per_cell_direction();
         let mut shared: Vec<Hit> = std::mem::take(&mut scratch.hits);
-        loop {
-            // Phase 1: the threads take chunks, intersect their beams and buffer the hits.
-            // One chunk a claim, most pending beams first: phase 1's work can sit in a few
-            // chunks (a light's or a mirror's directions).
-            let claims = if workers.len() == 1 {
-                Claims::Runs(1)
-            } else {
-                let layout = tr.layout;
-                let waiting = chunks.iter_mut().map(|c| c.get_mut().waiting(layout, slot));
-                Claims::Each(order.by_cost(waiting))
-            };
-            claim_phase(pool, &chunks, workers, claims, &|claimed| {
-                for c in claimed.iter_mut() {
-                    intersect_owned(tr, leaf, slot, c, limit);
-                }
-            });
-            self.barriers += 1;
-            let done = chunks.iter_mut().all(|c| c.get_mut().done(per_dir));
-            // Every buffer, in chunk (so beam) order.
-            shared.clear();
-            for c in chunks.iter_mut() {
-                shared.append(&mut c.get_mut().hits);
+        // Phase 1: the threads take chunks, intersect their beams and merge the hits into the
+        // chunk's bins. One chunk a claim, most pending beams first: phase 1's work can sit in
+        // a few chunks (a light's or a mirror's directions).
+        let claims = if workers.len() == 1 {
+            Claims::Runs(1)
+        } else {
+            let layout = tr.layout;
+            let waiting = chunks.iter_mut().map(|c| c.get_mut().waiting(layout, slot));
+            Claims::Each(order.by_cost(waiting))
+        };
+        claim_phase(pool, &chunks, workers, claims, &|claimed| {
+            for c in claimed.iter_mut() {
+                intersect_owned(tr, leaf, slot, c);
             }
-            if !shared.is_empty() {
-                if !done {
-                    self.flushes += 1;
-                }
-                // Phase 2: every buffered hit into every chunk's directions.
-                spread(pool, tr, leaf, &chunks, workers, order, &shared);
-                self.barriers += 1;
-            }
-            if done {
-                break;
-            }
-        }
+        });
+        self.barriers += 1;
         shared.clear();
-        // Intra-cell inter-reflection, generation by generation, with the shared driver.
+        // The beams' hits (the first generation), then intra-cell inter-reflection, generation
+        // by generation, with the shared driver: phase 2 for each.
         let mut bins = std::mem::take(&mut scratch.bins);
         bins.clear();
         gather_bins(&mut chunks, &mut bins);
@@ -561,7 +505,7 @@ impl DirectionOwnership {
         });
         scratch.bins = bins;
         scratch.hits = shared;
-        finish(chunks, workers, tally, &mut self.hit_store);
+        finish(chunks, workers, tally);
     }
 }
 

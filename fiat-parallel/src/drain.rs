@@ -144,6 +144,7 @@ mod tests {
                         dir: dir as u32,
                         point: leaves[leaf].bounds.center(),
                         power: DVec3::new(1.0, 0.5, 0.25) * (1 + dir) as f64,
+                        patch: Arrival::INTRA,
                     },
                     &tr,
                 );

@@ -17,7 +17,6 @@ struct Fold {
     tally: Tally,
     bins: HitBins,
     deposits: Vec<Deposit>,
-    hits: Vec<Hit>,
     /// Beams, hits and directions written, per pool thread (work stealing decides who).
     per_thread: Vec<[u64; 3]>,
 }
@@ -101,7 +100,6 @@ impl RayonReduce {
             tally: Tally::new(cells),
             bins: HitBins::default(),
             deposits: Vec::new(),
-            hits: Vec::new(),
             per_thread: vec![[0; 3]; n],
         };
         self.pool.install(|| {
@@ -207,19 +205,12 @@ impl Strategy for RayonReduce {
                 }
             }
         }
-        let dirs = tr.dirs.len();
         let fold = self.fold_reduce(tr, &beams, |acc, &(leaf, beam, power)| {
-            let mut hits = std::mem::take(&mut acc.hits);
             let mut out = DeferOutlet {
                 fold: acc,
                 transport: tr,
             };
-            tr.trace_beam(leaf, beam, power, &mut out, &mut hits);
-            for h in hits.drain(..) {
-                tr.book_hit(&h, &mut out.fold.tally);
-                tr.distrib_light(leaf, &h, 0..dirs, &mut out);
-            }
-            acc.hits = hits;
+            tr.trace_beam(leaf, beam, power, &mut out);
         });
         let mut bins = std::mem::take(&mut scratch.bins);
         bins.clear();

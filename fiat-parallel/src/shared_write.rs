@@ -51,7 +51,6 @@ type Deposit = (u32, usize, DVec3);
 struct Worker {
     tally: Tally,
     bins: HitBins,
-    hits: Vec<Hit>,
     outbox: Vec<Vec<Deposit>>,
     stats: ThreadStats,
     phase_busy: Duration,
@@ -274,12 +273,12 @@ impl Engine {
             let owns = |i: usize, d: usize, axis: usize, s: usize| {
                 Self::owns(split, i, n, dirs, nn, d, axis, s, tr.dirs.get(d))
             };
-            // Trace every owned beam; distribute its hits at once into every direction.
+            // Trace every owned beam; its hits go to the thread's bins, distributed with the
+            // first generation.
             let body = |i: usize, w: &mut Worker| {
                 let Worker {
                     tally,
                     bins,
-                    hits,
                     stats,
                     outbox,
                     ..
@@ -318,12 +317,7 @@ impl Engine {
                             },
                             p.as_dvec3(),
                             &mut out,
-                            hits,
                         );
-                        for h in hits.drain(..) {
-                            tr.book_hit(&h, out.tally);
-                            tr.distrib_light(leaf, &h, 0..dirs, &mut out);
-                        }
                     }
                 }
                 let mut out = SharedOutlet {
