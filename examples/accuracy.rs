@@ -348,15 +348,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
 }
 
 fn main() {
-    let args = match Args::try_parse() {
-        Ok(args) => args,
-        Err(e) if !e.use_stderr() => e.exit(),
-        Err(e) => {
-            // clap's message starts with `error: ` and names the flag; bad input exits 1.
-            eprint!("{}", e.render());
-            std::process::exit(1);
-        }
-    };
+    let args: Args = solve_args::parse_or_exit();
     if let Err(e) = run(args) {
         eprintln!("error: {e}");
         std::process::exit(1);

@@ -280,15 +280,7 @@ fn run(args: Args, interrupt: Interrupt) -> Result<bool, Box<dyn std::error::Err
 }
 
 fn main() {
-    let args = match Args::try_parse() {
-        Ok(args) => args,
-        Err(e) if !e.use_stderr() => e.exit(),
-        Err(e) => {
-            // clap's message starts with `error: ` and names the flag; bad input exits 1.
-            eprint!("{}", e.render());
-            std::process::exit(1);
-        }
-    };
+    let args: Args = solve_args::parse_or_exit();
     let interrupt = Interrupt::new();
     if let Err(e) = on_interrupt(&interrupt) {
         eprintln!("warning: Ctrl-C will not stop gracefully: {e}");

@@ -4,6 +4,20 @@
 
 use fiat::{Gather, Normalisation, Reconstruction, ShadeOptions, SolveOptions};
 
+/// The command line parsed into `T`, or the process ended: `--help` and `--version` print and
+/// exit 0; bad input prints clap's message (it starts with `error: ` and names the flag) and
+/// exits 1, as every other bad input of the examples does.
+pub fn parse_or_exit<T: clap::Parser>() -> T {
+    match T::try_parse() {
+        Ok(args) => args,
+        Err(e) if !e.use_stderr() => e.exit(),
+        Err(e) => {
+            eprint!("{}", e.render());
+            std::process::exit(1);
+        }
+    }
+}
+
 /// A number in `lo..=hi`, or an error that names the range.
 fn in_range<T>(s: &str, lo: T, hi: T) -> Result<T, String>
 where
