@@ -9,6 +9,11 @@
 //! file that cannot be written after the solve goes to the temporary folder, and the message
 //! says where. Ctrl-C or SIGTERM stops the solve at the next balance and writes the image, the
 //! EXR and the stats of the light so far (exit status 130); a second Ctrl-C exits at once.
+//!
+//! A long solve survives: `--checkpoint FILE` saves the solver's state every
+//! `--checkpoint-every` balances, at the end and on Ctrl-C, and `--resume FILE` continues it
+//! exactly. `--solution FILE` saves the solved light, and `--from-solution FILE` shades it (from
+//! any `--eye`, `--look-at`, `--fov`) without balancing.
 
 use clap::Parser;
 
@@ -16,11 +21,11 @@ use clap::Parser;
 mod outputs;
 #[path = "shared/solve_args.rs"]
 mod solve_args;
+use fiat::glam::Vec3;
 use fiat::output::{write_exr, write_png};
-use fiat::{Interrupt, MemoryPlan, Shader, StopReason};
+use fiat::{Interrupt, MemoryPlan, Shader, Solver, StopReason};
 use indicatif::{ProgressBar, ProgressStyle};
 use solve_args::{count, image_side, SolveArgs};
-use std::ops::ControlFlow;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -63,8 +68,62 @@ struct Args {
     /// Radiance that maps to white is 1 / exposure (finite, > 0).
     #[arg(long, default_value_t = 1.0, value_parser = positive_finite)]
     exposure: f32,
+    /// Save the solver's state to this file every `--checkpoint-every` balances, when the
+    /// solve stops and on Ctrl-C; each write replaces the last atomically.
+    #[arg(long)]
+    checkpoint: Option<PathBuf>,
+    /// Balances between checkpoints (1..=2^30).
+    #[arg(long, default_value_t = 250, value_parser = count)]
+    checkpoint_every: u32,
+    /// Continue the solve saved in this file (by --checkpoint or --solution). The scene and
+    /// the solver flags that shape the light must be those it was saved with.
+    #[arg(long, conflicts_with = "from_solution")]
+    resume: Option<PathBuf>,
+    /// Save the solved light to this file at the end: everything shading needs, so
+    /// --from-solution shades it without balancing.
+    #[arg(long)]
+    solution: Option<PathBuf>,
+    /// Shade the light saved in this file (by --solution or --checkpoint) without balancing.
+    /// The scene must be the one it was solved for; the solver settings are the file's.
+    #[arg(long)]
+    from_solution: Option<PathBuf>,
+    /// Camera position x,y,z (default: the scene camera's).
+    #[arg(long, value_parser = point, allow_hyphen_values = true)]
+    eye: Option<Vec3>,
+    /// Point the camera looks at, x,y,z (default: the scene camera's).
+    #[arg(long, value_parser = point, allow_hyphen_values = true)]
+    look_at: Option<Vec3>,
+    /// Vertical field of view in degrees, in (0, 180) (default: the scene camera's).
+    #[arg(long, value_parser = fov)]
+    fov: Option<f32>,
     #[command(flatten)]
     solve: SolveArgs,
+}
+
+/// A point `x,y,z` of finite numbers.
+fn point(s: &str) -> Result<Vec3, String> {
+    let parts: Vec<&str> = s.split(',').collect();
+    let values: Vec<f32> = parts
+        .iter()
+        .filter_map(|p| p.trim().parse::<f32>().ok())
+        .filter(|v| v.is_finite())
+        .collect();
+    match values[..] {
+        [x, y, z] if parts.len() == 3 => Ok(Vec3::new(x, y, z)),
+        _ => Err(format!("`{s}` is not three finite numbers x,y,z")),
+    }
+}
+
+/// A field of view in degrees, in (0, 180).
+fn fov(s: &str) -> Result<f32, String> {
+    let v: f32 = s
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{s}` is not a number in (0, 180)"))?;
+    if !(v > 0.0 && v < 180.0) {
+        return Err(format!("{v} is outside (0, 180)"));
+    }
+    Ok(v)
 }
 
 /// A finite number > 0 (the exposure).
@@ -103,6 +162,12 @@ fn run(args: Args, interrupt: Interrupt) -> Result<bool, Box<dyn std::error::Err
     if let Some(dir) = &args.snapshots {
         outputs::check_folder(dir, "--snapshots")?;
     }
+    if let Some(path) = &args.checkpoint {
+        outputs::check_file(path, "--checkpoint")?;
+    }
+    if let Some(path) = &args.solution {
+        outputs::check_file(path, "--solution")?;
+    }
     let load = fiat::io::LoadOptions {
         degenerate: if args.skip_degenerate {
             fiat::io::Degenerate::Skip
@@ -122,6 +187,9 @@ fn run(args: Args, interrupt: Interrupt) -> Result<bool, Box<dyn std::error::Err
     let mut camera = scene.camera.ok_or("the scene has no camera")?;
     camera.width = args.width.unwrap_or(camera.width);
     camera.height = args.height.unwrap_or(camera.height);
+    camera.position = args.eye.unwrap_or(camera.position);
+    camera.target = args.look_at.unwrap_or(camera.target);
+    camera.vfov_deg = args.fov.unwrap_or(camera.vfov_deg);
     camera.validate()?;
 
     // Everything sized by the image and the threads, before any of it is allocated; the light
@@ -140,65 +208,63 @@ fn run(args: Args, interrupt: Interrupt) -> Result<bool, Box<dyn std::error::Err
         format!("--threads {threads}"),
         threads as u64 * THREAD_STACK_BYTES,
     );
-    let options = args
+    let mut options = args
         .solve
         .solve_options_within(&plan, "--width, --height and --threads")?;
+    let from_file = args.resume.as_ref().or(args.from_solution.as_ref());
+    if let Some(path) = &args.from_solution {
+        // The solver settings are the file's; the memory limit is this run's.
+        options = fiat::SolveOptions {
+            memory_limit_bytes: options.memory_limit_bytes,
+            ..fiat::checkpoint::saved_options(path)?
+        };
+    }
 
     let mut strategy = fiat::parallel::by_name(&args.solve.strategy, threads)?;
-    let mut solver =
-        fiat::parallel::solver(&scene, options, strategy.as_mut()).map_err(|e| match e {
-            fiat::parallel::ParallelError::Setup(fiat::FiatError::TooLarge { .. }) => format!(
-                "{e}: what --memory-limit-mib {} leaves after the image and the threads",
-                args.solve.memory_limit_mib
-            )
-            .into(),
-            e => Box::<dyn std::error::Error>::from(e),
-        })?;
+    let built = match from_file {
+        Some(path) => Solver::resume_with(&scene, options, path).map_err(Into::into),
+        None => fiat::parallel::solver(&scene, options, strategy.as_mut()),
+    };
+    let mut solver = built.map_err(|e| match e {
+        fiat::parallel::ParallelError::Setup(fiat::FiatError::TooLarge { .. }) => format!(
+            "{e}: what --memory-limit-mib {} leaves after the image and the threads",
+            args.solve.memory_limit_mib
+        )
+        .into(),
+        e => Box::<dyn std::error::Error>::from(e),
+    })?;
+    if let Some(path) = from_file {
+        eprintln!(
+            "loaded {} ({} balances so far)",
+            path.display(),
+            solver.balances()
+        );
+    }
     solver.set_interrupt(interrupt.clone());
     let shader = Shader::new(&solver.transport(), camera, shade)?;
     let setup = start.elapsed().as_secs_f64();
-    let bar = ProgressBar::new(1000);
-    bar.set_style(ProgressStyle::with_template(
-        "{elapsed_precise} [{bar:40}] {msg}",
-    )?);
-    eprintln!(
-        "balancing {} leaves (Ctrl-C stops at the next balance and writes the light so far)",
-        solver.octree().leaves().len()
-    );
-    let mut lub = shader.new_lub();
-    let every = args.snapshot_every as usize;
     let mut failures: Vec<String> = Vec::new();
-    let mut snapshots = args.snapshots.clone();
-    let threshold = options.threshold;
-    let report = fiat::parallel::solve_progressive(
-        &mut solver,
-        strategy.as_mut(),
-        &shader,
-        &mut lub,
-        every,
-        |lub, budget, balances| {
-            let left = budget.unprocessed_fraction();
-            // Progress on a log scale from all power unprocessed to the threshold.
-            let done = (left.max(threshold).ln() / threshold.ln()).clamp(0.0, 1.0);
-            bar.set_position((done * 1000.0) as u64);
-            bar.set_message(format!(
-                "{balances} balances, unprocessed {:.2e} of emitted",
-                left
-            ));
-            if let Some(dir) = &snapshots {
-                let path = dir.join(format!("lub-{balances:06}.png"));
-                if let Err(e) = write_png(lub, &path, args.exposure) {
-                    // A snapshot lost is reported, and the solve goes on.
-                    eprintln!("warning: snapshots stopped: {e}");
-                    failures.push(format!("snapshots stopped at balance {balances}: {e}"));
-                    snapshots = None;
-                }
-            }
-            ControlFlow::Continue(())
-        },
-    )?;
-    bar.finish_and_clear();
+    let mut saves = Saves::default();
+    let report = if args.from_solution.is_some() {
+        solver.report()
+    } else {
+        balance(
+            &args,
+            &mut solver,
+            strategy.as_mut(),
+            &shader,
+            &mut saves,
+            &mut failures,
+        )?
+    };
     let interrupted = report.stop == StopReason::Interrupted;
+    if let Some(path) = &args.checkpoint {
+        saves.write(&solver, path, false, true, &mut failures);
+    }
+    if let Some(path) = &args.solution {
+        saves.write(&solver, path, true, true, &mut failures);
+    }
+    let lub = solver.render(&shader);
     if interrupted {
         eprintln!(
             "interrupted after {} balances: writing the light so far",
@@ -263,6 +329,8 @@ fn run(args: Args, interrupt: Interrupt) -> Result<bool, Box<dyn std::error::Err
             "first_flight_bytes": first_flight_bytes,
             "memory_estimate_bytes": memory.total(),
             "memory_limit_bytes": limit,
+            "checkpoint_bytes": saves.bytes,
+            "seconds_saving": saves.seconds,
         });
         let text = serde_json::to_string_pretty(&stats)?;
         if let Err(e) = outputs::write_or_fallback(path, |p| std::fs::write(p, &text)) {
@@ -277,6 +345,125 @@ fn run(args: Args, interrupt: Interrupt) -> Result<bool, Box<dyn std::error::Err
         }
         Err(failures.pop().unwrap_or_default().into())
     }
+}
+
+/// Saved solves written during the run, and what they cost.
+#[derive(Default)]
+struct Saves {
+    /// Files written.
+    count: usize,
+    /// Bytes of the last one.
+    bytes: u64,
+    /// Seconds spent writing them.
+    seconds: f64,
+}
+
+impl Saves {
+    /// Saves `solver` to `path` (with its first flight when `solution`). A periodic checkpoint
+    /// that fails is a warning and the solve goes on; a final save (`last`) that fails goes to
+    /// the temporary folder. Failures are added to `failures`.
+    fn write(
+        &mut self,
+        solver: &Solver,
+        path: &std::path::Path,
+        solution: bool,
+        last: bool,
+        failures: &mut Vec<String>,
+    ) {
+        let t = Instant::now();
+        let bytes = std::cell::Cell::new(0);
+        let save = |p: &std::path::Path| {
+            let written = if solution {
+                solver.save_solution(p)
+            } else {
+                solver.checkpoint(p)
+            };
+            written.map(|b| bytes.set(b))
+        };
+        let result = if last {
+            outputs::write_or_fallback(path, save)
+        } else {
+            save(path).map_err(|e| format!("checkpoint skipped: {e}"))
+        };
+        self.seconds += t.elapsed().as_secs_f64();
+        if bytes.get() > 0 {
+            self.count += 1;
+            self.bytes = bytes.get();
+        }
+        match result {
+            Ok(()) => eprintln!(
+                "saved {} at balance {} ({:.1} MB)",
+                path.display(),
+                solver.balances(),
+                self.bytes as f64 / 1e6
+            ),
+            Err(e) => {
+                eprintln!("warning: {e}");
+                if last {
+                    failures.push(e);
+                }
+            }
+        }
+    }
+}
+
+/// Balances `solver` with `strategy` to its stop: a progress bar, a snapshot of the LUB every
+/// `--snapshot-every` balances (shaded only where the light changed) and a checkpoint every
+/// `--checkpoint-every`.
+fn balance(
+    args: &Args,
+    solver: &mut Solver,
+    strategy: &mut dyn fiat::parallel::Strategy,
+    shader: &Shader,
+    saves: &mut Saves,
+    failures: &mut Vec<String>,
+) -> Result<fiat::SolveReport, Box<dyn std::error::Error>> {
+    let bar = ProgressBar::new(1000);
+    bar.set_style(ProgressStyle::with_template(
+        "{elapsed_precise} [{bar:40}] {msg}",
+    )?);
+    eprintln!(
+        "balancing {} leaves (Ctrl-C stops at the next balance and writes the light so far)",
+        solver.octree().leaves().len()
+    );
+    let threshold = solver.options().threshold;
+    let every = args.snapshot_every as usize;
+    let mut snapshots = args.snapshots.clone();
+    let mut lub = snapshots.as_ref().map(|_| shader.new_lub());
+    while fiat::parallel::step(solver, strategy)?.is_some() {
+        let balances = solver.balances();
+        if let Some(path) = &args.checkpoint {
+            if balances % args.checkpoint_every as usize == 0 {
+                saves.write(solver, path, false, false, failures);
+            }
+        }
+        if balances % every != 0 {
+            continue;
+        }
+        let left = solver.budget().unprocessed_fraction();
+        // Progress on a log scale from all power unprocessed to the threshold.
+        let done = (left.max(threshold).ln() / threshold.ln()).clamp(0.0, 1.0);
+        bar.set_position((done * 1000.0) as u64);
+        bar.set_message(format!(
+            "{balances} balances, unprocessed {left:.2e} of emitted"
+        ));
+        if let (Some(dir), Some(lub)) = (&snapshots, lub.as_mut()) {
+            let dirty = solver.take_dirty();
+            let view = solver.light_view();
+            for leaf in dirty {
+                shader.shade_cell(&view, leaf, lub);
+            }
+            let path = dir.join(format!("lub-{balances:06}.png"));
+            if let Err(e) = write_png(lub, &path, args.exposure) {
+                // A snapshot lost is reported, and the solve goes on.
+                eprintln!("warning: snapshots stopped: {e}");
+                failures.push(format!("snapshots stopped at balance {balances}: {e}"));
+                snapshots = None;
+            }
+        }
+    }
+    bar.finish_and_clear();
+    Ok(solver.report())
 }
 
 fn main() {

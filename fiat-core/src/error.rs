@@ -100,6 +100,9 @@ pub enum FiatError {
         /// The largest allocation, its size and the input that sizes it.
         largest: String,
     },
+    /// A saved solve could not be written or read ([`crate::checkpoint`]).
+    #[error(transparent)]
+    Checkpoint(Box<crate::checkpoint::CheckpointError>),
     /// The system refused an allocation that the estimates allowed.
     #[error("could not allocate {bytes} bytes for {what}")]
     AllocationFailed {

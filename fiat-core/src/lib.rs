@@ -24,6 +24,7 @@
 pub mod balance;
 pub mod budget;
 pub mod camera;
+pub mod checkpoint;
 pub mod direct;
 pub mod directions;
 pub mod error;
@@ -49,6 +50,7 @@ pub use balance::{
 };
 pub use budget::{Budget, CellBudget, Tally};
 pub use camera::Camera;
+pub use checkpoint::CheckpointError;
 pub use directions::{DirectionSet, Face, SUPPORTED_DIRECTIONS};
 pub use error::{FiatError, Result};
 pub use field::{FieldLayout, LightField};

@@ -153,6 +153,35 @@ impl Scene {
         self.add_triangle(a, c, d, material);
     }
 
+    /// A 64-bit fingerprint (FNV-1a) of everything the light depends on: triangles, their
+    /// materials and the directional lights, bit for bit. The name and the camera are left
+    /// out (a solve is view independent). A saved solve ([`crate::checkpoint`]) records it
+    /// so it is never applied to another scene.
+    #[must_use]
+    pub fn fingerprint(&self) -> u64 {
+        let mut h = Fnv::default();
+        h.u64(self.triangles.len() as u64);
+        for t in &self.triangles {
+            for v in t.triangle.v {
+                h.vec3(v);
+            }
+            h.u64(u64::from(t.material));
+        }
+        h.u64(self.materials.len() as u64);
+        for m in &self.materials {
+            h.vec3(m.kd);
+            h.vec3(m.ks);
+            h.f32(m.ns);
+            h.vec3(m.ke);
+        }
+        h.u64(self.directional_lights.len() as u64);
+        for l in &self.directional_lights {
+            h.vec3(l.direction);
+            h.vec3(l.irradiance);
+        }
+        h.0
+    }
+
     /// Total power emitted by area emitters and entering the bounding region from directional
     /// lights is computed by the solver; this says only whether anything emits.
     #[must_use]
@@ -221,5 +250,37 @@ impl Scene {
             return Err(FiatError::NoLight);
         }
         Ok(())
+    }
+}
+
+/// FNV-1a, 64 bits, over the little-endian bytes of what it is fed.
+struct Fnv(u64);
+
+impl Default for Fnv {
+    fn default() -> Self {
+        Fnv(0xcbf2_9ce4_8422_2325)
+    }
+}
+
+impl Fnv {
+    fn bytes(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.0 ^= u64::from(b);
+            self.0 = self.0.wrapping_mul(0x0100_0000_01b3);
+        }
+    }
+
+    fn u64(&mut self, v: u64) {
+        self.bytes(&v.to_le_bytes());
+    }
+
+    fn f32(&mut self, v: f32) {
+        self.bytes(&v.to_bits().to_le_bytes());
+    }
+
+    fn vec3(&mut self, v: Vec3) {
+        for c in v.to_array() {
+            self.f32(c);
+        }
     }
 }

@@ -213,6 +213,8 @@ pub struct Solver {
     /// Whether this is a first-flight solve itself.
     is_first_flight: bool,
     first_flight: std::sync::OnceLock<Option<Box<Solver>>>,
+    /// [`Scene::fingerprint`] of the scene it was built for.
+    fingerprint: u64,
 }
 
 /// `scene` with every material black (emission kept): its light stops at the first hit.
@@ -272,6 +274,24 @@ impl Solver {
         distribute: impl FnMut(&Transport<'_>, usize, &[Hit], &mut [Vec3], &mut Tally, &mut HitBins),
         first_flight: bool,
     ) -> Result<Solver> {
+        let mut solver = Self::prepare(scene, options, first_flight)?;
+        solver.emit_area_lights(scene, distribute);
+        for l in &scene.directional_lights {
+            solver.inject_directional(l.direction, l.irradiance.as_dvec3());
+        }
+        if solver.budget.emitted.max_element() <= 0.0 {
+            return Err(FiatError::NoLight);
+        }
+        Ok(solver)
+    }
+
+    /// Validates scene and options and builds the octree, the light field (dark) and the
+    /// reflectance: everything but the light. What [`crate::checkpoint`] fills from a file.
+    pub(crate) fn prepare(
+        scene: &Scene,
+        options: SolveOptions,
+        first_flight: bool,
+    ) -> Result<Solver> {
         options.validate()?;
         scene.validate()?;
         let dirs = DirectionSet::new(options.directions)?;
@@ -314,7 +334,8 @@ impl Solver {
         let facets = Facet::prepare(scene, &dirs, &mut reflectance);
         let cells = vec![CellBudget::default(); octree.leaves().len()];
         let tally = Tally::new(field.layout().cells());
-        let mut solver = Solver {
+        let leaves = octree.leaves().len();
+        Ok(Solver {
             options,
             dirs,
             octree,
@@ -327,7 +348,7 @@ impl Solver {
             tally,
             scratch: Scratch::default(),
             intra: IntraLight::new(),
-            dirty: Vec::new(),
+            dirty: vec![true; leaves],
             started: std::time::Instant::now(),
             cancelled: false,
             interrupt: None,
@@ -336,22 +357,21 @@ impl Solver {
                 .iter()
                 .map(|l| (l.direction, l.irradiance.as_dvec3()))
                 .collect(),
-            black: None,
+            black: (!first_flight).then(|| Box::new(black_copy(scene))),
             is_first_flight: first_flight,
             first_flight: std::sync::OnceLock::new(),
-        };
-        solver.dirty = vec![true; solver.octree.leaves().len()];
-        solver.emit_area_lights(scene, distribute);
-        for l in &scene.directional_lights {
-            solver.inject_directional(l.direction, l.irradiance.as_dvec3());
+            fingerprint: scene.fingerprint(),
+        })
+    }
+
+    /// The options of this solver's first flight: its own, without the limits that would stop
+    /// it early.
+    fn first_flight_options(&self) -> SolveOptions {
+        SolveOptions {
+            max_balances: None,
+            time_limit: None,
+            ..self.options
         }
-        if solver.budget.emitted.max_element() <= 0.0 {
-            return Err(FiatError::NoLight);
-        }
-        if !first_flight {
-            solver.black = Some(Box::new(black_copy(scene)));
-        }
-        Ok(solver)
     }
 
     /// The solve of the same scene with every surface black, run once on first use: the light
@@ -363,11 +383,7 @@ impl Solver {
         let black = self.black.as_ref()?;
         self.first_flight
             .get_or_init(|| {
-                let options = SolveOptions {
-                    max_balances: None,
-                    time_limit: None,
-                    ..self.options
-                };
+                let options = self.first_flight_options();
                 // The same geometry and options as this solver, which validated them; a
                 // failure here leaves shading without the split (the field's light as it is).
                 let distribute = |tr: &Transport<'_>,
@@ -902,4 +918,57 @@ impl Solver {
     pub fn balances(&self) -> usize {
         self.balances
     }
+
+    /// [`Scene::fingerprint`] of the scene this solver was built for.
+    #[must_use]
+    pub fn scene_fingerprint(&self) -> u64 {
+        self.fingerprint
+    }
+
+    /// The first flight if it was solved already (never solves it).
+    pub(crate) fn solved_first_flight(&self) -> Option<&Solver> {
+        self.first_flight.get().and_then(|f| f.as_deref())
+    }
+
+    /// The first flight's solver, prepared (dark) but not lit: what a saved first flight is
+    /// loaded into. `None` in a first-flight solver itself.
+    pub(crate) fn prepare_first_flight(&self) -> Option<Result<Solver>> {
+        let black = self.black.as_ref()?;
+        Some(Solver::prepare(black, self.first_flight_options(), true))
+    }
+
+    /// Installs a first flight loaded from a file; ignored if one is solved already.
+    pub(crate) fn set_first_flight(&mut self, first: Solver) {
+        // A solved first flight is the same light (the solve is deterministic): keep it.
+        let _ = self.first_flight.set(Some(Box::new(first)));
+    }
+
+    /// Both beam arrays, pending and gathered, to fill from a file.
+    pub(crate) fn beams_mut(&mut self) -> (&mut [Vec3], &mut [Vec3]) {
+        let (_, pending, gathered) = self.field.parts_mut();
+        (pending, gathered)
+    }
+
+    /// Replaces the books (budgets, balances, intra-cell light) with saved ones; every leaf
+    /// counts as changed, so a progressive shader starts from a full image.
+    pub(crate) fn restore(&mut self, books: Books) {
+        self.budget = books.budget;
+        self.cells = books.cells;
+        self.balances = books.balances;
+        self.intra = books.intra;
+        self.dirty.iter_mut().for_each(|d| *d = true);
+    }
+}
+
+/// A solver's books between balances: what [`crate::checkpoint`] saves besides the beams.
+#[derive(Debug)]
+pub(crate) struct Books {
+    /// The global budget.
+    pub(crate) budget: Budget,
+    /// Per-leaf budgets (the choice of the next cell reads their unprocessed power).
+    pub(crate) cells: Vec<CellBudget>,
+    /// Balances made.
+    pub(crate) balances: usize,
+    /// Intra-cell light that arrived.
+    pub(crate) intra: IntraLight,
 }

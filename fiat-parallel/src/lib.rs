@@ -153,6 +153,21 @@ pub fn solve(
     })
 }
 
+/// [`Solver::step`] with `strategy` balancing the cell: the next cell balanced (`None` once the
+/// solve has stopped), for callers that run their own loop (saving, shading, reporting between
+/// balances). A panicking worker becomes [`ParallelError::WorkerPanicked`].
+pub fn step(
+    solver: &mut Solver,
+    strategy: &mut dyn Strategy,
+) -> Result<Option<usize>, ParallelError> {
+    let name = strategy.name();
+    guard(name, || {
+        solver.step_with(|tr, leaf, pending, gathered, tally, scratch| {
+            strategy.balance_cell(tr, leaf, pending, gathered, tally, scratch)
+        })
+    })
+}
+
 /// [`Solver::solve_progressive`] with `strategy` balancing every cell: every `every` balances
 /// `lub` is brought up to date and handed to `observe`, which may stop the solve.
 pub fn solve_progressive(
