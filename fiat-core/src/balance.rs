@@ -1006,14 +1006,16 @@ impl Transport<'_> {
             return false;
         }
         let leaf = self.octree.locate(from, dir);
-        self.walk_segment(leaf, from, dir, (to - from).dot(dir), None) == SegmentEnd::Clear
+        self.walk_segment(leaf, from, dir, (to - from).dot(dir), None, None) == SegmentEnd::Clear
     }
 
     /// Walks the segment from `from` (in `leaf`) along unit `dir` for `length` metres (an
     /// infinite length: to the root cube's boundary) through the leaves it crosses: whether a
     /// triangle other than `exclude` meets it first, it leaves the root cube first, or it gets
-    /// there. Hits within `1e-5` of a leaf's side of either end do not count. Shading's shadow
-    /// rays use it too ([`crate::direct`]).
+    /// there. Hits within `1e-5` of a leaf's side of either end do not count, nor a hit on
+    /// `target`, the triangle the segment ends on (the length summed over the leaves crossed
+    /// may fall short of the end by more than the tolerance). Shading's shadow rays use it
+    /// too ([`crate::direct`]).
     #[must_use]
     pub fn walk_segment(
         &self,
@@ -1022,6 +1024,7 @@ impl Transport<'_> {
         dir: Vec3,
         length: f32,
         exclude: Option<u32>,
+        target: Option<u32>,
     ) -> SegmentEnd {
         let mut leaf = leaf;
         let mut ray = Ray::new(from, dir);
@@ -1029,7 +1032,11 @@ impl Transport<'_> {
         loop {
             let (t_exit, _) = self.octree.leaf(leaf).bounds.exit(&ray);
             let eps = 1e-5 * self.octree.leaf(leaf).side();
-            if let Some((t, _)) = self.beam_intersect(leaf, &ray, eps, exclude) {
+            if let Some((t, hit)) = self.beam_intersect(leaf, &ray, eps, exclude) {
+                // The nearest hit: on the target, nothing lies before the end.
+                if Some(hit) == target {
+                    return SegmentEnd::Clear;
+                }
                 if travelled + t < length - eps {
                     return SegmentEnd::Blocked;
                 }

@@ -9,10 +9,15 @@
 //! it here, and reads from the field only the light that has bounced at least once
 //! ([`crate::shade::Gather::Surface`]).
 //!
+//! Visibility is precomputed once per scene where it is cheap to: for every leaf and light, the
+//! few triangles that can lie between them ([`Occluders`]); a shadow ray then tests those
+//! instead of walking the octree. The answer is the walk's, up to rays that graze a triangle.
+//!
 //! Owns visibility between two points and the direct-light sum. Reads the scene data of
 //! [`Transport`]; knows nothing of the light field.
 
 use crate::balance::{SegmentEnd, Transport};
+use crate::geometry::Ray;
 use crate::reflectance::{mirror, Surface};
 use glam::{DVec3, Vec3};
 use std::f64::consts::PI;
@@ -24,6 +29,14 @@ pub const MAX_STRATA: usize = 12;
 /// area); more when closer, at least 2.
 pub const STRATA_AT_UNIT_DISTANCE: f64 = 4.0;
 
+/// Most triangles kept as the possible occluders of one leaf and light; beyond it, a shadow
+/// ray walks the octree.
+pub const MAX_OCCLUDERS: usize = 64;
+
+/// Largest leaves x lights x triangles for which [`Occluders`] are built (the plane tests they
+/// take); a larger scene walks the octree for every shadow ray.
+pub const MAX_OCCLUDER_TESTS: u64 = 1 << 28;
+
 /// The light sources, as shading sees them.
 #[derive(Clone, Debug, Default)]
 pub struct DirectLight {
@@ -31,25 +44,183 @@ pub struct DirectLight {
     emitters: Vec<u32>,
     /// Directional lights: unit direction towards the light, irradiance.
     directional: Vec<(Vec3, DVec3)>,
+    /// Per leaf and light, the triangles that may block a shadow ray.
+    occluders: Occluders,
+}
+
+/// Per leaf and light (the emitters, then the directional lights), the triangles that may lie
+/// between a point of the leaf and the light: those whose plane the leaf and the light are not
+/// both on one side of, and whose box meets theirs. A segment from the leaf to the light lies
+/// in the convex hull of both, so no other triangle can cross it.
+#[derive(Clone, Debug, Default)]
+pub struct Occluders {
+    /// Lights per leaf.
+    lights: usize,
+    /// Per leaf and light, the range of its list in `lists`; [`WALK`] where it has more than
+    /// [`MAX_OCCLUDERS`]. Empty when the lists were not built (walk everywhere).
+    spans: Vec<(u32, u32)>,
+    /// The lists, one after another.
+    lists: Vec<u32>,
+}
+
+/// The smallest box around `points`.
+fn bounds(points: &[Vec3]) -> (Vec3, Vec3) {
+    points
+        .iter()
+        .fold((Vec3::INFINITY, Vec3::NEG_INFINITY), |(a, b), &p| {
+            (a.min(p), b.max(p))
+        })
+}
+
+/// The span of a leaf and light whose shadow rays walk the octree.
+const WALK: (u32, u32) = (u32::MAX, u32::MAX);
+
+impl Occluders {
+    /// The lists of `tr`'s leaves for `emitters` and the directional lights towards `towards`.
+    fn build(tr: &Transport<'_>, emitters: &[u32], towards: &[Vec3]) -> Self {
+        let leaves = tr.octree.leaves();
+        let lights = emitters.len() + towards.len();
+        let tests = (leaves.len() as u64)
+            .saturating_mul(lights as u64)
+            .saturating_mul(tr.facets.len() as u64);
+        if tests > MAX_OCCLUDER_TESTS {
+            return Occluders::default();
+        }
+        let root = tr.octree.root();
+        let tol = 1e-6 * (root.max - root.min).max_element();
+        let mut out = Occluders {
+            lights,
+            spans: Vec::with_capacity(leaves.len() * lights),
+            lists: Vec::new(),
+        };
+        let mut points: Vec<Vec3> = Vec::with_capacity(11);
+        for leaf in leaves {
+            let (lo, hi) = (leaf.bounds.min, leaf.bounds.max);
+            let corners: [Vec3; 8] = std::array::from_fn(|i| {
+                Vec3::new(
+                    if i & 1 == 0 { lo.x } else { hi.x },
+                    if i & 2 == 0 { lo.y } else { hi.y },
+                    if i & 4 == 0 { lo.z } else { hi.z },
+                )
+            });
+            for light in 0..lights {
+                points.clear();
+                points.extend_from_slice(&corners);
+                let emitter = emitters.get(light).copied();
+                if let Some(e) = emitter {
+                    points.extend_from_slice(&tr.facets[e as usize].triangle.v);
+                }
+                let (bmin, bmax) = bounds(&points);
+                let start = out.lists.len();
+                let mut span = (start as u32, 0);
+                for (t, f) in tr.facets.iter().enumerate() {
+                    if Some(t as u32) == emitter {
+                        continue; // a segment to a point of a flat emitter meets it at the end only
+                    }
+                    let side = |p: &Vec3| f.normal.dot(*p) - f.plane_offset;
+                    let (lo_s, hi_s) = points
+                        .iter()
+                        .map(side)
+                        .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), v| {
+                            (a.min(v), b.max(v))
+                        });
+                    let crosses = match emitter {
+                        Some(_) => lo_s < -tol && hi_s > tol,
+                        None => {
+                            // The ray from p towards the light crosses the plane iff p lies on
+                            // the side the light's direction leaves.
+                            let k = f.normal.dot(towards[light - emitters.len()]);
+                            (k > 0.0 && lo_s < -tol) || (k < 0.0 && hi_s > tol)
+                        }
+                    };
+                    if !crosses {
+                        continue;
+                    }
+                    let apart = match emitter {
+                        Some(_) => {
+                            let (tmin, tmax) = bounds(&f.triangle.v);
+                            (tmin - tol).cmpgt(bmax).any() || (tmax + tol).cmplt(bmin).any()
+                        }
+                        // Seen along the light's direction, the triangle must overlap the
+                        // leaf, and lie ahead of it.
+                        None => {
+                            let w = towards[light - emitters.len()];
+                            let (u, v) = w.any_orthonormal_pair();
+                            let frame = |p: &Vec3| Vec3::new(p.dot(u), p.dot(v), p.dot(w));
+                            let (cmin, cmax) = bounds(&corners.map(|c| frame(&c)));
+                            let (tmin, tmax) = bounds(&f.triangle.v.map(|c| frame(&c)));
+                            (tmin.x - tol > cmax.x)
+                                || (tmax.x + tol < cmin.x)
+                                || (tmin.y - tol > cmax.y)
+                                || (tmax.y + tol < cmin.y)
+                                || (tmax.z + tol < cmin.z)
+                        }
+                    };
+                    if apart {
+                        continue;
+                    }
+                    out.lists.push(t as u32);
+                    if out.lists.len() - start > MAX_OCCLUDERS {
+                        out.lists.truncate(start);
+                        span = WALK;
+                        break;
+                    }
+                }
+                if span != WALK {
+                    span.1 = out.lists.len() as u32;
+                }
+                out.spans.push(span);
+            }
+        }
+        out
+    }
+
+    /// The possible occluders of `leaf` and `light`, or `None` where shadow rays walk.
+    fn of(&self, leaf: usize, light: usize) -> Option<&[u32]> {
+        let &(a, b) = self.spans.get(leaf * self.lights + light)?;
+        ((a, b) != WALK).then(|| &self.lists[a as usize..b as usize])
+    }
+
+    /// How many (leaf, light) pairs have lists, and how many walk.
+    #[must_use]
+    pub fn coverage(&self) -> (usize, usize) {
+        let walk = self.spans.iter().filter(|&&s| s == WALK).count();
+        (self.spans.len() - walk, walk)
+    }
+
+    /// Bytes the lists take.
+    #[must_use]
+    pub fn bytes(&self) -> usize {
+        self.spans.len() * 8 + self.lists.len() * 4
+    }
 }
 
 impl DirectLight {
     /// The emitters of `tr` and the directional lights (travel direction, irradiance).
     #[must_use]
     pub fn new(tr: &Transport<'_>, directional: &[(Vec3, DVec3)]) -> Self {
-        let emitters = (0..tr.facets.len() as u32)
+        let emitters: Vec<u32> = (0..tr.facets.len() as u32)
             .filter(|&t| {
                 let s = tr.reflectance.surface(tr.facets[t as usize].material);
                 s.ke.max_element() > 0.0
             })
             .collect();
+        let directional: Vec<(Vec3, DVec3)> = directional
+            .iter()
+            .map(|&(d, e)| (-d.normalize(), e))
+            .collect();
+        let towards: Vec<Vec3> = directional.iter().map(|&(w, _)| w).collect();
         DirectLight {
+            occluders: Occluders::build(tr, &emitters, &towards),
             emitters,
-            directional: directional
-                .iter()
-                .map(|&(d, e)| (-d.normalize(), e))
-                .collect(),
+            directional,
         }
+    }
+
+    /// The precomputed visibility ([`Occluders`]).
+    #[must_use]
+    pub fn occluders(&self) -> &Occluders {
+        &self.occluders
     }
 
     /// The radiance that direct light reflects towards `to_eye` at `p` on triangle `tri`
@@ -67,7 +238,7 @@ impl DirectLight {
     ) -> (DVec3, DVec3) {
         let s = tr.reflectance.surface(tr.facets[tri as usize].material);
         let (mut l, mut irradiance) = (DVec3::ZERO, DVec3::ZERO);
-        for &e in &self.emitters {
+        for (light, &e) in self.emitters.iter().enumerate() {
             if e == tri {
                 continue;
             }
@@ -102,7 +273,7 @@ impl DirectLight {
                 }
                 let w = cos_s * cos_e * da / r2;
                 all += w;
-                if !self.visible(tr, leaf, tri, p, wi, r2.sqrt() as f32) {
+                if !self.visible(tr, leaf, tri, p, wi, r2.sqrt() as f32, light) {
                     continue;
                 }
                 seen += w;
@@ -114,9 +285,10 @@ impl DirectLight {
                 irradiance += e;
             }
         }
-        for &(wi, e) in &self.directional {
+        for (k, &(wi, e)) in self.directional.iter().enumerate() {
             let cos_s = wi.dot(m) as f64;
-            if cos_s > 0.0 && self.visible(tr, leaf, tri, p, wi, f32::INFINITY) {
+            let light = self.emitters.len() + k;
+            if cos_s > 0.0 && self.visible(tr, leaf, tri, p, wi, f32::INFINITY, light) {
                 l += brdf(s, to_eye, wi, m) * e * cos_s;
                 irradiance += e * cos_s;
             }
@@ -125,8 +297,13 @@ impl DirectLight {
     }
 
     /// Whether the segment from `p` (on `tri`, in `leaf`) along unit `dir` for `length`
-    /// metres (to the root cube's boundary when infinite) meets no triangle.
-    fn visible(
+    /// metres (to the root cube's boundary when infinite) towards `light` meets no triangle:
+    /// tested against the leaf's possible occluders of that light, or by walking the octree
+    /// where there are too many. Hits within `1e-5` of the leaf's side of either end do not
+    /// count (the walk's tolerance).
+    #[allow(clippy::too_many_arguments)]
+    #[must_use]
+    pub fn visible(
         &self,
         tr: &Transport<'_>,
         leaf: usize,
@@ -134,8 +311,44 @@ impl DirectLight {
         p: Vec3,
         dir: Vec3,
         length: f32,
+        light: usize,
     ) -> bool {
-        tr.walk_segment(leaf, p, dir, length, Some(tri)) != SegmentEnd::Blocked
+        match self.occluders.of(leaf, light) {
+            Some(list) => {
+                let eps = 1e-5 * tr.octree.leaf(leaf).side();
+                let ray = Ray::new(p, dir);
+                !list.iter().any(|&c| {
+                    c != tri
+                        && tr.facets[c as usize]
+                            .triangle
+                            .intersect(&ray, eps, length - eps)
+                            .is_some()
+                })
+            }
+            None => {
+                let target = self.emitters.get(light).copied();
+                tr.walk_segment(leaf, p, dir, length, Some(tri), target) != SegmentEnd::Blocked
+            }
+        }
+    }
+
+    /// [`Self::visible`] by walking the octree, never the lists: what the lists must agree
+    /// with (for tests).
+    #[doc(hidden)]
+    #[must_use]
+    #[allow(clippy::too_many_arguments)]
+    pub fn visible_by_walk(
+        &self,
+        tr: &Transport<'_>,
+        leaf: usize,
+        tri: u32,
+        p: Vec3,
+        dir: Vec3,
+        length: f32,
+        light: usize,
+    ) -> bool {
+        let target = self.emitters.get(light).copied();
+        tr.walk_segment(leaf, p, dir, length, Some(tri), target) != SegmentEnd::Blocked
     }
 }
 

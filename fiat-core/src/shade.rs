@@ -17,6 +17,7 @@ use crate::solve::IntraLight;
 use crate::surface::SurfaceLight;
 use glam::{DVec3, Vec3};
 use std::f64::consts::PI;
+use std::sync::Arc;
 
 /// How the power of beams is read at a point of a sexel (paper section 10, reconstruction).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
@@ -157,10 +158,11 @@ pub struct LightView<'a> {
     pub field: FieldView<'a>,
     /// Its first flight, if known: [`Gather::Surface`] subtracts it and adds direct light.
     pub first: Option<FieldView<'a>>,
-    /// The light sources, for direct light.
-    pub direct: DirectLight,
-    /// The bounced beams' power on each triangle side and leaf ([`Gather::Surface`]).
-    pub surface: SurfaceLight,
+    /// The light sources, for direct light (view and light independent: shared between views).
+    pub direct: Arc<DirectLight>,
+    /// The bounced beams' power on each triangle side and leaf ([`Gather::Surface`]), shared
+    /// between views of the same light.
+    pub surface: Arc<SurfaceLight>,
 }
 
 impl<'a> LightView<'a> {
@@ -173,18 +175,34 @@ impl<'a> LightView<'a> {
         first: Option<FieldView<'a>>,
         directional: &[(Vec3, DVec3)],
     ) -> Self {
+        let direct = Arc::new(DirectLight::new(&transport, directional));
+        Self::with_direct(transport, field, first, direct, None)
+    }
+
+    /// [`LightView::new`] with the light sources' precomputed visibility `direct`, and the
+    /// surface light `surface` if it was replayed already from this same light.
+    #[must_use]
+    pub fn with_direct(
+        transport: Transport<'a>,
+        field: FieldView<'a>,
+        first: Option<FieldView<'a>>,
+        direct: Arc<DirectLight>,
+        surface: Option<Arc<SurfaceLight>>,
+    ) -> Self {
         let mut view = LightView {
             transport,
             field,
             first,
-            direct: DirectLight::new(&transport, directional),
-            surface: SurfaceLight::default(),
+            direct,
+            surface: Arc::new(SurfaceLight::default()),
         };
-        view.surface = SurfaceLight::build(
-            &transport,
-            |k| view.beam(k, true),
-            transport.layout.sexels(),
-        );
+        view.surface = surface.unwrap_or_else(|| {
+            Arc::new(SurfaceLight::build(
+                &transport,
+                |k| view.beam(k, true),
+                transport.layout.sexels(),
+            ))
+        });
         view
     }
 

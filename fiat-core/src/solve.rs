@@ -215,6 +215,12 @@ pub struct Solver {
     first_flight: std::sync::OnceLock<Option<Box<Solver>>>,
     /// [`Scene::fingerprint`] of the scene it was built for.
     fingerprint: u64,
+    /// Shading's light sources and their visibility, built on first use (they depend on the
+    /// scene alone).
+    direct: std::sync::OnceLock<std::sync::Arc<crate::direct::DirectLight>>,
+    /// The surface light of the last view and the balance count it was replayed at, so views
+    /// of the same light share it.
+    surface: std::sync::Mutex<Option<(usize, std::sync::Arc<crate::surface::SurfaceLight>)>>,
 }
 
 /// `scene` with every material black (emission kept): its light stops at the first hit.
@@ -361,6 +367,8 @@ impl Solver {
             is_first_flight: first_flight,
             first_flight: std::sync::OnceLock::new(),
             fingerprint: scene.fingerprint(),
+            direct: std::sync::OnceLock::new(),
+            surface: std::sync::Mutex::new(None),
         })
     }
 
@@ -765,16 +773,39 @@ impl Solver {
             gathered: f.field.gathered(),
             intra: &f.intra,
         });
-        crate::shade::LightView::new(
-            self.transport(),
+        let transport = self.transport();
+        let direct = self
+            .direct
+            .get_or_init(|| {
+                std::sync::Arc::new(crate::direct::DirectLight::new(
+                    &transport,
+                    &self.directional,
+                ))
+            })
+            .clone();
+        // The surface light changes only with a balance (and the first flight, solved above
+        // before any view): reuse the last one replayed at this balance count.
+        let mut cache = self
+            .surface
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        let reuse = cache
+            .as_ref()
+            .filter(|(balances, _)| *balances == self.balances)
+            .map(|(_, s)| s.clone());
+        let view = crate::shade::LightView::with_direct(
+            transport,
             crate::shade::FieldView {
                 pending: self.field.pending(),
                 gathered: self.field.gathered(),
                 intra: &self.intra,
             },
             first,
-            &self.directional,
-        )
+            direct,
+            reuse,
+        );
+        *cache = Some((self.balances, view.surface.clone()));
+        view
     }
 
     /// Shades the whole image of `shader` from the light field as it is now.
@@ -957,6 +988,10 @@ impl Solver {
         self.balances = books.balances;
         self.intra = books.intra;
         self.dirty.iter_mut().for_each(|d| *d = true);
+        *self
+            .surface
+            .get_mut()
+            .unwrap_or_else(std::sync::PoisonError::into_inner) = None;
     }
 }
 
