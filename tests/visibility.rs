@@ -49,24 +49,35 @@ fn solver(scene: &Scene) -> Solver {
     Solver::new(scene, options).unwrap()
 }
 
+/// The emitting triangles.
+fn emitters_of(tr: &Transport<'_>) -> Vec<u32> {
+    (0..tr.facets.len() as u32)
+        .filter(|&t| {
+            let m = tr.facets[t as usize].material;
+            tr.reflectance.surface(m).ke.max_element() > 0.0
+        })
+        .collect()
+}
+
 /// Counts of segments tested and of disagreements: (tested, lists vs brute force, walk vs
 /// brute force).
 fn check_emitters(scene: &Scene, segments: usize) -> (usize, usize, usize) {
     let solver = solver(scene);
     let tr = solver.transport();
     let direct = DirectLight::new(&tr, &[]);
+    // Every leaf with triangles has its lists here (an empty leaf has nothing to shade).
     let (lists, walks) = direct.occluders().coverage();
-    assert!(
-        lists > 0 && walks == 0,
-        "{}: {lists} lists, {walks} walks",
+    let empty = (0..tr.octree.leaves().len())
+        .filter(|&l| tr.octree.leaf_triangles(l).is_empty())
+        .count();
+    assert!(lists > 0, "{}", scene.name);
+    assert_eq!(
+        walks,
+        empty * emitters_of(&tr).len(),
+        "{}: {lists} lists, {walks} walks, {empty} empty leaves",
         scene.name
     );
-    let emitters: Vec<u32> = (0..tr.facets.len() as u32)
-        .filter(|&t| {
-            let m = tr.facets[t as usize].material;
-            tr.reflectance.surface(m).ke.max_element() > 0.0
-        })
-        .collect();
+    let emitters = emitters_of(&tr);
     let mut rng = Rng(0x9e37_79b9_7f4a_7c15);
     let (mut tested, mut bad_lists, mut bad_walk) = (0, 0, 0);
     while tested < segments {

@@ -33,6 +33,10 @@ pub const STRATA_AT_UNIT_DISTANCE: f64 = 4.0;
 /// ray walks the octree.
 pub const MAX_OCCLUDERS: usize = 64;
 
+/// Most triangles of a leaf whose boxes bound where its shaded points lie; a leaf with more
+/// is bounded by its own box.
+const MAX_SOURCE_BOXES: usize = 8;
+
 /// Largest leaves x lights x triangles for which [`Occluders`] are built (the plane tests they
 /// take); a larger scene walks the octree for every shadow ray.
 pub const MAX_OCCLUDER_TESTS: u64 = 1 << 28;
@@ -49,9 +53,9 @@ pub struct DirectLight {
 }
 
 /// Per leaf and light (the emitters, then the directional lights), the triangles that may lie
-/// between a point of the leaf and the light: those whose plane the leaf and the light are not
-/// both on one side of, and whose box meets theirs. A segment from the leaf to the light lies
-/// in the convex hull of both, so no other triangle can cross it.
+/// between a point of the leaf's triangles and the light: those whose plane the points and the
+/// light are not both on one side of, and whose box meets theirs. A segment from such a point
+/// to the light lies in the convex hull of both, so no other triangle can cross it.
 #[derive(Clone, Debug, Default)]
 pub struct Occluders {
     /// Lights per leaf.
@@ -93,19 +97,42 @@ impl Occluders {
             spans: Vec::with_capacity(leaves.len() * lights),
             lists: Vec::new(),
         };
-        let mut points: Vec<Vec3> = Vec::with_capacity(11);
-        for leaf in leaves {
-            let (lo, hi) = (leaf.bounds.min, leaf.bounds.max);
-            let corners: [Vec3; 8] = std::array::from_fn(|i| {
-                Vec3::new(
-                    if i & 1 == 0 { lo.x } else { hi.x },
-                    if i & 2 == 0 { lo.y } else { hi.y },
-                    if i & 4 == 0 { lo.z } else { hi.z },
-                )
-            });
+        let mut points: Vec<Vec3> = Vec::with_capacity(8 * MAX_SOURCE_BOXES + 3);
+        let mut sources: Vec<Vec3> = Vec::with_capacity(8 * MAX_SOURCE_BOXES);
+        for (i, leaf) in leaves.iter().enumerate() {
+            let tris = tr.octree.leaf_triangles(i);
+            if tris.is_empty() {
+                // No point is shaded here; walk if one ever is.
+                out.spans.extend(std::iter::repeat_n(WALK, lights));
+                continue;
+            }
+            // Where shaded points of the leaf can be: on its triangles, inside it. Each
+            // triangle's box clipped to the leaf (flat for an axis-aligned wall, so the wall's
+            // own plane and its neighbours' separate), or the whole leaf for many triangles.
+            sources.clear();
+            let boxes: Vec<(Vec3, Vec3)> = if tris.len() <= MAX_SOURCE_BOXES {
+                tris.iter()
+                    .map(|&t| {
+                        let (a, b) = bounds(&tr.facets[t as usize].triangle.v);
+                        (a.max(leaf.bounds.min), b.min(leaf.bounds.max))
+                    })
+                    .collect()
+            } else {
+                vec![(leaf.bounds.min, leaf.bounds.max)]
+            };
+            for (lo, hi) in boxes {
+                let (lo, hi) = (lo.min(hi), hi.max(lo));
+                sources.extend((0..8).map(|i| {
+                    Vec3::new(
+                        if i & 1 == 0 { lo.x } else { hi.x },
+                        if i & 2 == 0 { lo.y } else { hi.y },
+                        if i & 4 == 0 { lo.z } else { hi.z },
+                    )
+                }));
+            }
             for light in 0..lights {
                 points.clear();
-                points.extend_from_slice(&corners);
+                points.extend_from_slice(&sources);
                 let emitter = emitters.get(light).copied();
                 if let Some(e) = emitter {
                     points.extend_from_slice(&tr.facets[e as usize].triangle.v);
@@ -147,7 +174,8 @@ impl Occluders {
                             let w = towards[light - emitters.len()];
                             let (u, v) = w.any_orthonormal_pair();
                             let frame = |p: &Vec3| Vec3::new(p.dot(u), p.dot(v), p.dot(w));
-                            let (cmin, cmax) = bounds(&corners.map(|c| frame(&c)));
+                            let seen: Vec<Vec3> = sources.iter().map(frame).collect();
+                            let (cmin, cmax) = bounds(&seen);
                             let (tmin, tmax) = bounds(&f.triangle.v.map(|c| frame(&c)));
                             (tmin.x - tol > cmax.x)
                                 || (tmax.x + tol < cmin.x)
@@ -313,7 +341,9 @@ impl DirectLight {
         length: f32,
         light: usize,
     ) -> bool {
-        match self.occluders.of(leaf, light) {
+        // The lists bound the points on the leaf's own triangles.
+        let listed = || tr.octree.leaf_triangles(leaf).contains(&tri);
+        match self.occluders.of(leaf, light).filter(|_| listed()) {
             Some(list) => {
                 let eps = 1e-5 * tr.octree.leaf(leaf).side();
                 let ray = Ray::new(p, dir);
