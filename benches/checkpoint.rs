@@ -6,8 +6,11 @@
 //!   atomically and synced, as `render --checkpoint` writes it), throughput in bytes;
 //! - `checkpoint/load-solution-and-shade` against `checkpoint/solve-and-shade`: the same image
 //!   of the scene's camera from a saved solution, or from a solve;
+//! - `checkpoint/snapshot`: the copy of the state that `render` takes before another thread
+//!   writes it (what a periodic checkpoint costs the solve);
 //! - `checkpoint/solve-with-checkpoints` against `checkpoint/solve`: the solve alone, and with
-//!   a checkpoint every 250 balances (render's default `--checkpoint-every`).
+//!   a checkpoint every 250 balances (render's default `--checkpoint-every`) written as render
+//!   writes them, from a snapshot on another thread, and a final one in line.
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use fiat::{scenes, ShadeOptions, Shader, SolveOptions, Solver};
@@ -40,6 +43,9 @@ fn saves(c: &mut Criterion) {
     group.bench_function("save/scene2", |b| {
         b.iter(|| black_box(solver.checkpoint(&state).expect("saved")))
     });
+    group.bench_function("snapshot/scene2", |b| {
+        b.iter(|| black_box(solver.snapshot().expect("copied").bytes()))
+    });
     group.bench_function("load/scene2", |b| {
         b.iter(|| black_box(Solver::resume(&scene, &state).expect("loaded").balances()))
     });
@@ -70,10 +76,21 @@ fn saves(c: &mut Criterion) {
     group.bench_function("solve-with-checkpoints/scene2", |b| {
         b.iter(|| {
             let mut s = Solver::new(&scene, SolveOptions::default()).expect("solver");
+            let mut writing: Option<std::thread::JoinHandle<u64>> = None;
             while s.step().is_some() {
                 if s.balances() % EVERY == 0 {
-                    s.checkpoint(&state).expect("saved");
+                    if let Some(w) = writing.take() {
+                        w.join().expect("written");
+                    }
+                    let snapshot = s.snapshot().expect("copied");
+                    let path = state.clone();
+                    writing = Some(std::thread::spawn(move || {
+                        snapshot.write(&path).expect("saved")
+                    }));
                 }
+            }
+            if let Some(w) = writing.take() {
+                w.join().expect("written");
             }
             s.checkpoint(&state).expect("saved");
             black_box(s.report())

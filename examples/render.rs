@@ -68,7 +68,8 @@ struct Args {
     /// Radiance that maps to white is 1 / exposure (finite, > 0).
     #[arg(long, default_value_t = 1.0, value_parser = positive_finite)]
     exposure: f32,
-    /// Save the solver's state to this file every `--checkpoint-every` balances, when the
+    /// Save the solver's state to this file every `--checkpoint-every` balances (written by
+    /// another thread from a copy of the light field, which the memory limit counts), when the
     /// solve stops and on Ctrl-C; each write replaces the last atomically.
     #[arg(long)]
     checkpoint: Option<PathBuf>,
@@ -211,6 +212,12 @@ fn run(args: Args, interrupt: Interrupt) -> Result<bool, Box<dyn std::error::Err
     let mut options = args
         .solve
         .solve_options_within(&plan, "--width, --height and --threads")?;
+    if args.checkpoint.is_some() && args.from_solution.is_none() {
+        // Checkpoints are written from a copy of the light field while the solve goes on: the
+        // field's share of the limit holds three fields (the field, its first flight, the
+        // copy) where the solver counts two.
+        options.memory_limit_bytes = options.memory_limit_bytes / 3 * 2;
+    }
     let from_file = args.resume.as_ref().or(args.from_solution.as_ref());
     if let Some(path) = &args.from_solution {
         // The solver settings are the file's; the memory limit is this run's.
@@ -259,12 +266,19 @@ fn run(args: Args, interrupt: Interrupt) -> Result<bool, Box<dyn std::error::Err
     };
     let interrupted = report.stop == StopReason::Interrupted;
     if let Some(path) = &args.checkpoint {
-        saves.write(&solver, path, false, true, &mut failures);
+        saves.write(&solver, path, false, &mut failures);
     }
     if let Some(path) = &args.solution {
-        saves.write(&solver, path, true, true, &mut failures);
+        saves.write(&solver, path, true, &mut failures);
     }
-    let lub = solver.render(&shader);
+    // Every pixel is independent: shade on the run's threads (the paper's interleaving); the
+    // image is the same on any number of them.
+    let lub = {
+        let view = solver.light_view();
+        let mut lub = shader.new_lub();
+        fiat::parallel::shading::shade_interleaved(&shader, &view, &mut lub, threads);
+        lub
+    };
     if interrupted {
         eprintln!(
             "interrupted after {} balances: writing the light so far",
@@ -347,30 +361,32 @@ fn run(args: Args, interrupt: Interrupt) -> Result<bool, Box<dyn std::error::Err
     }
 }
 
-/// Saved solves written during the run, and what they cost.
+/// Saved solves written during the run, and what they cost the solve.
 #[derive(Default)]
 struct Saves {
     /// Files written.
     count: usize,
     /// Bytes of the last one.
     bytes: u64,
-    /// Seconds spent writing them.
+    /// Seconds the solve spent on saves: copying the state, waiting for a write, final saves.
     seconds: f64,
+    /// The checkpoint being written by another thread.
+    writing: Option<std::thread::JoinHandle<Result<u64, String>>>,
 }
 
 impl Saves {
-    /// Saves `solver` to `path` (with its first flight when `solution`). A periodic checkpoint
-    /// that fails is a warning and the solve goes on; a final save (`last`) that fails goes to
-    /// the temporary folder. Failures are added to `failures`.
+    /// Saves `solver` to `path` now (with its first flight when `solution`), after the write
+    /// in progress; one that fails goes to the temporary folder, and the failure is added to
+    /// `failures`.
     fn write(
         &mut self,
         solver: &Solver,
         path: &std::path::Path,
         solution: bool,
-        last: bool,
         failures: &mut Vec<String>,
     ) {
         let t = Instant::now();
+        self.wait();
         let bytes = std::cell::Cell::new(0);
         let save = |p: &std::path::Path| {
             let written = if solution {
@@ -380,11 +396,7 @@ impl Saves {
             };
             written.map(|b| bytes.set(b))
         };
-        let result = if last {
-            outputs::write_or_fallback(path, save)
-        } else {
-            save(path).map_err(|e| format!("checkpoint skipped: {e}"))
-        };
+        let result = outputs::write_or_fallback(path, save);
         self.seconds += t.elapsed().as_secs_f64();
         if bytes.get() > 0 {
             self.count += 1;
@@ -399,9 +411,45 @@ impl Saves {
             ),
             Err(e) => {
                 eprintln!("warning: {e}");
-                if last {
-                    failures.push(e);
-                }
+                failures.push(e);
+            }
+        }
+    }
+
+    /// Starts a checkpoint of `solver` to `path` on another thread, after the one in progress:
+    /// the solve pays for a copy of the light field only. A checkpoint that fails is a warning,
+    /// and the solve goes on.
+    fn start(&mut self, solver: &Solver, path: &std::path::Path, bar: &ProgressBar) {
+        let t = Instant::now();
+        self.wait();
+        match solver.snapshot() {
+            Ok(snapshot) => {
+                let (path, bar) = (path.to_owned(), bar.clone());
+                self.writing = Some(std::thread::spawn(move || {
+                    let written = snapshot.write(&path);
+                    bar.suspend(|| match &written {
+                        Ok(bytes) => eprintln!(
+                            "saved {} at balance {} ({:.1} MB)",
+                            path.display(),
+                            snapshot.balances(),
+                            *bytes as f64 / 1e6
+                        ),
+                        Err(e) => eprintln!("warning: checkpoint skipped: {e}"),
+                    });
+                    written.map_err(|e| e.to_string())
+                }));
+            }
+            Err(e) => bar.suspend(|| eprintln!("warning: checkpoint skipped: {e}")),
+        }
+        self.seconds += t.elapsed().as_secs_f64();
+    }
+
+    /// Waits for the checkpoint being written, if any.
+    fn wait(&mut self) {
+        if let Some(writing) = self.writing.take() {
+            if let Ok(Ok(bytes)) = writing.join() {
+                self.count += 1;
+                self.bytes = bytes;
             }
         }
     }
@@ -434,7 +482,7 @@ fn balance(
         let balances = solver.balances();
         if let Some(path) = &args.checkpoint {
             if balances % args.checkpoint_every as usize == 0 {
-                saves.write(solver, path, false, false, failures);
+                saves.start(solver, path, &bar);
             }
         }
         if balances % every != 0 {

@@ -453,3 +453,40 @@ proptest! {
         prop_assert!(r.is_err(), "cut to {} of {} bytes and accepted", keep, bytes.len());
     }
 }
+
+#[test]
+fn a_snapshot_written_later_is_the_checkpoint_of_when_it_was_taken() {
+    let scene = scenes::scene2a();
+    let mut s = Solver::new(
+        &scene,
+        SolveOptions {
+            max_balances: Some(5),
+            ..options()
+        },
+    )
+    .unwrap();
+    s.solve();
+    let dir = temp_dir("snapshot");
+    let snapshot = s.snapshot().unwrap();
+    assert_eq!(snapshot.balances(), 5);
+    s.checkpoint(dir.join("now.fiat")).unwrap();
+    // The solver goes on; the snapshot keeps the state it was taken at.
+    let mut s = Solver::resume_with(&scene, options(), dir.join("now.fiat")).unwrap();
+    s.step();
+    assert_eq!(s.balances(), 6);
+    let written = std::thread::spawn(move || {
+        let path = std::env::temp_dir().join(format!(
+            "fiat-checkpoint-snapshot-{}/later.fiat",
+            std::process::id()
+        ));
+        (snapshot.write(&path).unwrap(), snapshot.bytes(), path)
+    })
+    .join()
+    .unwrap();
+    assert_eq!(written.0, written.1, "bytes() is the size written");
+    assert!(
+        std::fs::read(&written.2).unwrap() == std::fs::read(dir.join("now.fiat")).unwrap(),
+        "the snapshot writes what the checkpoint wrote"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -5,10 +5,9 @@
 
 mod common;
 
-use common::cli::{assert_fails_naming, render, render_binary, temp_dir};
-use std::io::{BufRead, BufReader};
+use common::cli::{assert_fails_naming, render, spawn_render, temp_dir, wait_for_lines};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
+use std::process::{Child, Command, ExitStatus};
 use std::sync::mpsc;
 use std::time::Duration;
 
@@ -192,43 +191,22 @@ fn read_json(path: &Path) -> serde_json::Value {
 /// A render long enough to interrupt (scene 2a at a tight threshold, a small image), started
 /// with its stderr read on a thread; returns once it says it is balancing.
 fn start_long_render(out: &Path, stats: &Path, tmp: &Path) -> (Child, mpsc::Receiver<String>) {
-    let mut child = Command::new(render_binary())
-        .args([
-            "--scene",
-            "scene2a",
-            "--threshold",
-            "1e-7",
-            "--width",
-            "16",
-            "--height",
-            "16",
-            "--out",
-            out.to_str().unwrap(),
-            "--stats",
-            stats.to_str().unwrap(),
-        ])
-        .env("TMPDIR", tmp)
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("start render");
-    let stderr = child.stderr.take().unwrap();
-    let (tx, rx) = mpsc::channel();
-    std::thread::spawn(move || {
-        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-            if tx.send(line).is_err() {
-                break;
-            }
-        }
-    });
-    let mut seen = Vec::new();
-    loop {
-        match rx.recv_timeout(Duration::from_secs(300)) {
-            Ok(line) if line.starts_with("balancing") => break,
-            Ok(line) => seen.push(line),
-            Err(e) => panic!("render did not start balancing ({e}): {seen:?}"),
-        }
-    }
+    let args = [
+        "--scene",
+        "scene2a",
+        "--threshold",
+        "1e-7",
+        "--width",
+        "16",
+        "--height",
+        "16",
+        "--out",
+        out.to_str().unwrap(),
+        "--stats",
+        stats.to_str().unwrap(),
+    ];
+    let (child, rx) = spawn_render(&args, Some(tmp));
+    wait_for_lines(&rx, &mut Vec::new(), "balancing", 1);
     (child, rx)
 }
 

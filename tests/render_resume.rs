@@ -6,11 +6,11 @@
 
 mod common;
 
-use common::cli::{assert_fails_naming, render, render_binary, temp_dir};
-use std::io::{BufRead, BufReader};
+use common::cli::{
+    assert_fails_naming, render, render_binary, spawn_render, temp_dir, wait_for_lines,
+};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
-use std::sync::mpsc;
+use std::process::Command;
 use std::time::Duration;
 
 /// A solve of a few hundred balances at a small image: long enough to be killed part-way.
@@ -94,42 +94,32 @@ fn assert_same_outputs(dir: &Path, a: &str, b: &str, ignore: &[&str]) {
 }
 
 /// Starts `render` with `args`, waits until it has written `saves` checkpoints (it says so on
-/// stderr), and kills it with SIGKILL while it is still balancing.
-fn kill_after_saves(args: &[&str], saves: usize) {
-    let mut child = Command::new(render_binary())
-        .args(args)
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("start render");
-    let stderr = child.stderr.take().unwrap();
-    let (tx, rx) = mpsc::channel();
-    std::thread::spawn(move || {
-        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-            if tx.send(line).is_err() {
-                break;
-            }
-        }
-    });
-    let mut seen = Vec::new();
-    while seen
-        .iter()
-        .filter(|l: &&String| l.starts_with("saved "))
-        .count()
-        < saves
-    {
-        match rx.recv_timeout(Duration::from_secs(300)) {
-            Ok(line) => seen.push(line),
-            Err(e) => panic!("render wrote {saves} checkpoints in no time ({e}): {seen:?}"),
-        }
-    }
+/// stderr), and sends it `signal` (`KILL`, `INT`) while it is still balancing; returns its
+/// exit status and what it wrote on stderr.
+fn signal_after_saves(
+    args: &[&str],
+    saves: usize,
+    signal: &str,
+) -> (std::process::ExitStatus, Vec<String>) {
+    let (mut child, rx) = spawn_render(args, None);
+    let mut seen: Vec<String> = Vec::new();
+    // The signal handler is installed before it says it is balancing.
+    wait_for_lines(&rx, &mut seen, "balancing", 1);
+    wait_for_lines(&rx, &mut seen, "saved ", saves);
     assert!(
         child.try_wait().unwrap().is_none(),
         "render finished before it could be killed: {seen:?}"
     );
-    child.kill().unwrap(); // SIGKILL: nothing runs after it, no handler, no final save.
+    let sent = Command::new("kill")
+        .args([&format!("-{signal}"), &child.id().to_string()])
+        .status()
+        .expect("run kill");
+    assert!(sent.success());
     let status = child.wait().unwrap();
-    assert!(!status.success(), "{status}");
+    while let Ok(line) = rx.recv_timeout(Duration::from_secs(5)) {
+        seen.push(line);
+    }
+    (status, seen)
 }
 
 #[test]
@@ -149,7 +139,9 @@ fn a_render_killed_and_resumed_writes_what_an_uninterrupted_render_writes() {
         args.extend(flags);
         args.extend(["--out", s(&png), "--stats", s(&stats)]);
         args.extend(["--checkpoint", s(&state), "--checkpoint-every", "10"]);
-        kill_after_saves(&args, 3);
+        // SIGKILL: nothing runs after it, no handler, no final save.
+        let (status, _) = signal_after_saves(&args, 3, "KILL");
+        assert!(!status.success(), "{status}");
         assert!(!png.exists(), "a killed render wrote no image");
         let saved = fiat::checkpoint::saved_options(&state).unwrap();
         assert_eq!(saved.sexels, 2);
@@ -163,6 +155,34 @@ fn a_render_killed_and_resumed_writes_what_an_uninterrupted_render_writes() {
         assert!(std::fs::read(&straight).unwrap() == std::fs::read(&state).unwrap());
         std::fs::remove_dir_all(&dir).ok();
     }
+}
+
+#[test]
+fn ctrl_c_saves_a_checkpoint_that_resumes_to_the_uninterrupted_answer() {
+    let dir = temp_dir("ctrl-c");
+    run_ok(&dir, "straight", &[]);
+    let state = dir.join("state.fiat");
+    let (png, stats) = outputs(&dir, "interrupted");
+    let mut args: Vec<&str> = SOLVE.to_vec();
+    args.extend(THRESHOLD);
+    args.extend(["--out", s(&png), "--stats", s(&stats)]);
+    // Checkpoints too rare to be written before the interrupt: the one on Ctrl-C is the save.
+    args.extend([
+        "--checkpoint",
+        s(&state),
+        "--checkpoint-every",
+        "100000",
+        "--snapshots",
+    ]);
+    let snapshots = dir.join("snapshots");
+    args.extend([s(&snapshots), "--snapshot-every", "5"]);
+    let (status, err) = signal_after_saves(&args, 0, "INT");
+    assert_eq!(status.code(), Some(130), "{err:?}");
+    let saved: Vec<&String> = err.iter().filter(|l| l.starts_with("saved ")).collect();
+    assert_eq!(saved.len(), 1, "one save, on the interrupt: {err:?}");
+    run_ok(&dir, "resumed", &["--resume", s(&state)]);
+    assert_same_outputs(&dir, "straight", "resumed", &[]);
+    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[cfg(unix)]

@@ -32,7 +32,8 @@ use crate::error::{FiatError, Result};
 use crate::reflectance::Normalisation;
 use crate::scene::Scene;
 use crate::solve::{Books, IntraLight, SolveOptions, Solver};
-use glam::DVec3;
+use glam::{DVec3, Vec3};
+use std::borrow::Cow;
 use std::io::{BufReader, BufWriter, Read, Write};
 use std::path::Path;
 
@@ -210,13 +211,29 @@ impl Solver {
     /// it exactly. The first flight is saved too if it was solved already. Returns the bytes
     /// written.
     pub fn checkpoint(&self, path: impl AsRef<Path>) -> Result<u64> {
-        save(self, path.as_ref(), self.solved_first_flight())
+        save(&state(self, self.solved_first_flight()), path.as_ref())
+    }
+
+    /// A copy of the state [`Solver::checkpoint`] saves (without the first flight), for
+    /// another thread to write while this solver balances on. Costs a copy of the light field
+    /// in time and memory.
+    pub fn snapshot(&self) -> Result<Snapshot> {
+        let s = state(self, None);
+        Ok(Snapshot {
+            state: State {
+                options: s.options,
+                scene: s.scene,
+                own: s.own.into_owned()?,
+                first: None,
+            },
+            balances: self.balances(),
+        })
     }
 
     /// [`Solver::checkpoint`] with the first flight always saved (solved first if need be):
     /// everything shading needs, so a loaded solution shades without any balancing.
     pub fn save_solution(&self, path: impl AsRef<Path>) -> Result<u64> {
-        save(self, path.as_ref(), self.first_flight())
+        save(&state(self, self.first_flight()), path.as_ref())
     }
 
     /// The solver saved in `path` for `scene`, with the options it was saved with, ready to
@@ -432,33 +449,49 @@ impl<W: Write> Writer<W> {
         Ok(())
     }
 
-    /// The books, intra-cell light and beams of `solver`, under `prefix`ed tags.
-    fn light(&mut self, solver: &Solver, names: [&str; 4]) -> std::io::Result<()> {
-        self.section(names[0], &[&encode_books(solver)])?;
-        self.section(names[1], &[&encode_intra(solver.intra_light())])?;
-        self.section(names[2], &[bytemuck::cast_slice(solver.field().pending())])?;
-        self.section(names[3], &[bytemuck::cast_slice(solver.field().gathered())])
+    /// The books, intra-cell light and beams of one solver, under the tags `names`.
+    fn light(&mut self, light: &LightParts<'_>, names: [&str; 4]) -> std::io::Result<()> {
+        self.section(names[0], &[&light.books])?;
+        self.section(names[1], &[&light.intra])?;
+        self.section(names[2], &[bytemuck::cast_slice(&light.pending)])?;
+        self.section(names[3], &[bytemuck::cast_slice(&light.gathered)])
     }
 }
 
-const OWN: [&str; 4] = ["books", "intra", "pending", "gathered"];
-const FIRST: [&str; 4] = ["ff.books", "ff.intra", "ff.pend", "ff.gath"];
+/// One solver's light as the file holds it: books and intra-cell light encoded, the beams
+/// borrowed from the solver or owned by a [`Snapshot`].
+struct LightParts<'a> {
+    books: Vec<u8>,
+    intra: Vec<u8>,
+    pending: Cow<'a, [Vec3]>,
+    gathered: Cow<'a, [Vec3]>,
+}
 
-fn write_all<W: Write>(
-    out: W,
-    solver: &Solver,
-    first: Option<&Solver>,
-) -> std::io::Result<(W, u64)> {
-    let mut w = Writer { out, written: 0 };
-    w.out.write_all(&MAGIC)?;
-    w.out.write_all(&FORMAT_VERSION.to_le_bytes())?;
-    w.written = 12;
-    let options: Vec<u8> = encode_options(solver.options())
+/// A saved solve before it is written: the encoded options and scene sections, and the light
+/// of the solver and of its first flight.
+struct State<'a> {
+    options: Vec<u8>,
+    scene: Vec<u8>,
+    own: LightParts<'a>,
+    first: Option<LightParts<'a>>,
+}
+
+fn light_parts(solver: &Solver) -> LightParts<'_> {
+    LightParts {
+        books: encode_books(solver),
+        intra: encode_intra(solver.intra_light()),
+        pending: Cow::Borrowed(solver.field().pending()),
+        gathered: Cow::Borrowed(solver.field().gathered()),
+    }
+}
+
+/// `solver`'s state (and `first`'s light, if given), borrowing the beams.
+fn state<'a>(solver: &'a Solver, first: Option<&'a Solver>) -> State<'a> {
+    let options = encode_options(solver.options())
         .iter()
         .flat_map(|v| v.to_le_bytes())
         .collect();
-    w.section("options", &[&options])?;
-    let scene: Vec<u8> = [
+    let scene = [
         solver.scene_fingerprint(),
         octree_fingerprint(solver),
         solver.octree().leaves().len() as u64,
@@ -468,9 +501,101 @@ fn write_all<W: Write>(
     .iter()
     .flat_map(|v| v.to_le_bytes())
     .collect();
-    w.section("scene", &[&scene])?;
-    w.light(solver, OWN)?;
-    if let Some(f) = first {
+    State {
+        options,
+        scene,
+        own: light_parts(solver),
+        first: first.map(light_parts),
+    }
+}
+
+/// An owned copy of `beams`, or the allocation's refusal.
+fn copied(beams: &[Vec3]) -> Result<Vec<Vec3>> {
+    let mut out = Vec::new();
+    out.try_reserve_exact(beams.len())
+        .map_err(|_| FiatError::AllocationFailed {
+            what: "a snapshot of the light field",
+            bytes: std::mem::size_of_val(beams) as u64,
+        })?;
+    out.extend_from_slice(beams);
+    Ok(out)
+}
+
+impl LightParts<'_> {
+    fn into_owned(self) -> Result<LightParts<'static>> {
+        Ok(LightParts {
+            books: self.books,
+            intra: self.intra,
+            pending: Cow::Owned(copied(&self.pending)?),
+            gathered: Cow::Owned(copied(&self.gathered)?),
+        })
+    }
+}
+
+impl State<'_> {
+    fn bytes(&self) -> u64 {
+        let light = |l: &LightParts<'_>| {
+            4 * 20
+                + (l.books.len() + l.intra.len()) as u64
+                + std::mem::size_of_val(&*l.pending) as u64
+                + std::mem::size_of_val(&*l.gathered) as u64
+        };
+        12 + 20 * 3
+            + (self.options.len() + self.scene.len() + 8) as u64
+            + light(&self.own)
+            + self.first.as_ref().map_or(0, light)
+    }
+}
+
+/// A copy of a solver's state taken between balances ([`Solver::snapshot`]), to be written
+/// ([`Snapshot::write`]) by another thread while the solve goes on: a checkpoint whose cost
+/// to the solve is a copy of the light field.
+pub struct Snapshot {
+    state: State<'static>,
+    balances: usize,
+}
+
+impl std::fmt::Debug for Snapshot {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Snapshot")
+            .field("balances", &self.balances)
+            .field("bytes", &self.bytes())
+            .finish_non_exhaustive()
+    }
+}
+
+impl Snapshot {
+    /// Writes the snapshot to `path` as [`Solver::checkpoint`] would have when it was taken
+    /// (atomically); returns the bytes written.
+    pub fn write(&self, path: impl AsRef<Path>) -> Result<u64> {
+        save(&self.state, path.as_ref())
+    }
+
+    /// The balances the solver had made when the snapshot was taken.
+    #[must_use]
+    pub fn balances(&self) -> usize {
+        self.balances
+    }
+
+    /// The size of the file it writes, in bytes.
+    #[must_use]
+    pub fn bytes(&self) -> u64 {
+        self.state.bytes()
+    }
+}
+
+const OWN: [&str; 4] = ["books", "intra", "pending", "gathered"];
+const FIRST: [&str; 4] = ["ff.books", "ff.intra", "ff.pend", "ff.gath"];
+
+fn write_all<W: Write>(out: W, state: &State<'_>) -> std::io::Result<(W, u64)> {
+    let mut w = Writer { out, written: 0 };
+    w.out.write_all(&MAGIC)?;
+    w.out.write_all(&FORMAT_VERSION.to_le_bytes())?;
+    w.written = 12;
+    w.section("options", &[&state.options])?;
+    w.section("scene", &[&state.scene])?;
+    w.light(&state.own, OWN)?;
+    if let Some(f) = &state.first {
         w.light(f, FIRST)?;
     }
     let before = w.written;
@@ -478,7 +603,7 @@ fn write_all<W: Write>(
     Ok((w.out, w.written))
 }
 
-fn save(solver: &Solver, path: &Path, first: Option<&Solver>) -> Result<u64> {
+fn save(state: &State<'_>, path: &Path) -> Result<u64> {
     let name = path.display().to_string();
     if cfg!(target_endian = "big") {
         return Err(CheckpointError::BigEndian { path: name }.into());
@@ -499,12 +624,8 @@ fn save(solver: &Solver, path: &Path, first: Option<&Solver>) -> Result<u64> {
     let tmp = builder
         .tempfile_in(dir)
         .map_err(|e| io_error(&name, "create a temporary file beside it", &e))?;
-    let (out, written) = write_all(
-        BufWriter::with_capacity(1 << 20, tmp.as_file()),
-        solver,
-        first,
-    )
-    .map_err(|e| io_error(&name, "write", &e))?;
+    let (out, written) = write_all(BufWriter::with_capacity(1 << 20, tmp.as_file()), state)
+        .map_err(|e| io_error(&name, "write", &e))?;
     out.into_inner()
         .map_err(|e| io_error(&name, "write", e.error()))?
         .sync_all()

@@ -355,10 +355,7 @@ impl DirectLight {
                             .is_some()
                 })
             }
-            None => {
-                let target = self.emitters.get(light).copied();
-                tr.walk_segment(leaf, p, dir, length, Some(tri), target) != SegmentEnd::Blocked
-            }
+            None => self.visible_by_walk(tr, leaf, tri, p, dir, length, light),
         }
     }
 

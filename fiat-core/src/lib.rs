@@ -50,7 +50,7 @@ pub use balance::{
 };
 pub use budget::{Budget, CellBudget, Tally};
 pub use camera::Camera;
-pub use checkpoint::CheckpointError;
+pub use checkpoint::{CheckpointError, Snapshot};
 pub use directions::{DirectionSet, Face, SUPPORTED_DIRECTIONS};
 pub use error::{FiatError, Result};
 pub use field::{FieldLayout, LightField};

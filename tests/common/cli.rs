@@ -2,9 +2,11 @@
 //! own target folder (`target/render-cli`, so it does not wait for the lock of the build
 //! running the tests; `cargo test` builds examples as test harnesses, not as programs).
 
-use std::path::PathBuf;
-use std::process::{Command, Output};
-use std::sync::OnceLock;
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::sync::{mpsc, OnceLock};
+use std::time::Duration;
 
 /// The path of the built `render` program.
 pub fn render_binary() -> PathBuf {
@@ -58,4 +60,44 @@ pub fn temp_dir(tag: &str) -> PathBuf {
     std::fs::remove_dir_all(&dir).ok();
     std::fs::create_dir_all(&dir).unwrap();
     dir
+}
+
+/// `render` with `args` started (with `TMPDIR` set to `tmp` if given), its stdout discarded,
+/// its stderr read line by line on a thread and sent to the receiver.
+pub fn spawn_render(args: &[&str], tmp: Option<&Path>) -> (Child, mpsc::Receiver<String>) {
+    let mut command = Command::new(render_binary());
+    command
+        .args(args)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped());
+    if let Some(tmp) = tmp {
+        command.env("TMPDIR", tmp);
+    }
+    let mut child = command.spawn().expect("start render");
+    let stderr = child.stderr.take().expect("stderr piped");
+    let (tx, rx) = mpsc::channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+            if tx.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    (child, rx)
+}
+
+/// Reads lines of `rx` into `seen` until `count` of them start with `prefix`; panics, naming
+/// what it saw, when none comes for 300 s.
+pub fn wait_for_lines(
+    rx: &mpsc::Receiver<String>,
+    seen: &mut Vec<String>,
+    prefix: &str,
+    count: usize,
+) {
+    while seen.iter().filter(|l| l.starts_with(prefix)).count() < count {
+        match rx.recv_timeout(Duration::from_secs(300)) {
+            Ok(line) => seen.push(line),
+            Err(e) => panic!("render did not write `{prefix}` {count} times ({e}): {seen:?}"),
+        }
+    }
 }
