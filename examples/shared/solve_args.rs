@@ -142,12 +142,13 @@ pub struct SolveArgs {
     /// sexels (the paper's FindHitSexel and ShineBeam).
     #[arg(long, default_value = "surface", value_parser = parsed::<Gather>)]
     pub gather: Gather,
-    /// Balancing strategy: serial, face-split, sexel-split, locks, private-buffers,
-    /// pooled-buffers, direction-ownership, atomics, rayon-reduce.
-    #[arg(long, default_value = "serial", value_parser = strategy)]
+    /// Balancing strategy: direction-ownership (the paper's scheme, the default), serial,
+    /// face-split, sexel-split, locks, private-buffers, pooled-buffers, atomics, rayon-reduce.
+    #[arg(long, default_value = "direction-ownership", value_parser = strategy)]
     pub strategy: String,
-    /// Worker threads of the strategy: 0 is one per core; at most 64 or 8 per core.
-    #[arg(long, default_value_t = 1, value_parser = threads)]
+    /// Worker threads of the strategy (and of shading): 0, the default, is one per core; at
+    /// most 64 or 8 per core.
+    #[arg(long, default_value_t = 0, value_parser = threads)]
     pub threads: usize,
     /// Memory the run may use, in MiB (1..=2^24): the light field, the image and the
     /// shader's buffers together, estimated and refused before they are allocated.
