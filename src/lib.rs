@@ -2,7 +2,7 @@
 //!
 //! FIAT global illumination (Drettakis, Fiume, Fournier 1990), re-exported from its crates:
 //! [`core`] (the serial solver), [`parallel`] (the paper's parallel strategies) and
-//! [`reference`] (an independent path tracer that measures their accuracy).
+//! [`reference`](mod@reference) (an independent path tracer that measures their accuracy).
 #![deny(missing_docs)]
 #![doc = include_str!("../README.md")]
 
