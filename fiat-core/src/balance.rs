@@ -822,19 +822,31 @@ impl Transport<'_> {
         if clear(s) {
             return s;
         }
+        // The nearest clear centre, ring by ring outwards: a block can cover every
+        // neighbour of `s` on a small cell's face.
         let (i, j) = ((s % n) as isize, (s / n) as isize);
         let mut best: Option<(f32, usize)> = None;
-        for dj in -1..=1isize {
-            for di in -1..=1isize {
-                let (a, b) = (i + di, j + dj);
-                if (di, dj) == (0, 0) || a < 0 || b < 0 || a >= n as isize || b >= n as isize {
-                    continue;
+        for r in 1..n as isize {
+            for dj in -r..=r {
+                for di in -r..=r {
+                    let (a, b) = (i + di, j + dj);
+                    if di.abs().max(dj.abs()) != r
+                        || a < 0
+                        || b < 0
+                        || a >= n as isize
+                        || b >= n as isize
+                    {
+                        continue;
+                    }
+                    let k = (a + b * n as isize) as usize;
+                    let d = (sexel::point(l, face, n, k, 0.5, 0.5) - from).length_squared();
+                    if best.is_none_or(|(bd, _)| d < bd) && clear(k) {
+                        best = Some((d, k));
+                    }
                 }
-                let k = (a + b * n as isize) as usize;
-                let d = (sexel::point(l, face, n, k, 0.5, 0.5) - from).length_squared();
-                if best.is_none_or(|(bd, _)| d < bd) && clear(k) {
-                    best = Some((d, k));
-                }
+            }
+            if best.is_some() {
+                break;
             }
         }
         best.map_or(s, |(_, k)| k)
