@@ -1,32 +1,30 @@
-//! Where the light field puts the light (issue 13): the irradiance the balanced beams deposit
+//! Where the light goes on surfaces the camera may not see (issue 13): shading's irradiance
 //! on one material's surfaces, cell by cell, against the reference path tracer's at the same
 //! points.
 //!
 //! `cargo run --release --example field_map -- --scene cornell --material white --normal 0,1,0`
 //! samples every triangle of the material whose normal is within 8 degrees of `--normal` on a
-//! stratified grid (`--points` a triangle), reads FIAT's irradiance there from the beams that
-//! reached the triangle's front side (plus the cell's intra-cell light, spread evenly over the
-//! triangle's part in the cell) and the reference's (pi x the radiance of `--paths`
+//! stratified grid (`--points` a triangle), asks shading for the irradiance on the front side
+//! there (direct light computed exactly, bounced light read from the field:
+//! [`fiat::shade::irradiance`]) and the reference for its own (pi x the radiance of `--paths`
 //! cosine-distributed paths), and prints, per octree leaf, the two means and their ratio, with
-//! the power-weighted relative L1 over leaves. Shading computes direct light itself, so this
-//! error reaches the pictures only through the bounced light the field carries on: it shows
-//! the field's ray effects (light of a small emitter arriving along few directions) and light
-//! misplaced beside objects, which the per-material totals of `accuracy --incident` average out.
+//! the power-weighted relative L1 over leaves. It shows what the per-material totals of
+//! `accuracy --incident` and the pictures' few faces average out or hide: light the field
+//! misplaced, such as the bounce of a floor whose direct light arrived as the spots of a few
+//! directions (the ray effect of a small emitter).
 
 use clap::Parser;
 
 #[path = "shared/solve_args.rs"]
-#[allow(dead_code)] // the solve flags only: this example shades nothing
+#[allow(dead_code)] // no image: the image flags' parsers go unused
 mod solve_args;
 
-use fiat::geometry::Ray;
 use fiat::glam::{DVec3, Vec3};
-use fiat::reference::sampling::{cosine_hemisphere, uniform_triangle, Rng};
+use fiat::reference::sampling::{uniform_triangle, Rng};
 use fiat::reference::PathTracer;
-use fiat::SurfaceLight;
+use fiat::shade::Visible;
 use solve_args::SolveArgs;
 use std::collections::BTreeMap;
-use std::f64::consts::PI;
 
 #[derive(Parser, Debug)]
 #[command(about = "Map the light field's irradiance on one material against the reference")]
@@ -86,13 +84,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Args = solve_args::parse_or_exit();
     let scene = fiat::io::scene_by_name_or_file(&args.scene)?;
     let options = args.solve.solve_options();
+    let shade = args.solve.shade_options();
     let mut strategy = fiat::parallel::by_name(&args.solve.strategy, args.solve.threads)?;
     let mut solver = fiat::parallel::solver(&scene, options, strategy.as_mut())?;
     fiat::parallel::solve(&mut solver, strategy.as_mut())?;
     let tr = solver.transport();
-    let field = solver.field();
-    let (pending, gathered) = (field.pending(), field.gathered());
-    let light = SurfaceLight::build(&tr, |k| pending[k] + gathered[k], tr.layout.sexels());
+    let view = solver.light_view();
     let tris: Vec<usize> = (0..scene.triangles.len())
         .filter(|&i| {
             let t = &scene.triangles[i];
@@ -108,19 +105,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .into());
     }
     let lum = |c: DVec3| c.x + c.y + c.z;
-    // The intra-cell light of each (leaf, triangle) on the front side, in W.
-    let mut intra: BTreeMap<(u32, u32), f64> = BTreeMap::new();
-    for (&(leaf, key), &p) in solver.intra_light() {
-        if !key.back {
-            *intra.entry((leaf, key.triangle)).or_default() += lum(p);
-        }
-    }
     let tracer = PathTracer::new(&scene)?;
     let side = (args.points as f64).sqrt().ceil() as u32;
     let mut leaves: BTreeMap<u32, Leaf> = BTreeMap::new();
-    // First pass: the points of each (leaf, triangle), for the intra light's spread.
     let mut samples: Vec<(usize, u32, Vec3, f64)> = Vec::new();
-    let mut count: BTreeMap<(u32, u32), u32> = BTreeMap::new();
     for &ti in &tris {
         let t = &scene.triangles[ti].triangle;
         let n = t.normal();
@@ -133,32 +121,34 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 );
                 let p = t.point(u, v);
                 let leaf = tr.octree.locate(p + n * 1e-5, n) as u32;
-                *count.entry((leaf, ti as u32)).or_default() += 1;
                 samples.push((ti, leaf, p, da));
             }
         }
     }
     for (k, &(ti, leaf, p, da)) in samples.iter().enumerate() {
         let n = scene.triangles[ti].triangle.normal();
-        let beams = lum(light.irradiance(leaf, ti as u32, false, p));
-        let spread = intra.get(&(leaf, ti as u32)).copied().unwrap_or(0.0)
-            / (f64::from(count[&(leaf, ti as u32)]) * da);
+        let seen = Visible {
+            leaf,
+            triangle: ti as u32,
+            point: p,
+            to_eye: n,
+        };
+        let fiat = lum(fiat::shade::irradiance(&view, &seen, shade));
         let mut r = 0.0;
         let mut half = [0.0; 2];
         for s in 0..args.paths {
             let mut rng = Rng::new(&[17, k as u64, u64::from(s)]);
-            let w = cosine_hemisphere(n, rng.uniform(), rng.uniform());
             let l = lum(tracer
-                .radiance(Ray::new(p + n * 1e-4, w), 256, &mut rng)
+                .irradiance(p + n * 1e-4, n, ti as u32, 256, &mut rng)
                 .as_dvec3());
             r += l;
             half[(s % 2) as usize] += l;
         }
         let e = leaves.entry(leaf).or_default();
-        e.fiat += (beams + spread) * da;
-        e.reference += PI * r / f64::from(args.paths) * da;
+        e.fiat += fiat * da;
+        e.reference += r / f64::from(args.paths) * da;
         for (sum, h) in e.halves.iter_mut().zip(half) {
-            *sum += 2.0 * PI * h / f64::from(args.paths) * da;
+            *sum += 2.0 * h / f64::from(args.paths) * da;
         }
         e.points += 1;
         e.area += da;
