@@ -72,8 +72,9 @@ fn furnace_split_over_an_octree_reads_what_arrived() {
     // Issue 13 asks for every pixel within 5%; the cell-scale lumps of the bounced light are
     // still up to 9% here (docs/accuracy.md). This bound keeps them from growing.
     assert!(worst < 0.10, "worst pixel {:.1}% off", worst * 100.0);
-    // The paper's reading is measurably dark on the same field: the test can tell them apart.
-    assert!(sexels < 2.0 * 0.98, "sexels mean {sexels}");
+    // The paper's reading is measurably dark on the same field: the test can tell them apart
+    // (with the first flight shot it reads the bounced light only, direct light exact: 1.966).
+    assert!(sexels < 2.0 * 0.99, "sexels mean {sexels}");
 }
 
 #[test]

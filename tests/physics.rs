@@ -39,10 +39,11 @@ fn linearity_scaling_the_emitters_scales_everything() {
         let k = k as f64;
         assert!(rel(ra.budget.absorbed * k, rb.budget.absorbed) < 1e-5);
         assert!(rel(ra.budget.escaped * k, rb.budget.escaped) < 1e-5);
-        // Every beam to 1e-5 of itself, or of 1e-4 of the largest beam: the patches' emission
+        // Every beam to 5e-5 of itself, or of 1e-4 of the largest beam: the patches' emission
         // points are power-weighted means, which the f32 rounding of the scaled powers moves
         // by about 1e-8 of a patch, enough to shift a sliver of a faint beam's light between
-        // sexels (2.7e-5 of a beam 1e-6 W, seen).
+        // sexels (2.7e-5 of a beam 1e-6 W, seen; 1.05e-5 of one 1.6e-5 W once the beams held
+        // no direct light, with the first flight shot, and the largest beam was smaller).
         let largest = b
             .field()
             .gathered()
@@ -52,7 +53,7 @@ fn linearity_scaling_the_emitters_scales_everything() {
         for (x, y) in a.field().gathered().iter().zip(b.field().gathered()) {
             let (x, y) = (x.as_dvec3() * k, y.as_dvec3());
             let scale = y.abs().max_element().max(1e-4 * largest);
-            assert!((x - y).abs().max_element() <= 1e-5 * scale, "{x} vs {y}");
+            assert!((x - y).abs().max_element() <= 5e-5 * scale, "{x} vs {y}");
         }
     }
 }
@@ -232,4 +233,71 @@ fn upper_bound_loses_power_and_reports_it() {
         ub.normalisation_loss
     );
     assert!(ub.normalisation_loss.max_element() < 0.2 * ub.emitted.max_element());
+}
+
+/// The view factor from a square to a perpendicular square sharing an edge (the two of side 1):
+/// the closed form of Hottel's crossed strings for perpendicular rectangles, at W = H = 1.
+fn perpendicular_squares_view_factor() -> f64 {
+    let (w, h) = (1.0f64, 1.0f64);
+    let (w2, h2) = (w * w, h * h);
+    let s = (w2 + h2).sqrt();
+    let a = (1.0 + w2) * (1.0 + h2) / (1.0 + w2 + h2);
+    let b = (w2 * (1.0 + w2 + h2) / ((1.0 + w2) * (w2 + h2))).powf(w2);
+    let c = (h2 * (1.0 + h2 + w2) / ((1.0 + h2) * (h2 + w2))).powf(h2);
+    (w * (1.0 / w).atan() + h * (1.0 / h).atan() - s * (1.0 / s).atan() + 0.25 * (a * b * c).ln())
+        / (std::f64::consts::PI * w)
+}
+
+/// An emitting black square (side 0.3, Le = 1) on the floor and a black square wall standing on
+/// one of its edges, the pair turned by `theta` about y; two black specks fix the root cube.
+fn emitter_and_wall(theta_deg: f32) -> Scene {
+    let t = theta_deg.to_radians();
+    let e = Vec3::new(t.cos(), 0.0, t.sin()) * 0.3; // the common edge
+    let n = Vec3::new(-t.sin(), 0.0, t.cos()) * 0.3; // the wall's side
+    let o = Vec3::new(0.31, 0.0, 0.27);
+    let mut s = Scene::new("emitter and wall");
+    let lamp = s.add_material(Material::diffuse("lamp", Vec3::ZERO).with_emission(Vec3::ONE));
+    let black = s.add_material(Material::diffuse("black", Vec3::ZERO));
+    // Both counter-clockwise seen from the side that faces the other.
+    s.add_quad(o, o + e, o + e - n, o - n, lamp);
+    s.add_quad(o, o + Vec3::Y * 0.3, o + e + Vec3::Y * 0.3, o + e, black);
+    s.add_triangle(
+        Vec3::ZERO,
+        Vec3::new(1e-3, 0.0, 0.0),
+        Vec3::new(0.0, 0.0, 1e-3),
+        black,
+    );
+    let top = Vec3::splat(0.56);
+    s.add_triangle(top, top - Vec3::Z * 1e-3, top - Vec3::X * 1e-3, black);
+    s
+}
+
+/// The shot first flight ([`SolveOptions::emission_rays`]) meets the wall where it is, however
+/// the pair sits in the octree's grid; sent along the 192 directions, the wall got 0.86-1.03.
+#[test]
+fn emitter_beside_a_wall_gives_it_the_view_factor_at_every_turn() {
+    let f = perpendicular_squares_view_factor();
+    assert!((f - 0.20004).abs() < 1e-4, "closed form {f}");
+    for theta in [0.0f32, 17.0, 30.0, 45.0] {
+        let scene = emitter_and_wall(theta);
+        assert!(scene.triangles[0].triangle.normal().y > 0.99);
+        assert!(
+            scene.triangles[2].triangle.normal().dot(Vec3::new(
+                theta.to_radians().sin(),
+                0.0,
+                -theta.to_radians().cos()
+            )) > 0.99
+        );
+        let mut solver = Solver::new(&scene, SolveOptions::default()).unwrap();
+        let b = solver.solve().budget;
+        assert_balanced(&solver, "emitter and wall");
+        // Everything black: what the wall absorbs is what reached it.
+        let expect = std::f64::consts::PI * 0.09 * f;
+        let got = b.absorbed.x;
+        println!("theta {theta}: wall / view factor {:.4}", got / expect);
+        assert!(
+            (got / expect - 1.0).abs() < 0.01,
+            "theta {theta}: the wall absorbed {got:.5}, the view factor says {expect:.5}"
+        );
+    }
 }

@@ -224,7 +224,7 @@ fn furnace_every_pixel_sees_le_over_one_minus_rho() {
 }
 
 /// The furnace settings for glossy walls: one cell, the conserving normalisation, walls sampled
-/// `m x m` per triangle. 16 bounces inside the cell leave at most 0.6^16 = 3e-4 of the light.
+/// `m x m` per triangle, the emission sent as the paper sends it. 16 bounces inside the cell leave at most 0.6^16 = 3e-4 of the light.
 fn glossy_options(directions: usize, m: usize) -> SolveOptions {
     SolveOptions {
         directions,
@@ -234,6 +234,8 @@ fn glossy_options(directions: usize, m: usize) -> SolveOptions {
         max_intra_bounces: 16,
         normalisation: Normalisation::Conserving,
         surface_samples: m,
+        // The model's own furnace needs the emission in the field: along the D directions.
+        emission_rays: 0,
         ..SolveOptions::default()
     }
 }

@@ -131,6 +131,10 @@ pub struct SolveArgs {
     /// Surfaces sampled m x m per triangle where intra-cell light is sent on (1..=64).
     #[arg(long, value_parser = surface_samples)]
     pub surface_samples: Option<usize>,
+    /// Rays each area emitter's sample point shoots its first flight as, in continuous
+    /// directions (0..=1048576; 0: along the D directions, the paper's DistribLight).
+    #[arg(long, value_parser = emission_rays)]
+    pub emission_rays: Option<usize>,
     /// Send each beam whole to the sexel of its central ray (the paper's FindDestinationSexel)
     /// instead of splitting its footprint over the sexels it covers.
     #[arg(long)]
@@ -156,6 +160,10 @@ pub struct SolveArgs {
     pub memory_limit_mib: u64,
 }
 
+fn emission_rays(s: &str) -> Result<usize, String> {
+    in_range(s, 0, 1 << 20)
+}
+
 fn memory_limit_mib(s: &str) -> Result<u64, String> {
     in_range(s, 1, 1 << 24)
 }
@@ -171,6 +179,7 @@ impl SolveArgs {
             max_objects: self.max_objects.unwrap_or(d.max_objects),
             threshold: self.threshold.unwrap_or(d.threshold),
             surface_samples: self.surface_samples.unwrap_or(d.surface_samples),
+            emission_rays: self.emission_rays.unwrap_or(d.emission_rays),
             beam_footprints: !self.central_rays && d.beam_footprints,
             normalisation: self.normalisation,
             memory_limit_bytes: self.memory_limit_bytes(),

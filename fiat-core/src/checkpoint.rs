@@ -15,7 +15,7 @@
 //!
 //! | tag | payload |
 //! | --- | --- |
-//! | `options` | the [`SolveOptions`], 14 fields of 8 bytes |
+//! | `options` | the [`SolveOptions`], 15 fields of 8 bytes (14 in saves from before `emission_rays`, read as 0: how they were shot) |
 //! | `scene` | fingerprints of the scene and of the octree, leaves, beams, first flight saved |
 //! | `books` | balances, the [`Budget`], every leaf's [`CellBudget`] (f64) |
 //! | `intra` | intra-cell light: leaf, triangle, side, direction (u32), power (3 f64) each |
@@ -50,7 +50,10 @@ const INTRA_ENTRY: usize = 16 + 24;
 const CELL_ENTRY: usize = 7 * 24 + 8;
 
 /// Fields of the saved [`SolveOptions`].
-const OPTION_FIELDS: usize = 14;
+const OPTION_FIELDS: usize = 15;
+
+/// Fields of the saved options before `emission_rays` was appended.
+const OPTION_FIELDS_V1: usize = 14;
 
 /// Why a saved solve could not be written or read. Every variant names the file.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
@@ -244,7 +247,7 @@ impl Solver {
     }
 
     /// [`Solver::resume`] with `options`: those that shape the light (directions, sexels, octree,
-    /// normalisation, beams and surfaces) must be the saved ones, or the file is refused with
+    /// normalisation, beams, surfaces and emission rays) must be the saved ones, or the file is refused with
     /// the field named; the stopping rules (`threshold`, `max_balances`, `time_limit`, counted
     /// from now) and `memory_limit_bytes` are taken from `options`.
     pub fn resume_with(
@@ -283,6 +286,7 @@ fn encode_options(o: &SolveOptions) -> [u64; OPTION_FIELDS] {
         o.time_limit.map_or(u64::MAX, |t| {
             t.as_nanos().min(u128::from(u64::MAX - 1)) as u64
         }),
+        o.emission_rays as u64,
     ]
 }
 
@@ -317,6 +321,7 @@ fn decode_options(f: &[u64; OPTION_FIELDS]) -> std::result::Result<SolveOptions,
         beam_footprints: flag(f[11], "beam_footprints")?,
         memory_limit_bytes: f[12],
         time_limit: (f[13] != u64::MAX).then(|| std::time::Duration::from_nanos(f[13])),
+        emission_rays: size(f[14], "emission_rays")?,
     })
 }
 
@@ -342,7 +347,8 @@ fn shaping_difference(
         skip_empty,
         max_intra_bounces,
         surface_samples,
-        beam_footprints
+        beam_footprints,
+        emission_rays
     );
     None
 }
@@ -949,16 +955,23 @@ fn open(path: &Path) -> Result<(Reader, SolveOptions)> {
         .into());
     }
     let payload = r.section("options")?;
-    if payload.len() != OPTION_FIELDS * 8 {
+    let count = payload.len() / 8;
+    if payload.len() % 8 != 0 || !(OPTION_FIELDS_V1..=OPTION_FIELDS).contains(&count) {
         return Err(r
             .corrupt(
                 "options",
-                format!("{} bytes, not {}", payload.len(), OPTION_FIELDS * 8),
+                format!(
+                    "{} bytes, not {} (or {})",
+                    payload.len(),
+                    OPTION_FIELDS * 8,
+                    OPTION_FIELDS_V1 * 8
+                ),
             )
             .into());
     }
     let mut f = Fields(&payload);
-    let fields: [u64; OPTION_FIELDS] = std::array::from_fn(|_| f.u64());
+    // A field the save predates is 0: the behaviour its build had.
+    let fields: [u64; OPTION_FIELDS] = std::array::from_fn(|i| if i < count { f.u64() } else { 0 });
     let saved = decode_options(&fields)
         .map_err(|field| r.corrupt("options", format!("`{field}` out of range")))?;
     saved
@@ -1054,4 +1067,47 @@ fn load(scene: &Scene, path: &Path, given: Option<SolveOptions>) -> Result<Solve
         .into());
     }
     Ok(solver)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_save_from_before_emission_rays_reads_them_as_zero_and_resumes() {
+        let scene = crate::scenes::by_name("scene2a").expect("a built-in scene");
+        let options = SolveOptions {
+            directions: 12,
+            sexels: 2,
+            max_depth: 1,
+            emission_rays: 0,
+            max_balances: Some(3),
+            ..SolveOptions::default()
+        };
+        let mut solver = Solver::new(&scene, options).expect("valid options");
+        solver.solve();
+        // The options section as builds before `emission_rays` wrote it: 14 fields.
+        let mut old = state(&solver, None);
+        old.options.truncate(OPTION_FIELDS_V1 * 8);
+        let dir = tempfile::tempdir().expect("a temporary folder");
+        let path = dir.path().join("old.fiat");
+        let file = std::fs::File::create(&path).expect("created");
+        let (out, _) = write_all(BufWriter::new(file), &old).expect("written");
+        out.into_inner().expect("flushed");
+        let (_, saved) = open(&path).expect("an old save opens");
+        assert_eq!(saved.emission_rays, 0);
+        assert_eq!(saved, *solver.options());
+        // It resumes as the solve it was, and refuses other emission rays by name.
+        let back = Solver::resume_with(&scene, options, &path).expect("resumes");
+        assert_eq!(back.field().pending(), solver.field().pending());
+        let other = SolveOptions {
+            emission_rays: 1024,
+            ..options
+        };
+        let e = match Solver::resume_with(&scene, other, &path) {
+            Ok(_) => panic!("other emission rays were accepted"),
+            Err(e) => e,
+        };
+        assert!(e.to_string().contains("emission_rays"), "{e}");
+    }
 }

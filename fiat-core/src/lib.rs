@@ -41,6 +41,7 @@ pub mod reflectance;
 pub mod scene;
 pub mod scenes;
 pub mod shade;
+pub mod shoot;
 pub mod solve;
 pub mod surface;
 

@@ -218,10 +218,12 @@ impl<'a> LightView<'a> {
         }
     }
 
-    /// Whether shading in `mode` adds direct light and reads only bounced light from the field.
+    /// Whether shading in `mode` adds direct light and reads only bounced light from the field:
+    /// the surface gather, and every gather once the emitters' first flight was shot (the
+    /// beams hold no direct light of theirs to read).
     #[must_use]
     pub fn splits_direct(&self, mode: Gather) -> bool {
-        mode == Gather::Surface && self.first.is_some()
+        self.first.is_some() && (mode == Gather::Surface || self.transport.config.shot_emission)
     }
 }
 

@@ -5,7 +5,7 @@
 //! a parallel strategy replaces only the balancing of one cell ([`Solver::balance_with`]).
 
 use crate::balance::{
-    DirectOutlet, Facet, Hit, HitBins, IntraKey, KernelConfig, Outlet, Scratch, Transport,
+    Arrival, DirectOutlet, Facet, Hit, HitBins, IntraKey, KernelConfig, Outlet, Scratch, Transport,
 };
 use crate::budget::{Budget, CellBudget, Tally};
 use crate::directions::{DirectionSet, Face};
@@ -57,6 +57,12 @@ pub struct SolveOptions {
     /// true: a lit plane split over cells is far less lumpy (mean error 41-60% -> 2-19%); a
     /// solve of scene 2a costs 1.8 times the instructions, a render of scene 2 1.36 times.
     pub beam_footprints: bool,
+    /// Rays an area emitter's sample point shoots its first flight as, in continuous
+    /// cosine-distributed directions, each to its first hit ([`crate::Transport::shoot`]);
+    /// 0..=2^20, 0 for the paper's `DistribLight` of the emission over the D directions.
+    /// Default 1024: along the D directions a small emitter's light arrives as shifted spots
+    /// (the Cornell box's floor, leaf by leaf against the reference: 16.6% L1 at D = 192).
+    pub emission_rays: usize,
     /// Largest light field allowed, in bytes. Default 4 GiB.
     pub memory_limit_bytes: u64,
     /// Stop balancing once this much time has passed since the solver was built, if set.
@@ -79,6 +85,7 @@ impl Default for SolveOptions {
             max_intra_bounces: 64,
             surface_samples: 1,
             beam_footprints: true,
+            emission_rays: 1024,
             memory_limit_bytes: 4 << 30,
             time_limit: None,
         }
@@ -128,6 +135,13 @@ impl SolveOptions {
                 "surface_samples",
                 self.surface_samples,
                 "must be in 1..=64",
+            ));
+        }
+        if self.emission_rays > 1 << 20 {
+            return Err(invalid(
+                "emission_rays",
+                self.emission_rays,
+                "must be in 0..=1048576",
             ));
         }
         if self.time_limit.is_some_and(|t| t.is_zero()) {
@@ -212,6 +226,8 @@ pub struct Solver {
     black: Option<Box<Scene>>,
     /// Whether this is a first-flight solve itself.
     is_first_flight: bool,
+    /// The area emitters' first flight is shot: some triangle emits and `emission_rays > 0`.
+    shot_emission: bool,
     first_flight: std::sync::OnceLock<Option<Box<Solver>>>,
     /// [`Scene::fingerprint`] of the scene it was built for.
     fingerprint: u64,
@@ -221,6 +237,28 @@ pub struct Solver {
     /// The surface light of the last view and the balance count it was replayed at, so views
     /// of the same light share it.
     surface: std::sync::Mutex<Option<(usize, std::sync::Arc<crate::surface::SurfaceLight>)>>,
+}
+
+/// The generations of intra-cell light that a leaf's first-flight arrivals start (the bins of
+/// `light`, with its tally and hit storage): each generation's hits booked, then sent on by
+/// `distribute`; `source` sets the cut-off ([`Transport::generations`]).
+fn arrivals_generations<D>(
+    tr: &Transport<'_>,
+    leaf: usize,
+    light: (&mut Tally, &mut HitBins, &mut Vec<Hit>),
+    source: DVec3,
+    pending: &mut [Vec3],
+    distribute: &mut D,
+) where
+    D: FnMut(&Transport<'_>, usize, &[Hit], &mut [Vec3], &mut Tally, &mut HitBins),
+{
+    let (tally, bins, store) = light;
+    tr.generations(leaf, tally, bins, store, source, |hits, tally, bins| {
+        for h in hits {
+            tr.book_hit(h, tally);
+        }
+        distribute(tr, leaf, hits, pending, tally, bins);
+    });
 }
 
 /// `scene` with every material black (emission kept): its light stops at the first hit.
@@ -365,6 +403,11 @@ impl Solver {
                 .collect(),
             black: (!first_flight).then(|| Box::new(black_copy(scene))),
             is_first_flight: first_flight,
+            shot_emission: options.emission_rays > 0
+                && scene
+                    .triangles
+                    .iter()
+                    .any(|t| scene.materials[t.material as usize].ke.max_element() > 0.0),
             first_flight: std::sync::OnceLock::new(),
             fingerprint: scene.fingerprint(),
             direct: std::sync::OnceLock::new(),
@@ -441,6 +484,7 @@ impl Solver {
         mut distribute: impl FnMut(&Transport<'_>, usize, &[Hit], &mut [Vec3], &mut Tally, &mut HitBins),
     ) {
         let n = self.options.sexels;
+        let rays = self.options.emission_rays;
         let spacing = self
             .octree
             .leaves()
@@ -449,6 +493,7 @@ impl Solver {
             .fold(f32::INFINITY, f32::min)
             / n as f32;
         let mut batches: Vec<(usize, Hit)> = Vec::new();
+        let mut remote: Vec<(usize, Arrival)> = Vec::new();
         {
             let (tr, ..) = self.parts();
             for (ti, t) in scene.triangles.iter().enumerate() {
@@ -478,28 +523,74 @@ impl Solver {
             tally.clear();
             let mut bins = std::mem::take(&mut scratch.bins);
             bins.clear();
-            distribute(&tr, leaf, &hits, pending, tally, &mut bins);
+            if rays > 0 {
+                let mut out = DirectOutlet {
+                    pending: &mut *pending,
+                    offset: 0,
+                    tally: &mut *tally,
+                    bins: &mut bins,
+                    transport: &tr,
+                };
+                let mut hand_over = |at: usize, a: Arrival| remote.push((at, a));
+                for h in &hits {
+                    let seed = (u64::from(h.triangle) << 32)
+                        ^ u64::from(h.point.x.to_bits())
+                        ^ u64::from(h.point.y.to_bits()).rotate_left(21)
+                        ^ u64::from(h.point.z.to_bits()).rotate_left(42);
+                    tr.shoot(
+                        leaf,
+                        h.triangle,
+                        h.point,
+                        h.power,
+                        rays,
+                        seed,
+                        &mut out,
+                        &mut hand_over,
+                    );
+                }
+            } else {
+                distribute(&tr, leaf, &hits, pending, tally, &mut bins);
+            }
+            // The shot rays' arrivals are held by no beam: kept as the cell's intra light.
+            if rays > 0 {
+                bins.record_all(tally);
+            }
             // What the emitters sent is emitted power, not reflected power.
             let emitted = std::mem::take(&mut tally.reflected);
             let mut store = std::mem::take(&mut scratch.hits);
-            tr.generations(
-                leaf,
-                tally,
-                &mut bins,
-                &mut store,
-                emitted,
-                |hits, tally, bins| {
-                    for h in hits {
-                        tr.book_hit(h, tally);
-                    }
-                    distribute(&tr, leaf, hits, pending, tally, bins);
-                },
-            );
+            let light = (&mut *tally, &mut bins, &mut store);
+            arrivals_generations(&tr, leaf, light, emitted, pending, &mut distribute);
             scratch.hits = store;
             scratch.bins = bins;
             self.cells[leaf].emitted += emitted;
             self.budget.emitted += emitted;
             self.merge(leaf, DVec3::ZERO);
+        }
+        // The shot rays' arrivals in other leaves, distributed leaf by leaf (in leaf order,
+        // then in the order they were shot) as a balance would its beams' hits.
+        remote.sort_by_key(|&(leaf, _)| leaf);
+        let mut start = 0;
+        while start < remote.len() {
+            let leaf = remote[start].0;
+            let end = start + remote[start..].partition_point(|&(l, _)| l == leaf);
+            let (tr, pending, _, tally, scratch) = self.parts();
+            tally.clear();
+            let mut bins = std::mem::take(&mut scratch.bins);
+            bins.clear();
+            let mut source = DVec3::ZERO;
+            for &(_, a) in &remote[start..end] {
+                source += a.power;
+                bins.add(a, &tr);
+            }
+            start = end;
+            bins.record_all(tally);
+            tally.processed += source;
+            let mut store = std::mem::take(&mut scratch.hits);
+            let light = (&mut *tally, &mut bins, &mut store);
+            arrivals_generations(&tr, leaf, light, source, pending, &mut distribute);
+            scratch.hits = store;
+            scratch.bins = bins;
+            self.merge(leaf, source);
         }
     }
 
@@ -762,6 +853,7 @@ impl Solver {
             surface_samples: self.options.surface_samples,
             beam_footprints: self.options.beam_footprints,
             intra_by_direction: self.is_first_flight,
+            shot_emission: self.shot_emission,
         }
     }
 
