@@ -59,7 +59,8 @@ pub struct SolveOptions {
     pub beam_footprints: bool,
     /// Rays an area emitter's sample point shoots its first flight as, in continuous
     /// cosine-distributed directions, each to its first hit ([`crate::Transport::shoot`]);
-    /// 0..=2^20, 0 for the paper's `DistribLight` of the emission over the D directions.
+    /// 0..=2^20, 0 for the paper's `DistribLight` of the emission over the D directions. A
+    /// triangle with more than 64 samples spreads 64 x this over them (at least 16 each).
     /// Default 1024: along the D directions a small emitter's light arrives as shifted spots
     /// (the Cornell box's floor, leaf by leaf against the reference: 16.6% L1 at D = 192).
     pub emission_rays: usize,
@@ -238,6 +239,13 @@ pub struct Solver {
     /// of the same light share it.
     surface: std::sync::Mutex<Option<(usize, std::sync::Arc<crate::surface::SurfaceLight>)>>,
 }
+
+/// Emitter samples of one triangle that each shoot the full `emission_rays`.
+const FULL_SAMPLES: usize = 64;
+
+/// The fewest rays an emitter sample shoots when its triangle's budget is spread (scene 2a's
+/// emitter, 4,096 samples: block L1 2.84% at 16 rays a sample as at 256).
+const MIN_SAMPLE_RAYS: usize = 16;
 
 /// The generations of intra-cell light that a leaf's first-flight arrivals start (the bins of
 /// `light`, with its tally and hit storage): each generation's hits booked, then sent on by
@@ -494,6 +502,9 @@ impl Solver {
             / n as f32;
         let mut batches: Vec<(usize, Hit)> = Vec::new();
         let mut remote: Vec<(usize, Arrival)> = Vec::new();
+        // Rays a sample of each triangle shoots: `rays`, for up to [`FULL_SAMPLES`] samples;
+        // a triangle with more spreads that budget over them, at least [`MIN_SAMPLE_RAYS`] each.
+        let mut per_sample = vec![0usize; scene.triangles.len()];
         {
             let (tr, ..) = self.parts();
             for (ti, t) in scene.triangles.iter().enumerate() {
@@ -504,6 +515,8 @@ impl Solver {
                 let total = ke * PI * t.triangle.area();
                 let normal = tr.facets[ti].normal;
                 let samples = emitter_samples(&t.triangle, spacing, 64, tr.config.surface_samples);
+                per_sample[ti] = (rays * FULL_SAMPLES / samples.len().max(1))
+                    .clamp(MIN_SAMPLE_RAYS.min(rays), rays);
                 for (point, share) in samples {
                     let leaf = tr.octree.locate(point, normal);
                     batches.push((leaf, tr.emission(ti as u32, point, total * share)));
@@ -542,7 +555,7 @@ impl Solver {
                         h.triangle,
                         h.point,
                         h.power,
-                        rays,
+                        per_sample[h.triangle as usize],
                         seed,
                         &mut out,
                         &mut hand_over,
