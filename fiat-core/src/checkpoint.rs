@@ -247,9 +247,9 @@ impl Solver {
     }
 
     /// [`Solver::resume`] with `options`: those that shape the light (directions, sexels, octree,
-    /// normalisation, beams, surfaces and emission rays) must be the saved ones, or the file is refused with
-    /// the field named; the stopping rules (`threshold`, `max_balances`, `time_limit`, counted
-    /// from now) and `memory_limit_bytes` are taken from `options`.
+    /// normalisation, beams, surfaces and emission rays) must be the saved ones, or the file is
+    /// refused with the field named; the stopping rules (`threshold`, `max_balances`,
+    /// `time_limit`, counted from now) and `memory_limit_bytes` are taken from `options`.
     pub fn resume_with(
         scene: &Scene,
         options: SolveOptions,

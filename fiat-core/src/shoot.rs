@@ -4,7 +4,8 @@
 //! Owns one kernel, [`Transport::shoot`]: rays from an emitter's sample point, cosine
 //! distributed, each walked through the octree to the first triangle it meets, where its
 //! power arrives at the exact point: an arrival of the emitter's own cell, or one handed over
-//! for the cell it lies in (the solver distributes those cell by cell before balancing). Sent along the D directions instead, a small emitter's light reaches a
+//! for the cell it lies in (the solver distributes those cell by cell before balancing). Sent
+//! along the D directions instead, a small emitter's light reaches a
 //! surface as a few shifted copies of its shape (the "ray effect": the Cornell box's floor
 //! read 0.56-1.72 of the reference leaf by leaf at D = 192), and a face standing on that floor
 //! carries the spots on as its bounced light. Writes only through an [`Outlet`]; must not
@@ -27,6 +28,14 @@ fn mix(mut z: u64) -> u64 {
 /// A uniform number in [0, 1) from the 24 high bits of `z`.
 fn unit(z: u64) -> f32 {
     (z >> 40) as f32 / (1u64 << 24) as f32
+}
+
+/// Ray `i` of a jittered `side x side` grid over the unit square, for the sample `seed`.
+fn jittered(i: usize, side: usize, seed: u64) -> (f32, f32) {
+    let z = mix(seed ^ mix(i as u64));
+    let u = ((i % side) as f32 + unit(z)) / side as f32;
+    let v = ((i / side) as f32 + unit(mix(z))) / side as f32;
+    (u.min(1.0 - f32::EPSILON), v)
 }
 
 /// The cosine-distributed direction about unit `n` for `(u, v)` in the unit square (Malley's
@@ -65,10 +74,8 @@ impl Transport<'_> {
         let n = self.facets[tri as usize].normal;
         let eps = 1e-5 * self.octree.leaf(leaf).side();
         for i in 0..count {
-            let z = mix(seed ^ mix(i as u64));
-            let u = ((i % side) as f32 + unit(z)) / side as f32;
-            let v = ((i / side) as f32 + unit(mix(z))) / side as f32;
-            let w = cosine_direction(n, u.min(1.0 - f32::EPSILON), v);
+            let (u, v) = jittered(i, side, seed);
+            let w = cosine_direction(n, u, v);
             out.tally().reflected += share;
             self.send_ray(leaf, tri, Ray::new(point, w), eps, share, out, remote);
         }
@@ -177,10 +184,8 @@ mod tests {
         let side = 200;
         let (mut c1, mut c2, mut t) = (0.0f64, 0.0f64, Vec3::ZERO);
         for i in 0..side * side {
-            let z = mix(i as u64);
-            let u = ((i % side) as f32 + unit(z)) / side as f32;
-            let v = ((i / side) as f32 + unit(mix(z))) / side as f32;
-            let w = cosine_direction(n, u.min(1.0 - f32::EPSILON), v);
+            let (u, v) = jittered(i, side, 7);
+            let w = cosine_direction(n, u, v);
             assert!((w.length() - 1.0).abs() < 1e-5);
             let c = w.dot(n) as f64;
             assert!(c >= 0.0);
