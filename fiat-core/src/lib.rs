@@ -38,6 +38,7 @@ pub mod octree;
 pub mod output;
 pub mod reciprocal;
 pub mod reflectance;
+pub(crate) mod sampling;
 pub mod scene;
 pub mod scenes;
 pub mod shade;

@@ -13,41 +13,8 @@
 
 use crate::balance::{Arrival, Outlet, Transport};
 use crate::geometry::Ray;
+use crate::sampling::{cosine_direction, jittered};
 use glam::{DVec3, Vec3};
-use std::f32::consts::PI;
-
-/// SplitMix64: the counter-based generator of the rays' directions (a pure function of the
-/// emitter triangle, the sample and the ray, so every strategy and every run shoots the same).
-fn mix(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9e37_79b9_7f4a_7c15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-    z ^ (z >> 31)
-}
-
-/// A uniform number in [0, 1) from the 24 high bits of `z`.
-fn unit(z: u64) -> f32 {
-    (z >> 40) as f32 / (1u64 << 24) as f32
-}
-
-/// Ray `i` of a jittered `side x side` grid over the unit square, for the sample `seed`.
-fn jittered(i: usize, side: usize, seed: u64) -> (f32, f32) {
-    let z = mix(seed ^ mix(i as u64));
-    let u = ((i % side) as f32 + unit(z)) / side as f32;
-    let v = ((i / side) as f32 + unit(mix(z))) / side as f32;
-    (u.min(1.0 - f32::EPSILON), v)
-}
-
-/// The cosine-distributed direction about unit `n` for `(u, v)` in the unit square (Malley's
-/// method: a uniform disc point lifted onto the hemisphere).
-fn cosine_direction(n: Vec3, u: f32, v: f32) -> Vec3 {
-    let r = u.sqrt();
-    let phi = 2.0 * PI * v;
-    let (t, b) = n.any_orthonormal_pair();
-    let (x, y) = (r * phi.cos(), r * phi.sin());
-    let z = (1.0 - u).max(0.0).sqrt();
-    (t * x + b * y + n * z).normalize()
-}
 
 impl Transport<'_> {
     /// Shoots `power` from `point` on emitter triangle `tri` (in `leaf`) as `rays` rays, cosine
@@ -170,32 +137,5 @@ impl Transport<'_> {
                 patch: self.patch_of(leaf, hit, point),
             },
         );
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn cosine_directions_have_the_cosine_law_moments() {
-        // E[cos] = 2/3 and E[cos^2] = 1/2 under a cosine density, and the tangential mean is 0.
-        let n = Vec3::new(0.3, -0.5, 0.8).normalize();
-        let side = 200;
-        let (mut c1, mut c2, mut t) = (0.0f64, 0.0f64, Vec3::ZERO);
-        for i in 0..side * side {
-            let (u, v) = jittered(i, side, 7);
-            let w = cosine_direction(n, u, v);
-            assert!((w.length() - 1.0).abs() < 1e-5);
-            let c = w.dot(n) as f64;
-            assert!(c >= 0.0);
-            c1 += c;
-            c2 += c * c;
-            t += w - n * w.dot(n);
-        }
-        let m = (side * side) as f64;
-        assert!((c1 / m - 2.0 / 3.0).abs() < 1e-3, "E[cos] = {}", c1 / m);
-        assert!((c2 / m - 0.5).abs() < 1e-3, "E[cos^2] = {}", c2 / m);
-        assert!((t / m as f32).length() < 1e-3);
     }
 }
