@@ -1,6 +1,6 @@
 //! FIAT against independent answers (issue 13): the closed furnace split over an octree, and
-//! scene 2a against the reference path tracer, so that a change that brings the dark bias back
-//! fails here.
+//! scene 2a and the Cornell boxes against the reference path tracer, so that a change that
+//! brings the dark bias back fails here.
 
 mod common;
 
@@ -72,6 +72,22 @@ fn furnace_split_over_an_octree_reads_what_arrived() {
     // Issue 13 asks for every pixel within 5%; the cell-scale lumps of the bounced light are
     // still up to 9% here (docs/accuracy.md). This bound keeps them from growing.
     assert!(worst < 0.10, "worst pixel {:.1}% off", worst * 100.0);
+    // The final gather reads each pixel's bounced light from the many surfaces its rays meet:
+    // the lumps average out (issue 13's 5% for every pixel).
+    let (fg_mean, fg_worst) = stats(&render(&solver, camera, Gather::Final));
+    println!(
+        "furnace depth 3: final gather mean {fg_mean:.4}, worst pixel {:.1}%",
+        fg_worst * 100.0
+    );
+    assert!(
+        (fg_mean - 2.0).abs() < 0.005 * 2.0,
+        "final gather mean {fg_mean}, exact 2"
+    );
+    assert!(
+        fg_worst < 0.05,
+        "final gather worst pixel {:.1}% off",
+        fg_worst * 100.0
+    );
     // The paper's reading is measurably dark on the same field: the test can tell them apart
     // (with the first flight shot it reads the bounced light only, direct light exact: 1.966).
     assert!(sexels < 2.0 * 0.99, "sexels mean {sexels}");
@@ -84,7 +100,7 @@ fn scene2a_stays_close_to_the_reference() {
     (camera.width, camera.height) = (64, 64);
     let mut solver = Solver::new(&scene, SolveOptions::default()).unwrap();
     solver.solve();
-    let fiat = render(&solver, camera, Gather::Surface);
+    let fiat = render(&solver, camera, Gather::Final);
     let tracer = PathTracer::new(&scene).unwrap();
     let reference = tracer
         .render(
@@ -99,29 +115,21 @@ fn scene2a_stays_close_to_the_reference() {
     let r = reference.mean();
     let block = compare::block_l1(&fiat, &r, w, h, 16);
     let noise = compare::noise(&reference.half(0), &reference.half(1), w, h, 16);
-    // Mean radiance of each wall, by the reference's own visibility.
-    let mut ratio = vec![(DVec3::ZERO, DVec3::ZERO); scene.materials.len()];
-    for i in 0..w * h {
-        let ray = fiat::reference::camera_ray(&camera, (i % w) as u32, (i / w) as u32, 0.5, 0.5);
-        if let Some(hit) = tracer.bvh().closest(&ray, 0.0, f32::INFINITY, None) {
-            let m = scene.triangles[hit.triangle as usize].material as usize;
-            ratio[m].0 += fiat[i];
-            ratio[m].1 += r[i];
-        }
-    }
+    let ratio = material_sums(&scene, &camera, &fiat, &r);
     println!(
         "scene2a 64x64: block L1 {:.2}%, reference noise {:.2}%",
         block * 100.0,
         noise * 100.0
     );
     assert!(noise < 0.01, "reference noise {noise}");
-    assert!(block < 0.04, "block L1 {:.2}%", block * 100.0);
+    // Issue 13's bounds: the final gather measured 0.53% and 0.996-1.005 here.
+    assert!(block < 0.015, "block L1 {:.2}%", block * 100.0);
     for (m, (f, r)) in scene.materials.iter().zip(&ratio) {
         if r.element_sum() > 0.0 {
             let q = f.element_sum() / r.element_sum();
             println!("  {}: {q:.3}", m.name);
             assert!(
-                (q - 1.0).abs() < 0.03,
+                (q - 1.0).abs() < 0.02,
                 "{}: FIAT / reference {q:.3}",
                 m.name
             );
@@ -156,4 +164,100 @@ fn the_surface_light_replays_exactly_the_incident_power() {
         );
         assert!(gap < 1e-6, "{}: replay off by {gap:e}", scene.name);
     }
+}
+
+/// Per material, (FIAT, reference) radiance summed over the pixels whose reference eye ray
+/// meets it: the reference's own visibility decides, so FIAT's shading is what differs.
+fn material_sums(
+    scene: &Scene,
+    camera: &Camera,
+    fiat: &[DVec3],
+    r: &[DVec3],
+) -> Vec<(DVec3, DVec3)> {
+    let tracer = PathTracer::new(scene).unwrap();
+    let w = camera.width as usize;
+    let mut ratio = vec![(DVec3::ZERO, DVec3::ZERO); scene.materials.len()];
+    for i in 0..fiat.len() {
+        let ray = fiat::reference::camera_ray(camera, (i % w) as u32, (i / w) as u32, 0.5, 0.5);
+        if let Some(hit) = tracer.bvh().closest(&ray, 0.0, f32::INFINITY, None) {
+            let m = scene.triangles[hit.triangle as usize].material as usize;
+            ratio[m].0 += fiat[i];
+            ratio[m].1 += r[i];
+        }
+    }
+    ratio
+}
+
+/// (surface gather, final gather) readings of material `name` in `scene` at 64 x 64, depth 2
+/// (one level shallower than the default keeps the suite quick): (FIAT / reference mean
+/// radiance of the material, block L1 of the whole image).
+fn near_field(scene: &Scene, name: &str) -> [(f64, f64); 2] {
+    let mut camera = scene.camera.unwrap();
+    (camera.width, camera.height) = (64, 64);
+    let options = SolveOptions {
+        max_depth: 2,
+        ..SolveOptions::default()
+    };
+    let mut solver = Solver::new(scene, options).unwrap();
+    solver.solve();
+    let reference = PathTracer::new(scene)
+        .unwrap()
+        .render(
+            &camera,
+            ReferenceOptions {
+                samples_per_half: 128,
+                ..ReferenceOptions::default()
+            },
+        )
+        .unwrap();
+    let r = reference.mean();
+    let noise = compare::noise(&reference.half(0), &reference.half(1), 64, 64, 16);
+    assert!(noise < 0.01, "reference noise {noise}");
+    let block = scene.materials.iter().position(|m| m.name == name).unwrap();
+    [Gather::Surface, Gather::Final].map(|gather| {
+        let fiat = render(&solver, camera, gather);
+        let (f, r_m) = material_sums(scene, &camera, &fiat, &r)[block];
+        let q = f.element_sum() / r_m.element_sum();
+        let l1 = compare::block_l1(&fiat, &r, 64, 64, 16);
+        println!(
+            "{} {gather:?}: {name} {q:.3}, block L1 {:.2}% (reference noise {:.2}%)",
+            scene.name,
+            l1 * 100.0,
+            noise * 100.0
+        );
+        (q, l1)
+    })
+}
+
+#[test]
+fn the_final_gather_lights_the_tall_block_of_the_cornell_box() {
+    // The tall block's faces get their bounced light from the floor and the short block a
+    // sexel or two away: read from the surface light, that near-field transfer came through
+    // sexels and directions and the block read 6-8% dark; gathered along exact rays it is the
+    // reference's.
+    let [(surface, surface_l1), (fg, fg_l1)] = near_field(&scenes::cornell_box(), "tall block");
+    assert!((fg - 1.0).abs() < 0.03, "final gather: tall block {fg:.3}");
+    assert!(
+        fg_l1 < surface_l1,
+        "final gather block L1 {fg_l1} vs {surface_l1}"
+    );
+    // The surface reading is measurably dark there: the test tells the two apart.
+    assert!(surface < 0.96, "surface gather: tall block {surface:.3}");
+}
+
+#[test]
+fn the_final_gather_reflects_the_glossy_block_by_its_lobe() {
+    // The glossy block (Ks 0.6, n 30) reflects mostly along its lobe: the final gather samples
+    // the lobe as well as the cosine and weighs them by the balance heuristic.
+    let [(surface, surface_l1), (fg, fg_l1)] =
+        near_field(&scenes::cornell_glossy(), "glossy block");
+    assert!(
+        (fg - 1.0).abs() < 0.03,
+        "final gather: glossy block {fg:.3}"
+    );
+    assert!(
+        fg_l1 < surface_l1,
+        "final gather block L1 {fg_l1} vs {surface_l1}"
+    );
+    assert!(surface < 0.96, "surface gather: glossy block {surface:.3}");
 }

@@ -91,7 +91,7 @@ fn lambertian_plane_under_a_directional_light() {
             ..SolveOptions::default()
         };
         // Both readings: the field's beams (sexels), and direct light by shadow rays.
-        for gather in [Gather::Sexels, Gather::Surface] {
+        for gather in [Gather::Sexels, Gather::Surface, Gather::Final] {
             let (pixels, expect) = plane_interior(&scene, options, gather, rho, theta);
             check_plane(&pixels, expect, theta);
         }
@@ -213,7 +213,7 @@ fn furnace_every_pixel_sees_le_over_one_minus_rho() {
         threshold: 1e-5,
         ..SolveOptions::default()
     };
-    for gather in [Gather::Sexels, Gather::Surface] {
+    for gather in [Gather::Sexels, Gather::Surface, Gather::Final] {
         let err = furnace_error(&furnace(0.5, 0.0, 1.0, 1.0), options, gather);
         assert!(
             err < 0.02,
@@ -380,6 +380,7 @@ fn reconstruction_modes_conserve_the_mean_and_bilinear_is_smoother() {
                     reconstruction: recon,
                     // Reconstruction is how sexels are read: read them.
                     gather: Gather::Sexels,
+                    ..ShadeOptions::default()
                 },
             )
             .unwrap(),
@@ -512,4 +513,131 @@ fn scene1_caustic_in_the_bowl() {
         g > d * 1.05,
         "the specular lobe should focus light on the bottom: glossy {g}, diffuse {d}"
     );
+}
+
+/// The direct irradiance at `p` (on `tri`, side `m`) by brute force: every emitter of `scene`
+/// on a `k x k` grid of sub-triangles, each seen or not along the reference path tracer's own
+/// BVH (an independent visibility).
+fn direct_by_quadrature(scene: &Scene, p: Vec3, tri: u32, m: Vec3, k: usize) -> DVec3 {
+    let tracer = fiat::reference::PathTracer::new(scene).unwrap();
+    let mut e = DVec3::ZERO;
+    for (i, t) in scene.triangles.iter().enumerate() {
+        let ke = scene.materials[t.material as usize].ke.as_dvec3();
+        if ke == DVec3::ZERO {
+            continue;
+        }
+        let tri_e = &t.triangle;
+        let (normal, area) = (tri_e.normal(), tri_e.area());
+        let da = area / (k * k) as f64;
+        for q in tri_e.sub_centroids(k) {
+            let d = q - p;
+            let r = d.length();
+            let w = d / r;
+            let (cs, ce) = (w.dot(m) as f64, -w.dot(normal) as f64);
+            if cs <= 0.0 || ce <= 0.0 {
+                continue;
+            }
+            let ray = fiat::Ray::new(p, w);
+            let eps = 1e-5;
+            let blocked = tracer
+                .bvh()
+                .closest(&ray, eps, r - eps, Some(tri))
+                .is_some_and(|h| h.triangle != i as u32);
+            if !blocked {
+                e += ke * (cs * ce * da / (r * r) as f64);
+            }
+        }
+    }
+    e
+}
+
+#[test]
+fn the_final_gathers_one_point_direct_light_is_unbiased() {
+    // The final gather's hits estimate direct light from one point of each emitter; over many
+    // seeds that estimate must average to the direct irradiance, in the open, in the short
+    // block's penumbra and on the tall block's face with the lamp half behind its plane. The
+    // visible points' stratified sum must be as close.
+    let scene = scenes::cornell_box();
+    let options = SolveOptions {
+        max_depth: 2,
+        threshold: 1e-1,
+        ..SolveOptions::default()
+    };
+    let mut solver = Solver::new(&scene, options).unwrap();
+    solver.solve();
+    let view = solver.light_view();
+    let tr = &view.transport;
+    let open = Vec3::new(0.40, 0.50, 0.05);
+    let mut points = vec![
+        (open, -Vec3::Y),                                         // floor, open
+        (Vec3::new(0.20, 0.50, 0.15), -Vec3::Y),                  // short block's top
+        (Vec3::new(0.35, 0.25, 0.01), Vec3::new(0.0, -0.2, 1.0)), // tall block's face: the lamp half behind it
+        (Vec3::new(0.05, 0.30, 0.30), -Vec3::X),                  // green wall
+    ];
+    let hit = |from: Vec3, dir: Vec3| {
+        let ray = fiat::Ray::new(from, dir.normalize());
+        let (t, leaf, tri) = fiat::shade::ray_intersect(tr, &ray).unwrap();
+        let n = tr.facets[tri as usize].normal;
+        let m = if n.dot(-ray.dir) > 0.0 { n } else { -n };
+        (ray.at(t), leaf, tri, m, -ray.dir)
+    };
+    // Floor points in the short block's penumbra: a tenth to nine tenths of the open floor's.
+    let full = {
+        let (p, leaf, tri, m, to_eye) = hit(open, -Vec3::Y);
+        view.direct.reflected(tr, leaf, tri, p, m, to_eye).1.x
+    };
+    let penumbra: Vec<Vec3> = (0..60)
+        .map(|i| Vec3::new(0.05 + 0.005 * i as f32, 0.5, 0.04))
+        .filter(|&from| {
+            let (p, leaf, tri, m, to_eye) = hit(from, -Vec3::Y);
+            let e = view.direct.reflected(tr, leaf, tri, p, m, to_eye).1.x;
+            p.y < 1e-3 && e > 0.1 * full && e < 0.9 * full
+        })
+        .collect();
+    assert!(penumbra.len() >= 2, "{} penumbra points", penumbra.len());
+    points.extend(
+        penumbra
+            .iter()
+            .step_by(penumbra.len() / 2)
+            .map(|&p| (p, -Vec3::Y)),
+    );
+    for &(from, dir) in &points {
+        let (p, leaf, tri, m, to_eye) = hit(from, dir);
+        let (_, stratified) = view.direct.reflected(tr, leaf, tri, p, m, to_eye);
+        let exact = direct_by_quadrature(&scene, p, tri, m, 200);
+        let k = 20_000;
+        let mean = (0..k)
+            .map(|s| view.direct.irradiance_sampled(tr, leaf, tri, p, m, s))
+            .sum::<DVec3>()
+            / k as f64;
+        let err = ((mean - exact).abs() / exact.max_element()).max_element();
+        println!(
+            "at {p}: one-point mean {mean:.4?}, quadrature {exact:.4?}, shading's {stratified:.4?}"
+        );
+        assert!(exact.max_element() > 0.0, "at {p}: no direct light to test");
+        assert!(err < 0.02, "at {p}: off by {:.2}%", err * 100.0);
+        // Shading's own stratified sum for the visible points, penumbrae included.
+        let err = ((stratified - exact).abs() / exact.max_element()).max_element();
+        assert!(
+            err < 0.01,
+            "at {p}: shading's sum off by {:.2}%",
+            err * 100.0
+        );
+    }
+}
+
+#[test]
+#[ignore = "probe"]
+fn probe_glossy_furnace_depth3() {
+    for (directions, m, kd, ks, ns) in [(48, 12, 0.2, 0.4, 20.0), (192, 8, 0.2, 0.4, 20.0)] {
+        let options = SolveOptions {
+            max_depth: 3,
+            ..glossy_options(directions, m)
+        };
+        let scene = furnace(kd, ks, ns, 1.0);
+        for gather in [Gather::Sexels, Gather::Surface] {
+            let err = furnace_error(&scene, options, gather);
+            println!("D {directions} m {m} {gather:?}: worst {:.2}%", err * 100.0);
+        }
+    }
 }

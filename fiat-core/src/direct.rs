@@ -19,6 +19,7 @@
 use crate::balance::{SegmentEnd, Transport};
 use crate::geometry::Ray;
 use crate::reflectance::{mirror, Surface};
+use crate::sampling::{mix, triangle_point, unit};
 use glam::{DVec3, Vec3};
 use std::f64::consts::PI;
 
@@ -26,8 +27,14 @@ use std::f64::consts::PI;
 pub const MAX_STRATA: usize = 12;
 
 /// Strata per side of an emitter triangle seen from a distance equal to its size (sqrt of its
-/// area); more when closer, at least 2.
+/// area); more when closer, at least [`MIN_STRATA`].
 pub const STRATA_AT_UNIT_DISTANCE: f64 = 4.0;
+
+/// Coarsest stratification of an emitter triangle: `MIN_STRATA^2` points. In a penumbra the
+/// points' visibility is the visible fraction: at 2 (4 points) the Cornell box's floor beside
+/// the short block read 14% bright and 16% dark against a brute-force quadrature, at 4 by 1.5%
+/// and 3%, at 8 by 0.15% (shading the box at 256 x 256 took 0.7 s more on 2 cores).
+pub const MIN_STRATA: usize = 8;
 
 /// Most triangles kept as the possible occluders of one leaf and light; beyond it, a shadow
 /// ray walks the octree.
@@ -280,7 +287,7 @@ impl DirectLight {
             }
             let dist = (c - p).length().max(1e-9) as f64;
             let strata = ((STRATA_AT_UNIT_DISTANCE * area.sqrt() / dist).ceil() as usize)
-                .clamp(2, MAX_STRATA);
+                .clamp(MIN_STRATA, MAX_STRATA);
             let da = area / (strata * strata) as f64;
             // The stratified points give visibility and the glossy lobe; the diffuse part is
             // scaled to the exact unoccluded irradiance (Lambert's polygon formula), so that a
@@ -322,6 +329,59 @@ impl DirectLight {
             }
         }
         (l, irradiance)
+    }
+
+    /// The direct irradiance at `p` on triangle `tri` (in `leaf`), on the side of unit normal
+    /// `m`, estimated from one point of each emitter triangle, uniform by area and jittered by
+    /// `seed`: the exact unoccluded irradiance (Lambert's polygon formula), less the point's
+    /// one-sample estimate of it if the point is hidden; and every directional light, by its
+    /// shadow ray. Unbiased, and exact where an emitter is wholly seen: what a final gather's
+    /// many hits average ([`crate::shade::Gather`]).
+    #[must_use]
+    pub fn irradiance_sampled(
+        &self,
+        tr: &Transport<'_>,
+        leaf: usize,
+        tri: u32,
+        p: Vec3,
+        m: Vec3,
+        seed: u64,
+    ) -> DVec3 {
+        let mut irradiance = DVec3::ZERO;
+        for (light, &emitter) in self.emitters.iter().enumerate() {
+            if emitter == tri {
+                continue;
+            }
+            let f = &tr.facets[emitter as usize];
+            if (p - f.triangle.v[0]).dot(f.normal) <= 0.0 {
+                continue; // behind the emitting side
+            }
+            // The unoccluded irradiance exactly, less what one uniform point of the emitter
+            // says is hidden (the polygon formula as a control variate): exact where the
+            // emitter is wholly seen, unbiased where it is partly hidden.
+            let ke = tr.reflectance.surface(f.material).ke;
+            let mut e = polygon_irradiance(&f.triangle.v, p, m);
+            let z = mix(seed ^ mix(light as u64));
+            let q = triangle_point(&f.triangle.v, unit(z), unit(mix(z)));
+            let d = q - p;
+            let r = d.length();
+            if r > 0.0 {
+                let w = d / r;
+                let (cs, ce) = (w.dot(m) as f64, -w.dot(f.normal) as f64);
+                if cs > 0.0 && ce > 0.0 && !self.visible(tr, leaf, tri, p, w, r, light) {
+                    e -= f.triangle.area() * cs * ce / (r as f64 * r as f64);
+                }
+            }
+            irradiance += ke * e;
+        }
+        for (k, &(wi, e)) in self.directional.iter().enumerate() {
+            let cos_s = wi.dot(m) as f64;
+            let light = self.emitters.len() + k;
+            if cos_s > 0.0 && self.visible(tr, leaf, tri, p, wi, f32::INFINITY, light) {
+                irradiance += e * cos_s;
+            }
+        }
+        irradiance
     }
 
     /// Whether the segment from `p` (on `tri`, in `leaf`) along unit `dir` for `length`
@@ -379,30 +439,39 @@ impl DirectLight {
     }
 }
 
+/// Triangle `v` relative to `p`, clipped to the half-space `(x - p) . m >= 0` above `p`
+/// (Sutherland-Hodgman, one plane): at most 4 corners, and how many.
+fn above(v: &[Vec3; 3], p: Vec3, m: DVec3) -> ([DVec3; 4], usize) {
+    let rel = v.map(|q| (q - p).as_dvec3());
+    let mut poly = [DVec3::ZERO; 4];
+    let mut len = 0;
+    for k in 0..3 {
+        let (a, b) = (rel[k], rel[(k + 1) % 3]);
+        let (da, db) = (a.dot(m), b.dot(m));
+        if da >= 0.0 {
+            poly[len] = a;
+            len += 1;
+        }
+        if (da >= 0.0) != (db >= 0.0) {
+            poly[len] = a + (b - a) * (da / (da - db));
+            len += 1;
+        }
+    }
+    (poly, len)
+}
+
 /// The irradiance at `p` (unit normal `m`) from a polygon of unit radiance, unoccluded:
 /// Lambert's formula, `1/2 sum_k angle_k (g_k . m)` over the edges of the polygon clipped to the
 /// half-space above `p`.
 fn polygon_irradiance(v: &[Vec3; 3], p: Vec3, m: Vec3) -> f64 {
     let m = m.as_dvec3();
-    let rel: Vec<DVec3> = v.iter().map(|q| (*q - p).as_dvec3()).collect();
-    // Clip to the half-space (x . m) >= 0 (Sutherland-Hodgman, one plane).
-    let mut poly: Vec<DVec3> = Vec::with_capacity(4);
-    for k in 0..3 {
-        let (a, b) = (rel[k], rel[(k + 1) % 3]);
-        let (da, db) = (a.dot(m), b.dot(m));
-        if da >= 0.0 {
-            poly.push(a);
-        }
-        if (da >= 0.0) != (db >= 0.0) {
-            poly.push(a + (b - a) * (da / (da - db)));
-        }
-    }
-    if poly.len() < 3 {
+    let (poly, len) = above(v, p, m);
+    if len < 3 {
         return 0.0;
     }
     let mut sum = 0.0;
-    for k in 0..poly.len() {
-        let (a, b) = (poly[k], poly[(k + 1) % poly.len()]);
+    for k in 0..len {
+        let (a, b) = (poly[k], poly[(k + 1) % len]);
         let (la, lb) = (a.length(), b.length());
         if la < 1e-12 || lb < 1e-12 {
             continue;
@@ -421,7 +490,7 @@ fn polygon_irradiance(v: &[Vec3; 3], p: Vec3, m: Vec3) -> f64 {
 
 /// The continuous BRDF `Kd / pi + Ks (n+1)/(2 pi) (wo . r)+^n / (wo . m)`, `r` the mirror of the
 /// light's travel direction `-wi` about `m`.
-fn brdf(s: &Surface, wo: Vec3, wi: Vec3, m: Vec3) -> DVec3 {
+pub(crate) fn brdf(s: &Surface, wo: Vec3, wi: Vec3, m: Vec3) -> DVec3 {
     let mut f = s.kd / PI;
     if s.is_glossy() {
         let co = wo.dot(m) as f64;

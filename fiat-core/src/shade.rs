@@ -7,15 +7,18 @@
 
 use crate::balance::{IntraKey, Transport};
 use crate::camera::Camera;
+use crate::direct::brdf;
 use crate::direct::DirectLight;
 use crate::error::{FiatError, Result};
 use crate::field::sexel;
 use crate::geometry::Ray;
 use crate::octree::Exit;
 use crate::reflectance::mirror;
+use crate::sampling::{cosine_direction, jittered, lobe_direction, mix};
 use crate::solve::IntraLight;
 use crate::surface::SurfaceLight;
 use glam::{DVec3, Vec3};
+use std::collections::HashMap;
 use std::f64::consts::PI;
 use std::sync::Arc;
 
@@ -115,22 +118,41 @@ pub enum Gather {
     /// The power the beams deposited on the triangle, replayed along the balancer's own rays
     /// ([`crate::surface`]): the irradiance integrates to what the budget booked. Glossy
     /// surfaces keep the sexels' directional distribution, scaled to that irradiance.
-    #[default]
     Surface,
+    /// A final gather: a point's bounced light arrives along rays to the surfaces it sees
+    /// (cosine distributed, and as many again from a glossy lobe, combined by the balance
+    /// heuristic; [`ShadeOptions::gather_rays`]), whose outgoing light is read as
+    /// [`Gather::Surface`] reads it: direct light exact, bounced light from their surface
+    /// light. Light that bounced once reaches the point along exact rays instead of through
+    /// sexels and directions: the near-field transfer between surfaces a sexel or two apart
+    /// (a block standing on a lit floor) and the cell-sized steps of the surface light, at the
+    /// cost of the rays and some noise. The default.
+    #[default]
+    Final,
+}
+
+impl Gather {
+    /// Whether a point's reading depends on the light of other cells than its own (the final
+    /// gather's rays): re-shading only the cells whose light changed is then not enough.
+    #[must_use]
+    pub fn reads_other_cells(self) -> bool {
+        self == Gather::Final
+    }
 }
 
 impl std::str::FromStr for Gather {
     type Err = crate::FiatError;
 
-    /// Parses `surface` or `sexels`.
+    /// Parses `surface`, `sexels` or `final`.
     fn from_str(s: &str) -> Result<Self> {
         match s {
             "surface" => Ok(Gather::Surface),
             "sexels" => Ok(Gather::Sexels),
+            "final" => Ok(Gather::Final),
             _ => Err(crate::FiatError::InvalidOption {
                 field: "gather",
                 value: s.to_owned(),
-                bound: "must be surface or sexels".to_owned(),
+                bound: "must be surface, sexels or final".to_owned(),
             }),
         }
     }
@@ -163,6 +185,9 @@ pub struct LightView<'a> {
     /// The bounced beams' power on each triangle side and leaf ([`Gather::Surface`]), shared
     /// between views of the same light.
     pub surface: Arc<SurfaceLight>,
+    /// The bounced intra-cell irradiance per (leaf, triangle, back side), for the final
+    /// gather's hits.
+    intra_irradiance: Arc<HashMap<(u32, u32, bool), DVec3>>,
 }
 
 impl<'a> LightView<'a> {
@@ -195,7 +220,9 @@ impl<'a> LightView<'a> {
             first,
             direct,
             surface: Arc::new(SurfaceLight::default()),
+            intra_irradiance: Arc::default(),
         };
+        view.intra_irradiance = Arc::new(intra_irradiance(&view));
         view.surface = surface.unwrap_or_else(|| {
             Arc::new(SurfaceLight::build(
                 &transport,
@@ -223,7 +250,7 @@ impl<'a> LightView<'a> {
     /// beams hold no direct light of theirs to read).
     #[must_use]
     pub fn splits_direct(&self, mode: Gather) -> bool {
-        self.first.is_some() && (mode == Gather::Surface || self.transport.config.shot_emission)
+        self.first.is_some() && (mode != Gather::Sexels || self.transport.config.shot_emission)
     }
 }
 
@@ -245,14 +272,28 @@ pub fn eye_ray(c: &Camera, x: u32, y: u32) -> Ray {
 #[must_use]
 pub fn ray_intersect(tr: &Transport<'_>, ray: &Ray) -> Option<(f32, usize, u32)> {
     let (t0, _) = tr.octree.root().clip(ray)?;
-    let mut origin = ray.at(t0);
-    let mut t_base = t0;
-    let mut leaf = tr.octree.locate(origin, ray.dir);
+    let origin = ray.at(t0);
+    let leaf = tr.octree.locate(origin, ray.dir);
+    march(tr, leaf, Ray::new(origin, ray.dir), t0, 0.0, None)
+}
+
+/// The first triangle `ray` meets from its origin in `leaf` on, marching the octree: in `leaf`
+/// beyond `eps`, then in the leaves it enters, `skip` (the flat triangle the ray leaves, which
+/// it cannot meet again) excluded; `t` counted from `t_base`.
+fn march(
+    tr: &Transport<'_>,
+    mut leaf: usize,
+    ray: Ray,
+    mut t_base: f32,
+    eps: f32,
+    skip: Option<u32>,
+) -> Option<(f32, usize, u32)> {
+    let mut origin = ray.origin;
+    if let Some((t, tri)) = tr.beam_intersect(leaf, &ray, eps, skip) {
+        return Some((t_base + t, leaf, tri));
+    }
     loop {
         let r = Ray::new(origin, ray.dir);
-        if let Some((t, tri)) = tr.beam_intersect(leaf, &r, 0.0, None) {
-            return Some((t_base + t, leaf, tri));
-        }
         match tr.octree.exit(leaf, &r) {
             Exit::Escaped => return None,
             Exit::Enter {
@@ -262,6 +303,10 @@ pub fn ray_intersect(tr: &Transport<'_>, ray: &Ray) -> Option<(f32, usize, u32)>
                 origin = point;
                 leaf = next;
             }
+        }
+        let r = Ray::new(origin, ray.dir);
+        if let Some((t, tri)) = tr.beam_intersect(leaf, &r, 0.0, skip) {
+            return Some((t_base + t, leaf, tri));
         }
     }
 }
@@ -380,7 +425,7 @@ pub fn irradiance(view: &LightView<'_>, v: &Visible, options: ShadeOptions) -> D
 /// (radiance to the eye, irradiance) of a visible point.
 fn gather(view: &LightView<'_>, v: &Visible, options: ShadeOptions) -> (DVec3, DVec3) {
     let recon = options.reconstruction;
-    let surface = options.gather == Gather::Surface;
+    let surface = options.gather != Gather::Sexels;
     let split = view.splits_direct(options.gather);
     let tr = &view.transport;
     let leaf = v.leaf as usize;
@@ -392,6 +437,13 @@ fn gather(view: &LightView<'_>, v: &Visible, options: ShadeOptions) -> (DVec3, D
     let Some(slot) = tr.layout.slot(leaf) else {
         return (radiance, DVec3::ZERO);
     };
+    if options.gather == Gather::Final && split {
+        let (l, e) = final_gather(view, v, m, options.gather_rays);
+        let (ld, ed) = view
+            .direct
+            .reflected(tr, leaf, v.triangle, v.point, m, v.to_eye);
+        return (radiance + l + ld, e + ed);
+    }
     let l = tr.octree.leaf(leaf);
     let area = sexel::area(l, tr.layout.sexels());
     let glossy = s.is_glossy();
@@ -442,44 +494,12 @@ fn gather(view: &LightView<'_>, v: &Visible, options: ShadeOptions) -> (DVec3, D
     }
     // Intra-cell light on this side of the triangle, spread over its part inside the leaf (as
     // the balancer's bins spread it).
-    let lo = (
-        v.leaf,
-        IntraKey {
-            triangle: v.triangle,
-            back: !front,
-            dir: 0,
-        },
-    );
-    let hi = (
-        v.leaf,
-        IntraKey {
-            triangle: v.triangle,
-            back: !front,
-            dir: u32::MAX,
-        },
-    );
-    let mut bins = view.field.intra.range(lo..=hi).peekable();
-    if bins.peek().is_some() {
-        let clip_area = facet.triangle.clipped(&l.bounds).map_or(0.0, |(_, a)| a);
-        if clip_area > 0.0 {
-            for (&(_, key), &power) in bins {
-                // The first flight's bins are per direction on every material
-                // ([`crate::KernelConfig::intra_by_direction`]): a diffuse bin takes them all.
-                let first = match (&view.first, split) {
-                    (Some(f), true) if key.dir == u32::MAX => {
-                        f.intra.range(lo..=hi).map(|(_, p)| *p).sum::<DVec3>()
-                    }
-                    (Some(f), true) => f.intra.get(&(v.leaf, key)).copied().unwrap_or_default(),
-                    _ => DVec3::ZERO,
-                };
-                let e = (power - first) / clip_area;
-                irradiance += e;
-                if key.dir != u32::MAX {
-                    specular += e * lobe(key.dir as usize);
-                }
-            }
+    intra_bins(view, v.leaf, v.triangle, !front, split, |dir, e| {
+        irradiance += e;
+        if dir != u32::MAX {
+            specular += e * lobe(dir as usize);
         }
-    }
+    });
     radiance += s.kd / PI * irradiance;
     if split {
         let (l, e) = view
@@ -495,13 +515,190 @@ fn gather(view: &LightView<'_>, v: &Visible, options: ShadeOptions) -> (DVec3, D
     (radiance, irradiance)
 }
 
+/// The intra-cell light on side `back` of `tri` in `leaf`, bin by bin: `f(dir, irradiance)`,
+/// each bin's power (less its first flight where `split`) spread over the triangle's part inside
+/// the leaf, as the balancer's bins spread it; `dir` is `u32::MAX` for a diffuse bin.
+fn intra_bins(
+    view: &LightView<'_>,
+    leaf: u32,
+    tri: u32,
+    back: bool,
+    split: bool,
+    mut f: impl FnMut(u32, DVec3),
+) {
+    let key = |dir| {
+        (
+            leaf,
+            IntraKey {
+                triangle: tri,
+                back,
+                dir,
+            },
+        )
+    };
+    let (lo, hi) = (key(0), key(u32::MAX));
+    let mut bins = view.field.intra.range(lo..=hi).peekable();
+    if bins.peek().is_none() {
+        return;
+    }
+    let tr = &view.transport;
+    let bounds = tr.octree.leaf(leaf as usize).bounds;
+    let clip_area = tr.facets[tri as usize]
+        .triangle
+        .clipped(&bounds)
+        .map_or(0.0, |(_, a)| a);
+    if clip_area <= 0.0 {
+        return;
+    }
+    for (&(_, k), &power) in bins {
+        // The first flight's bins are per direction on every material
+        // ([`crate::KernelConfig::intra_by_direction`]): a diffuse bin takes them all.
+        let first = match (&view.first, split) {
+            (Some(fl), true) if k.dir == u32::MAX => {
+                fl.intra.range(lo..=hi).map(|(_, p)| *p).sum::<DVec3>()
+            }
+            (Some(fl), true) => fl.intra.get(&(leaf, k)).copied().unwrap_or_default(),
+            _ => DVec3::ZERO,
+        };
+        f(k.dir, (power - first) / clip_area);
+    }
+}
+
+/// The intra-cell irradiance of every (leaf, triangle, back side) that holds some, bounced light
+/// only ([`intra_bins`] summed): what a final gather's hits read without searching the bins.
+fn intra_irradiance(view: &LightView<'_>) -> HashMap<(u32, u32, bool), DVec3> {
+    let split = view.first.is_some();
+    let mut out = HashMap::new();
+    let mut last = None;
+    for &(leaf, k) in view.field.intra.keys() {
+        if last == Some((leaf, k.triangle, k.back)) {
+            continue;
+        }
+        last = Some((leaf, k.triangle, k.back));
+        let mut e = DVec3::ZERO;
+        intra_bins(view, leaf, k.triangle, k.back, split, |_, x| e += x);
+        out.insert((leaf, k.triangle, k.back), e);
+    }
+    out
+}
+
+/// The bounced light of visible point `v`, whose side facing the eye has normal `m`
+/// ([`Gather::Final`]): (the radiance it reflects to the eye, the irradiance). `rays`
+/// cosine-distributed rays (and as many again from the glossy lobe about the eye's mirror
+/// direction, combined by the balance heuristic) meet surfaces whose outgoing radiance
+/// towards `v`, less emission (direct light is added exactly apart), is read with
+/// [`Gather::Surface`]; the reflection uses the continuous BRDF of direct light. The jittered
+/// grids are seeded by the point itself: a pixel shades the same on every run and thread. A
+/// ray that escapes brings nothing.
+fn final_gather(view: &LightView<'_>, v: &Visible, m: Vec3, rays: u32) -> (DVec3, DVec3) {
+    let tr = &view.transport;
+    let s = tr
+        .reflectance
+        .surface(tr.facets[v.triangle as usize].material);
+    let side = f64::from(rays.max(1)).sqrt().ceil() as usize;
+    let count = side * side;
+    let seed = mix(u64::from(v.triangle)
+        ^ mix(u64::from(v.point.x.to_bits()) << 32 | u64::from(v.point.y.to_bits()))
+        ^ mix(u64::from(v.point.z.to_bits())));
+    let eps = 1e-5 * tr.octree.leaf(v.leaf as usize).side();
+    let hit_options = ShadeOptions {
+        gather: Gather::Surface,
+        ..ShadeOptions::default()
+    };
+    // The lobe's axis and exponent, where the surface is glossy and the eye above it.
+    let lobe =
+        (s.is_glossy() && v.to_eye.dot(m) > 0.0).then(|| (mirror(-v.to_eye, m), s.ns.value()));
+    let incoming = |w: Vec3, i: usize| -> DVec3 {
+        let ray = Ray::new(v.point, w);
+        let Some((t, leaf, tri)) = march(tr, v.leaf as usize, ray, 0.0, eps, Some(v.triangle))
+        else {
+            return DVec3::ZERO;
+        };
+        let hit = Visible {
+            leaf: leaf as u32,
+            triangle: tri,
+            point: ray.at(t),
+            to_eye: -w,
+        };
+        let facet = &tr.facets[tri as usize];
+        let front = facet.normal.dot(hit.to_eye) > 0.0;
+        let hs = tr.reflectance.surface(facet.material);
+        if hs.is_glossy() {
+            let emitted = if front { hs.ke } else { DVec3::ZERO };
+            return gather(view, &hit, hit_options).0 - emitted;
+        }
+        // A diffuse hit reflects Kd / pi of its irradiance: the surface light, the intra-cell
+        // light, and direct light from one point of each emitter (the rays average it).
+        let n = if front { facet.normal } else { -facet.normal };
+        let e = view.surface.irradiance(hit.leaf, tri, !front, hit.point)
+            + view
+                .intra_irradiance
+                .get(&(hit.leaf, tri, !front))
+                .copied()
+                .unwrap_or_default()
+            + view
+                .direct
+                .irradiance_sampled(tr, leaf, tri, hit.point, n, mix(seed ^ i as u64));
+        hs.kd / PI * e
+    };
+    let (mut radiance, mut irradiance) = (DVec3::ZERO, DVec3::ZERO);
+    let Some((axis, n)) = lobe else {
+        // Cosine sampling alone: f cos / pdf = Kd.
+        for i in 0..count {
+            let (a, b) = jittered(i, side, seed);
+            irradiance += incoming(cosine_direction(m, a, b), i);
+        }
+        irradiance *= PI / count as f64;
+        return (s.kd / PI * irradiance, irradiance);
+    };
+    // Both strategies, `count` rays each: every ray weighs f cos / (count (p_cos + p_lobe)).
+    let n64 = f64::from(n);
+    let pdf = |w: Vec3| {
+        let c = f64::from(w.dot(m).max(0.0));
+        let l = f64::from(s.ns.lobe(w.dot(axis)));
+        (c / PI, (n64 + 1.0) / (2.0 * PI) * l)
+    };
+    for i in 0..2 * count {
+        let (a, b) = jittered(i % count, side, seed ^ (i / count) as u64);
+        let w = if i < count {
+            cosine_direction(m, a, b)
+        } else {
+            lobe_direction(axis, n, a, b)
+        };
+        let cos = f64::from(w.dot(m));
+        if cos <= 0.0 {
+            continue; // a lobe ray below the surface
+        }
+        let l = incoming(w, i);
+        let (pc, pl) = pdf(w);
+        radiance += brdf(s, v.to_eye, w, m) * l * (cos / (count as f64 * (pc + pl)));
+        if i < count {
+            irradiance += l;
+        }
+    }
+    (radiance, irradiance * (PI / count as f64))
+}
+
 /// Options of shading.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct ShadeOptions {
     /// How beams are read between sexel centres.
     pub reconstruction: Reconstruction,
     /// How the light of beams is read at a visible point.
     pub gather: Gather,
+    /// Rays a visible point gathers its bounced light along under [`Gather::Final`], rounded
+    /// up to a square (default 64).
+    pub gather_rays: u32,
+}
+
+impl Default for ShadeOptions {
+    fn default() -> Self {
+        ShadeOptions {
+            reconstruction: Reconstruction::default(),
+            gather: Gather::default(),
+            gather_rays: 64,
+        }
+    }
 }
 
 /// A camera's view of a scene: the visible point of every pixel, and the pixels of each leaf.
@@ -561,6 +758,12 @@ impl Shader {
     #[must_use]
     pub fn camera(&self) -> &Camera {
         &self.camera
+    }
+
+    /// The options it shades with.
+    #[must_use]
+    pub fn options(&self) -> ShadeOptions {
+        self.options
     }
 
     /// A black LUB of this camera's size.

@@ -936,7 +936,8 @@ impl Solver {
     }
 
     /// Solves like [`Solver::solve`], and every `every` balances (and at the end) brings `lub`
-    /// up to date by re-shading the cells whose light changed, then calls `observe` with it.
+    /// up to date by re-shading the cells whose light changed (every cell under a final
+    /// gather), then calls `observe` with it.
     /// `observe` returns [`std::ops::ControlFlow::Break`] to stop the solve early.
     pub fn solve_progressive(
         &mut self,
@@ -978,6 +979,10 @@ impl Solver {
         loop {
             let stepped = self.step_with(&mut balance).is_some();
             if !stepped || self.balances % every == 0 {
+                if shader.options().gather.reads_other_cells() {
+                    // A final gather reads other cells' light: every pixel may have changed.
+                    self.dirty.iter_mut().for_each(|d| *d = true);
+                }
                 let view = self.light_view();
                 for leaf in self
                     .dirty
