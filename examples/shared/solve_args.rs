@@ -135,6 +135,10 @@ pub struct SolveArgs {
     /// directions (0..=1048576; 0: along the D directions, the paper's DistribLight).
     #[arg(long, value_parser = emission_rays)]
     pub emission_rays: Option<usize>,
+    /// Sub-rays per beam side (1..=16): each beam meets its cell's triangles as k x k parallel
+    /// rays across its sexel instead of its central ray alone.
+    #[arg(long, value_parser = beam_rays)]
+    pub beam_rays: Option<usize>,
     /// Send each beam whole to the sexel of its central ray (the paper's FindDestinationSexel)
     /// instead of splitting its footprint over the sexels it covers.
     #[arg(long)]
@@ -142,10 +146,15 @@ pub struct SolveArgs {
     /// Reconstruction of beams between sexels: bilinear or nearest.
     #[arg(long, default_value = "bilinear", value_parser = parsed::<Reconstruction>)]
     pub reconstruction: Reconstruction,
-    /// How shading reads the beams' light: surface (the power they deposited, replayed) or
-    /// sexels (the paper's FindHitSexel and ShineBeam).
-    #[arg(long, default_value = "surface", value_parser = parsed::<Gather>)]
+    /// How shading reads the beams' light: final (the default, a final gather: a point's
+    /// bounced light along --gather-rays rays to the surfaces it sees, which read theirs from
+    /// the surface light), surface (the power the beams deposited, replayed) or sexels (the
+    /// paper's FindHitSexel and ShineBeam).
+    #[arg(long, default_value = "final", value_parser = parsed::<Gather>)]
     pub gather: Gather,
+    /// Rays of the final gather a visible point (1..=4096, rounded up to a square; default 64).
+    #[arg(long, value_parser = gather_rays)]
+    pub gather_rays: Option<u32>,
     /// Balancing strategy: direction-ownership (the paper's scheme, the default), serial,
     /// face-split, sexel-split, locks, private-buffers, pooled-buffers, atomics, rayon-reduce.
     #[arg(long, default_value = "direction-ownership", value_parser = strategy)]
@@ -164,6 +173,14 @@ fn emission_rays(s: &str) -> Result<usize, String> {
     in_range(s, 0, 1 << 20)
 }
 
+fn gather_rays(s: &str) -> Result<u32, String> {
+    in_range(s, 1, 4096)
+}
+
+fn beam_rays(s: &str) -> Result<usize, String> {
+    in_range(s, 1, 16)
+}
+
 fn memory_limit_mib(s: &str) -> Result<u64, String> {
     in_range(s, 1, 1 << 24)
 }
@@ -180,6 +197,7 @@ impl SolveArgs {
             threshold: self.threshold.unwrap_or(d.threshold),
             surface_samples: self.surface_samples.unwrap_or(d.surface_samples),
             emission_rays: self.emission_rays.unwrap_or(d.emission_rays),
+            beam_rays: self.beam_rays.unwrap_or(d.beam_rays),
             beam_footprints: !self.central_rays && d.beam_footprints,
             normalisation: self.normalisation,
             memory_limit_bytes: self.memory_limit_bytes(),
@@ -189,9 +207,11 @@ impl SolveArgs {
 
     /// Shading's options.
     pub fn shade_options(&self) -> ShadeOptions {
+        let d = ShadeOptions::default();
         ShadeOptions {
             reconstruction: self.reconstruction,
             gather: self.gather,
+            gather_rays: self.gather_rays.unwrap_or(d.gather_rays),
         }
     }
 
