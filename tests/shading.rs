@@ -627,17 +627,26 @@ fn the_final_gathers_one_point_direct_light_is_unbiased() {
 }
 
 #[test]
-#[ignore = "probe"]
-fn probe_glossy_furnace_depth3() {
+#[ignore = "issue 13, not met: split over a depth-3 octree the glossy furnace reads 30-83% off"]
+fn glossy_furnace_split_over_an_octree_sees_le_over_one_minus_rho() {
+    // Issue 13's target for glossy walls: the furnace above at depth 3 (and with it the
+    // glossy light that crosses cells). Measured on 2 cores (6 minutes): the worst pixel
+    // 82.7% (sexels) and 62.2% (surface gather) off at D 48, m 12; 29.9% and 60.0% at D 192,
+    // m 8. Run with `--ignored` when working on it.
     for (directions, m, kd, ks, ns) in [(48, 12, 0.2, 0.4, 20.0), (192, 8, 0.2, 0.4, 20.0)] {
         let options = SolveOptions {
             max_depth: 3,
             ..glossy_options(directions, m)
         };
-        let scene = furnace(kd, ks, ns, 1.0);
-        for gather in [Gather::Sexels, Gather::Surface] {
-            let err = furnace_error(&scene, options, gather);
-            println!("D {directions} m {m} {gather:?}: worst {:.2}%", err * 100.0);
-        }
+        let err = furnace_error(&furnace(kd, ks, ns, 1.0), options, Gather::Sexels);
+        println!(
+            "D {directions}, m {m}: worst pixel off by {:.2}%",
+            err * 100.0
+        );
+        assert!(
+            err < 0.05,
+            "D {directions}, m {m}: worst pixel off by {:.2}%",
+            err * 100.0
+        );
     }
 }
