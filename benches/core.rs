@@ -127,21 +127,31 @@ fn shading(c: &mut Criterion) {
     let mut solver = Solver::new(&scene, SolveOptions::default()).unwrap();
     solver.solve();
     let camera = scene.camera.unwrap();
-    let shader =
-        fiat::Shader::new(&solver.transport(), camera, fiat::ShadeOptions::default()).unwrap();
     let view = solver.light_view();
-    let mut lub = shader.new_lub();
     let mut group = c.benchmark_group("shading");
     group.sample_size(10);
     group.throughput(Throughput::Elements(u64::from(
         camera.width * camera.height,
     )));
-    group.bench_function("scene2/shade-all-256x256", |b| {
-        b.iter(|| {
-            shader.shade_all(&view, &mut lub);
-            black_box(lub.pixels()[0])
-        })
-    });
+    // The surface gather keeps the id this bench had before the final gather became the
+    // default, so its history stays comparable.
+    for (id, gather) in [
+        ("scene2/shade-all-256x256", fiat::Gather::Surface),
+        ("scene2/shade-all-256x256-final-gather", fiat::Gather::Final),
+    ] {
+        let options = fiat::ShadeOptions {
+            gather,
+            ..fiat::ShadeOptions::default()
+        };
+        let shader = fiat::Shader::new(&solver.transport(), camera, options).unwrap();
+        let mut lub = shader.new_lub();
+        group.bench_function(id, |b| {
+            b.iter(|| {
+                shader.shade_all(&view, &mut lub);
+                black_box(lub.pixels()[0])
+            })
+        });
+    }
     group.finish();
 }
 
