@@ -650,3 +650,35 @@ fn glossy_furnace_split_over_an_octree_sees_le_over_one_minus_rho() {
         );
     }
 }
+
+#[test]
+fn option_enums_print_the_names_they_parse() {
+    for g in Gather::ALL {
+        assert_eq!(g.to_string().parse::<Gather>().unwrap(), g);
+    }
+    for r in Reconstruction::ALL {
+        assert_eq!(r.to_string().parse::<Reconstruction>().unwrap(), r);
+    }
+    for n in [
+        Normalisation::Exact,
+        Normalisation::Conserving,
+        Normalisation::UpperBound,
+    ] {
+        assert_eq!(n.to_string().parse::<Normalisation>().unwrap(), n);
+    }
+    assert_eq!(Gather::default(), Gather::Final);
+    for (field, err) in [
+        ("gather", "beams".parse::<Gather>().unwrap_err()),
+        (
+            "reconstruction",
+            "cubic".parse::<Reconstruction>().unwrap_err(),
+        ),
+        (
+            "normalisation",
+            "none".parse::<Normalisation>().unwrap_err(),
+        ),
+    ] {
+        let message = err.to_string();
+        assert!(message.contains(field), "{field}: {message}");
+    }
+}

@@ -40,6 +40,12 @@ impl Normalisation {
     }
 }
 
+impl std::fmt::Display for Normalisation {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 impl std::str::FromStr for Normalisation {
     type Err = crate::FiatError;
 

@@ -36,20 +36,39 @@ pub enum Reconstruction {
     Bilinear,
 }
 
+impl Reconstruction {
+    /// Every mode, in the order `--help` lists them.
+    pub const ALL: [Reconstruction; 2] = [Reconstruction::Bilinear, Reconstruction::Nearest];
+
+    /// The name used on command lines and in reports.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Reconstruction::Nearest => "nearest",
+            Reconstruction::Bilinear => "bilinear",
+        }
+    }
+}
+
+impl std::fmt::Display for Reconstruction {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 impl std::str::FromStr for Reconstruction {
     type Err = crate::FiatError;
 
-    /// Parses `nearest` or `bilinear`.
+    /// Parses a [`Reconstruction::name`]: `nearest` or `bilinear`.
     fn from_str(s: &str) -> Result<Self> {
-        match s {
-            "nearest" => Ok(Reconstruction::Nearest),
-            "bilinear" => Ok(Reconstruction::Bilinear),
-            _ => Err(crate::FiatError::InvalidOption {
+        Reconstruction::ALL
+            .into_iter()
+            .find(|r| r.name() == s)
+            .ok_or_else(|| crate::FiatError::InvalidOption {
                 field: "reconstruction",
                 value: s.to_owned(),
                 bound: "must be bilinear or nearest".to_owned(),
-            }),
-        }
+            })
     }
 }
 
@@ -132,6 +151,19 @@ pub enum Gather {
 }
 
 impl Gather {
+    /// Every mode, in the order `--help` lists them.
+    pub const ALL: [Gather; 3] = [Gather::Final, Gather::Surface, Gather::Sexels];
+
+    /// The name used on command lines and in reports.
+    #[must_use]
+    pub fn name(self) -> &'static str {
+        match self {
+            Gather::Sexels => "sexels",
+            Gather::Surface => "surface",
+            Gather::Final => "final",
+        }
+    }
+
     /// Whether a point's reading depends on the light of other cells than its own (the final
     /// gather's rays): re-shading only the cells whose light changed is then not enough.
     #[must_use]
@@ -140,21 +172,25 @@ impl Gather {
     }
 }
 
+impl std::fmt::Display for Gather {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 impl std::str::FromStr for Gather {
     type Err = crate::FiatError;
 
-    /// Parses `surface`, `sexels` or `final`.
+    /// Parses a [`Gather::name`]: `final`, `surface` or `sexels`.
     fn from_str(s: &str) -> Result<Self> {
-        match s {
-            "surface" => Ok(Gather::Surface),
-            "sexels" => Ok(Gather::Sexels),
-            "final" => Ok(Gather::Final),
-            _ => Err(crate::FiatError::InvalidOption {
+        Gather::ALL
+            .into_iter()
+            .find(|g| g.name() == s)
+            .ok_or_else(|| crate::FiatError::InvalidOption {
                 field: "gather",
                 value: s.to_owned(),
-                bound: "must be surface, sexels or final".to_owned(),
-            }),
-        }
+                bound: "must be final, surface or sexels".to_owned(),
+            })
     }
 }
 

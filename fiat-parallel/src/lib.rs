@@ -46,8 +46,9 @@ use std::ops::ControlFlow;
 /// Contract (that of [`Transport::balance_cell`]): move every pending beam of `leaf` to
 /// `gathered`, trace it with the fiat-core kernels, and book everything in `tally` (merging
 /// per-thread tallies into it). Implement it outside this crate to try a new strategy; the
-/// equivalence tests in `tests/` show what it must agree with.
-pub trait Strategy {
+/// equivalence tests in `tests/` show what it must agree with. `Send`, so that a boxed
+/// strategy can solve on a thread of the caller's choosing.
+pub trait Strategy: Send {
     /// Kebab-case name, as used on command lines and in reports.
     fn name(&self) -> &'static str;
     /// Worker threads the strategy uses.
@@ -236,5 +237,20 @@ pub fn by_name(name: &str, threads: usize) -> Result<Box<dyn Strategy>, Parallel
         other => Err(ParallelError::UnknownStrategy {
             name: other.to_owned(),
         }),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_strategy_can_move_to_another_thread() {
+        fn solve_elsewhere(s: Box<dyn Strategy>) -> &'static str {
+            std::thread::spawn(move || s.name()).join().unwrap()
+        }
+        for name in NAMES {
+            assert_eq!(solve_elsewhere(by_name(name, 2).unwrap()), name);
+        }
     }
 }
