@@ -199,3 +199,26 @@ fn degenerate_cameras_are_errors_naming_the_field() {
         }
     }
 }
+
+#[test]
+fn a_shader_refuses_gather_rays_outside_their_bound() {
+    let scene = scenes::scene2a();
+    let options = SolveOptions {
+        max_depth: 1,
+        ..SolveOptions::default()
+    };
+    let solver = Solver::new(&scene, options).unwrap();
+    for rays in [0, fiat::shade::MAX_GATHER_RAYS + 1] {
+        let shade = fiat::ShadeOptions {
+            gather_rays: rays,
+            ..fiat::ShadeOptions::default()
+        };
+        match fiat::Shader::new(&solver.transport(), scene.camera.unwrap(), shade) {
+            Ok(_) => panic!("{rays} gather rays accepted"),
+            Err(e) => {
+                let m = e.to_string();
+                assert!(m.contains("gather_rays") && m.contains("65536"), "{m}");
+            }
+        }
+    }
+}

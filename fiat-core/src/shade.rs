@@ -727,6 +727,23 @@ pub struct ShadeOptions {
     pub gather_rays: u32,
 }
 
+/// The most final-gather rays a visible point may ask for ([`ShadeOptions::gather_rays`]).
+pub const MAX_GATHER_RAYS: u32 = 1 << 16;
+
+impl ShadeOptions {
+    /// Refuses options no shading can honour: `gather_rays` outside `1..=MAX_GATHER_RAYS`.
+    pub fn validate(&self) -> Result<()> {
+        if !(1..=MAX_GATHER_RAYS).contains(&self.gather_rays) {
+            return Err(FiatError::InvalidOption {
+                field: "gather_rays",
+                value: self.gather_rays.to_string(),
+                bound: format!("must be in 1..={MAX_GATHER_RAYS}"),
+            });
+        }
+        Ok(())
+    }
+}
+
 impl Default for ShadeOptions {
     fn default() -> Self {
         ShadeOptions {
@@ -751,6 +768,7 @@ impl Shader {
     /// Casts every eye ray of `camera` once (`RayIntersect`) and sorts the pixels by leaf.
     pub fn new(tr: &Transport<'_>, camera: Camera, options: ShadeOptions) -> Result<Self> {
         camera.validate()?;
+        options.validate()?;
         let mut pixels_of_leaf = vec![Vec::new(); tr.octree.leaves().len()];
         let mut visible = Vec::new();
         visible
