@@ -632,7 +632,10 @@ fn glossy_furnace_split_over_an_octree_sees_le_over_one_minus_rho() {
     // Issue 13's target for glossy walls: the furnace above at depth 3 (and with it the
     // glossy light that crosses cells). Measured on 2 cores (6 minutes): the worst pixel
     // 82.7% (sexels) and 62.2% (surface gather) off at D 48, m 12; 29.9% and 60.0% at D 192,
-    // m 8. Run with `--ignored` when working on it.
+    // m 8. Already at depth 1 (8 leaves, D 48, m 4, Kd 0.2, Ks 0.4, n 20) every reading is
+    // 65-160% off (sexels 160%, surface 68%, final 77%), while the same settings with Kd 0.6,
+    // Ks 0 read 24%, 16% and 4.5%: glossy light crossing a cell face is what goes wrong. Run
+    // with `--ignored` when working on it.
     for (directions, m, kd, ks, ns) in [(48, 12, 0.2, 0.4, 20.0), (192, 8, 0.2, 0.4, 20.0)] {
         let options = SolveOptions {
             max_depth: 3,
