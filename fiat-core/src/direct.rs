@@ -320,14 +320,10 @@ impl DirectLight {
                 irradiance += e;
             }
         }
-        for (k, &(wi, e)) in self.directional.iter().enumerate() {
-            let cos_s = wi.dot(m) as f64;
-            let light = self.emitters.len() + k;
-            if cos_s > 0.0 && self.visible(tr, leaf, tri, p, wi, f32::INFINITY, light) {
-                l += brdf(s, to_eye, wi, m) * e * cos_s;
-                irradiance += e * cos_s;
-            }
-        }
+        self.each_directional_seen(tr, leaf, tri, p, m, |wi, e| {
+            l += brdf(s, to_eye, wi, m) * e;
+            irradiance += e;
+        });
         (l, irradiance)
     }
 
@@ -374,14 +370,28 @@ impl DirectLight {
             }
             irradiance += ke * e;
         }
+        self.each_directional_seen(tr, leaf, tri, p, m, |_, e| irradiance += e);
+        irradiance
+    }
+
+    /// Calls `f(direction towards the light, irradiance on the side m)` for every directional
+    /// light whose shadow ray from `p` (on `tri`, in `leaf`) is clear.
+    fn each_directional_seen(
+        &self,
+        tr: &Transport<'_>,
+        leaf: usize,
+        tri: u32,
+        p: Vec3,
+        m: Vec3,
+        mut f: impl FnMut(Vec3, DVec3),
+    ) {
         for (k, &(wi, e)) in self.directional.iter().enumerate() {
             let cos_s = wi.dot(m) as f64;
             let light = self.emitters.len() + k;
             if cos_s > 0.0 && self.visible(tr, leaf, tri, p, wi, f32::INFINITY, light) {
-                irradiance += e * cos_s;
+                f(wi, e * cos_s);
             }
         }
-        irradiance
     }
 
     /// Whether the segment from `p` (on `tri`, in `leaf`) along unit `dir` for `length`

@@ -214,7 +214,8 @@ pub struct LightView<'a> {
     pub transport: Transport<'a>,
     /// The solve's light.
     pub field: FieldView<'a>,
-    /// Its first flight, if known: [`Gather::Surface`] subtracts it and adds direct light.
+    /// Its first flight, if known: [`Gather::Surface`] and [`Gather::Final`] subtract it and
+    /// add direct light.
     pub first: Option<FieldView<'a>>,
     /// The light sources, for direct light (view and light independent: shared between views).
     pub direct: Arc<DirectLight>,
