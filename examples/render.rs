@@ -324,6 +324,11 @@ fn run(args: Args, interrupt: Interrupt) -> Result<bool, Box<dyn std::error::Err
             "the octree and options",
             first_flight_bytes as u64,
         );
+        memory.add(
+            "the beam paths and face crossings",
+            "the octree and options",
+            solver.beam_paths().map_or(0, |p| p.bytes()) + solver.face_crossings().bytes(),
+        );
         let stats = serde_json::json!({
             "scene": scene.name,
             "strategy": strategy.name(),
@@ -341,6 +346,8 @@ fn run(args: Args, interrupt: Interrupt) -> Result<bool, Box<dyn std::error::Err
             "seconds_serial": setup,
             "light_field_bytes": solver.field().bytes(),
             "first_flight_bytes": first_flight_bytes,
+            "beam_paths_bytes": solver.beam_paths().map_or(0, |p| p.bytes()),
+            "face_crossings_bytes": solver.face_crossings().bytes(),
             "memory_estimate_bytes": memory.total(),
             "memory_limit_bytes": limit,
             "checkpoint_bytes": saves.bytes,

@@ -1,6 +1,7 @@
 //! The serial balancer allocates nothing per beam or per hit: after warm-up, balancing a cell
 //! allocates a few times at most (growth of reused buffers, and new entries in the solver's
-//! record of intra-cell light), however many beams and hits it handles.
+//! record of intra-cell light), however many beams and hits it handles. (The beam paths are
+//! traced once per cell and direction, on first use: the warm-up traces them all.)
 
 use fiat::{scenes, SolveOptions, Solver};
 use std::alloc::{GlobalAlloc, Layout, System};
@@ -38,6 +39,7 @@ fn balancing_does_not_allocate_per_beam_or_hit() {
     for _ in 0..20 {
         solver.step();
     }
+    solver.trace_beam_paths();
     let before = ALLOCS.load(Ordering::Relaxed);
     let mut beams = 0;
     let mut hits = 0;

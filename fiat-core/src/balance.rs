@@ -7,10 +7,12 @@
 //! synchronised. Must not schedule cells or touch budgets beyond the [`Tally`] it is given.
 
 use crate::budget::Tally;
+use crate::crossing::FaceCrossings;
 use crate::directions::{DirectionSet, Face};
 use crate::field::{sexel, FieldLayout};
 use crate::geometry::{Aabb, Ray, Triangle};
 use crate::octree::{Exit, Octree};
+use crate::paths::BeamPaths;
 use crate::reflectance::{lobe_sum, lobe_weights, mirror, power_calc, Reflectance, Scales};
 use crate::scene::Scene;
 use glam::{DVec3, Vec3};
@@ -571,6 +573,10 @@ pub struct Transport<'a> {
     pub facets: &'a [Facet],
     /// Beam layout.
     pub layout: &'a FieldLayout,
+    /// The sexels of each leaf face that its triangles cross ([`Self::same_side_sexel`]).
+    pub crossings: &'a FaceCrossings,
+    /// Where every beam goes, traced once ([`Self::trace_beam`]); `None`: trace each time.
+    pub paths: Option<&'a BeamPaths>,
     /// Kernel settings.
     pub config: KernelConfig,
 }
@@ -811,13 +817,39 @@ impl Transport<'_> {
     #[inline]
     #[must_use]
     pub fn same_side_sexel(&self, leaf: usize, face: Face, from: Vec3, s: usize) -> usize {
-        let tris = self.octree.leaf_triangles(leaf);
+        // Both points lie on the face: only a triangle that meets it can separate them.
+        if self.octree.face_triangles(leaf, face).is_empty() {
+            return s;
+        }
+        let n = self.layout.sexels();
+        let home = sexel::containing(self.octree.leaf(leaf), face.axis, n, from);
+        self.same_side_sexel_from(leaf, face, from, (home % n, home / n), s)
+    }
+
+    /// [`Self::same_side_sexel`] with the sexel that holds `from` given, as (column, row).
+    #[inline]
+    fn same_side_sexel_from(
+        &self,
+        leaf: usize,
+        face: Face,
+        from: Vec3,
+        home: (usize, usize),
+        s: usize,
+    ) -> usize {
+        let tris = self.octree.face_triangles(leaf, face);
         if tris.is_empty() {
             return s;
         }
         let l = self.octree.leaf(leaf);
         let n = self.layout.sexels();
         let clear = |k: usize| {
+            // No triangle meets the sexels between `from` and the centre of `k`: clear.
+            if self
+                .crossings
+                .clear_between(leaf, face, home, (k % n, k / n))
+            {
+                return true;
+            }
             let c = sexel::point(l, face, n, k, 0.5, 0.5);
             let ray = Ray::new(from, c - from);
             !tris.iter().any(|&t| {
@@ -1108,9 +1140,23 @@ impl Transport<'_> {
         let cv = cover(to(v.0, va), to(v.1, va), n);
         let face = Face::entered_by(self.dirs.get(d), axis);
         let leaf_index = self.layout.leaf_of(slot);
+        // One look-up for the whole footprint: where no triangle of the leaf meets the sexels
+        // between `from` and those it covers, none is moved.
+        let home = sexel::containing(leaf, axis, n, from);
+        let home = (home % n, home / n);
+        let clear = self.crossings.clear_rect(
+            leaf_index,
+            face,
+            (cu.2.min(home.0), cu.3.max(home.0)),
+            (cv.2.min(home.1), cv.3.max(home.1)),
+        );
         for (i, wu) in overlaps(cu) {
             for (j, wv) in overlaps(cv) {
-                let s = self.same_side_sexel(leaf_index, face, from, i + n * j);
+                let s = if clear {
+                    i + n * j
+                } else {
+                    self.same_side_sexel_from(leaf_index, face, from, home, i + n * j)
+                };
                 let index = self.layout.index(slot, d, axis, s);
                 out.deposit(slot, index, power * (wu * wv));
             }
@@ -1121,43 +1167,101 @@ impl Transport<'_> {
     /// the width of its square cross-section: the same rays for the balancer and for anything
     /// that replays the balanced beams (the surface light of shading).
     #[inline]
-    pub fn beam_rays(&self, leaf: usize, beam: BeamAt) -> impl Iterator<Item = (Ray, f32)> {
+    pub fn beam_rays(&self, leaf: usize, beam: BeamAt) -> impl Iterator<Item = (Ray, f32)> + '_ {
+        let k = self.config.beam_rays.max(1);
+        (0..k * k).map(move |sub| self.beam_ray(leaf, beam, sub))
+    }
+
+    /// Sub-ray `sub` of [`Self::beam_rays`] (row-major over the `beam_rays x beam_rays` grid
+    /// across the sexel) and its width.
+    #[inline]
+    #[must_use]
+    pub fn beam_ray(&self, leaf: usize, beam: BeamAt, sub: usize) -> (Ray, f32) {
         let k = self.config.beam_rays.max(1);
         let w = self.dirs.get(beam.dir);
-        let l = *self.octree.leaf(leaf);
+        let l = self.octree.leaf(leaf);
         let face = Face::entered_by(w, beam.axis);
         let n = self.layout.sexels();
-        let width = l.side() / (n * k) as f32;
-        (0..k * k).map(move |ab| {
-            let fu = ((ab / k) as f32 + 0.5) / k as f32;
-            let fv = ((ab % k) as f32 + 0.5) / k as f32;
-            (
-                Ray::new(sexel::point(&l, face, n, beam.sexel, fu, fv), w),
-                width,
-            )
-        })
+        let fu = ((sub / k) as f32 + 0.5) / k as f32;
+        let fv = ((sub % k) as f32 + 0.5) / k as f32;
+        (
+            Ray::new(sexel::point(l, face, n, beam.sexel, fu, fv), w),
+            l.side() / (n * k) as f32,
+        )
     }
 
     /// Traces one beam of power `power`, direction `d`, entering `leaf` through the face normal
     /// to `axis` at sexel `s`: `beam_rays^2` sub-rays, each hits a triangle (an [`Arrival`] on
     /// the patch it meets, distributed with the balance's first generation) or propagates.
+    /// Reads where the beam goes from the solve's [`BeamPaths`] when the transport has them
+    /// (the same light to f32 rounding of the shares), and traces it otherwise.
     #[inline]
     pub fn trace_beam(&self, leaf: usize, beam: BeamAt, power: DVec3, out: &mut impl Outlet) {
+        match self.paths {
+            Some(paths) => paths.replay(self, leaf, beam, power, out),
+            None => self.trace_beam_rays(leaf, beam, power, out, |out, _, ray, t, tri, share| {
+                out.hit(self.beam_arrival(leaf, beam, ray, t, tri, share));
+            }),
+        }
+    }
+
+    /// Each triangle the sub-rays of `beam` meet (`BeamIntersect`), to `f`: the sub-ray, its
+    /// width, the ray parameter and the triangle; read from the beam paths when the transport
+    /// has them (the same hits), traced otherwise.
+    #[inline]
+    pub fn beam_hits(&self, leaf: usize, beam: BeamAt, mut f: impl FnMut(&Ray, f32, f32, u32)) {
+        match self.paths {
+            Some(paths) => paths.hits(self, leaf, beam, f),
+            None => {
+                for (ray, width) in self.beam_rays(leaf, beam) {
+                    if let Some((t, tri)) = self.beam_intersect(leaf, &ray, 0.0, None) {
+                        f(&ray, width, t, tri);
+                    }
+                }
+            }
+        }
+    }
+
+    /// The arrival of a beam's sub-ray `ray` on triangle `tri` at parameter `t`.
+    #[inline]
+    pub(crate) fn beam_arrival(
+        &self,
+        leaf: usize,
+        beam: BeamAt,
+        ray: &Ray,
+        t: f32,
+        tri: u32,
+        share: DVec3,
+    ) -> Arrival {
+        let point = ray.at(t);
+        Arrival {
+            triangle: tri,
+            dir: beam.dir as u32,
+            point,
+            power: share,
+            patch: self.patch_of(leaf, tri, point),
+        }
+    }
+
+    /// The tracing of [`Self::trace_beam`]: each sub-ray that meets a triangle of the leaf
+    /// goes to `hit` (with the sub-ray's number, the ray, its parameter, the triangle and the
+    /// sub-ray's share of `power`); the others propagate into `out`.
+    #[inline]
+    pub(crate) fn trace_beam_rays<O: Outlet>(
+        &self,
+        leaf: usize,
+        beam: BeamAt,
+        power: DVec3,
+        out: &mut O,
+        mut hit: impl FnMut(&mut O, usize, &Ray, f32, u32, DVec3),
+    ) {
         let k = self.config.beam_rays.max(1);
         let share = power / (k * k) as f64;
-        for (ray, width) in self.beam_rays(leaf, beam) {
+        for sub in 0..k * k {
+            let (ray, width) = self.beam_ray(leaf, beam, sub);
             out.tally().beams += 1;
             match self.beam_intersect(leaf, &ray, 0.0, None) {
-                Some((t, tri)) => {
-                    let point = ray.at(t);
-                    out.hit(Arrival {
-                        triangle: tri,
-                        dir: beam.dir as u32,
-                        point,
-                        power: share,
-                        patch: self.patch_of(leaf, tri, point),
-                    });
-                }
+                Some((t, tri)) => hit(out, sub, &ray, t, tri, share),
                 None => self.propagate_beam(leaf, &ray, beam.dir, share, beam.axis, width, out),
             }
         }

@@ -1016,7 +1016,7 @@ fn load(scene: &Scene, path: &Path, given: Option<SolveOptions>) -> Result<Solve
             given
         }
     };
-    let mut solver = Solver::prepare(scene, options, false)?;
+    let mut solver = Solver::prepare(scene, options, false, None)?;
     let built = (
         octree_fingerprint(&solver),
         solver.octree().leaves().len() as u64,

@@ -77,7 +77,7 @@ pub enum FiatError {
     #[error("the scene has no light: no material with Ke > 0 on a triangle and no directional light with irradiance > 0")]
     NoLight,
     /// The light field would not fit the memory budget.
-    #[error("the light field needs about {estimate_bytes} bytes ({leaves} leaves x {directions} directions x 3 faces x {sexels}^2 sexels x 24 bytes, twice: the field and its first flight), over `memory_limit_bytes` = {limit_bytes}")]
+    #[error("the light field needs about {estimate_bytes} bytes ({leaves} leaves x {directions} directions x 3 faces x {sexels}^2 sexels x 76 bytes: 24 for the field, 24 for its first flight, about 28 for the beam paths), over `memory_limit_bytes` = {limit_bytes}")]
     TooLarge {
         /// Estimated size of the light field in bytes.
         estimate_bytes: u64,

@@ -120,6 +120,14 @@ impl FieldLayout {
         ((d * self.leaf_of_slot.len() + slot) * 3 + axis) * self.sexels * self.sexels + s
     }
 
+    /// The slot of the cell that holds beam `index` (the inverse of [`Self::index`] for the
+    /// slot).
+    #[inline]
+    #[must_use]
+    pub fn slot_of_beam(&self, index: usize) -> usize {
+        (index / self.beams_per_cell_direction()) % self.leaf_of_slot.len()
+    }
+
     /// The beams of direction `d` in `slot` (all three entry faces).
     #[inline]
     #[must_use]

@@ -83,6 +83,25 @@ pub struct Octree {
     nodes: Vec<Node>,
     leaves: Vec<Leaf>,
     leaf_tris: Vec<u32>,
+    /// The triangles of each leaf that meet each of its faces ([`Octree::face_triangles`]):
+    /// per leaf, the start of each face's run in `face_tris` (faces in [`Face::ALL`] order)
+    /// and the end of the last.
+    face_runs: Vec<[u32; 7]>,
+    face_tris: Vec<u32>,
+    /// Per leaf and face ([`Face::ALL`] order), the node across the face ([`Across`]); `None`
+    /// on the root cube's boundary.
+    across: Vec<[Option<Across>; 6]>,
+}
+
+/// The node on the other side of a leaf's face: the leaf there when it is at least as large,
+/// otherwise the branch of the leaf's own size whose children hold the face's neighbours.
+/// [`Octree::exit`] descends from it instead of from the root.
+#[derive(Clone, Copy, Debug)]
+struct Across {
+    node: u32,
+    origin: [u32; 3],
+    size: u32,
+    bounds: Aabb,
 }
 
 impl Octree {
@@ -111,6 +130,9 @@ impl Octree {
             nodes: vec![Node::Leaf { leaf: 0 }],
             leaves: Vec::new(),
             leaf_tris: Vec::new(),
+            face_runs: Vec::new(),
+            face_tris: Vec::new(),
+            across: Vec::new(),
         };
         let full = 1u32 << max_depth;
         let all: Vec<u32> = (0..triangles.len() as u32).collect();
@@ -158,7 +180,88 @@ impl Octree {
                 tree.leaf_tris.extend_from_slice(&tris);
             }
         }
+        tree.index_faces(triangles);
+        tree.link_faces();
         Ok(tree)
+    }
+
+    /// Finds, for each face of each leaf, the node across it ([`Across`]).
+    fn link_faces(&mut self) {
+        let full = 1u32 << self.max_depth;
+        self.across = (0..self.leaves.len())
+            .map(|i| {
+                let l = self.leaves[i];
+                Face::ALL.map(|face| {
+                    if self.on_root_boundary(i, face) {
+                        return None;
+                    }
+                    // A point of the cell of the leaf's size across the face, in integer units.
+                    let mut target = l.origin;
+                    target[face.axis] = if face.max_side {
+                        l.origin[face.axis] + l.size
+                    } else {
+                        l.origin[face.axis] - l.size
+                    };
+                    let (mut node, mut origin, mut size) = (0usize, [0u32; 3], full);
+                    while let Node::Branch { first_child } = self.nodes[node] {
+                        if size <= l.size {
+                            break;
+                        }
+                        let half = size / 2;
+                        let mut c = 0usize;
+                        for (a, o) in origin.iter_mut().enumerate() {
+                            if target[a] >= *o + half {
+                                c |= 1 << a;
+                                *o += half;
+                            }
+                        }
+                        size = half;
+                        node = first_child as usize + c;
+                    }
+                    Some(Across {
+                        node: node as u32,
+                        origin,
+                        size,
+                        bounds: self.cell_bounds(origin, size),
+                    })
+                })
+            })
+            .collect();
+    }
+
+    /// Lists, for each face of each leaf, the leaf's triangles that meet that face: the box of
+    /// the face thickened by a thousandth of the leaf's side, so that the list holds every
+    /// triangle that could cross a segment lying on the face, whatever the float rounding.
+    fn index_faces(&mut self, triangles: &[Triangle]) {
+        self.face_runs.reserve(self.leaves.len());
+        for i in 0..self.leaves.len() {
+            let l = self.leaves[i];
+            let margin = 1e-3 * l.side();
+            let mut runs = [0u32; 7];
+            for (f, face) in Face::ALL.iter().enumerate() {
+                runs[f] = self.face_tris.len() as u32;
+                let plane = if face.max_side {
+                    l.bounds.max[face.axis]
+                } else {
+                    l.bounds.min[face.axis]
+                };
+                let mut b = Aabb::new(
+                    l.bounds.min - Vec3::splat(margin),
+                    l.bounds.max + Vec3::splat(margin),
+                );
+                b.min[face.axis] = plane - margin;
+                b.max[face.axis] = plane + margin;
+                let start = l.tri_start as usize;
+                for k in start..start + l.tri_len as usize {
+                    let t = self.leaf_tris[k];
+                    if triangles[t as usize].overlaps(&b) {
+                        self.face_tris.push(t);
+                    }
+                }
+            }
+            runs[6] = self.face_tris.len() as u32;
+            self.face_runs.push(runs);
+        }
     }
 
     /// World coordinate of integer position `k` along `axis`. Every cell boundary is computed
@@ -166,7 +269,10 @@ impl Octree {
     #[inline]
     fn coord(&self, axis: usize, k: u32) -> f32 {
         let side = (self.root.max[axis] - self.root.min[axis]) as f64;
-        (self.root.min[axis] as f64 + side * k as f64 / (1u64 << self.max_depth) as f64) as f32
+        // Times 2^-max_depth: the same value as dividing by 2^max_depth (a power of two scales
+        // the rounded product exactly), without a division on the hot path of `locate`.
+        let scale = f64::from_bits((1023 - self.max_depth as u64) << 52);
+        (self.root.min[axis] as f64 + side * k as f64 * scale) as f32
     }
 
     fn cell_bounds(&self, origin: [u32; 3], size: u32) -> Aabb {
@@ -217,12 +323,26 @@ impl Octree {
         &self.leaf_tris[l.tri_start as usize..(l.tri_start + l.tri_len) as usize]
     }
 
+    /// Indices of the triangles of leaf `i` that meet its `face` (within a thousandth of the
+    /// leaf's side): the only ones that can separate two points of that face.
+    #[inline]
+    #[must_use]
+    pub fn face_triangles(&self, i: usize, face: Face) -> &[u32] {
+        let f = 2 * face.axis + face.max_side as usize;
+        let r = &self.face_runs[i];
+        &self.face_tris[r[f] as usize..r[f + 1] as usize]
+    }
+
     /// The leaf containing `p`; on a boundary, the leaf on the side `dir` points to.
     #[must_use]
     pub fn locate(&self, p: Vec3, dir: Vec3) -> usize {
-        let mut node = 0usize;
-        let mut origin = [0u32; 3];
-        let mut size = 1u32 << self.max_depth;
+        self.descend(0, [0; 3], 1 << self.max_depth, p, dir)
+    }
+
+    /// [`Self::locate`] from `node` (integer `origin` and `size`) down: the leaf below it that
+    /// holds `p`, which must lie in the node (or on its boundary, on the side `dir` enters).
+    fn descend(&self, node: usize, origin: [u32; 3], size: u32, p: Vec3, dir: Vec3) -> usize {
+        let (mut node, mut origin, mut size) = (node, origin, size);
         loop {
             match self.nodes[node] {
                 Node::Leaf { leaf } => return leaf as usize,
@@ -271,7 +391,23 @@ impl Octree {
         } else {
             l.bounds.min[axis]
         };
-        let next = self.locate(x, ray.dir);
+        // Descend from the node across the face when `x` lies strictly inside it across the
+        // face's two axes: the root's descent would reach that node. On its edge (a ray that
+        // passes an edge or corner), the leaf entered may be a diagonal one: from the root.
+        let f = 2 * face.axis + face.max_side as usize;
+        let inside = |b: &Aabb| {
+            (1..3).all(|k| {
+                let a = (axis + k) % 3;
+                x[a] > b.min[a] && x[a] < b.max[a]
+            })
+        };
+        let next = match &self.across[from][f] {
+            Some(n) if inside(&n.bounds) => {
+                self.descend(n.node as usize, n.origin, n.size, x, ray.dir)
+            }
+            _ => self.locate(x, ray.dir),
+        };
+        debug_assert_eq!(next, self.locate(x, ray.dir), "the node across a face");
         debug_assert_ne!(next, from, "a ray left leaf {from} into itself");
         let nb = &self.leaves[next].bounds;
         // The entry face of the next leaf: the plane through which `dir` enters that lies

@@ -8,12 +8,14 @@ use crate::balance::{
     Arrival, DirectOutlet, Facet, Hit, HitBins, IntraKey, KernelConfig, Outlet, Scratch, Transport,
 };
 use crate::budget::{Budget, CellBudget, Tally};
+use crate::crossing::FaceCrossings;
 use crate::directions::{DirectionSet, Face};
 use crate::error::{FiatError, Result};
 use crate::field::{sexel, FieldLayout, LightField, BYTES_PER_BEAM};
 use crate::geometry::{Ray, Triangle};
 use crate::lights::{emitter_samples, split_direction};
 use crate::octree::{Octree, MAX_SUPPORTED_DEPTH};
+use crate::paths::BeamPaths;
 use crate::reflectance::{Normalisation, Reflectance};
 use crate::scene::Scene;
 use glam::{DVec3, Vec3};
@@ -158,11 +160,16 @@ impl SolveOptions {
         Ok(())
     }
 
-    /// Bytes one cell's beams take at these settings: the solve's light field and the field
-    /// of its first flight ([`Solver::first_flight`]), which shading allocates once.
+    /// Bytes one cell's beams take at these settings: the solve's light field, the field of
+    /// its first flight ([`Solver::first_flight`]), which shading allocates once, the
+    /// estimate of the cell's beam paths ([`BeamPaths`]) and its face crossings
+    /// ([`FaceCrossings`]).
     #[must_use]
     pub fn bytes_per_cell(&self) -> u64 {
+        let beams = self.directions * 3 * self.sexels * self.sexels;
         FIELDS * LightField::estimate_bytes(1, self.directions, self.sexels)
+            + BeamPaths::estimate_bytes(beams)
+            + FaceCrossings::estimate_bytes(1, self.sexels)
     }
 }
 
@@ -207,6 +214,10 @@ pub struct Solver {
     octree: Octree,
     reflectance: Reflectance,
     facets: Vec<Facet>,
+    crossings: FaceCrossings,
+    /// Where every beam goes ([`BeamPaths`]), shared with the first-flight solve; `None` for
+    /// a field too large for them.
+    paths: Option<std::sync::Arc<BeamPaths>>,
     field: LightField,
     budget: Budget,
     cells: Vec<CellBudget>,
@@ -290,6 +301,7 @@ impl std::fmt::Debug for Solver {
             .field("options", &self.options)
             .field("leaves", &self.octree.leaves().len())
             .field("light_field_bytes", &self.field.bytes())
+            .field("beam_paths_bytes", &self.paths.as_ref().map(|p| p.bytes()))
             .field("balances", &self.balances)
             .field("budget", &self.budget)
             .finish_non_exhaustive()
@@ -314,7 +326,7 @@ impl Solver {
         options: SolveOptions,
         distribute: impl FnMut(&Transport<'_>, usize, &[Hit], &mut [Vec3], &mut Tally, &mut HitBins),
     ) -> Result<Solver> {
-        Self::construct(scene, options, distribute, false)
+        Self::construct(scene, options, distribute, false, None)
     }
 
     /// [`Solver::new_with`]; `first_flight` builds the black solve of
@@ -325,8 +337,9 @@ impl Solver {
         options: SolveOptions,
         distribute: impl FnMut(&Transport<'_>, usize, &[Hit], &mut [Vec3], &mut Tally, &mut HitBins),
         first_flight: bool,
+        shared_paths: Option<Option<std::sync::Arc<BeamPaths>>>,
     ) -> Result<Solver> {
-        let mut solver = Self::prepare(scene, options, first_flight)?;
+        let mut solver = Self::prepare(scene, options, first_flight, shared_paths)?;
         solver.emit_area_lights(scene, distribute);
         for l in &scene.directional_lights {
             solver.inject_directional(l.direction, l.irradiance.as_dvec3());
@@ -339,10 +352,13 @@ impl Solver {
 
     /// Validates scene and options and builds the octree, the light field (dark) and the
     /// reflectance: everything but the light. What [`crate::checkpoint`] fills from a file.
+    /// `shared_paths`: the beam paths of a solver of the same geometry and options (the
+    /// first flight's parent), instead of tracing them again.
     pub(crate) fn prepare(
         scene: &Scene,
         options: SolveOptions,
         first_flight: bool,
+        shared_paths: Option<Option<std::sync::Arc<BeamPaths>>>,
     ) -> Result<Solver> {
         options.validate()?;
         scene.validate()?;
@@ -377,13 +393,39 @@ impl Solver {
             options.sexels,
             options.skip_empty,
         );
-        let estimate = FIELDS * layout.len() as u64 * BYTES_PER_BEAM;
+        // The light field (pending and gathered, and a copy of each for the first flight or a
+        // checkpoint), the beam paths and the face crossings of the cells that hold light,
+        // before any of them is allocated (the crossings of empty leaves are a few bytes).
+        let estimate = layout.cells() as u64 * per_cell;
         if estimate > options.memory_limit_bytes {
             return Err(too_large(layout.cells() as u64));
         }
         let field = LightField::new(layout);
         let mut reflectance = Reflectance::new(&scene.materials, &dirs, options.normalisation);
         let facets = Facet::prepare(scene, &dirs, &mut reflectance);
+        let crossings = FaceCrossings::build(&octree, &triangles, options.sexels);
+        let paths = match shared_paths {
+            Some(p) => p,
+            None => {
+                // The runs may take what the field and the crossings leave of the limit.
+                let layout = field.layout();
+                let rest = FIELDS * layout.len() as u64 * BYTES_PER_BEAM + crossings.bytes();
+                // The paths depend on the geometry and on the beam settings alone, not on the
+                // settings of the bins (`intra_by_direction`, `shot_emission`).
+                let tr = Transport {
+                    dirs: &dirs,
+                    octree: &octree,
+                    reflectance: &reflectance,
+                    facets: &facets,
+                    layout,
+                    crossings: &crossings,
+                    paths: None,
+                    config: Self::kernel_config_of(&options, false, false),
+                };
+                BeamPaths::new(&tr, options.memory_limit_bytes.saturating_sub(rest))
+                    .map(std::sync::Arc::new)
+            }
+        };
         let cells = vec![CellBudget::default(); octree.leaves().len()];
         let tally = Tally::new(field.layout().cells());
         let leaves = octree.leaves().len();
@@ -393,6 +435,8 @@ impl Solver {
             octree,
             reflectance,
             facets,
+            crossings,
+            paths,
             field,
             budget: Budget::default(),
             cells,
@@ -453,7 +497,8 @@ impl Solver {
                                   bins: &mut HitBins| {
                     tr.distribute(leaf, hits, pending, tally, bins)
                 };
-                let mut first = Solver::construct(black, options, distribute, true).ok()?;
+                let paths = Some(self.paths.clone());
+                let mut first = Solver::construct(black, options, distribute, true, paths).ok()?;
                 first.solve();
                 Some(Box::new(first))
             })
@@ -478,6 +523,8 @@ impl Solver {
             reflectance: &self.reflectance,
             facets: &self.facets,
             layout,
+            crossings: &self.crossings,
+            paths: self.paths.as_deref(),
             config,
         };
         (t, pending, gathered, &mut self.tally, &mut self.scratch)
@@ -855,18 +902,28 @@ impl Solver {
             reflectance: &self.reflectance,
             facets: &self.facets,
             layout: self.field.layout(),
+            crossings: &self.crossings,
+            paths: self.paths.as_deref(),
             config: self.kernel_config(),
         }
     }
 
     fn kernel_config(&self) -> KernelConfig {
+        Self::kernel_config_of(&self.options, self.is_first_flight, self.shot_emission)
+    }
+
+    fn kernel_config_of(
+        options: &SolveOptions,
+        intra_by_direction: bool,
+        shot_emission: bool,
+    ) -> KernelConfig {
         KernelConfig {
-            beam_rays: self.options.beam_rays,
-            max_intra_bounces: self.options.max_intra_bounces,
-            surface_samples: self.options.surface_samples,
-            beam_footprints: self.options.beam_footprints,
-            intra_by_direction: self.is_first_flight,
-            shot_emission: self.shot_emission,
+            beam_rays: options.beam_rays,
+            max_intra_bounces: options.max_intra_bounces,
+            surface_samples: options.surface_samples,
+            beam_footprints: options.beam_footprints,
+            intra_by_direction,
+            shot_emission,
         }
     }
 
@@ -1030,6 +1087,28 @@ impl Solver {
         &self.field
     }
 
+    /// Where every beam goes, traced once ([`BeamPaths`]; shared with the first flight);
+    /// `None` for a field of more than [`BeamPaths::MAX_BEAMS`] beams.
+    #[must_use]
+    pub fn beam_paths(&self) -> Option<&BeamPaths> {
+        self.paths.as_deref()
+    }
+
+    /// Traces the path of every beam now ([`BeamPaths::trace_all`]) instead of each cell's
+    /// and direction's on its first balance: for timings or a solve that must not allocate
+    /// while it balances.
+    pub fn trace_beam_paths(&self) {
+        if let Some(p) = &self.paths {
+            p.trace_all(&self.transport());
+        }
+    }
+
+    /// The sexels of each leaf face that its triangles cross ([`FaceCrossings`]).
+    #[must_use]
+    pub fn face_crossings(&self) -> &FaceCrossings {
+        &self.crossings
+    }
+
     /// The octree.
     #[must_use]
     pub fn octree(&self) -> &Octree {
@@ -1075,7 +1154,12 @@ impl Solver {
     /// loaded into. `None` in a first-flight solver itself.
     pub(crate) fn prepare_first_flight(&self) -> Option<Result<Solver>> {
         let black = self.black.as_ref()?;
-        Some(Solver::prepare(black, self.first_flight_options(), true))
+        Some(Solver::prepare(
+            black,
+            self.first_flight_options(),
+            true,
+            Some(self.paths.clone()),
+        ))
     }
 
     /// Installs a first flight loaded from a file; ignored if one is solved already.

@@ -178,21 +178,19 @@ impl SurfaceLight {
                         axis: b / nn,
                         sexel: b % nn,
                     };
-                    for (ray, width) in tr.beam_rays(leaf, beam) {
-                        if let Some((t, tri)) = tr.beam_intersect(leaf, &ray, 0.0, None) {
-                            out.arrive(
-                                tr,
-                                leaf,
-                                tri,
-                                ray.at(t),
-                                ray.dir,
-                                beam.axis,
-                                width,
-                                share,
-                                res,
-                            );
-                        }
-                    }
+                    tr.beam_hits(leaf, beam, |ray, width, t, tri| {
+                        out.arrive(
+                            tr,
+                            leaf,
+                            tri,
+                            ray.at(t),
+                            ray.dir,
+                            beam.axis,
+                            width,
+                            share,
+                            res,
+                        );
+                    });
                 }
             }
         }

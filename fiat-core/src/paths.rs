@@ -1,0 +1,436 @@
+//! Where each beam's light goes, traced once per solve: `BeamIntersect` and `PropagateLight`
+//! of paper Figure 3(a) for a beam are the same in every balance (a beam is a fixed ray, its
+//! sexel and direction), only its power changes, and the kernels are linear in it.
+//!
+//! Owns the table of every traced beam's outcome: the triangles its sub-rays meet, and
+//! otherwise the beams of the neighbouring cells its footprint is split over, with their
+//! shares, or the share that leaves the root cube. A run (the beams of one cell and direction)
+//! is traced the first time one of its beams is balanced, by the tracing kernel itself
+//! ([`Transport::trace_beam_rays`] into a recording [`Outlet`]), so there is one kernel and
+//! this is its memo; runs never lit are never traced. Written only through `OnceLock`s, so
+//! any strategy's threads may fill it while they balance; knows nothing of schedules.
+
+use crate::balance::{Arrival, BeamAt, Outlet, Transport};
+use crate::budget::Tally;
+use crate::geometry::Ray;
+use glam::DVec3;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::OnceLock;
+
+/// A step of a beam's path, two words: a deposit (`a` the beam index, `b` the share's f32
+/// bits), an escape (`a` = [`ESCAPE`], `b` the share), or a hit (`a` = [`HIT`] + the sub-ray's
+/// number, `b` the triangle; where the sub-ray meets it is computed again, the same float
+/// operations giving the same point).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct Step {
+    a: u32,
+    b: u32,
+}
+
+const ESCAPE: u32 = u32::MAX;
+/// The first hit code: sub-ray numbers run below 16 x 16.
+const HIT: u32 = u32::MAX - 1 - 256;
+
+impl Step {
+    fn is_hit(self) -> bool {
+        (HIT..ESCAPE).contains(&self.a)
+    }
+}
+
+/// An outlet that records what the tracing kernel sends instead of sending it: traced with
+/// unit power, each deposit's power is its share of the beam.
+struct Recorder<'a> {
+    steps: &'a mut Vec<Step>,
+    /// Counts the sub-rays the kernel books; nothing else of it is touched.
+    tally: Tally,
+}
+
+impl Outlet for Recorder<'_> {
+    fn tally(&mut self) -> &mut Tally {
+        &mut self.tally
+    }
+
+    fn deposit(&mut self, _slot: usize, index: usize, power: DVec3) {
+        self.steps.push(Step {
+            a: index as u32,
+            b: (power.x as f32).to_bits(),
+        });
+    }
+
+    fn hit(&mut self, _arrival: Arrival) {
+        unreachable!("a beam's hits are recorded by the hit callback");
+    }
+
+    fn escape(&mut self, power: DVec3) {
+        self.steps.push(Step {
+            a: ESCAPE,
+            b: (power.x as f32).to_bits(),
+        });
+    }
+}
+
+/// Bytes per beam the estimate of [`BeamPaths::estimate_bytes`] assumes: the start index and
+/// three steps (the built-in scenes at default settings take 2.1 to 2.5: a hit takes one, a
+/// footprint one per sexel it covers).
+const ESTIMATE_PER_BEAM: u64 = 4 + 3 * 8;
+
+/// The traced beams of one cell and direction: where each beam's steps start (one more at the
+/// end), and the steps.
+#[derive(Clone, Debug, Default)]
+struct Run {
+    starts: Box<[u32]>,
+    steps: Box<[Step]>,
+}
+
+impl Run {
+    fn bytes(&self) -> u64 {
+        (self.starts.len() * 4 + self.steps.len() * 8) as u64
+    }
+
+    fn path(&self, k: usize) -> &[Step] {
+        &self.steps[self.starts[k] as usize..self.starts[k + 1] as usize]
+    }
+}
+
+/// Every beam's path through its cell, traced on first use (see the module docs).
+#[derive(Debug)]
+pub struct BeamPaths {
+    /// Per (direction, slot), in the field's order, the run once traced.
+    runs: Box<[OnceLock<Run>]>,
+    /// Bytes the runs may take; a run that would pass it is traced each time instead.
+    limit_bytes: u64,
+    /// Bytes the traced runs take.
+    bytes: AtomicU64,
+}
+
+impl BeamPaths {
+    /// Most beams a field may have for its paths to be kept: a step names its beam in 32 bits.
+    pub const MAX_BEAMS: usize = HIT as usize;
+
+    /// An empty table for `tr`'s field, whose runs may take up to `limit_bytes`; `None` for a
+    /// field of more than [`Self::MAX_BEAMS`] beams (its beams are traced each time).
+    #[must_use]
+    pub fn new(tr: &Transport<'_>, limit_bytes: u64) -> Option<BeamPaths> {
+        if tr.layout.len() > Self::MAX_BEAMS {
+            return None;
+        }
+        let runs = tr.layout.directions() * tr.layout.cells();
+        Some(BeamPaths {
+            runs: (0..runs).map(|_| OnceLock::new()).collect(),
+            limit_bytes,
+            bytes: AtomicU64::new(0),
+        })
+    }
+
+    /// The bytes the table of a field of `beams` beams is estimated to take, for the memory
+    /// limit before it is built (the runs stay within the limit they are given, but for the
+    /// run each thread may be storing at the moment it is reached).
+    #[must_use]
+    pub fn estimate_bytes(beams: usize) -> u64 {
+        beams as u64 * ESTIMATE_PER_BEAM
+    }
+
+    /// Bytes the table holds: its traced runs and the slots of the others.
+    #[must_use]
+    pub fn bytes(&self) -> u64 {
+        self.bytes.load(Ordering::Relaxed)
+            + (self.runs.len() * std::mem::size_of::<OnceLock<Run>>()) as u64
+    }
+
+    /// Runs (cell and direction) traced so far, of all.
+    #[must_use]
+    pub fn traced(&self) -> (usize, usize) {
+        let done = self.runs.iter().filter(|r| r.get().is_some()).count();
+        (done, self.runs.len())
+    }
+
+    /// Traces the beams of `slot`'s cell in direction `d` (`tr` must have no paths of its
+    /// own, or must be tracing them).
+    fn trace_run(tr: &Transport<'_>, slot: usize, d: usize) -> Run {
+        let layout = tr.layout;
+        let leaf = layout.leaf_of(slot);
+        let nn = layout.sexels() * layout.sexels();
+        let per_direction = layout.beams_per_cell_direction();
+        let mut starts = Vec::with_capacity(per_direction + 1);
+        let mut steps = Vec::with_capacity(per_direction * 3);
+        let mut recorder = Recorder {
+            steps: &mut steps,
+            tally: Tally::default(),
+        };
+        for k in 0..per_direction {
+            let start = recorder.steps.len();
+            starts.push(start as u32);
+            let beam = BeamAt {
+                dir: d,
+                axis: k / nn,
+                sexel: k % nn,
+            };
+            tr.trace_beam_rays(
+                leaf,
+                beam,
+                DVec3::ONE,
+                &mut recorder,
+                |rec, sub, _ray, _t, tri, _share| {
+                    rec.steps.push(Step {
+                        a: HIT + sub as u32,
+                        b: tri,
+                    });
+                },
+            );
+            // Hits first (a stable sort keeps each kind's order): then the last step of a
+            // beam carries a share, and replay gives it what the others leave, so the shares
+            // sum to the beam exactly.
+            recorder.steps[start..].sort_by_key(|s| !s.is_hit());
+        }
+        starts.push(steps.len() as u32);
+        Run {
+            starts: starts.into_boxed_slice(),
+            steps: steps.into_boxed_slice(),
+        }
+    }
+
+    /// Calls `f` with the run of `slot` and `d`: the stored one, traced now if it is not yet,
+    /// or, where storing it would pass the limit, one traced for this call alone (the same
+    /// steps: the light never depends on the limit).
+    #[inline]
+    fn with_run<R>(
+        &self,
+        tr: &Transport<'_>,
+        slot: usize,
+        d: usize,
+        f: impl FnOnce(&Run) -> R,
+    ) -> R {
+        let cell = &self.runs[d * tr.layout.cells() + slot];
+        if let Some(run) = cell.get() {
+            return f(run);
+        }
+        let run = Self::trace_run(tr, slot, d);
+        let bytes = run.bytes();
+        let before = self.bytes.fetch_add(bytes, Ordering::Relaxed);
+        if before + bytes > self.limit_bytes {
+            self.bytes.fetch_sub(bytes, Ordering::Relaxed);
+            return f(&run);
+        }
+        let mut fresh = Some(run);
+        let stored = cell.get_or_init(|| fresh.take().expect("initialised once"));
+        if fresh.is_some() {
+            // Another thread stored the run first (the same steps): count it once.
+            self.bytes.fetch_sub(bytes, Ordering::Relaxed);
+        }
+        f(stored)
+    }
+
+    /// Traces every run not traced yet (as far as the limit allows): what the balances would
+    /// do on first use, done at once, for a solve whose balances should allocate nothing.
+    pub fn trace_all(&self, tr: &Transport<'_>) {
+        for d in 0..tr.layout.directions() {
+            for slot in 0..tr.layout.cells() {
+                self.with_run(tr, slot, d, |_| ());
+            }
+        }
+    }
+
+    /// Each triangle the sub-rays of `beam` (of `leaf`) meet, to `f`: the sub-ray, its width,
+    /// the ray parameter and the triangle.
+    pub fn hits(
+        &self,
+        tr: &Transport<'_>,
+        leaf: usize,
+        beam: BeamAt,
+        mut f: impl FnMut(&Ray, f32, f32, u32),
+    ) {
+        let slot = tr
+            .layout
+            .slot(leaf)
+            .expect("a traced beam's leaf holds light");
+        let k = tr.layout.beams_per_cell_direction() / 3;
+        self.with_run(tr, slot, beam.dir, |run| {
+            for s in run.path(beam.axis * k + beam.sexel) {
+                if !s.is_hit() {
+                    break;
+                }
+                let (ray, width) = tr.beam_ray(leaf, beam, (s.a - HIT) as usize);
+                f(&ray, width, Self::hit_t(tr, &ray, s.b), s.b);
+            }
+        });
+    }
+
+    /// Where `ray` meets triangle `tri`: what `BeamIntersect` found when the path was traced
+    /// (the same test on the same ray).
+    #[inline]
+    fn hit_t(tr: &Transport<'_>, ray: &Ray, tri: u32) -> f32 {
+        tr.facets[tri as usize]
+            .triangle
+            .intersect(ray, 0.0, f32::INFINITY)
+            .unwrap_or(0.0)
+    }
+
+    /// Sends beam `beam` of `leaf`, of power `power`, where the table says it goes: what
+    /// [`Transport::trace_beam_rays`] sends, each share to f32 rounding, the last share taking
+    /// what the others leave so that the shares sum to the beam's power.
+    #[inline]
+    pub fn replay(
+        &self,
+        tr: &Transport<'_>,
+        leaf: usize,
+        beam: BeamAt,
+        power: DVec3,
+        out: &mut impl Outlet,
+    ) {
+        let slot = tr
+            .layout
+            .slot(leaf)
+            .expect("a traced beam's leaf holds light");
+        let k = tr.layout.beams_per_cell_direction() / 3;
+        self.with_run(tr, slot, beam.dir, |run| {
+            Self::send(
+                tr,
+                leaf,
+                beam,
+                run.path(beam.axis * k + beam.sexel),
+                power,
+                out,
+            );
+        });
+    }
+
+    /// [`Self::replay`] of one beam's steps.
+    #[inline]
+    fn send(
+        tr: &Transport<'_>,
+        leaf: usize,
+        beam: BeamAt,
+        path: &[Step],
+        power: DVec3,
+        out: &mut impl Outlet,
+    ) {
+        let k = tr.config.beam_rays.max(1);
+        out.tally().beams += (k * k) as u64;
+        let sub_share = 1.0 / (k * k) as f64;
+        let share = power * sub_share;
+        let mut left = 1.0f64;
+        let mut i = 0;
+        while i < path.len() && path[i].is_hit() {
+            let (ray, _) = tr.beam_ray(leaf, beam, (path[i].a - HIT) as usize);
+            let tri = path[i].b;
+            let t = Self::hit_t(tr, &ray, tri);
+            out.hit(tr.beam_arrival(leaf, beam, &ray, t, tri, share));
+            left -= sub_share;
+            i += 1;
+        }
+        let last = path.len().saturating_sub(1);
+        for (j, s) in path.iter().enumerate().skip(i) {
+            let w = if j == last {
+                left
+            } else {
+                f32::from_bits(s.b) as f64
+            };
+            left -= w;
+            if s.a == ESCAPE {
+                out.escape(power * w);
+            } else {
+                let to = s.a as usize;
+                out.deposit(tr.layout.slot_of_beam(to), to, power * w);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{scenes, SolveOptions, Solver};
+
+    /// An outlet that keeps every write, to compare the traced and the replayed beam.
+    #[derive(Default)]
+    struct Log {
+        tally: Tally,
+        deposits: Vec<(usize, usize, DVec3)>,
+        escapes: Vec<DVec3>,
+        hits: Vec<Arrival>,
+    }
+
+    impl Outlet for Log {
+        fn tally(&mut self) -> &mut Tally {
+            &mut self.tally
+        }
+        fn deposit(&mut self, slot: usize, index: usize, power: DVec3) {
+            self.deposits.push((slot, index, power));
+        }
+        fn hit(&mut self, arrival: Arrival) {
+            self.hits.push(arrival);
+        }
+        fn escape(&mut self, power: DVec3) {
+            self.escapes.push(power);
+        }
+    }
+
+    #[test]
+    fn replayed_beams_send_what_traced_beams_send_and_conserve_their_power() {
+        for beam_rays in [1, 2] {
+            let options = SolveOptions {
+                directions: 48,
+                sexels: 3,
+                max_depth: 2,
+                beam_rays,
+                ..SolveOptions::default()
+            };
+            let solver = Solver::new(&scenes::cornell_box(), options).unwrap();
+            let mut tr = solver.transport();
+            tr.paths = None;
+            // One table that keeps every run, one that keeps none (each traced per call).
+            let paths = BeamPaths::new(&tr, u64::MAX).unwrap();
+            let unkept = BeamPaths::new(&tr, 0).unwrap();
+            let layout = tr.layout;
+            let nn = layout.sexels() * layout.sexels();
+            let power = DVec3::new(0.3, 1.7, 2.9);
+            let (mut hits, mut splits, mut escapes) = (0, 0, 0);
+            for slot in 0..layout.cells() {
+                let leaf = layout.leaf_of(slot);
+                for d in (0..layout.directions()).step_by(5) {
+                    for k in (0..layout.beams_per_cell_direction()).step_by(2) {
+                        let beam = BeamAt {
+                            dir: d,
+                            axis: k / nn,
+                            sexel: k % nn,
+                        };
+                        let (mut traced, mut replayed) = (Log::default(), Log::default());
+                        tr.trace_beam(leaf, beam, power, &mut traced);
+                        paths.replay(&tr, leaf, beam, power, &mut replayed);
+                        // Twice: the second reads the stored run.
+                        let mut again = Log::default();
+                        paths.replay(&tr, leaf, beam, power, &mut again);
+                        let mut fresh = Log::default();
+                        unkept.replay(&tr, leaf, beam, power, &mut fresh);
+                        for other in [&again, &fresh] {
+                            assert_eq!(replayed.deposits, other.deposits);
+                            assert_eq!(replayed.escapes, other.escapes);
+                            assert_eq!(replayed.hits, other.hits);
+                        }
+                        assert_eq!(traced.hits, replayed.hits);
+                        assert_eq!(traced.tally.beams, replayed.tally.beams);
+                        assert_eq!(traced.deposits.len(), replayed.deposits.len());
+                        for (a, b) in traced.deposits.iter().zip(&replayed.deposits) {
+                            assert_eq!((a.0, a.1), (b.0, b.1));
+                            // The same share to f32 rounding of the share itself.
+                            assert!((a.2 - b.2).abs().max_element() <= 1e-6 * power.z);
+                        }
+                        assert_eq!(traced.escapes.len(), replayed.escapes.len());
+                        // The replay's writes sum to the beam to f64 rounding.
+                        let sent: DVec3 = replayed.deposits.iter().map(|w| w.2).sum::<DVec3>()
+                            + replayed.escapes.iter().sum::<DVec3>()
+                            + replayed.hits.iter().map(|h| h.power).sum::<DVec3>();
+                        assert!((sent - power).abs().max_element() < 1e-12, "{sent} {power}");
+                        hits += (!replayed.hits.is_empty()) as usize;
+                        splits += (replayed.deposits.len() > 1) as usize;
+                        escapes += (!replayed.escapes.is_empty()) as usize;
+                    }
+                }
+            }
+            // The sample holds every kind of path; the limit kept the one table empty.
+            assert!(hits > 0 && splits > 0, "{hits} {splits} {escapes}");
+            assert!(paths.traced().0 > 0);
+            assert_eq!(unkept.traced().0, 0);
+        }
+    }
+}
