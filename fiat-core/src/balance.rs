@@ -1464,12 +1464,12 @@ impl Transport<'_> {
     }
 }
 
-/// Patches to a sexel's side ([`Transport::patch_of`]). Two patches a side distribute four
-/// times the hits of one; under the final gather (the default shading) one reads the same on
-/// every built-in scene (block L1 within 0.02 points, group means within 0.07), in about half
-/// the balancing work. Under the surface gather, scene 3a's ceiling reads 0.4 points darker
-/// with one (0.975 against 0.979 of the reference; docs/speed.md).
-pub const PATCH_SPLIT: usize = 1;
+/// Patches to a sexel's side ([`Transport::patch_of`]). With one, scene 3a's ceiling read 0.4
+/// points darker than with the paper's distribution of every hit under the surface gather;
+/// with two, 0.1 (docs/speed.md). Under the final gather one reads as two on every built-in
+/// scene and halves scene 2's balancing, but makes scene 1 (a curved surface of small
+/// triangles, shiny) 1.5 times slower: kept at two.
+pub const PATCH_SPLIT: usize = 2;
 
 /// Intra-cell inter-reflection stops when a generation carries less than this fraction of the
 /// power that entered the cell (the rest is booked as truncation loss, and reported).
