@@ -230,6 +230,26 @@ impl BeamPaths {
         }
     }
 
+    /// [`Self::with_run`] for the steps of one beam of `leaf`.
+    #[inline]
+    fn with_path<R>(
+        &self,
+        tr: &Transport<'_>,
+        leaf: usize,
+        beam: BeamAt,
+        f: impl FnOnce(&[Step]) -> R,
+    ) -> R {
+        // Beams are balanced only in cells that hold light: every such leaf has a slot.
+        let slot = tr
+            .layout
+            .slot(leaf)
+            .expect("a traced beam's leaf holds light");
+        let k = tr.layout.beams_per_cell_direction() / 3;
+        self.with_run(tr, slot, beam.dir, |run| {
+            f(run.path(beam.axis * k + beam.sexel))
+        })
+    }
+
     /// Each triangle the sub-rays of `beam` (of `leaf`) meet, to `f`: the sub-ray, its width,
     /// the ray parameter and the triangle.
     pub fn hits(
@@ -239,13 +259,8 @@ impl BeamPaths {
         beam: BeamAt,
         mut f: impl FnMut(&Ray, f32, f32, u32),
     ) {
-        let slot = tr
-            .layout
-            .slot(leaf)
-            .expect("a traced beam's leaf holds light");
-        let k = tr.layout.beams_per_cell_direction() / 3;
-        self.with_run(tr, slot, beam.dir, |run| {
-            for s in run.path(beam.axis * k + beam.sexel) {
+        self.with_path(tr, leaf, beam, |path| {
+            for s in path {
                 if !s.is_hit() {
                     break;
                 }
@@ -277,20 +292,8 @@ impl BeamPaths {
         power: DVec3,
         out: &mut impl Outlet,
     ) {
-        let slot = tr
-            .layout
-            .slot(leaf)
-            .expect("a traced beam's leaf holds light");
-        let k = tr.layout.beams_per_cell_direction() / 3;
-        self.with_run(tr, slot, beam.dir, |run| {
-            Self::send(
-                tr,
-                leaf,
-                beam,
-                run.path(beam.axis * k + beam.sexel),
-                power,
-                out,
-            );
+        self.with_path(tr, leaf, beam, |path| {
+            Self::send(tr, leaf, beam, path, power, out);
         });
     }
 
