@@ -11,6 +11,7 @@ use crate::crossing::FaceCrossings;
 use crate::directions::{DirectionSet, Face};
 use crate::field::{sexel, FieldLayout};
 use crate::geometry::{Aabb, Ray, Triangle};
+pub use crate::intra::IntraKey;
 use crate::octree::{Exit, Octree};
 use crate::paths::BeamPaths;
 use crate::reflectance::{lobe_sum, lobe_weights, mirror, power_calc, Reflectance, Scales};
@@ -158,19 +159,6 @@ fn bin_key(key: &IntraKey, patch: u32) -> BinKey {
         ((key.triangle as u64) << 33) | ((key.back as u64) << 32) | key.dir as u64,
         patch,
     )
-}
-
-/// Which intra-cell light a bin holds, within its cell: the triangle, the side the light
-/// arrives on (`back`: against the normal), and the incoming direction on glossy materials
-/// (`u32::MAX` on diffuse ones, where only the side matters).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
-pub struct IntraKey {
-    /// Triangle index.
-    pub triangle: u32,
-    /// Light arrives on the side opposite the normal.
-    pub back: bool,
-    /// Incoming direction (glossy) or `u32::MAX` (diffuse).
-    pub dir: u32,
 }
 
 /// The arrivals of one generation of intra-cell inter-reflection, merged per triangle side (and

@@ -10,7 +10,7 @@
 //! `max_intra_bounces`) and `rounding` (the difference between the f64 power a kernel computed
 //! and the change it made to an f32 beam).
 
-use crate::balance::IntraKey;
+use crate::intra::IntraKey;
 use glam::DVec3;
 
 /// The global budget, per channel, in watts.

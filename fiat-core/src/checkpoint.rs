@@ -26,9 +26,9 @@
 //! Writes are atomic: a temporary file in the destination's folder, flushed and synced, then
 //! renamed over the destination, so a crash during a write leaves the previous file whole.
 
-use crate::balance::IntraKey;
 use crate::budget::{Budget, CellBudget};
 use crate::error::{FiatError, Result};
+use crate::intra::IntraKey;
 use crate::reflectance::Normalisation;
 use crate::scene::Scene;
 use crate::solve::{Books, IntraLight, SolveOptions, Solver};

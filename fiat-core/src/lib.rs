@@ -32,6 +32,7 @@ pub mod error;
 pub mod field;
 pub mod geometry;
 pub mod interrupt;
+pub mod intra;
 pub mod io;
 pub mod lights;
 pub mod limits;

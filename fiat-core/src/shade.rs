@@ -5,17 +5,17 @@
 //! beam, plus the intra-cell light the solver recorded) and never writes it, so a solved scene
 //! can be shaded from any camera without balancing again.
 
-use crate::balance::{IntraKey, Transport};
+use crate::balance::Transport;
 use crate::camera::Camera;
 use crate::direct::brdf;
 use crate::direct::DirectLight;
 use crate::error::{FiatError, Result};
 use crate::field::sexel;
 use crate::geometry::Ray;
+use crate::intra::{IntraKey, IntraLight};
 use crate::octree::Exit;
 use crate::reflectance::mirror;
 use crate::sampling::{cosine_direction, jittered, lobe_direction, mix};
-use crate::solve::IntraLight;
 use crate::surface::SurfaceLight;
 use glam::{DVec3, Vec3};
 use std::collections::HashMap;

@@ -5,7 +5,7 @@
 //! a parallel strategy replaces only the balancing of one cell ([`Solver::balance_with`]).
 
 use crate::balance::{
-    Arrival, DirectOutlet, Facet, Hit, HitBins, IntraKey, KernelConfig, Outlet, Scratch, Transport,
+    Arrival, DirectOutlet, Facet, Hit, HitBins, KernelConfig, Outlet, Scratch, Transport,
 };
 use crate::budget::{Budget, CellBudget, Tally};
 use crate::crossing::FaceCrossings;
@@ -291,9 +291,7 @@ fn black_copy(scene: &Scene) -> Scene {
     black
 }
 
-/// Intra-cell light that arrived, per leaf and bin, accumulated over the solve: what shading
-/// needs besides the beams, since it never passes through a sexel.
-pub type IntraLight = std::collections::BTreeMap<(u32, IntraKey), DVec3>;
+pub use crate::intra::IntraLight;
 
 impl std::fmt::Debug for Solver {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
