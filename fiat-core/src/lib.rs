@@ -36,6 +36,7 @@ pub mod intra;
 pub mod io;
 pub mod lights;
 pub mod limits;
+pub mod lobe;
 pub mod octree;
 pub mod output;
 pub mod paths;

@@ -10,7 +10,7 @@
 //! times `Ks`), which a lobe normalised per incoming direction alone does not (it missed by 5%).
 //! Knows nothing of cells, beams or materials.
 
-use crate::reflectance::Exponent;
+use crate::lobe::Exponent;
 use glam::Vec3;
 
 /// Largest number of scaling sweeps; the fit stops earlier once every direction reflects
@@ -33,7 +33,7 @@ pub fn lobe_factors(dirs: &[Vec3], m: Vec3, ns: Exponent) -> Vec<f32> {
     // evaluates the lobe (f32), so the sums it normalises by match.
     let mut wc = vec![0.0f64; k * k];
     for (ia, &a) in above.iter().enumerate() {
-        let r = crate::reflectance::mirror(-dirs[a], m);
+        let r = crate::lobe::mirror(-dirs[a], m);
         for (ib, &b) in above.iter().enumerate() {
             wc[ia * k + ib] = ns.lobe(dirs[b].dot(r)) as f64 * cos[ib];
         }
@@ -86,7 +86,7 @@ pub fn lobe_factors(dirs: &[Vec3], m: Vec3, ns: Exponent) -> Vec<f32> {
 mod tests {
     use super::*;
     use crate::directions::DirectionSet;
-    use crate::reflectance::mirror;
+    use crate::lobe::mirror;
 
     /// `t_a sum_b W(a, b) c_b t_b` for every direction `a` above `m`.
     fn reflected(dirs: &[Vec3], m: Vec3, ns: Exponent, t: &[f32]) -> Vec<f64> {
