@@ -375,6 +375,24 @@ impl Octree {
         }
     }
 
+    /// The leaf that `x`, a point of `from`'s `face`, lies in on the side `dir` points to:
+    /// [`Self::locate`]'s answer. It descends from the node across the face when `x` lies
+    /// strictly inside it across the face's two axes, where the root's descent would reach that
+    /// node; on its edge (a ray that passes an edge or corner) the leaf entered may be a
+    /// diagonal one, and it descends from the root.
+    fn across_face(&self, from: usize, face: Face, x: Vec3, dir: Vec3) -> usize {
+        let inside = |b: &Aabb| {
+            (1..3).all(|k| {
+                let a = (face.axis + k) % 3;
+                x[a] > b.min[a] && x[a] < b.max[a]
+            })
+        };
+        match &self.across[from][2 * face.axis + face.max_side as usize] {
+            Some(n) if inside(&n.bounds) => self.descend(n.node as usize, n.origin, n.size, x, dir),
+            _ => self.locate(x, dir),
+        }
+    }
+
     /// Follows `ray` (origin inside or on leaf `from`) out of that leaf: the leaf it enters
     /// next, the entry point and face, or [`Exit::Escaped`] if it leaves the root cube.
     #[must_use]
@@ -391,23 +409,7 @@ impl Octree {
         } else {
             l.bounds.min[axis]
         };
-        // Descend from the node across the face when `x` lies strictly inside it across the
-        // face's two axes: the root's descent would reach that node. On its edge (a ray that
-        // passes an edge or corner), the leaf entered may be a diagonal one: from the root.
-        let f = 2 * face.axis + face.max_side as usize;
-        let inside = |b: &Aabb| {
-            (1..3).all(|k| {
-                let a = (axis + k) % 3;
-                x[a] > b.min[a] && x[a] < b.max[a]
-            })
-        };
-        let next = match &self.across[from][f] {
-            Some(n) if inside(&n.bounds) => {
-                self.descend(n.node as usize, n.origin, n.size, x, ray.dir)
-            }
-            _ => self.locate(x, ray.dir),
-        };
-        debug_assert_eq!(next, self.locate(x, ray.dir), "the node across a face");
+        let next = self.across_face(from, face, x, ray.dir);
         debug_assert_ne!(next, from, "a ray left leaf {from} into itself");
         let nb = &self.leaves[next].bounds;
         // The entry face of the next leaf: the plane through which `dir` enters that lies
@@ -441,6 +443,68 @@ impl Octree {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_node_across_a_face_finds_the_leaf_the_root_finds() {
+        // Uneven subdivision (a floor and one small triangle), so that faces meet larger,
+        // equal and smaller neighbours.
+        let mut tris = wall_scene();
+        tris.push(Triangle::new(
+            Vec3::new(0.6, 0.6, 0.6),
+            Vec3::new(0.62, 0.6, 0.6),
+            Vec3::new(0.6, 0.62, 0.6),
+        ));
+        let tree = Octree::build(&tris, 1, 5, 1 << 16).unwrap();
+        let mut rng = 0x2545_f491_4f6c_dd1du64;
+        let mut unit = || {
+            rng ^= rng << 13;
+            rng ^= rng >> 7;
+            rng ^= rng << 17;
+            (rng >> 40) as f32 / (1u64 << 24) as f32
+        };
+        let (mut checked, mut shortcuts, mut edges) = (0, 0, 0);
+        for (i, l) in tree.leaves().iter().enumerate() {
+            for face in Face::ALL {
+                if tree.on_root_boundary(i, face) {
+                    continue;
+                }
+                for k in 0..40 {
+                    let mut x = l.bounds.min
+                        + (l.bounds.max - l.bounds.min) * Vec3::new(unit(), unit(), unit());
+                    x[face.axis] = if face.max_side {
+                        l.bounds.max[face.axis]
+                    } else {
+                        l.bounds.min[face.axis]
+                    };
+                    // Some points on the face's edges and corners.
+                    if k % 8 == 0 {
+                        let a = (face.axis + 1) % 3;
+                        x[a] = l.bounds.min[a];
+                        edges += 1;
+                    }
+                    let mut dir = Vec3::new(unit() - 0.5, unit() - 0.5, unit() - 0.5);
+                    dir[face.axis] = if face.max_side {
+                        0.5 + unit()
+                    } else {
+                        -0.5 - unit()
+                    };
+                    let dir = dir.normalize();
+                    assert_eq!(
+                        tree.across_face(i, face, x, dir),
+                        tree.locate(x, dir),
+                        "leaf {i} {face:?} {x} {dir}"
+                    );
+                    checked += 1;
+                    let n = tree.across[i][2 * face.axis + face.max_side as usize].unwrap();
+                    shortcuts += usize::from(n.node != 0);
+                }
+            }
+        }
+        assert!(
+            checked > 1000 && shortcuts > checked / 2 && edges > 0,
+            "{checked} {shortcuts} {edges}"
+        );
+    }
 
     fn wall_scene() -> Vec<Triangle> {
         // The floor of a unit room: subdivision concentrates along it.

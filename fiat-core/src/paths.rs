@@ -14,7 +14,7 @@ use crate::balance::{Arrival, BeamAt, Outlet, Transport};
 use crate::budget::Tally;
 use crate::geometry::Ray;
 use glam::DVec3;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::OnceLock;
 
 /// A step of a beam's path, two words: a deposit (`a` the beam index, `b` the share's f32
@@ -97,10 +97,13 @@ impl Run {
 pub struct BeamPaths {
     /// Per (direction, slot), in the field's order, the run once traced.
     runs: Box<[OnceLock<Run>]>,
-    /// Bytes the runs may take; a run that would pass it is traced each time instead.
+    /// Bytes the runs may take; once a run does not fit, beams of runs not stored are traced
+    /// one at a time, each time they are balanced.
     limit_bytes: u64,
     /// Bytes the traced runs take.
     bytes: AtomicU64,
+    /// A run did not fit the limit: the rest are traced beam by beam, per call.
+    full: AtomicBool,
 }
 
 impl BeamPaths {
@@ -119,6 +122,7 @@ impl BeamPaths {
             runs: (0..runs).map(|_| OnceLock::new()).collect(),
             limit_bytes,
             bytes: AtomicU64::new(0),
+            full: AtomicBool::new(false),
         })
     }
 
@@ -144,8 +148,33 @@ impl BeamPaths {
         (done, self.runs.len())
     }
 
-    /// Traces the beams of `slot`'s cell in direction `d` (`tr` must have no paths of its
-    /// own, or must be tracing them).
+    /// Records the path of `beam` of `leaf` onto `steps` (`tr` must have no paths of its own,
+    /// or must be tracing them).
+    fn trace_path(tr: &Transport<'_>, leaf: usize, beam: BeamAt, steps: &mut Vec<Step>) {
+        let start = steps.len();
+        let mut recorder = Recorder {
+            steps,
+            tally: Tally::default(),
+        };
+        tr.trace_beam_rays(
+            leaf,
+            beam,
+            DVec3::ONE,
+            &mut recorder,
+            |rec, sub, _ray, _t, tri, _share| {
+                rec.steps.push(Step {
+                    a: HIT + sub as u32,
+                    b: tri,
+                });
+            },
+        );
+        // Hits first (a stable sort keeps each kind's order): then the last step of a beam
+        // carries a share, and replay gives it what the others leave, so the shares sum to
+        // the beam exactly.
+        steps[start..].sort_by_key(|s| !s.is_hit());
+    }
+
+    /// Traces the beams of `slot`'s cell in direction `d`.
     fn trace_run(tr: &Transport<'_>, slot: usize, d: usize) -> Run {
         let layout = tr.layout;
         let leaf = layout.leaf_of(slot);
@@ -153,34 +182,14 @@ impl BeamPaths {
         let per_direction = layout.beams_per_cell_direction();
         let mut starts = Vec::with_capacity(per_direction + 1);
         let mut steps = Vec::with_capacity(per_direction * 3);
-        let mut recorder = Recorder {
-            steps: &mut steps,
-            tally: Tally::default(),
-        };
         for k in 0..per_direction {
-            let start = recorder.steps.len();
-            starts.push(start as u32);
+            starts.push(steps.len() as u32);
             let beam = BeamAt {
                 dir: d,
                 axis: k / nn,
                 sexel: k % nn,
             };
-            tr.trace_beam_rays(
-                leaf,
-                beam,
-                DVec3::ONE,
-                &mut recorder,
-                |rec, sub, _ray, _t, tri, _share| {
-                    rec.steps.push(Step {
-                        a: HIT + sub as u32,
-                        b: tri,
-                    });
-                },
-            );
-            // Hits first (a stable sort keeps each kind's order): then the last step of a
-            // beam carries a share, and replay gives it what the others leave, so the shares
-            // sum to the beam exactly.
-            recorder.steps[start..].sort_by_key(|s| !s.is_hit());
+            Self::trace_path(tr, leaf, beam, &mut steps);
         }
         starts.push(steps.len() as u32);
         Run {
@@ -189,27 +198,24 @@ impl BeamPaths {
         }
     }
 
-    /// Calls `f` with the run of `slot` and `d`: the stored one, traced now if it is not yet,
-    /// or, where storing it would pass the limit, one traced for this call alone (the same
-    /// steps: the light never depends on the limit).
+    /// The stored run of `slot` and `d`, traced and stored now if it is not yet; `None` once
+    /// the limit has left no room for a run (the caller then traces the one beam it needs).
     #[inline]
-    fn with_run<R>(
-        &self,
-        tr: &Transport<'_>,
-        slot: usize,
-        d: usize,
-        f: impl FnOnce(&Run) -> R,
-    ) -> R {
+    fn stored_run(&self, tr: &Transport<'_>, slot: usize, d: usize) -> Option<&Run> {
         let cell = &self.runs[d * tr.layout.cells() + slot];
         if let Some(run) = cell.get() {
-            return f(run);
+            return Some(run);
+        }
+        if self.full.load(Ordering::Relaxed) {
+            return None;
         }
         let run = Self::trace_run(tr, slot, d);
         let bytes = run.bytes();
         let before = self.bytes.fetch_add(bytes, Ordering::Relaxed);
         if before + bytes > self.limit_bytes {
             self.bytes.fetch_sub(bytes, Ordering::Relaxed);
-            return f(&run);
+            self.full.store(true, Ordering::Relaxed);
+            return None;
         }
         let mut fresh = Some(run);
         let stored = cell.get_or_init(|| fresh.take().expect("initialised once"));
@@ -217,20 +223,12 @@ impl BeamPaths {
             // Another thread stored the run first (the same steps): count it once.
             self.bytes.fetch_sub(bytes, Ordering::Relaxed);
         }
-        f(stored)
+        Some(stored)
     }
 
-    /// Traces every run not traced yet (as far as the limit allows): what the balances would
-    /// do on first use, done at once, for a solve whose balances should allocate nothing.
-    pub fn trace_all(&self, tr: &Transport<'_>) {
-        for d in 0..tr.layout.directions() {
-            for slot in 0..tr.layout.cells() {
-                self.with_run(tr, slot, d, |_| ());
-            }
-        }
-    }
-
-    /// [`Self::with_run`] for the steps of one beam of `leaf`.
+    /// Calls `f` with the steps of `beam` of `leaf`: from its stored run, or, where the limit
+    /// leaves no room for the run, traced for this call alone (the same steps: the light never
+    /// depends on the limit).
     #[inline]
     fn with_path<R>(
         &self,
@@ -244,10 +242,29 @@ impl BeamPaths {
             .layout
             .slot(leaf)
             .expect("a traced beam's leaf holds light");
-        let k = tr.layout.beams_per_cell_direction() / 3;
-        self.with_run(tr, slot, beam.dir, |run| {
-            f(run.path(beam.axis * k + beam.sexel))
-        })
+        match self.stored_run(tr, slot, beam.dir) {
+            Some(run) => {
+                let k = tr.layout.beams_per_cell_direction() / 3;
+                f(run.path(beam.axis * k + beam.sexel))
+            }
+            None => {
+                let mut steps = Vec::new();
+                Self::trace_path(tr, leaf, beam, &mut steps);
+                f(&steps)
+            }
+        }
+    }
+
+    /// Traces every run not traced yet (as far as the limit allows): what the balances would
+    /// do on first use, done at once, for a solve whose balances should allocate nothing.
+    pub fn trace_all(&self, tr: &Transport<'_>) {
+        for d in 0..tr.layout.directions() {
+            for slot in 0..tr.layout.cells() {
+                if self.stored_run(tr, slot, d).is_none() {
+                    return;
+                }
+            }
+        }
     }
 
     /// Each triangle the sub-rays of `beam` (of `leaf`) meet, to `f`: the sub-ray, its width,
