@@ -481,7 +481,6 @@ fn balance(
         "balancing {} leaves (Ctrl-C stops at the next balance and writes the light so far)",
         solver.octree().leaves().len()
     );
-    let threshold = solver.options().threshold;
     let every = args.snapshot_every as usize;
     let mut snapshots = args.snapshots.clone();
     let mut lub = snapshots.as_ref().map(|_| shader.new_lub());
@@ -495,12 +494,11 @@ fn balance(
         if balances % every != 0 {
             continue;
         }
-        let left = solver.budget().unprocessed_fraction();
-        // Progress on a log scale from all power unprocessed to the threshold.
-        let done = (left.max(threshold).ln() / threshold.ln()).clamp(0.0, 1.0);
-        bar.set_position((done * 1000.0) as u64);
+        let progress = solver.progress();
+        bar.set_position((progress.fraction() * 1000.0) as u64);
         bar.set_message(format!(
-            "{balances} balances, unprocessed {left:.2e} of emitted"
+            "{balances} balances, unprocessed {:.2e} of emitted",
+            progress.unprocessed
         ));
         if let (Some(dir), Some(lub)) = (&snapshots, lub.as_mut()) {
             let dirty = solver.take_dirty();

@@ -122,3 +122,131 @@ fn an_interrupt_from_another_thread_stops_at_a_balance_and_the_solve_continues()
     // Part of it ran on another strategy, whose sums round in another order.
     assert!(rel(resumed.budget.absorbed, straight.budget.absorbed) < 1e-6);
 }
+
+/// Solves `scene` under `options`, serially or with two-thread direction ownership, raising
+/// `interrupt` from another thread once `at` balances are made; the observer waits until that
+/// thread has raised it. Returns the report and every observed progress.
+fn solve_raised_at(
+    solver: &mut Solver,
+    interrupt: &fiat::Interrupt,
+    parallel: bool,
+    at: usize,
+) -> (fiat::SolveReport, Vec<fiat::Progress>) {
+    let (ask, asked) = std::sync::mpsc::channel::<()>();
+    let (done, raised) = std::sync::mpsc::channel::<()>();
+    let raiser = {
+        let interrupt = interrupt.clone();
+        std::thread::spawn(move || {
+            if asked.recv().is_ok() {
+                interrupt.raise();
+                done.send(()).unwrap();
+            }
+        })
+    };
+    let mut seen = Vec::new();
+    let observe = |p: &fiat::Progress| {
+        seen.push(*p);
+        if p.balances == at {
+            ask.send(()).unwrap();
+            raised.recv().unwrap();
+        }
+        ControlFlow::Continue(())
+    };
+    let report = if parallel {
+        let mut strategy = fiat::parallel::DirectionOwnership::deterministic(2).unwrap();
+        fiat::parallel::solve_observed(solver, &mut strategy, observe).unwrap()
+    } else {
+        solver.solve_observed(observe)
+    };
+    drop(ask);
+    raiser.join().unwrap();
+    (report, seen)
+}
+
+#[test]
+fn a_raise_from_another_thread_stops_before_the_next_balance_and_the_solve_continues_exactly() {
+    let scene = scenes::scene3a();
+    for parallel in [false, true] {
+        let run = |solver: &mut Solver| {
+            if parallel {
+                let mut strategy = fiat::parallel::DirectionOwnership::deterministic(2).unwrap();
+                fiat::parallel::solve(solver, &mut strategy).unwrap()
+            } else {
+                solver.solve()
+            }
+        };
+        let mut straight = Solver::new(&scene, options()).unwrap();
+        let whole = run(&mut straight);
+        let at = whole.balances / 3;
+        assert!(at >= 2, "{} balances in all", whole.balances);
+
+        let mut solver = Solver::new(&scene, options()).unwrap();
+        let interrupt = fiat::Interrupt::new();
+        solver.set_interrupt(interrupt.clone());
+        let (report, seen) = solve_raised_at(&mut solver, &interrupt, parallel, at);
+        // The raise happened before the next balance's check: not one balance more.
+        assert_eq!(
+            (report.stop, report.balances),
+            (StopReason::Interrupted, at),
+            "parallel {parallel}"
+        );
+        assert_balanced(&solver, "interrupted by another thread");
+        // One progress report a balance, in order, each what the budget said then.
+        assert_eq!(seen.len(), at);
+        for (k, p) in seen.iter().enumerate() {
+            assert_eq!(p.balances, k + 1);
+            assert!((0.0..=1.0).contains(&p.fraction()));
+            assert_eq!(p.threshold, options().threshold);
+        }
+        assert!(seen.windows(2).all(|w| w[1].elapsed >= w[0].elapsed));
+        let last = seen.last().unwrap();
+        assert_eq!(last.unprocessed, report.budget.unprocessed_fraction());
+        assert!(last.unprocessed > 0.0 && last.fraction() < 1.0);
+
+        // Cleared, it goes on to exactly the light of the solve never stopped.
+        interrupt.clear();
+        let resumed = run(&mut solver);
+        assert_eq!(resumed.stop, whole.stop);
+        assert_eq!(resumed.balances, whole.balances);
+        assert_eq!(resumed.budget, whole.budget, "parallel {parallel}");
+        assert!(
+            solver.field().gathered() == straight.field().gathered(),
+            "parallel {parallel}: the resumed field differs"
+        );
+    }
+}
+
+#[test]
+fn a_time_limit_counts_from_the_start_of_solving_and_a_stopped_solve_continues() {
+    let scene = scenes::scene2();
+    let limit = std::time::Duration::from_millis(150);
+    let options = SolveOptions {
+        time_limit: Some(limit),
+        threshold: 1e-12,
+        ..options()
+    };
+    let mut solver = Solver::new(&scene, options).unwrap();
+    // Built long before it is solved: the limit counts from the solve, not from building.
+    std::thread::sleep(2 * limit);
+    assert_eq!(solver.progress().elapsed, std::time::Duration::ZERO);
+    let first = solver.solve();
+    assert!(first.balances >= 1, "the first run balanced nothing");
+    assert_balanced(&solver, "stopped by the time limit");
+    if first.stop == StopReason::TimeLimit {
+        // Stopped by the limit, the next run gets as long again.
+        let second = solver.solve();
+        assert!(
+            second.balances > first.balances,
+            "a stopped solve did not continue: {} then {} balances",
+            first.balances,
+            second.balances
+        );
+        assert!(matches!(
+            second.stop,
+            StopReason::TimeLimit | StopReason::Converged
+        ));
+    } else {
+        // A fast machine: it converged within the limit.
+        assert_eq!(first.stop, StopReason::Converged);
+    }
+}

@@ -16,10 +16,12 @@ use crate::geometry::{Ray, Triangle};
 use crate::lights::{emitter_samples, split_direction};
 use crate::octree::{Octree, MAX_SUPPORTED_DEPTH};
 use crate::paths::BeamPaths;
+use crate::progress::Progress;
 use crate::reflectance::{Normalisation, Reflectance};
 use crate::scene::Scene;
 use glam::{DVec3, Vec3};
 use std::f64::consts::PI;
+use std::ops::ControlFlow;
 
 /// Settings of a solve. Every field is checked by [`SolveOptions::validate`] before anything
 /// large is allocated.
@@ -68,8 +70,9 @@ pub struct SolveOptions {
     pub emission_rays: usize,
     /// Largest light field allowed, in bytes. Default 4 GiB.
     pub memory_limit_bytes: u64,
-    /// Stop balancing once this much time has passed since the solver was built, if set.
-    /// Default none.
+    /// Stop balancing once this much time has passed since this run of the solve began (its
+    /// first balance after the solver was built or last stopped), if set: a solve stopped by
+    /// it can be continued for as long again. Default none.
     pub time_limit: Option<std::time::Duration>,
 }
 
@@ -227,7 +230,11 @@ pub struct Solver {
     intra: IntraLight,
     /// Leaves whose light changed since [`Solver::take_dirty`] was last called.
     dirty: Vec<bool>,
-    started: std::time::Instant,
+    /// When this run of the solve began: its first step after the solver was built or last
+    /// stopped ([`SolveOptions::time_limit`] counts from it); `None` between runs.
+    clock: Option<std::time::Instant>,
+    /// Why the last run stopped, until the next balance.
+    last_stop: Option<StopReason>,
     cancelled: bool,
     /// Checked before every balance ([`Solver::set_interrupt`]).
     interrupt: Option<crate::interrupt::Interrupt>,
@@ -443,7 +450,8 @@ impl Solver {
             scratch: Scratch::default(),
             intra: IntraLight::new(),
             dirty: vec![true; leaves],
-            started: std::time::Instant::now(),
+            clock: None,
+            last_stop: None,
             cancelled: false,
             interrupt: None,
             directional: scene
@@ -832,7 +840,7 @@ impl Solver {
         } else if self
             .options
             .time_limit
-            .is_some_and(|t| self.started.elapsed() >= t)
+            .is_some_and(|t| self.clock.is_some_and(|c| c.elapsed() >= t))
         {
             Some(StopReason::TimeLimit)
         } else if self.next_cell().is_none() {
@@ -856,14 +864,35 @@ impl Solver {
         &mut self,
         f: impl FnOnce(&Transport<'_>, usize, &mut [Vec3], &mut [Vec3], &mut Tally, &mut Scratch),
     ) -> Option<usize> {
-        if self.stop_reason().is_some() {
+        self.clock.get_or_insert_with(std::time::Instant::now);
+        let next = match self.stop_reason() {
+            None => self.next_cell(),
+            Some(_) => None,
+        };
+        let Some(leaf) = next else {
+            // The run ends here: the next step starts a new one, with its own clock.
+            self.last_stop = Some(self.stop_reason().unwrap_or(StopReason::Exhausted));
+            self.clock = None;
             return None;
-        }
-        let leaf = self.next_cell()?;
+        };
         self.balance_with(leaf, |tr, pending, gathered, tally, scratch| {
             f(tr, leaf, pending, gathered, tally, scratch)
         });
+        self.last_stop = None;
         Some(leaf)
+    }
+
+    /// How far the solve has come: balances made, the unprocessed fraction of the emitted
+    /// power, and the time since this run began (zero between runs).
+    #[must_use]
+    pub fn progress(&self) -> Progress {
+        Progress::new(
+            self.balances,
+            self.budget.unprocessed_fraction(),
+            self.options.threshold,
+            self.clock
+                .map_or(std::time::Duration::ZERO, |c| c.elapsed()),
+        )
     }
 
     /// Stops this solve at its next balance once `interrupt` is raised (from any thread), with
@@ -875,16 +904,75 @@ impl Solver {
 
     /// Balances cells, largest unprocessed power first, until converged or a limit is hit.
     pub fn solve(&mut self) -> SolveReport {
+        self.solve_observed(|_| ControlFlow::Continue(()))
+    }
+
+    /// Solves like [`Solver::solve`], calling `observe` after every balance with the
+    /// [`Progress`] so far; [`ControlFlow::Break`] stops the solve there
+    /// ([`StopReason::Cancelled`]), its budget balanced, to be shaded, saved or continued.
+    /// To stop it from another thread, give it an [`crate::Interrupt`].
+    ///
+    /// ```
+    /// use std::ops::ControlFlow;
+    /// let scene = fiat_core::scenes::scene2a();
+    /// let options = fiat_core::SolveOptions { directions: 48, max_depth: 2, ..Default::default() };
+    /// let mut solver = fiat_core::Solver::new(&scene, options)?;
+    /// let report = solver.solve_observed(|p| {
+    ///     eprintln!("{} balances, {:.0}% done", p.balances, 100.0 * p.fraction());
+    ///     ControlFlow::Continue(())
+    /// });
+    /// assert_eq!(report.stop, fiat_core::StopReason::Converged);
+    /// # Ok::<(), fiat_core::FiatError>(())
+    /// ```
+    pub fn solve_observed(
+        &mut self,
+        observe: impl FnMut(&Progress) -> ControlFlow<()>,
+    ) -> SolveReport {
+        self.solve_observed_with(observe, |tr, leaf, pending, gathered, tally, scratch| {
+            tr.balance_cell(leaf, pending, gathered, tally, scratch)
+        })
+    }
+
+    /// [`Solver::solve_observed`] with another balancer of one cell (a parallel strategy),
+    /// as in [`Solver::step_with`].
+    pub fn solve_observed_with(
+        &mut self,
+        mut observe: impl FnMut(&Progress) -> ControlFlow<()>,
+        mut balance: impl FnMut(
+            &Transport<'_>,
+            usize,
+            &mut [Vec3],
+            &mut [Vec3],
+            &mut Tally,
+            &mut Scratch,
+        ),
+    ) -> SolveReport {
         self.cancelled = false;
-        while self.step().is_some() {}
+        while self.step_with(&mut balance).is_some() {
+            if observe(&self.progress()).is_break() {
+                self.cancel_run();
+                break;
+            }
+        }
         self.report()
+    }
+
+    /// Ends the run at an observer's request: the report says [`StopReason::Cancelled`], and
+    /// the next step starts a new run.
+    fn cancel_run(&mut self) {
+        self.cancelled = true;
+        self.last_stop = Some(StopReason::Cancelled);
+        self.clock = None;
     }
 
     /// The state now, as a report.
     #[must_use]
     pub fn report(&self) -> SolveReport {
         SolveReport {
-            stop: self.stop_reason().unwrap_or(StopReason::Running),
+            stop: self
+                .stop_reason()
+                .or(self.last_stop)
+                .unwrap_or(StopReason::Running),
             balances: self.balances,
             budget: self.budget,
         }
@@ -1050,7 +1138,7 @@ impl Solver {
                 }
                 self.dirty.iter_mut().for_each(|d| *d = false);
                 if observe(lub, &self.budget, self.balances).is_break() {
-                    self.cancelled = true;
+                    self.cancel_run();
                     break;
                 }
                 if !stepped {

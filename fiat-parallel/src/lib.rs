@@ -10,7 +10,8 @@
 //! [`DirectionOwnership`] (the paper's scheme, Figure 7, with ownership dealt in chunks),
 //! [`Atomics`] (lock-free accumulation) and [`RayonReduce`] (work stealing with folds and a
 //! reduce). Build the solver with [`solver`] so the setup's emitter light runs on the strategy's
-//! threads too ([`Strategy::distribute`]), then run it with [`solve`] or [`solve_progressive`].
+//! threads too ([`Strategy::distribute`]), then run it with [`solve`], [`solve_observed`] (a
+//! progress callback) or [`solve_progressive`].
 //! `unsafe` lives in one module (`shared`), used only by the strategies whose threads write any
 //! sexel; the timing of phases is one module (`phase`), shared by the pooled strategies.
 #![deny(missing_docs)]
@@ -190,6 +191,21 @@ pub fn solve_progressive(
                 strategy.balance_cell(tr, leaf, pending, gathered, tally, scratch)
             },
         )
+    })
+}
+
+/// [`Solver::solve_observed`] with `strategy` balancing every cell: after every balance
+/// `observe` gets the [`fiat_core::Progress`] so far, and may stop the solve.
+pub fn solve_observed(
+    solver: &mut Solver,
+    strategy: &mut dyn Strategy,
+    observe: impl FnMut(&fiat_core::Progress) -> ControlFlow<()>,
+) -> Result<SolveReport, ParallelError> {
+    let name = strategy.name();
+    guard(name, || {
+        solver.solve_observed_with(observe, |tr, leaf, pending, gathered, tally, scratch| {
+            strategy.balance_cell(tr, leaf, pending, gathered, tally, scratch)
+        })
     })
 }
 
