@@ -685,3 +685,109 @@ fn option_enums_print_the_names_they_parse() {
         assert!(message.contains(field), "{field}: {message}");
     }
 }
+
+/// The glossy part of the direct light at `p` (normal `m`, seen from `to_eye`) from the
+/// emitting square `x in [0, 1], y in [0, 1], z = 0` of radiance 1 facing +z, by a quadrature
+/// of its own: midpoints of a grid graded towards the point of the square nearest `p` (cells
+/// shrink as `t^3` towards the edge y = 0 and towards x = p.x), so the `1 / r^2` near it is
+/// resolved.
+fn glossy_direct_by_quadrature(s: &Material, p: Vec3, m: Vec3, to_eye: Vec3) -> f64 {
+    let k = 2000;
+    let (p, m, to_eye) = (p.as_dvec3(), m.as_dvec3(), to_eye.as_dvec3());
+    let n = s.ns as f64;
+    // Cells of [0, 1] graded towards `at`: (midpoint, width).
+    let graded = |at: f64| -> Vec<(f64, f64)> {
+        let mut cells = Vec::new();
+        for (length, sign) in [(at, -1.0), (1.0 - at, 1.0)] {
+            for j in 0..k {
+                let (t0, t1) = (j as f64 / k as f64, (j + 1) as f64 / k as f64);
+                let (a, b) = (
+                    at + sign * length * t0.powi(3),
+                    at + sign * length * t1.powi(3),
+                );
+                cells.push((0.5 * (a + b), (b - a).abs()));
+            }
+        }
+        cells
+    };
+    let (xs, ys) = (graded(p.x.clamp(0.0, 1.0)), graded(0.0));
+    let mut sum = 0.0;
+    for &(y, dy) in ys.iter().filter(|c| c.1 > 0.0) {
+        for &(x, dx) in &xs {
+            let d = DVec3::new(x, y, 0.0) - p;
+            let r2 = d.length_squared();
+            let wi = d / r2.sqrt();
+            let (cos_s, cos_e) = (wi.dot(m), -wi.z);
+            if cos_s <= 0.0 || cos_e <= 0.0 {
+                continue;
+            }
+            let r = 2.0 * wi.dot(m) * m - wi; // mirror of the incoming light about m
+            let lobe = r.dot(to_eye).max(0.0).powf(n);
+            let f = s.ks.x as f64 * (n + 1.0) / (2.0 * std::f64::consts::PI) * lobe / to_eye.dot(m);
+            sum += f * cos_s * cos_e / r2 * dx * dy;
+        }
+    }
+    sum
+}
+
+#[test]
+fn glossy_direct_light_next_to_an_emitter_is_integrated_by_solid_angle() {
+    // A glossy floor meeting an emitting wall, as in a room's corner: points 1-50 mm from the
+    // edge, their lobe towards the wall. By area, the emitter's points next to the edge
+    // weigh 1 / r^2 and a 12 x 12 grid misses most of the light there (the glossy furnace's
+    // corner seams read 30-37% off).
+    let mut scene = Scene::new("glossy corner");
+    let floor = scene.add_material(Material::glossy(
+        "floor",
+        Vec3::splat(0.2),
+        Vec3::splat(0.3),
+        10.0,
+    ));
+    let wall = scene.add_material(Material::diffuse("wall", Vec3::ZERO).with_emission(Vec3::ONE));
+    let p3 = Vec3::new;
+    scene.add_quad(
+        p3(0., 0., 0.),
+        p3(0., 0., 1.),
+        p3(1., 0., 1.),
+        p3(1., 0., 0.),
+        floor,
+    );
+    scene.add_quad(
+        p3(0., 0., 0.),
+        p3(1., 0., 0.),
+        p3(1., 1., 0.),
+        p3(0., 1., 0.),
+        wall,
+    );
+    let options = SolveOptions {
+        directions: 48,
+        max_depth: 1,
+        threshold: 1e-1,
+        ..SolveOptions::default()
+    };
+    let mut solver = Solver::new(&scene, options).unwrap();
+    solver.solve();
+    let view = solver.light_view();
+    let tr = &view.transport;
+    let material = &scene.materials[floor as usize];
+    for gap in [0.001f32, 0.01, 0.05] {
+        let p = Vec3::new(0.45, 0.0, gap);
+        let eye = Vec3::new(0.5, 0.3, 0.4);
+        let ray = fiat::Ray::new(eye, (p - eye).normalize());
+        let (t, leaf, tri) = fiat::shade::ray_intersect(tr, &ray).unwrap();
+        let at = ray.at(t);
+        let to_eye = (eye - at).normalize();
+        let (l, e) = view.direct.reflected(tr, leaf, tri, at, Vec3::Y, to_eye);
+        // Kd / pi of the irradiance is exact by Lambert's formula; the rest is the lobe's.
+        let glossy = l.x - 0.2 / std::f64::consts::PI * e.x;
+        let exact = glossy_direct_by_quadrature(material, at, Vec3::Y, to_eye);
+        let err = (glossy - exact).abs() / exact;
+        println!("{gap} m from the wall: glossy direct {glossy:.5}, quadrature {exact:.5}");
+        assert!(exact > 0.01, "the lobe must see the wall");
+        assert!(
+            err < 0.01,
+            "{gap} m from the wall: off by {:.2}%",
+            err * 100.0
+        );
+    }
+}

@@ -1,6 +1,7 @@
 //! Direct light at a visible point, exactly (issues 13 and 14): shadow rays to stratified,
-//! deterministic points of every area emitter and one to every directional light, evaluated
-//! with the continuous BRDF of design note section 6.
+//! deterministic points of every area emitter (strata of equal area, or of equal solid angle
+//! where the emitter is large seen from the point) and one to every directional light,
+//! evaluated with the continuous BRDF of design note section 6.
 //!
 //! Why: the light field carries an emitter's light from one point per triangle and cell along
 //! 192 directions, and a directional light split over the directions next to it, so direct
@@ -19,7 +20,7 @@
 use crate::balance::{SegmentEnd, Transport};
 use crate::geometry::Ray;
 use crate::reflectance::{mirror, Surface};
-use crate::sampling::{mix, triangle_point, unit};
+use crate::sampling::{mix, triangle_point, unit, SphericalTriangle};
 use glam::{DVec3, Vec3};
 use std::f64::consts::PI;
 
@@ -29,6 +30,11 @@ pub const MAX_STRATA: usize = 12;
 /// Strata per side of an emitter triangle seen from a distance equal to its size (sqrt of its
 /// area); more when closer, at least [`MIN_STRATA`].
 pub const STRATA_AT_UNIT_DISTANCE: f64 = 4.0;
+
+/// Solid angle (sr) above which an emitter triangle's direct light is stratified by solid
+/// angle instead of by area: seen that large, its nearest points are too close for equal
+/// areas to weigh alike (a room's corner, where two emitting walls meet).
+pub const BY_SOLID_ANGLE_ABOVE: f64 = 0.05;
 
 /// Coarsest stratification of an emitter triangle: `MIN_STRATA^2` points. In a penumbra the
 /// points' visibility is the visible fraction: at 2 (4 points) the Cornell box's floor beside
@@ -288,31 +294,57 @@ impl DirectLight {
             let dist = (c - p).length().max(1e-9) as f64;
             let strata = ((STRATA_AT_UNIT_DISTANCE * area.sqrt() / dist).ceil() as usize)
                 .clamp(MIN_STRATA, MAX_STRATA);
-            let da = area / (strata * strata) as f64;
-            // The stratified points give visibility and the glossy lobe; the diffuse part is
-            // scaled to the exact unoccluded irradiance (Lambert's polygon formula), so that a
-            // receiver close to an emitter (a room's corner) is not under-sampled.
+            // The stratified directions give visibility and the glossy lobe; the diffuse part
+            // is scaled to the exact unoccluded irradiance (Lambert's polygon formula), so that
+            // a receiver close to an emitter (a room's corner) is not under-sampled.
             let (mut seen, mut all) = (0.0f64, 0.0f64);
             let mut glossy = DVec3::ZERO;
-            for q in f.triangle.sub_centroids(strata) {
-                let d = q - p;
-                let r2 = d.length_squared() as f64;
-                if r2 <= 0.0 {
-                    continue;
-                }
-                let wi = d.normalize();
-                let cos_e = -(wi.dot(f.normal)) as f64;
-                let cos_s = wi.dot(m) as f64;
-                if cos_e <= 0.0 || cos_s <= 0.0 {
-                    continue;
-                }
-                let w = cos_s * cos_e * da / r2;
+            let mut add = |wi: Vec3, r: f32, w: f64| {
                 all += w;
-                if !self.visible(tr, leaf, tri, p, wi, r2.sqrt() as f32, light) {
-                    continue;
+                if self.visible(tr, leaf, tri, p, wi, r, light) {
+                    seen += w;
+                    glossy += (brdf(s, to_eye, wi, m) - s.kd / PI) * ke * w;
                 }
-                seen += w;
-                glossy += (brdf(s, to_eye, wi, m) - s.kd / PI) * ke * w;
+            };
+            let near = SphericalTriangle::new(p, &f.triangle.v)
+                .filter(|st| st.solid_angle() > BY_SOLID_ANGLE_ABOVE);
+            if let Some(st) = near {
+                // Large seen from p: strata of equal solid angle, weight cos dOmega. By area,
+                // the points next to p would weigh 1 / r^2: a glossy corner read 30% off.
+                let d_omega = st.solid_angle() / (strata * strata) as f64;
+                let (n, h) = (f.normal.as_dvec3(), (f.triangle.v[0] - p).dot(f.normal));
+                for i in 0..strata * strata {
+                    let (u, v) = (i % strata, i / strata);
+                    let wi = st.sample(
+                        (u as f64 + 0.5) / strata as f64,
+                        (v as f64 + 0.5) / strata as f64,
+                    );
+                    let (cos_e, cos_s) = (-wi.dot(n), wi.dot(m.as_dvec3()));
+                    if cos_e <= 0.0 || cos_s <= 0.0 {
+                        continue;
+                    }
+                    add(
+                        wi.as_vec3(),
+                        (f64::from(h) / wi.dot(n)) as f32,
+                        cos_s * d_omega,
+                    );
+                }
+            } else {
+                let da = area / (strata * strata) as f64;
+                for q in f.triangle.sub_centroids(strata) {
+                    let d = q - p;
+                    let r2 = d.length_squared() as f64;
+                    if r2 <= 0.0 {
+                        continue;
+                    }
+                    let wi = d.normalize();
+                    let cos_e = -(wi.dot(f.normal)) as f64;
+                    let cos_s = wi.dot(m) as f64;
+                    if cos_e <= 0.0 || cos_s <= 0.0 {
+                        continue;
+                    }
+                    add(wi, r2.sqrt() as f32, cos_s * cos_e * da / r2);
+                }
             }
             if all > 0.0 {
                 let e = ke * (polygon_irradiance(&f.triangle.v, p, m) * seen / all);

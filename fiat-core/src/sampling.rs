@@ -1,12 +1,13 @@
 //! Deterministic sample patterns shared by the kernels that sample continuous directions
-//! (issue 13): the first flight's rays ([`crate::shoot`]) and shading's final gather
-//! ([`crate::shade::Gather::Final`]).
+//! (issue 13): the first flight's rays ([`crate::shoot`]), shading's final gather
+//! ([`crate::shade::Gather::Final`]) and the direct light of a nearby emitter
+//! ([`crate::direct`], by solid angle).
 //!
 //! Owns pure functions of their arguments (a counter-based generator, a jittered grid, the
 //! cosine law), so every strategy, thread count and run draws the same numbers. Knows nothing
 //! of the scene.
 
-use glam::Vec3;
+use glam::{DVec3, Vec3};
 use std::f32::consts::PI;
 
 /// SplitMix64: the counter-based generator of the rays' directions (a pure function of the
@@ -58,9 +59,159 @@ pub(crate) fn lobe_direction(axis: Vec3, n: f32, u: f32, v: f32) -> Vec3 {
     (t * (sin * phi.cos()) + b * (sin * phi.sin()) + axis * cos).normalize()
 }
 
+/// The directions from a point towards a triangle, as a spherical triangle: sampled uniformly
+/// by solid angle (Arvo 1995, "Stratified sampling of spherical triangles"), so that a
+/// receiver next to an emitter (a room's corner) integrates its light without the `1 / r^2`
+/// of points spread by area.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct SphericalTriangle {
+    a: DVec3,
+    b: DVec3,
+    /// The unit tangent at `a` of the great arc towards `c`.
+    towards_c: DVec3,
+    alpha: f64,
+    cos_ab: f64,
+    area: f64,
+}
+
+impl SphericalTriangle {
+    /// The triangle `v` seen from `p`; `None` when it is degenerate seen from there (`p` in
+    /// its plane, or a solid angle too small for the construction's precision).
+    pub(crate) fn new(p: Vec3, v: &[Vec3; 3]) -> Option<Self> {
+        let p = p.as_dvec3();
+        let unit = |x: Vec3| (x.as_dvec3() - p).try_normalize();
+        let (a, b, c) = (unit(v[0])?, unit(v[1])?, unit(v[2])?);
+        // The angle at `x` between the great arcs towards `y` and `z`.
+        let tangent = |x: DVec3, y: DVec3| (y - x * x.dot(y)).try_normalize();
+        let angle = |x: DVec3, y: DVec3, z: DVec3| -> Option<f64> {
+            Some(tangent(x, y)?.dot(tangent(x, z)?).clamp(-1.0, 1.0).acos())
+        };
+        let alpha = angle(a, b, c)?;
+        let area = alpha + angle(b, c, a)? + angle(c, a, b)? - std::f64::consts::PI;
+        (area > 1e-6).then_some(Self {
+            a,
+            b,
+            towards_c: tangent(a, c)?,
+            alpha,
+            cos_ab: a.dot(b),
+            area,
+        })
+    }
+
+    /// Its solid angle, in steradians.
+    pub(crate) fn solid_angle(&self) -> f64 {
+        self.area
+    }
+
+    /// The unit direction for `(u, v)` in the unit square: uniform by solid angle, and the
+    /// map keeps strata (a grid over the square is a partition of the triangle into cells of
+    /// equal solid angle).
+    pub(crate) fn sample(&self, u: f64, v: f64) -> DVec3 {
+        let (a, b) = (self.a, self.b);
+        let (sin_alpha, cos_alpha) = self.alpha.sin_cos();
+        // The sub-triangle A B C' of area u x area: C' on the arc from A to C.
+        let (s, t) = (u * self.area - self.alpha).sin_cos();
+        let (p, q) = (t - cos_alpha, s + sin_alpha * self.cos_ab);
+        let denominator = (q * s + p * t) * sin_alpha;
+        let cos_b = if denominator.abs() > 1e-300 {
+            (((q * t - p * s) * cos_alpha - q) / denominator).clamp(-1.0, 1.0)
+        } else {
+            1.0
+        };
+        let c = a * cos_b + self.towards_c * (1.0 - cos_b * cos_b).max(0.0).sqrt();
+        // Then uniformly along the arc from B to C', by the cosine of its length.
+        let z = 1.0 - v * (1.0 - c.dot(b));
+        match (c - b * c.dot(b)).try_normalize() {
+            Some(tangent) => (b * z + tangent * (1.0 - z * z).max(0.0).sqrt()).normalize(),
+            None => b,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Whether the ray from `p` along unit `w` meets the triangle `v` (Möller-Trumbore).
+    fn meets(p: DVec3, w: DVec3, v: &[Vec3; 3]) -> bool {
+        let (v0, v1, v2) = (v[0].as_dvec3(), v[1].as_dvec3(), v[2].as_dvec3());
+        let (e1, e2) = (v1 - v0, v2 - v0);
+        let h = w.cross(e2);
+        let det = e1.dot(h);
+        let s = p - v0;
+        let (b1, q) = (s.dot(h) / det, s.cross(e1));
+        let b2 = w.dot(q) / det;
+        let t = e2.dot(q) / det;
+        let tol = 1e-9;
+        b1 >= -tol && b2 >= -tol && b1 + b2 <= 1.0 + tol && t > 0.0
+    }
+
+    #[test]
+    fn spherical_triangle_samples_cover_it_uniformly_by_solid_angle() {
+        let v = [
+            Vec3::new(0.0, 1.0, 0.0),
+            Vec3::new(1.0, 1.0, 0.0),
+            Vec3::new(0.0, 1.0, 1.0),
+        ];
+        for p in [
+            Vec3::new(0.2, 0.0, 0.3),    // below, facing it
+            Vec3::new(0.05, 0.99, 0.02), // all but touching it: near a hemisphere
+            Vec3::new(3.0, -2.0, 5.0),   // far and oblique
+        ] {
+            let st = SphericalTriangle::new(p, &v).unwrap();
+            // Solid angle: Van Oosterom and Strackee's closed form.
+            let (a, b, c) = (
+                v[0].as_dvec3() - p.as_dvec3(),
+                v[1].as_dvec3() - p.as_dvec3(),
+                v[2].as_dvec3() - p.as_dvec3(),
+            );
+            let (la, lb, lc) = (a.length(), b.length(), c.length());
+            let omega = 2.0
+                * a.dot(b.cross(c))
+                    .abs()
+                    .atan2(la * lb * lc + a.dot(b) * lc + b.dot(c) * la + c.dot(a) * lb);
+            assert!(
+                (st.solid_angle() - omega).abs() < 1e-9 * omega.max(1.0),
+                "at {p}: {} against {omega}",
+                st.solid_angle()
+            );
+            // Every sample is a direction towards the triangle, and the cosine-weighted sum
+            // over a stratified grid is the form factor's integral: the triangle's
+            // projection on the plane y = 0 below p (exact by Lambert's formula for a plane
+            // parallel to the receiver: half the sum of the edges' angles times their normals).
+            let side = 300;
+            let mut cosine = 0.0;
+            for i in 0..side {
+                for j in 0..side {
+                    let (u, w) = (
+                        (i as f64 + 0.5) / side as f64,
+                        (j as f64 + 0.5) / side as f64,
+                    );
+                    let d = st.sample(u, w);
+                    assert!((d.length() - 1.0).abs() < 1e-9);
+                    assert!(
+                        meets(p.as_dvec3(), d, &v),
+                        "at {p}: sample ({u}, {w}) misses"
+                    );
+                    cosine += d.y.abs();
+                }
+            }
+            cosine *= omega / (side * side) as f64;
+            let lambert: f64 = [(a, b), (b, c), (c, a)]
+                .iter()
+                .map(|(x, y)| {
+                    let n = x.cross(*y).normalize();
+                    x.angle_between(*y) * n.y
+                })
+                .sum::<f64>()
+                .abs()
+                * 0.5;
+            assert!(
+                (cosine - lambert).abs() < 1e-4 * lambert,
+                "at {p}: cosine-weighted {cosine}, Lambert {lambert}"
+            );
+        }
+    }
 
     #[test]
     fn cosine_directions_have_the_cosine_law_moments() {
