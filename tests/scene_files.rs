@@ -192,3 +192,23 @@ fn zero_area_triangles_are_refused_or_skipped_with_a_warning() {
         other => panic!("{other:?}"),
     }
 }
+
+#[test]
+fn an_unknown_scene_name_is_its_own_error_listing_the_built_in_ones() {
+    match fiat::io::scene_by_name_or_file("scene9") {
+        Err(e @ FiatError::UnknownScene { .. }) => {
+            let message = e.to_string();
+            assert!(message.contains("`scene9`"), "{message}");
+            for name in scenes::NAMES.iter().chain(&scenes::EXTRA_NAMES) {
+                assert!(message.contains(name), "{name} missing: {message}");
+                assert!(fiat::io::scene_by_name_or_file(name).is_ok(), "{name}");
+            }
+        }
+        other => panic!("{other:?}"),
+    }
+    // A .json name is a file, whose absence is an I/O error naming it.
+    match fiat::io::scene_by_name_or_file("no-such-scene.json") {
+        Err(e @ FiatError::Io { .. }) => assert!(e.to_string().contains("no-such-scene.json")),
+        other => panic!("{other:?}"),
+    }
+}

@@ -70,6 +70,14 @@ pub enum FiatError {
         /// What was wrong.
         message: String,
     },
+    /// A scene name that is neither a built-in scene nor a `.json` scene file.
+    #[error("unknown scene `{name}`: not a built-in scene ({}) nor a .json scene file", known.join(", "))]
+    UnknownScene {
+        /// The name asked for.
+        name: String,
+        /// The built-in scenes' names.
+        known: Vec<&'static str>,
+    },
     /// The scene has no triangles.
     #[error("the scene has no triangles")]
     EmptyScene,

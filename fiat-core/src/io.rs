@@ -449,14 +449,13 @@ pub fn scene_by_name_or_file_with(name: &str, options: LoadOptions) -> Result<Lo
     if name.ends_with(".json") {
         return load_scene_with(Path::new(name), options);
     }
-    let scene = crate::scenes::by_name(name).ok_or_else(|| FiatError::Parse {
-        path: name.to_owned(),
-        line: 0,
-        message: format!(
-            "not a built-in scene ({:?} or {:?}) nor a .json scene file",
-            crate::scenes::NAMES,
-            crate::scenes::EXTRA_NAMES
-        ),
+    let scene = crate::scenes::by_name(name).ok_or_else(|| FiatError::UnknownScene {
+        name: name.to_owned(),
+        known: crate::scenes::NAMES
+            .iter()
+            .chain(&crate::scenes::EXTRA_NAMES)
+            .copied()
+            .collect(),
     })?;
     Ok(Loaded {
         scene,

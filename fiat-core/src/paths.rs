@@ -6,7 +6,7 @@
 //! otherwise the beams of the neighbouring cells its footprint is split over, with their
 //! shares, or the share that leaves the root cube. A run (the beams of one cell and direction)
 //! is traced the first time one of its beams is balanced, by the tracing kernel itself
-//! ([`Transport::trace_beam_rays`] into a recording [`Outlet`]), so there is one kernel and
+//! (`Transport::trace_beam_rays` into a recording [`Outlet`]), so there is one kernel and
 //! this is its memo; runs never lit are never traced. Written only through `OnceLock`s, so
 //! any strategy's threads may fill it while they balance; knows nothing of schedules.
 
@@ -298,7 +298,7 @@ impl BeamPaths {
     }
 
     /// Sends beam `beam` of `leaf`, of power `power`, where the table says it goes: what
-    /// [`Transport::trace_beam_rays`] sends, each share to f32 rounding, the last share taking
+    /// `Transport::trace_beam_rays` sends, each share to f32 rounding, the last share taking
     /// what the others leave so that the shares sum to the beam's power.
     #[inline]
     pub fn replay(
