@@ -72,5 +72,5 @@ pub use progress::Progress;
 pub use reflectance::{Normalisation, Reflectance, Surface};
 pub use scene::{DirectionalLight, Material, Scene, SceneTriangle};
 pub use shade::{Gather, Lub, Reconstruction, ShadeOptions, Shader};
-pub use solve::{IntraLight, SolveOptions, SolveReport, Solver, StopReason};
+pub use solve::{BalanceCell, IntraLight, SolveOptions, SolveReport, Solver, StopReason};
 pub use surface::SurfaceLight;

@@ -199,6 +199,20 @@ pub enum StopReason {
     Running,
 }
 
+/// A balancer of one cell, as the solve loops take it ([`Solver::solve_observed_with`],
+/// [`Solver::solve_progressive_with`]): given the kernels' data, the leaf, both beam arrays,
+/// the tally to fill and reusable scratch, it must do what [`Transport::balance_cell`] does.
+/// Any closure of those arguments is one; a parallel strategy's `balance_cell` is the usual.
+pub trait BalanceCell:
+    FnMut(&Transport<'_>, usize, &mut [Vec3], &mut [Vec3], &mut Tally, &mut Scratch)
+{
+}
+
+impl<F> BalanceCell for F where
+    F: FnMut(&Transport<'_>, usize, &mut [Vec3], &mut [Vec3], &mut Tally, &mut Scratch)
+{
+}
+
 /// What a finished [`Solver::solve`] reports.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SolveReport {
@@ -938,14 +952,7 @@ impl Solver {
     pub fn solve_observed_with(
         &mut self,
         mut observe: impl FnMut(&Progress) -> ControlFlow<()>,
-        mut balance: impl FnMut(
-            &Transport<'_>,
-            usize,
-            &mut [Vec3],
-            &mut [Vec3],
-            &mut Tally,
-            &mut Scratch,
-        ),
+        mut balance: impl BalanceCell,
     ) -> SolveReport {
         self.cancelled = false;
         while self.step_with(&mut balance).is_some() {
@@ -1108,14 +1115,7 @@ impl Solver {
         lub: &mut crate::shade::Lub,
         every: usize,
         mut observe: impl FnMut(&crate::shade::Lub, &Budget, usize) -> std::ops::ControlFlow<()>,
-        mut balance: impl FnMut(
-            &Transport<'_>,
-            usize,
-            &mut [Vec3],
-            &mut [Vec3],
-            &mut Tally,
-            &mut Scratch,
-        ),
+        mut balance: impl BalanceCell,
     ) -> SolveReport {
         let every = every.max(1);
         self.cancelled = false;
