@@ -791,3 +791,54 @@ fn glossy_direct_light_next_to_an_emitter_is_integrated_by_solid_angle() {
         );
     }
 }
+
+#[test]
+fn a_shader_is_refused_by_a_solver_whose_octree_it_was_not_built_for() {
+    // Scene 2a and 3a share their geometry (and so their octree); the Cornell box does not.
+    let (a, b) = (scenes::scene2a(), scenes::cornell_box());
+    let options = SolveOptions {
+        directions: 48,
+        max_depth: 2,
+        threshold: 1e-1,
+        ..SolveOptions::default()
+    };
+    let mut solver = Solver::new(&a, options).unwrap();
+    solver.solve();
+    let other = Solver::new(&b, options).unwrap();
+    let camera = Camera {
+        width: 8,
+        height: 8,
+        ..a.camera.unwrap()
+    };
+    let shader = Shader::new(&solver.transport(), camera, ShadeOptions::default()).unwrap();
+    assert!(shader.fits(&solver.transport()));
+    assert!(!shader.fits(&other.transport()));
+    assert_eq!(
+        other.try_render(&shader).unwrap_err(),
+        fiat::FiatError::ShaderMismatch
+    );
+    // The same scene at another depth has other leaves: refused too.
+    let deeper = Solver::new(
+        &a,
+        SolveOptions {
+            max_depth: 3,
+            ..options
+        },
+    )
+    .unwrap();
+    assert!(!shader.fits(&deeper.transport()));
+    // Another solver of the same scene and settings has the same octree: it fits.
+    let mut twin = Solver::new(&a, options).unwrap();
+    twin.solve();
+    assert!(shader.fits(&twin.transport()));
+    assert_eq!(twin.try_render(&shader).unwrap(), solver.render(&shader));
+    // Rendering with a shader that does not fit stops with a message saying what to do.
+    let caught = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| other.render(&shader)));
+    let payload = caught.expect_err("a mismatched shader must not render");
+    let message = payload
+        .downcast_ref::<String>()
+        .cloned()
+        .or_else(|| payload.downcast_ref::<&str>().map(|m| m.to_string()))
+        .unwrap_or_default();
+    assert!(message.contains("Shader::new"), "{message}");
+}

@@ -78,6 +78,9 @@ pub enum FiatError {
         /// The built-in scenes' names.
         known: Vec<&'static str>,
     },
+    /// A shader was used with a solver whose octree it was not built for.
+    #[error("the shader was built for another octree (another scene or settings): build it from the solver that shades it")]
+    ShaderMismatch,
     /// The scene has no triangles.
     #[error("the scene has no triangles")]
     EmptyScene,

@@ -91,6 +91,8 @@ pub struct Octree {
     /// Per leaf and face ([`Face::ALL`] order), the node across the face ([`Across`]); `None`
     /// on the root cube's boundary.
     across: Vec<[Option<Across>; 6]>,
+    /// A hash of the geometry the tree was built over and of its cells ([`Octree::fingerprint`]).
+    fingerprint: u64,
 }
 
 /// The node on the other side of a leaf's face: the leaf there when it is at least as large,
@@ -133,6 +135,7 @@ impl Octree {
             face_runs: Vec::new(),
             face_tris: Vec::new(),
             across: Vec::new(),
+            fingerprint: 0,
         };
         let full = 1u32 << max_depth;
         let all: Vec<u32> = (0..triangles.len() as u32).collect();
@@ -182,7 +185,33 @@ impl Octree {
         }
         tree.index_faces(triangles);
         tree.link_faces();
+        tree.fingerprint = tree.hash(triangles);
         Ok(tree)
+    }
+
+    /// A hash of the triangles' vertices, the root cube, and every leaf's place and triangles.
+    fn hash(&self, triangles: &[Triangle]) -> u64 {
+        let words = triangles
+            .iter()
+            .flat_map(|t| t.v)
+            .chain([self.root.min, self.root.max])
+            .flat_map(|v| v.to_array())
+            .map(|x| u64::from(x.to_bits()))
+            .chain(self.leaves.iter().flat_map(|l| {
+                let [x, y, z] = l.origin;
+                [x, y, z, l.size, l.tri_start, l.tri_len].map(u64::from)
+            }))
+            .chain(self.leaf_tris.iter().map(|&t| u64::from(t)));
+        words.fold(0x6669_6174_u64, |h, w| crate::sampling::mix(h ^ w))
+    }
+
+    /// Identifies the tree: equal for trees built from the same triangles with the same
+    /// settings, and (but for a 64-bit hash collision) different otherwise. What is computed
+    /// for one tree's leaves (a [`crate::Shader`]'s visible points) is valid for another
+    /// exactly when their fingerprints are equal.
+    #[must_use]
+    pub fn fingerprint(&self) -> u64 {
+        self.fingerprint
     }
 
     /// Finds, for each face of each leaf, the node across it ([`Across`]).

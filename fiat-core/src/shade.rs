@@ -759,6 +759,8 @@ impl Default for ShadeOptions {
 /// Built once per camera; shading it again after more balancing costs only the gathers.
 #[derive(Clone, Debug)]
 pub struct Shader {
+    /// The fingerprint of the octree its visible points index ([`Shader::fits`]).
+    octree: u64,
     camera: Camera,
     options: ShadeOptions,
     visible: Vec<Option<Visible>>,
@@ -794,6 +796,7 @@ impl Shader {
             }
         }
         Ok(Shader {
+            octree: tr.octree.fingerprint(),
             camera,
             options,
             visible,
@@ -839,17 +842,46 @@ impl Shader {
         &self.pixels_of_leaf[leaf]
     }
 
+    /// Whether this shader fits the octree of `tr`: built from a solver of the same scene and
+    /// settings (the same [`crate::Octree::fingerprint`]), so that its visible points, which
+    /// index that octree's leaves and triangles, are valid there. A solve resumed from a saved
+    /// solution fits the shader of the solver it was saved from.
+    #[must_use]
+    pub fn fits(&self, tr: &Transport<'_>) -> bool {
+        self.octree == tr.octree.fingerprint()
+    }
+
+    /// Panics unless the shader fits `view` ([`Shader::fits`]): its visible points would
+    /// read another octree's leaves, which is wrong light or an index out of bounds.
+    #[inline]
+    fn check(&self, view: &LightView<'_>) {
+        assert!(
+            self.fits(&view.transport),
+            "this Shader was built for another octree (another scene or settings): build it \
+             from the solver that shades it, Shader::new(&solver.transport(), ..), or check \
+             Shader::fits first"
+        );
+    }
+
     /// The radiance of pixel `i`.
+    ///
+    /// # Panics
+    /// If the shader does not fit `view` ([`Shader::fits`]).
     #[must_use]
     pub fn shade_pixel(&self, view: &LightView<'_>, i: usize) -> Vec3 {
+        self.check(view);
         self.visible[i].map_or(Vec3::ZERO, |v| {
             shade_point(view, &v, self.options).as_vec3()
         })
     }
 
     /// The irradiance at the visible point of pixel `i` (zero where the eye ray meets nothing).
+    ///
+    /// # Panics
+    /// If the shader does not fit `view` ([`Shader::fits`]).
     #[must_use]
     pub fn irradiance_at(&self, view: &LightView<'_>, i: usize) -> DVec3 {
+        self.check(view);
         self.visible[i].map_or(DVec3::ZERO, |v| irradiance(view, &v, self.options))
     }
 

@@ -1064,11 +1064,24 @@ impl Solver {
     }
 
     /// Shades the whole image of `shader` from the light field as it is now.
+    ///
+    /// # Panics
+    /// If `shader` was built for another octree ([`crate::shade::Shader::fits`]); see
+    /// [`Solver::try_render`].
     #[must_use]
     pub fn render(&self, shader: &crate::shade::Shader) -> crate::shade::Lub {
         let mut lub = shader.new_lub();
         shader.shade_all(&self.light_view(), &mut lub);
         lub
+    }
+
+    /// [`Solver::render`], refusing a shader built for another octree (another scene or
+    /// settings) with [`FiatError::ShaderMismatch`] instead of panicking.
+    pub fn try_render(&self, shader: &crate::shade::Shader) -> Result<crate::shade::Lub> {
+        if !shader.fits(&self.transport()) {
+            return Err(FiatError::ShaderMismatch);
+        }
+        Ok(self.render(shader))
     }
 
     /// The leaves whose light changed since the last call (all of them the first time), so a
