@@ -21,8 +21,9 @@ use std::time::Duration;
 pub struct Progress {
     /// Balances made since the solver was built.
     pub balances: usize,
-    /// Unprocessed power over emitted power (summed over channels): 1 before the first
-    /// balance of a scene whose light has not yet been shot, 0 when nothing is left.
+    /// Unprocessed power over emitted power (summed over channels), in `[0, 1]`: already below
+    /// 1 before the first balance, since setup distributes the emitters' light (scene 2a at
+    /// default settings starts at 0.196), and 0 when nothing is left.
     pub unprocessed: f64,
     /// The solve's convergence threshold ([`crate::SolveOptions::threshold`]).
     pub threshold: f64,
@@ -75,7 +76,7 @@ mod tests {
         assert_eq!(
             at(2.0),
             0.0,
-            "more than emitted (a first flight) is clamped"
+            "more than emitted (no budget holds it) is clamped"
         );
         assert!((at(0.1) - 1.0 / 3.0).abs() < 1e-12);
         assert!((at(0.01) - 2.0 / 3.0).abs() < 1e-12);
