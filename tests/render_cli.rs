@@ -67,3 +67,37 @@ fn malformed_files_and_degenerate_triangles() {
     assert!(out_png.exists() && dir.join("out.exr").exists());
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn a_glb_scene_renders_like_a_json_one_and_a_cut_one_exits_1() {
+    let dir = temp_dir("glb");
+    let glb = dir.join("room.glb");
+    let scene = fiat::scenes::by_name("scene2a").unwrap();
+    fiat::core::io::gltf_write::write_gltf(&scene, &glb).unwrap();
+    let out_png = dir.join("room.png");
+    let out = render(&[
+        "--scene",
+        glb.to_str().unwrap(),
+        "--directions",
+        "12",
+        "--sexels",
+        "1",
+        "--max-depth",
+        "0",
+        "--width",
+        "8",
+        "--height",
+        "8",
+        "--out",
+        out_png.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert!(!err.contains("warning"), "{err}");
+    assert!(out_png.exists());
+    let bytes = std::fs::read(&glb).unwrap();
+    let cut = dir.join("cut.glb");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    assert_fails_naming(&["--scene", cut.to_str().unwrap()], &["cut.glb", "GLB"]);
+    std::fs::remove_dir_all(&dir).ok();
+}

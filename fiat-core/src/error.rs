@@ -70,8 +70,18 @@ pub enum FiatError {
         /// What was wrong.
         message: String,
     },
-    /// A scene name that is neither a built-in scene nor a `.json` scene file.
-    #[error("unknown scene `{name}`: not a built-in scene ({}) nor a .json scene file", known.join(", "))]
+    /// A glTF file is malformed or asks for what fiat cannot read ([`crate::io::gltf`]).
+    #[error("{path}: {at}: {message}")]
+    Gltf {
+        /// The file.
+        path: String,
+        /// What in it: the accessor, buffer, node, mesh primitive or material, by index and name.
+        at: String,
+        /// What was wrong.
+        message: String,
+    },
+    /// A scene name that is neither a built-in scene nor a scene file (`.json`, `.gltf`, `.glb`).
+    #[error("unknown scene `{name}`: not a built-in scene ({}) nor a .json, .gltf or .glb scene file", known.join(", "))]
     UnknownScene {
         /// The name asked for.
         name: String,

@@ -1,5 +1,6 @@
 //! Scene files: OBJ geometry, MTL materials and the JSON sidecar (camera, directional lights),
-//! in the format of `scenes/` (see `scenes/README.md`).
+//! in the format of `scenes/` (see `scenes/README.md`); glTF 2.0 in [`gltf`] and
+//! [`gltf_write`], with the material mapping in [`pbr`].
 //!
 //! Owns parsing only, into a plain [`Scene`]; validation is [`Scene::validate`]'s. Every error
 //! names the file, the line and what was wrong.
@@ -26,6 +27,10 @@
 //!   a non-finite or zero-area triangle, an unknown material index, Kd + Ks > 1, a negative or
 //!   non-finite albedo or emission, Ns <= 0, a degenerate camera (up parallel to the view, zero
 //!   field of view, empty image), an empty scene, a scene with no light.
+
+pub mod gltf;
+pub mod gltf_write;
+pub mod pbr;
 
 use crate::camera::Camera;
 use crate::error::{FiatError, Result};
@@ -69,6 +74,7 @@ pub struct LoadOptions {
 
 /// Something a loader did to a scene that its user must hear about.
 #[derive(Clone, Debug, PartialEq, Eq)]
+#[non_exhaustive]
 pub enum Warning {
     /// A zero-area triangle was left out.
     SkippedDegenerate {
@@ -76,6 +82,23 @@ pub enum Warning {
         path: String,
         /// The line of its face (a polygon's fan may skip several triangles on one line).
         line: usize,
+    },
+    /// A zero-area triangle of a glTF mesh was left out.
+    SkippedDegenerateGltf {
+        /// The glTF file.
+        path: String,
+        /// The mesh, primitive and triangle.
+        at: String,
+    },
+    /// A part of a glTF file that FIAT cannot represent was left out or read in part
+    /// ([`gltf`]'s module docs list them).
+    Gltf {
+        /// The glTF file.
+        path: String,
+        /// The node, mesh, light or material, by index and name.
+        at: String,
+        /// What was not read, and what FIAT does instead.
+        message: String,
     },
 }
 
@@ -85,6 +108,10 @@ impl std::fmt::Display for Warning {
             Warning::SkippedDegenerate { path, line } => {
                 write!(f, "{path}:{line}: skipped a zero-area triangle")
             }
+            Warning::SkippedDegenerateGltf { path, at } => {
+                write!(f, "{path}: {at}: skipped a zero-area triangle")
+            }
+            Warning::Gltf { path, at, message } => write!(f, "{path}: {at}: {message}"),
         }
     }
 }
@@ -104,7 +131,12 @@ impl Loaded {
     pub fn skipped_triangles(&self) -> usize {
         self.warnings
             .iter()
-            .filter(|w| matches!(w, Warning::SkippedDegenerate { .. }))
+            .filter(|w| {
+                matches!(
+                    w,
+                    Warning::SkippedDegenerate { .. } | Warning::SkippedDegenerateGltf { .. }
+                )
+            })
             .count()
     }
 }
@@ -439,7 +471,8 @@ pub fn parse_scene_with(
     Ok(loaded)
 }
 
-/// The built-in scene `name`, or the scene file `name` if it ends in `.json`.
+/// The built-in scene `name`, or the scene file `name` if it ends in `.json` (a JSON sidecar
+/// and its OBJ), `.gltf` or `.glb` ([`gltf`]).
 pub fn scene_by_name_or_file(name: &str) -> Result<Scene> {
     scene_by_name_or_file_with(name, LoadOptions::default()).map(|l| l.scene)
 }
@@ -448,6 +481,9 @@ pub fn scene_by_name_or_file(name: &str) -> Result<Scene> {
 pub fn scene_by_name_or_file_with(name: &str, options: LoadOptions) -> Result<Loaded> {
     if name.ends_with(".json") {
         return load_scene_with(Path::new(name), options);
+    }
+    if name.ends_with(".gltf") || name.ends_with(".glb") {
+        return gltf::load_gltf_with(Path::new(name), options);
     }
     let scene = crate::scenes::by_name(name).ok_or_else(|| FiatError::UnknownScene {
         name: name.to_owned(),
