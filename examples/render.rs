@@ -39,7 +39,7 @@ const THREAD_STACK_BYTES: u64 = 2 << 20;
 #[command(about = "Render a scene with FIAT (balance, then shade)")]
 struct Args {
     /// Built-in scene (scene1, scene2, scene3, scene2a, scene3a, cornell, cornell-glossy) or
-    /// a scene .json file.
+    /// a scene file: .json (with its OBJ), .gltf or .glb.
     #[arg(long, default_value = "scene2")]
     scene: String,
     /// Output PNG; the linear image goes beside it with the .exr extension. Its folder must
@@ -88,6 +88,10 @@ struct Args {
     /// The scene must be the one it was solved for; the solver settings are the file's.
     #[arg(long)]
     from_solution: Option<PathBuf>,
+    /// Also write the scene, with the camera this run uses, as glTF 2.0: a .glb, or a .gltf with
+    /// a .bin beside it. Its folder must exist.
+    #[arg(long)]
+    write_gltf: Option<PathBuf>,
     /// Camera position x,y,z (default: the scene camera's).
     #[arg(long, value_parser = point, allow_hyphen_values = true)]
     eye: Option<Vec3>,
@@ -169,6 +173,9 @@ fn run(args: Args, interrupt: Interrupt) -> Result<bool, Box<dyn std::error::Err
     if let Some(path) = &args.solution {
         outputs::check_file(path, "--solution")?;
     }
+    if let Some(path) = &args.write_gltf {
+        outputs::check_file(path, "--write-gltf")?;
+    }
     let load = fiat::io::LoadOptions {
         degenerate: if args.skip_degenerate {
             fiat::io::Degenerate::Skip
@@ -177,11 +184,19 @@ fn run(args: Args, interrupt: Interrupt) -> Result<bool, Box<dyn std::error::Err
         },
     };
     let loaded = fiat::io::scene_by_name_or_file_with(&args.scene, load)?;
-    if let Some(first) = loaded.warnings.first() {
-        eprintln!(
-            "warning: {} zero-area triangles skipped (first: {first})",
-            loaded.skipped_triangles()
-        );
+    let skipped = loaded.skipped_triangles();
+    let mut first_skipped = None;
+    for w in &loaded.warnings {
+        match w {
+            fiat::io::Warning::SkippedDegenerate { .. }
+            | fiat::io::Warning::SkippedDegenerateGltf { .. } => {
+                first_skipped.get_or_insert(w);
+            }
+            other => eprintln!("warning: {other}"),
+        }
+    }
+    if let Some(first) = first_skipped {
+        eprintln!("warning: {skipped} zero-area triangles skipped (first: {first})");
     }
     let scene = loaded.scene;
     let shade = args.solve.shade_options();
@@ -192,6 +207,12 @@ fn run(args: Args, interrupt: Interrupt) -> Result<bool, Box<dyn std::error::Err
     camera.target = args.look_at.unwrap_or(camera.target);
     camera.vfov_deg = args.fov.unwrap_or(camera.vfov_deg);
     camera.validate()?;
+    if let Some(path) = &args.write_gltf {
+        let mut out = scene.clone();
+        out.camera = Some(camera);
+        fiat::io::gltf_write::write_gltf(&out, path)?;
+        eprintln!("wrote the scene to {}", path.display());
+    }
 
     // Everything sized by the image and the threads, before any of it is allocated; the light
     // field (which the solver estimates and refuses itself) gets what is left.
