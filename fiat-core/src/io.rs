@@ -490,6 +490,7 @@ pub fn scene_by_name_or_file_with(name: &str, options: LoadOptions) -> Result<Lo
         known: crate::scenes::NAMES
             .iter()
             .chain(&crate::scenes::EXTRA_NAMES)
+            .chain(&crate::scenes::LARGE_NAMES)
             .copied()
             .collect(),
     })?;

@@ -3,6 +3,10 @@
 //!
 //! Owns scene construction only.
 
+mod terrain;
+
+pub use terrain::terrain_room;
+
 use crate::camera::Camera;
 use crate::scene::{DirectionalLight, Material, Scene};
 use glam::Vec3;
@@ -342,7 +346,7 @@ pub fn cornell_glossy() -> Scene {
     )
 }
 
-/// The built-in scene called `name` (`scene1`, `scene2`, `scene3`, `scene2a`, `scene3a`).
+/// The built-in scene called `name`: one of [`NAMES`], [`EXTRA_NAMES`] or [`LARGE_NAMES`].
 #[must_use]
 pub fn by_name(name: &str) -> Option<Scene> {
     match name {
@@ -353,6 +357,9 @@ pub fn by_name(name: &str) -> Option<Scene> {
         "scene3a" => Some(scene3a()),
         "cornell" => Some(cornell_box()),
         "cornell-glossy" => Some(cornell_glossy()),
+        "terrain-1k" => Some(terrain_room(name, 22)),
+        "terrain-10k" => Some(terrain_room(name, 71)),
+        "terrain-100k" => Some(terrain_room(name, 224)),
         _ => None,
     }
 }
@@ -362,3 +369,7 @@ pub const NAMES: [&str; 5] = ["scene1", "scene2", "scene3", "scene2a", "scene3a"
 
 /// Names of the built-in scenes that are not the paper's (accuracy studies).
 pub const EXTRA_NAMES: [&str; 2] = ["cornell", "cornell-glossy"];
+
+/// Names of the built-in rooms with a floor of many triangles ([`terrain_room`]: about 1k, 10k
+/// and 100k triangles), for measuring how a solve grows with the triangle count.
+pub const LARGE_NAMES: [&str; 3] = ["terrain-1k", "terrain-10k", "terrain-100k"];
