@@ -582,11 +582,12 @@ impl Transport<'_> {
         exclude: Option<u32>,
     ) -> Option<(f32, u32)> {
         let (t_exit, _) = self.octree.leaf(leaf).bounds.exit(ray);
-        let mut best: Option<(f32, u32)> = None;
-        let mut t_max = t_exit;
-        for &tri in self.octree.leaf_triangles(leaf) {
+        let list = self.octree.leaf_triangles(leaf);
+        // The test of one triangle against the ray up to `t_max`, by its position in the list.
+        let test = |pos: u32, t_max: f32| {
+            let tri = list[pos as usize];
             if Some(tri) == exclude {
-                continue;
+                return None;
             }
             let f = &self.facets[tri as usize];
             // Plane pre-test: skip triangles whose plane the ray crosses clearly outside the
@@ -595,14 +596,25 @@ impl Transport<'_> {
             let t_plane = (f.plane_offset - f.normal.dot(ray.origin)) / denom;
             let slack = 1e-4 * t_max + 1e-6;
             if !(t_plane > t_min - slack && t_plane <= t_max + slack) {
-                continue;
+                return None;
             }
-            if let Some(t) = f.triangle.intersect(ray, t_min, t_max) {
-                best = Some((t, tri));
-                t_max = t;
+            f.triangle.intersect(ray, t_min, t_max)
+        };
+        let bvh = self.octree.bvh();
+        let best = if bvh.has(leaf) {
+            bvh.nearest(leaf, ray, t_exit, test)
+        } else {
+            let mut best: Option<(f32, u32)> = None;
+            let mut t_max = t_exit;
+            for pos in 0..list.len() as u32 {
+                if let Some(t) = test(pos, t_max) {
+                    best = Some((t, pos));
+                    t_max = t;
+                }
             }
-        }
-        best
+            best
+        };
+        best.map(|(t, pos)| (t, list[pos as usize]))
     }
 
     /// A hit of `power` travelling along `travel` at `point` on triangle `tri`, with the

@@ -34,6 +34,7 @@ pub mod geometry;
 pub mod interrupt;
 pub mod intra;
 pub mod io;
+pub mod leaf_bvh;
 pub mod lights;
 pub mod limits;
 pub mod lobe;

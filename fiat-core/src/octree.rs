@@ -6,6 +6,7 @@
 
 use crate::directions::Face;
 use crate::geometry::{Aabb, Ray, Triangle};
+use crate::leaf_bvh::LeafBvhs;
 use glam::Vec3;
 
 /// Deepest supported subdivision (integer cell coordinates are kept in 16 bits per axis).
@@ -93,6 +94,8 @@ pub struct Octree {
     across: Vec<[Option<Across>; 6]>,
     /// A hash of the geometry the tree was built over and of its cells ([`Octree::fingerprint`]).
     fingerprint: u64,
+    /// The hierarchies of the leaves that hold many triangles ([`Octree::bvh`]).
+    bvh: LeafBvhs,
 }
 
 /// The node on the other side of a leaf's face: the leaf there when it is at least as large,
@@ -136,6 +139,7 @@ impl Octree {
             face_tris: Vec::new(),
             across: Vec::new(),
             fingerprint: 0,
+            bvh: LeafBvhs::default(),
         };
         let full = 1u32 << max_depth;
         let all: Vec<u32> = (0..triangles.len() as u32).collect();
@@ -186,6 +190,10 @@ impl Octree {
         tree.index_faces(triangles);
         tree.link_faces();
         tree.fingerprint = tree.hash(triangles);
+        tree.bvh = LeafBvhs::build(
+            (0..tree.leaves.len()).map(|i| (tree.leaves[i].bounds, tree.leaf_triangles(i))),
+            triangles,
+        );
         Ok(tree)
     }
 
@@ -342,6 +350,14 @@ impl Octree {
     #[must_use]
     pub fn leaf(&self, i: usize) -> &Leaf {
         &self.leaves[i]
+    }
+
+    /// The bounding volume hierarchies of the leaves that hold many triangles, over the
+    /// positions in [`Octree::leaf_triangles`].
+    #[inline]
+    #[must_use]
+    pub fn bvh(&self) -> &LeafBvhs {
+        &self.bvh
     }
 
     /// Indices of the triangles that overlap leaf `i`.
