@@ -140,6 +140,8 @@ impl Patch {
 pub struct SurfaceLight {
     /// The plane of each (leaf, triangle): the first triangle of the leaf in that plane.
     plane: HashMap<(u32, u32), u32>,
+    /// The triangles of each (leaf, plane), in the leaf's order.
+    members: HashMap<(u32, u32), Vec<u32>>,
     patches: HashMap<(u32, u32, bool), Patch>,
 }
 
@@ -212,21 +214,18 @@ impl SurfaceLight {
                 })
                 .map_or(t, |o| self.plane[&(leaf as u32, o)]);
             self.plane.insert((leaf as u32, t), first);
+            self.members
+                .entry((leaf as u32, first))
+                .or_default()
+                .push(t);
         }
     }
 
     /// The triangles of `leaf` in the plane of `plane` (its first triangle).
-    fn members<'t>(
-        &'t self,
-        tr: &'t Transport<'_>,
-        leaf: usize,
-        plane: u32,
-    ) -> impl Iterator<Item = u32> + 't {
-        tr.octree
-            .leaf_triangles(leaf)
-            .iter()
-            .copied()
-            .filter(move |&t| self.plane.get(&(leaf as u32, t)) == Some(&plane))
+    fn members(&self, leaf: usize, plane: u32) -> &[u32] {
+        self.members
+            .get(&(leaf as u32, plane))
+            .map_or(&[], Vec::as_slice)
     }
 
     fn patch(&self, tr: &Transport<'_>, leaf: usize, plane: u32, res: usize) -> Patch {
@@ -243,7 +242,7 @@ impl SurfaceLight {
         // The bounding rectangle of the plane's triangles, within the leaf.
         let mut lo = [f32::INFINITY; 2];
         let mut hi = [f32::NEG_INFINITY; 2];
-        for t in self.members(tr, leaf, plane) {
+        for &t in self.members(leaf, plane) {
             for p in tr.facets[t as usize].triangle.v {
                 for (k, a) in [u, v].into_iter().enumerate() {
                     lo[k] = lo[k].min(p[a].max(l.bounds.min[a]));
@@ -267,8 +266,9 @@ impl SurfaceLight {
                     }
                 }
                 area[i + res * j] = self
-                    .members(tr, leaf, plane)
-                    .filter_map(|t| tr.facets[t as usize].triangle.clipped(&b))
+                    .members(leaf, plane)
+                    .iter()
+                    .filter_map(|&t| tr.facets[t as usize].triangle.clipped(&b))
                     .map(|(_, a)| a as f32)
                     .sum();
             }
