@@ -92,6 +92,11 @@ struct Args {
     /// a .bin beside it. Its folder must exist.
     #[arg(long)]
     write_gltf: Option<PathBuf>,
+    /// After the solve, write the scene as glTF with the solved diffuse light baked into its
+    /// vertex colours (COLOR_0, unlit materials, linear radiance times --exposure), its triangles
+    /// split to the solve's sexel size: a .glb, or a .gltf with a .bin.
+    #[arg(long)]
+    bake: Option<PathBuf>,
     /// Camera position x,y,z (default: the scene camera's).
     #[arg(long, value_parser = point, allow_hyphen_values = true)]
     eye: Option<Vec3>,
@@ -175,6 +180,9 @@ fn run(args: Args, interrupt: Interrupt) -> Result<bool, Box<dyn std::error::Err
     }
     if let Some(path) = &args.write_gltf {
         outputs::check_file(path, "--write-gltf")?;
+    }
+    if let Some(path) = &args.bake {
+        outputs::check_file(path, "--bake")?;
     }
     let load = fiat::io::LoadOptions {
         degenerate: if args.skip_degenerate {
@@ -312,6 +320,18 @@ fn run(args: Args, interrupt: Interrupt) -> Result<bool, Box<dyn std::error::Err
         outputs::write_or_fallback(&exr, |p| write_exr(&lub, p)),
     ];
     failures.extend(written.into_iter().filter_map(Result::err));
+    if let Some(path) = &args.bake {
+        let mut options = fiat::bake::BakeOptions::default();
+        options.exposure = args.exposure;
+        options.shade = shade;
+        let baked = fiat::bake::bake(&solver, &scene, &options)?;
+        fiat::io::gltf_write::write_gltf_with(&baked.scene, Some(&baked.colors), path)?;
+        eprintln!(
+            "baked {} triangles into {}",
+            baked.scene.triangles.len(),
+            path.display()
+        );
+    }
     let total = start.elapsed().as_secs_f64();
     let b = report.budget;
     println!(

@@ -462,3 +462,110 @@ fn the_writer_stores_metallic_roughness_that_other_viewers_read() {
         assert!((a.ke - b.ke).abs().max_element() < 1e-6, "{a:?} {b:?}");
     }
 }
+
+#[test]
+fn a_bake_reads_back_with_the_gltf_crate_and_holds_the_solved_light() {
+    use fiat::bake::{bake, diffuse_radiance, read_point, BakeOptions};
+    let scene = scenes::by_name("cornell").unwrap();
+    let options = SolveOptions {
+        directions: 48,
+        sexels: 2,
+        max_depth: 2,
+        threshold: 1e-3,
+        ..SolveOptions::default()
+    };
+    let mut solver = Solver::new(&scene, options).unwrap();
+    solver.solve();
+    let mut bake_options = BakeOptions::default();
+    // Radiance 1/8 is white: the walls' light stays below 1, only the lamp clips.
+    bake_options.exposure = 8.0;
+    bake_options.shade.gather_rays = 256;
+    bake_options.max_edge = Some(0.02);
+    let baked = bake(&solver, &scene, &bake_options).unwrap();
+    assert!(baked.scene.triangles.len() > 20 * scene.triangles.len());
+    let dir = temp_dir("bake");
+    let path = dir.join("cornell-baked.glb");
+    fiat::core::io::gltf_write::write_gltf_with(&baked.scene, Some(&baked.colors), &path).unwrap();
+
+    // Read back by the gltf crate alone: positions and COLOR_0 of every primitive.
+    let doc = gltf::Gltf::open(&path).unwrap();
+    let blob = doc.blob.clone().unwrap();
+    let mut corners = Vec::new();
+    for mesh in doc.meshes() {
+        for prim in mesh.primitives() {
+            let r = prim.reader(|_| Some(&blob[..]));
+            let pos: Vec<[f32; 3]> = r.read_positions().unwrap().collect();
+            let col: Vec<[f32; 3]> = r.read_colors(0).unwrap().into_rgb_f32().collect();
+            assert_eq!(pos.len(), col.len());
+            corners.extend(
+                pos.into_iter()
+                    .zip(col)
+                    .map(|(p, c)| (Vec3::from(p), Vec3::from(c))),
+            );
+        }
+    }
+    assert_eq!(corners.len(), 3 * baked.scene.triangles.len());
+    // The file's corners are the bake's, in order.
+    for (k, (p, c)) in corners.iter().enumerate() {
+        assert_eq!(*p, baked.scene.triangles[k / 3].triangle.v[k % 3]);
+        assert_eq!(*c, baked.colors[k]);
+    }
+
+    // Between the corners, a viewer interpolates; FIAT's own shading of the centroids of the
+    // baked triangles must agree with that within 2% on average over the walls and blocks.
+    let view = solver.light_view();
+    let parent = |t: &fiat::SceneTriangle| {
+        // The original triangle the small one lies in: same material, same plane, holds it.
+        let c = (t.triangle.v[0] + t.triangle.v[1] + t.triangle.v[2]) / 3.0;
+        scene
+            .triangles
+            .iter()
+            .position(|o| {
+                o.material == t.material
+                    && (o.triangle.normal() - t.triangle.normal()).length() < 1e-4
+                    && o.triangle.normal().dot(c - o.triangle.v[0]).abs() < 1e-5
+                    && {
+                        let [a, b, d] = o.triangle.v;
+                        let n = o.triangle.normal();
+                        [(a, b), (b, d), (d, a)]
+                            .iter()
+                            .all(|(p, q)| (*q - *p).cross(c - *p).dot(n) >= -1e-9)
+                    }
+            })
+            .unwrap()
+    };
+    let (mut err, mut sum, mut n) = (0.0f64, 0.0f64, 0);
+    for (k, t) in baked.scene.triangles.iter().enumerate().step_by(11) {
+        let m = &scene.materials[t.material as usize];
+        if m.emits() {
+            continue;
+        }
+        let index = parent(t);
+        let c = (t.triangle.v[0] + t.triangle.v[1] + t.triangle.v[2]) / 3.0;
+        let centroid = {
+            let [a, b, d] = scene.triangles[index].triangle.v;
+            (a + b + d) / 3.0
+        };
+        let shaded = diffuse_radiance(
+            &solver,
+            &view,
+            &scene,
+            index,
+            read_point(c, centroid),
+            &bake_options,
+        );
+        let interpolated =
+            (baked.colors[3 * k] + baked.colors[3 * k + 1] + baked.colors[3 * k + 2]) / 3.0;
+        err += f64::from((interpolated - shaded).abs().element_sum());
+        sum += f64::from(shaded.element_sum());
+        n += 1;
+    }
+    assert!(n > 100 && sum > 0.0);
+    let rel = err / sum;
+    assert!(
+        rel < 0.02,
+        "mean relative difference {rel:.4} over {n} points"
+    );
+    eprintln!("bake: {n} centroids, mean relative difference {rel:.4}");
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -91,6 +91,12 @@ pub enum FiatError {
     /// A shader was used with a solver whose octree it was not built for.
     #[error("the shader was built for another octree (another scene or settings): build it from the solver that shades it")]
     ShaderMismatch,
+    /// A scene was given with a solver that solved another one.
+    #[error("{what}: the scene is not the one the solver solved (its triangles differ)")]
+    OtherScene {
+        /// What was asked.
+        what: &'static str,
+    },
     /// The scene has no triangles.
     #[error("the scene has no triangles")]
     EmptyScene,

@@ -21,6 +21,7 @@
 //! ```
 #![deny(missing_docs)]
 
+pub mod bake;
 pub mod balance;
 pub mod budget;
 pub mod camera;

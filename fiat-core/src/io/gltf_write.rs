@@ -24,6 +24,27 @@ use std::path::Path;
 /// `None` for the GLB binary chunk.
 #[must_use]
 pub fn document(scene: &Scene, bin_uri: Option<&str>) -> (Value, Vec<u8>) {
+    document_with(scene, bin_uri, None)
+}
+
+/// [`document`] with a colour per triangle corner (three per triangle, in triangle order)
+/// written as `COLOR_0`, and the materials marked `KHR_materials_unlit` with a white base
+/// colour, so that a viewer shows the colours as they are: a bake ([`crate::bake`]). The
+/// materials' exact values stay in `extras.fiat`. Panics if `colors` has not three per
+/// triangle.
+#[must_use]
+pub fn document_with(
+    scene: &Scene,
+    bin_uri: Option<&str>,
+    colors: Option<&[Vec3]>,
+) -> (Value, Vec<u8>) {
+    if let Some(c) = colors {
+        assert_eq!(
+            c.len(),
+            3 * scene.triangles.len(),
+            "three colours per triangle"
+        );
+    }
     let mut bin: Vec<u8> = Vec::new();
     let mut views = Vec::new();
     let mut accessors = Vec::new();
@@ -37,6 +58,7 @@ pub fn document(scene: &Scene, bin_uri: Option<&str>) -> (Value, Vec<u8>) {
             .iter()
             .take_while(|t| t.material == index)
             .count();
+        let first = start;
         let tris = &scene.triangles[start..start + len];
         start += len;
         if index as usize >= scene.materials.len() {
@@ -67,16 +89,52 @@ pub fn document(scene: &Scene, bin_uri: Option<&str>) -> (Value, Vec<u8>) {
             "min": lo.to_array(),
             "max": hi.to_array(),
         }));
+        let mut attributes = json!({ "POSITION": accessors.len() - 1 });
+        if let Some(colors) = colors {
+            let offset = bin.len();
+            for c in &colors[3 * first..3 * (first + len)] {
+                for x in c.to_array() {
+                    bin.extend_from_slice(&x.to_le_bytes());
+                }
+            }
+            views.push(json!({
+                "buffer": 0,
+                "byteOffset": offset,
+                "byteLength": bin.len() - offset,
+                "target": 34962,
+            }));
+            accessors.push(json!({
+                "bufferView": views.len() - 1,
+                "componentType": 5126,
+                "count": 3 * tris.len(),
+                "type": "VEC3",
+            }));
+            attributes["COLOR_0"] = json!(accessors.len() - 1);
+        }
         primitives.push(json!({
-            "attributes": { "POSITION": accessors.len() - 1 },
+            "attributes": attributes,
             "material": index,
             "mode": 4,
         }));
     }
-    let materials: Vec<Value> = scene.materials.iter().map(material).collect();
+    let mut materials: Vec<Value> = scene.materials.iter().map(material).collect();
+    if colors.is_some() {
+        for m in &mut materials {
+            m["pbrMetallicRoughness"] = json!({
+                "baseColorFactor": [1.0, 1.0, 1.0, 1.0],
+                "metallicFactor": 0.0,
+                "roughnessFactor": 1.0,
+            });
+            m["emissiveFactor"] = json!([0.0, 0.0, 0.0]);
+            m.as_object_mut().map(|o| o.remove("extensions"));
+            m["extensions"] = json!({ "KHR_materials_unlit": {} });
+        }
+    }
     let mut nodes = vec![json!({ "name": scene.name, "mesh": 0 })];
     let mut used = Vec::new();
-    if scene.materials.iter().any(|m| m.ke.max_element() > 1.0) {
+    if colors.is_some() {
+        used.push("KHR_materials_unlit");
+    } else if scene.materials.iter().any(|m| m.ke.max_element() > 1.0) {
         used.push("KHR_materials_emissive_strength");
     }
     let mut lights = Vec::new();
@@ -190,7 +248,12 @@ fn look_rotation(c: &Camera) -> Quat {
 /// `scene` as GLB bytes (the scene is not validated: a triangle whose material does not exist
 /// is left out).
 pub fn to_glb(scene: &Scene) -> Result<Vec<u8>> {
-    let (doc, bin) = document(scene, None);
+    to_glb_with(scene, None)
+}
+
+/// [`to_glb`] with corner colours, as [`document_with`].
+pub fn to_glb_with(scene: &Scene, colors: Option<&[Vec3]>) -> Result<Vec<u8>> {
+    let (doc, bin) = document_with(scene, None, colors);
     let json = serde_json::to_vec(&doc).map_err(|e| FiatError::Gltf {
         path: String::new(),
         at: "document".into(),
@@ -215,12 +278,31 @@ pub fn to_glb(scene: &Scene) -> Result<Vec<u8>> {
 /// Writes `scene` to `path`: one `.glb` if it ends so, else a `.gltf` with `<stem>.bin` beside
 /// it. Each file is written whole or not at all. The scene must pass [`Scene::validate`].
 pub fn write_gltf(scene: &Scene, path: &Path) -> Result<()> {
+    write_gltf_with(scene, None, path)
+}
+
+/// [`write_gltf`] with corner colours, as [`document_with`]; `colors` must hold three per
+/// triangle.
+pub fn write_gltf_with(scene: &Scene, colors: Option<&[Vec3]>, path: &Path) -> Result<()> {
     scene.validate()?;
+    if let Some(c) = colors {
+        if c.len() != 3 * scene.triangles.len() {
+            return Err(FiatError::Gltf {
+                path: path.display().to_string(),
+                at: "COLOR_0".into(),
+                message: format!(
+                    "{} colours for {} triangles",
+                    c.len(),
+                    scene.triangles.len()
+                ),
+            });
+        }
+    }
     if path
         .extension()
         .is_some_and(|e| e.eq_ignore_ascii_case("glb"))
     {
-        let bytes = to_glb(scene).map_err(|e| with_path(e, path))?;
+        let bytes = to_glb_with(scene, colors).map_err(|e| with_path(e, path))?;
         return write_whole(path, &bytes);
     }
     let stem = path
@@ -228,7 +310,7 @@ pub fn write_gltf(scene: &Scene, path: &Path) -> Result<()> {
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_else(|| "scene".into());
     let bin_name = format!("{stem}.bin");
-    let (doc, bin) = document(scene, Some(&bin_name));
+    let (doc, bin) = document_with(scene, Some(&bin_name), colors);
     write_whole(&path.with_file_name(&bin_name), &bin)?;
     let text = serde_json::to_vec_pretty(&doc).map_err(|e| FiatError::Gltf {
         path: path.display().to_string(),
