@@ -64,51 +64,19 @@ pub fn document_with(
         if index as usize >= scene.materials.len() {
             continue;
         }
-        let offset = bin.len();
-        let (mut lo, mut hi) = (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY));
-        for t in tris {
-            for v in t.triangle.v {
-                lo = lo.min(v);
-                hi = hi.max(v);
-                for c in v.to_array() {
-                    bin.extend_from_slice(&c.to_le_bytes());
-                }
-            }
-        }
-        views.push(json!({
-            "buffer": 0,
-            "byteOffset": offset,
-            "byteLength": bin.len() - offset,
-            "target": 34962,
-        }));
-        accessors.push(json!({
-            "bufferView": views.len() - 1,
-            "componentType": 5126,
-            "count": 3 * tris.len(),
-            "type": "VEC3",
-            "min": lo.to_array(),
-            "max": hi.to_array(),
-        }));
+        let corners: Vec<Vec3> = tris.iter().flat_map(|t| t.triangle.v).collect();
+        let (lo, hi) = corners.iter().fold(
+            (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY)),
+            |(lo, hi), &v| (lo.min(v), hi.max(v)),
+        );
+        let mut position = vec3_accessor(&mut bin, &mut views, &corners);
+        position["min"] = json!(lo.to_array());
+        position["max"] = json!(hi.to_array());
+        accessors.push(position);
         let mut attributes = json!({ "POSITION": accessors.len() - 1 });
         if let Some(colors) = colors {
-            let offset = bin.len();
-            for c in &colors[3 * first..3 * (first + len)] {
-                for x in c.to_array() {
-                    bin.extend_from_slice(&x.to_le_bytes());
-                }
-            }
-            views.push(json!({
-                "buffer": 0,
-                "byteOffset": offset,
-                "byteLength": bin.len() - offset,
-                "target": 34962,
-            }));
-            accessors.push(json!({
-                "bufferView": views.len() - 1,
-                "componentType": 5126,
-                "count": 3 * tris.len(),
-                "type": "VEC3",
-            }));
+            let color = vec3_accessor(&mut bin, &mut views, &colors[3 * first..3 * (first + len)]);
+            accessors.push(color);
             attributes["COLOR_0"] = json!(accessors.len() - 1);
         }
         primitives.push(json!({
@@ -195,6 +163,29 @@ pub fn document_with(
         doc["extensionsUsed"] = json!(used);
     }
     (doc, bin)
+}
+
+/// Appends `values` to `bin` as float triples in a new buffer view of vertex data, and returns
+/// the accessor of that view.
+fn vec3_accessor(bin: &mut Vec<u8>, views: &mut Vec<Value>, values: &[Vec3]) -> Value {
+    let offset = bin.len();
+    for v in values {
+        for c in v.to_array() {
+            bin.extend_from_slice(&c.to_le_bytes());
+        }
+    }
+    views.push(json!({
+        "buffer": 0,
+        "byteOffset": offset,
+        "byteLength": bin.len() - offset,
+        "target": 34962,
+    }));
+    json!({
+        "bufferView": views.len() - 1,
+        "componentType": 5126,
+        "count": values.len(),
+        "type": "VEC3",
+    })
 }
 
 /// A material: metallic-roughness factors near it, its emission, and the exact values.
