@@ -38,7 +38,8 @@ const THREAD_STACK_BYTES: u64 = 2 << 20;
 #[derive(Parser, Debug)]
 #[command(about = "Render a scene with FIAT (balance, then shade)")]
 struct Args {
-    /// Built-in scene (scene1, scene2, scene3, scene2a, scene3a, cornell, cornell-glossy) or
+    /// Built-in scene (scene1, scene2, scene3, scene2a, scene3a, cornell, cornell-glossy,
+    /// terrain-1k, terrain-10k, terrain-100k) or
     /// a scene file: .json (with its OBJ), .gltf or .glb.
     #[arg(long, default_value = "scene2")]
     scene: String,
