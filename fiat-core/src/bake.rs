@@ -168,11 +168,15 @@ pub fn bake(solver: &Solver, scene: &Scene, options: &BakeOptions) -> Result<Bak
         let color = |i: usize, j: usize| lattice[row(j) + i];
         for j in 0..k {
             for i in 0..k - j {
-                let mut subs = vec![[(i, j), (i + 1, j), (i, j + 1)]];
-                if i + j + 1 < k {
-                    subs.push([(i + 1, j), (i + 1, j + 1), (i, j + 1)]);
-                }
-                for corners in subs {
+                // The upright small triangle at (i, j), and the inverted one beside it.
+                let upright = [(i, j), (i + 1, j), (i, j + 1)];
+                let inverted = [(i + 1, j), (i + 1, j + 1), (i, j + 1)];
+                let subs = if i + j + 1 < k {
+                    &[upright, inverted][..]
+                } else {
+                    &[upright][..]
+                };
+                for &corners in subs {
                     let [p, q, r] = corners.map(|(i, j)| at(i, j));
                     out.triangles.push(SceneTriangle {
                         triangle: Triangle::new(p, q, r),

@@ -115,14 +115,6 @@ impl LeafBvhs {
         self.roots.get(leaf).is_some_and(|&r| r != u32::MAX)
     }
 
-    /// Bytes held.
-    #[must_use]
-    pub fn bytes(&self) -> u64 {
-        (self.roots.len() * 4
-            + self.nodes.len() * std::mem::size_of::<Node>()
-            + self.items.len() * 4) as u64
-    }
-
     /// The nearest hit along `ray` with parameter up to `t_max` among the triangles of leaf
     /// `leaf` (which must have a hierarchy, [`Self::has`]): `test(position, t_max)` tests the
     /// triangle at that position of the leaf's list and gives its hit parameter if it is at
