@@ -6,7 +6,8 @@
 
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion, Throughput};
 use fiat::glam::DVec3;
-use fiat::{scenes, DirectOutlet, HitBins, SolveOptions, Solver, Tally};
+use fiat::kernel::{DirectOutlet, HitBins, Tally};
+use fiat::{scenes, SolveOptions, Solver};
 use std::hint::black_box;
 
 /// An outlet over the whole field, as the serial solver's.
@@ -14,7 +15,7 @@ fn outlet<'a>(
     pending: &'a mut [fiat::glam::Vec3],
     tally: &'a mut Tally,
     bins: &'a mut HitBins,
-    transport: &'a fiat::Transport<'a>,
+    transport: &'a fiat::kernel::Transport<'a>,
 ) -> DirectOutlet<'a> {
     DirectOutlet {
         pending,
@@ -139,10 +140,7 @@ fn shading(c: &mut Criterion) {
         ("scene2/shade-all-256x256", fiat::Gather::Surface),
         ("scene2/shade-all-256x256-final-gather", fiat::Gather::Final),
     ] {
-        let options = fiat::ShadeOptions {
-            gather,
-            ..fiat::ShadeOptions::default()
-        };
+        let options = fiat::ShadeOptions::default().with_gather(gather);
         let shader = fiat::Shader::new(&solver.transport(), camera, options).unwrap();
         let mut lub = shader.new_lub();
         group.bench_function(id, |b| {

@@ -11,18 +11,12 @@ use fiat::{scenes, SolveOptions};
 use std::hint::black_box;
 
 fn settings(scene: &str) -> SolveOptions {
-    let base = SolveOptions {
-        directions: 48,
-        sexels: 2,
-        threshold: 1e-2,
-        ..SolveOptions::default()
-    };
+    let base = SolveOptions::default()
+        .with_directions(48)
+        .with_sexels(2)
+        .with_threshold(1e-2);
     if scene == "scene1" {
-        SolveOptions {
-            max_depth: base.max_depth + 1,
-            max_objects: 8,
-            ..base
-        }
+        base.with_max_depth(base.max_depth + 1).with_max_objects(8)
     } else {
         base
     }

@@ -1,4 +1,4 @@
-//! Accuracy against an independent answer (issue 13): for each scene, FIAT's image and the
+//! Accuracy against an independent answer (docs/design.md section 8): for each scene, FIAT's image and the
 //! reference path tracer's (`fiat-reference`, cached), and the errors between them.
 //!
 //! `cargo run --release --example accuracy -- --scenes scene2a,cornell` prints, per scene, the
@@ -160,7 +160,8 @@ fn incident(
     // All the light the beams brought (first flight included), replayed as shading replays it.
     let (tr, field) = (solver.transport(), solver.field());
     let (pending, gathered) = (field.pending(), field.gathered());
-    let surface = fiat::SurfaceLight::build(&tr, |k| pending[k] + gathered[k], tr.layout.sexels());
+    let surface =
+        fiat::kernel::SurfaceLight::build(&tr, |k| pending[k] + gathered[k], tr.layout.sexels());
     for (_, plane, _, p) in surface.planes() {
         out[scene.triangles[plane as usize].material as usize].1 += p;
     }

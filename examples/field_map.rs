@@ -1,4 +1,4 @@
-//! Where the light goes on surfaces the camera may not see (issue 13): shading's irradiance
+//! Where the light goes on surfaces the camera may not see: shading's irradiance
 //! on one material's surfaces, cell by cell, against the reference path tracer's at the same
 //! points.
 //!

@@ -185,13 +185,11 @@ fn run(args: Args, interrupt: Interrupt) -> Result<bool, Box<dyn std::error::Err
     if let Some(path) = &args.bake {
         outputs::check_file(path, "--bake")?;
     }
-    let load = fiat::io::LoadOptions {
-        degenerate: if args.skip_degenerate {
-            fiat::io::Degenerate::Skip
-        } else {
-            fiat::io::Degenerate::Reject
-        },
-    };
+    let load = fiat::io::LoadOptions::default().with_degenerate(if args.skip_degenerate {
+        fiat::io::Degenerate::Skip
+    } else {
+        fiat::io::Degenerate::Reject
+    });
     let loaded = fiat::io::scene_by_name_or_file_with(&args.scene, load)?;
     let skipped = loaded.skipped_triangles();
     let mut first_skipped = None;
@@ -251,10 +249,8 @@ fn run(args: Args, interrupt: Interrupt) -> Result<bool, Box<dyn std::error::Err
     let from_file = args.resume.as_ref().or(args.from_solution.as_ref());
     if let Some(path) = &args.from_solution {
         // The solver settings are the file's; the memory limit is this run's.
-        options = fiat::SolveOptions {
-            memory_limit_bytes: options.memory_limit_bytes,
-            ..fiat::checkpoint::saved_options(path)?
-        };
+        options = fiat::checkpoint::saved_options(path)?
+            .with_memory_limit_bytes(options.memory_limit_bytes);
     }
 
     let mut strategy = fiat::parallel::by_name(&args.solve.strategy, threads)?;
@@ -371,30 +367,27 @@ fn run(args: Args, interrupt: Interrupt) -> Result<bool, Box<dyn std::error::Err
             "the octree and options",
             solver.beam_paths().map_or(0, |p| p.bytes()) + solver.face_crossings().bytes(),
         );
-        let stats = serde_json::json!({
-            "scene": scene.name,
-            "strategy": strategy.name(),
-            "threads": strategy.threads(),
-            "stop": format!("{:?}", report.stop),
-            "emitted": b.emitted.to_array(),
-            "absorbed": b.absorbed.to_array(),
-            "escaped": b.escaped.to_array(),
-            "unprocessed": b.unprocessed.to_array(),
-            "normalisation_loss": b.normalisation_loss.to_array(),
-            "relative_imbalance": b.relative_imbalance(),
-            "balances": report.balances,
-            "leaves": solver.octree().leaves().len(),
-            "seconds_total": total,
-            "seconds_serial": setup,
-            "light_field_bytes": solver.field().bytes(),
-            "first_flight_bytes": first_flight_bytes,
-            "beam_paths_bytes": solver.beam_paths().map_or(0, |p| p.bytes()),
-            "face_crossings_bytes": solver.face_crossings().bytes(),
-            "memory_estimate_bytes": memory.total(),
-            "memory_limit_bytes": limit,
-            "checkpoint_bytes": saves.bytes,
-            "seconds_saving": saves.seconds,
-        });
+        let stats = Stats {
+            scene: &scene.name,
+            strategy: strategy.name(),
+            threads: strategy.threads(),
+            stop: report.stop,
+            budget: b,
+            relative_imbalance: b.relative_imbalance(),
+            balances: report.balances,
+            leaves: solver.octree().leaves().len(),
+            seconds_total: total,
+            seconds_serial: setup,
+            light_field_bytes: solver.field().bytes(),
+            first_flight_bytes,
+            beam_paths_bytes: solver.beam_paths().map_or(0, |p| p.bytes()),
+            face_crossings_bytes: solver.face_crossings().bytes(),
+            memory_estimate_bytes: memory.total(),
+            memory_limit_bytes: limit,
+            checkpoint_bytes: saves.bytes,
+            seconds_saving: saves.seconds,
+            options: solver.options(),
+        };
         let text = serde_json::to_string_pretty(&stats)?;
         if let Err(e) = outputs::write_or_fallback(path, |p| std::fs::write(p, &text)) {
             failures.push(e);
@@ -408,6 +401,32 @@ fn run(args: Args, interrupt: Interrupt) -> Result<bool, Box<dyn std::error::Err
         }
         Err(failures.pop().unwrap_or_default().into())
     }
+}
+
+/// What `--stats` writes: one JSON object, the budget's terms flattened into it (each an
+/// `[r, g, b]` array) and the solve's options under `options`.
+#[derive(serde::Serialize)]
+struct Stats<'a> {
+    scene: &'a str,
+    strategy: &'static str,
+    threads: usize,
+    stop: StopReason,
+    #[serde(flatten)]
+    budget: fiat::Budget,
+    relative_imbalance: f64,
+    balances: usize,
+    leaves: usize,
+    seconds_total: f64,
+    seconds_serial: f64,
+    light_field_bytes: u64,
+    first_flight_bytes: u64,
+    beam_paths_bytes: u64,
+    face_crossings_bytes: u64,
+    memory_estimate_bytes: u64,
+    memory_limit_bytes: u64,
+    checkpoint_bytes: u64,
+    seconds_saving: f64,
+    options: &'a fiat::SolveOptions,
 }
 
 /// Saved solves written during the run, and what they cost the solve.

@@ -13,7 +13,7 @@ use fiat_parallel::ParallelError;
 /// fn render_in_parallel() -> Result<(), fiat::Error> {
 ///     let scene = fiat::io::scene_by_name_or_file("scene2a")?; // a core error
 ///     let mut strategy = fiat::parallel::DirectionOwnership::new(2)?; // a parallel one
-///     let options = fiat::SolveOptions { directions: 48, max_depth: 2, ..Default::default() };
+///     let options = fiat::SolveOptions::default().with_directions(48).with_max_depth(2);
 ///     let mut solver = fiat::parallel::solver(&scene, options, &mut strategy)?;
 ///     fiat::parallel::solve(&mut solver, &mut strategy)?;
 ///     Ok(())

@@ -1,4 +1,4 @@
-//! FIAT against independent answers (issue 13): the closed furnace split over an octree, and
+//! FIAT against independent answers: the closed furnace split over an octree, and
 //! scene 2a and the Cornell boxes against the reference path tracer, so that a change that
 //! brings the dark bias back fails here.
 
@@ -9,7 +9,7 @@ use fiat::reference::{compare, PathTracer, ReferenceOptions};
 use fiat::{scenes, Camera, Gather, Material, Scene, ShadeOptions, Shader, SolveOptions, Solver};
 
 /// The closed unit cube, all 12 triangles emitting `Le = 1` inward with `Kd = 0.5`: the exact
-/// radiance is 2 everywhere. The camera of issue 13.
+/// radiance is 2 everywhere. A camera inside, looking across the cube.
 fn furnace() -> Scene {
     let mut s = common::closed_box(0.5, 1.0);
     for m in &mut s.materials {
@@ -27,10 +27,7 @@ fn furnace() -> Scene {
 }
 
 fn render(solver: &Solver, camera: Camera, gather: Gather) -> Vec<DVec3> {
-    let options = ShadeOptions {
-        gather,
-        ..ShadeOptions::default()
-    };
+    let options = ShadeOptions::default().with_gather(gather);
     let shader = Shader::new(&solver.transport(), camera, options).unwrap();
     solver
         .render(&shader)
@@ -43,10 +40,7 @@ fn render(solver: &Solver, camera: Camera, gather: Gather) -> Vec<DVec3> {
 #[test]
 fn furnace_split_over_an_octree_reads_what_arrived() {
     let scene = furnace();
-    let options = SolveOptions {
-        threshold: 1e-4,
-        ..SolveOptions::default()
-    };
+    let options = SolveOptions::default().with_threshold(1e-4);
     let mut solver = Solver::new(&scene, options).unwrap();
     solver.solve();
     assert!(
@@ -73,7 +67,7 @@ fn furnace_split_over_an_octree_reads_what_arrived() {
     // still up to 9% here (docs/accuracy.md). This bound keeps them from growing.
     assert!(worst < 0.10, "worst pixel {:.1}% off", worst * 100.0);
     // The final gather reads each pixel's bounced light from the many surfaces its rays meet:
-    // the lumps average out (issue 13's 5% for every pixel).
+    // the lumps average out (within 5% for every pixel).
     let (fg_mean, fg_worst) = stats(&render(&solver, camera, Gather::Final));
     println!(
         "furnace depth 3: final gather mean {fg_mean:.4}, worst pixel {:.1}%",
@@ -142,10 +136,7 @@ fn the_surface_light_replays_exactly_the_incident_power() {
     // Every beam's balanced power, traced again along the balancer's own rays, plus the
     // intra-cell light, is the power the budget booked as arriving on surfaces.
     // The Cornell box one level shallower, to keep the suite quick: blocks still cut its cells.
-    let shallow = SolveOptions {
-        max_depth: 2,
-        ..SolveOptions::default()
-    };
+    let shallow = SolveOptions::default().with_max_depth(2);
     for (scene, options) in [
         (furnace(), SolveOptions::default()),
         (scenes::cornell_box(), shallow),
@@ -153,7 +144,7 @@ fn the_surface_light_replays_exactly_the_incident_power() {
         let mut solver = Solver::new(&scene, options).unwrap();
         solver.solve();
         let (tr, gathered) = (solver.transport(), solver.field().gathered());
-        let surface = fiat::SurfaceLight::build(&tr, |k| gathered[k], tr.layout.sexels());
+        let surface = fiat::kernel::SurfaceLight::build(&tr, |k| gathered[k], tr.layout.sexels());
         let intra: DVec3 = solver.intra_light().values().copied().sum();
         let replayed = surface.power() + intra;
         let incident = solver.budget().incident;
@@ -194,10 +185,7 @@ fn material_sums(
 fn near_field(scene: &Scene, name: &str) -> [(f64, f64); 2] {
     let mut camera = scene.camera.unwrap();
     (camera.width, camera.height) = (64, 64);
-    let options = SolveOptions {
-        max_depth: 2,
-        ..SolveOptions::default()
-    };
+    let options = SolveOptions::default().with_max_depth(2);
     let mut solver = Solver::new(scene, options).unwrap();
     solver.solve();
     let reference = PathTracer::new(scene)

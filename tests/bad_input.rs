@@ -16,70 +16,18 @@ fn invalid_options_name_the_field_and_the_bound() {
     let s = scenes::scene2a();
     let d = SolveOptions::default();
     let cases: Vec<(SolveOptions, &str, &str)> = vec![
+        (d.with_directions(100), "directions", "192"),
+        (d.with_sexels(0), "sexels", "1..=256"),
+        (d.with_max_objects(0), "max_objects", ">= 1"),
+        (d.with_max_depth(40), "max_depth", "16"),
+        (d.with_threshold(0.0), "threshold", "(0, 1)"),
+        (d.with_threshold(1.0), "threshold", "(0, 1)"),
+        (d.with_threshold(f64::NAN), "threshold", "(0, 1)"),
+        (d.with_beam_rays(0), "beam_rays", "1..=16"),
+        (d.with_max_intra_bounces(0), "max_intra_bounces", "1..=1000"),
+        (d.with_memory_limit_bytes(0), "memory_limit_bytes", "> 0"),
         (
-            SolveOptions {
-                directions: 100,
-                ..d
-            },
-            "directions",
-            "192",
-        ),
-        (SolveOptions { sexels: 0, ..d }, "sexels", "1..=256"),
-        (
-            SolveOptions {
-                max_objects: 0,
-                ..d
-            },
-            "max_objects",
-            ">= 1",
-        ),
-        (SolveOptions { max_depth: 40, ..d }, "max_depth", "16"),
-        (
-            SolveOptions {
-                threshold: 0.0,
-                ..d
-            },
-            "threshold",
-            "(0, 1)",
-        ),
-        (
-            SolveOptions {
-                threshold: 1.0,
-                ..d
-            },
-            "threshold",
-            "(0, 1)",
-        ),
-        (
-            SolveOptions {
-                threshold: f64::NAN,
-                ..d
-            },
-            "threshold",
-            "(0, 1)",
-        ),
-        (SolveOptions { beam_rays: 0, ..d }, "beam_rays", "1..=16"),
-        (
-            SolveOptions {
-                max_intra_bounces: 0,
-                ..d
-            },
-            "max_intra_bounces",
-            "1..=1000",
-        ),
-        (
-            SolveOptions {
-                memory_limit_bytes: 0,
-                ..d
-            },
-            "memory_limit_bytes",
-            "> 0",
-        ),
-        (
-            SolveOptions {
-                time_limit: Some(std::time::Duration::ZERO),
-                ..d
-            },
+            d.with_time_limit(Some(std::time::Duration::ZERO)),
             "time_limit",
             "> 0",
         ),
@@ -99,13 +47,11 @@ fn invalid_options_name_the_field_and_the_bound() {
 #[test]
 fn a_light_field_too_large_for_memory_is_refused_before_allocation() {
     // Depth 12 with one object per cell would need tens of gigabytes.
-    let options = SolveOptions {
-        max_depth: 12,
-        max_objects: 1,
-        directions: 3072,
-        sexels: 16,
-        ..SolveOptions::default()
-    };
+    let options = SolveOptions::default()
+        .with_max_depth(12)
+        .with_max_objects(1)
+        .with_directions(3072)
+        .with_sexels(16);
     match err(&scenes::scene2(), options) {
         e @ FiatError::TooLarge { .. } => {
             let msg = e.to_string();
@@ -134,11 +80,7 @@ fn invalid_materials_and_scenes_are_errors() {
         other => panic!("{field}: unexpected {other:?}"),
     };
     assert!(
-        Solver::new(
-            &with(&|m| m.kd = Vec3::splat(1.0)),
-            SolveOptions { max_depth: 1, ..d }
-        )
-        .is_ok(),
+        Solver::new(&with(&|m| m.kd = Vec3::splat(1.0)), d.with_max_depth(1)).is_ok(),
         "Kd = 1 is allowed"
     );
     expect_material(with(&|m| m.ks = Vec3::splat(0.5)), "Kd"); // 0.7 + 0.5 > 1
@@ -203,16 +145,10 @@ fn degenerate_cameras_are_errors_naming_the_field() {
 #[test]
 fn a_shader_refuses_gather_rays_outside_their_bound() {
     let scene = scenes::scene2a();
-    let options = SolveOptions {
-        max_depth: 1,
-        ..SolveOptions::default()
-    };
+    let options = SolveOptions::default().with_max_depth(1);
     let solver = Solver::new(&scene, options).unwrap();
     for rays in [0, fiat::shade::MAX_GATHER_RAYS + 1] {
-        let shade = fiat::ShadeOptions {
-            gather_rays: rays,
-            ..fiat::ShadeOptions::default()
-        };
+        let shade = fiat::ShadeOptions::default().with_gather_rays(rays);
         match fiat::Shader::new(&solver.transport(), scene.camera.unwrap(), shade) {
             Ok(_) => panic!("{rays} gather rays accepted"),
             Err(e) => {

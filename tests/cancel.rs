@@ -9,13 +9,11 @@ use proptest::prelude::*;
 use std::ops::ControlFlow;
 
 fn options() -> SolveOptions {
-    SolveOptions {
-        directions: 48,
-        sexels: 2,
-        max_depth: 2,
-        threshold: 1e-3,
-        ..SolveOptions::default()
-    }
+    SolveOptions::default()
+        .with_directions(48)
+        .with_sexels(2)
+        .with_max_depth(2)
+        .with_threshold(1e-3)
 }
 
 proptest! {
@@ -52,14 +50,7 @@ proptest! {
 #[test]
 fn balance_and_time_limits_stop_with_a_balanced_budget() {
     let scene = scenes::scene2();
-    let mut solver = Solver::new(
-        &scene,
-        SolveOptions {
-            max_balances: Some(7),
-            ..options()
-        },
-    )
-    .unwrap();
+    let mut solver = Solver::new(&scene, options().with_max_balances(Some(7))).unwrap();
     let report = solver.solve();
     assert_eq!(
         (report.stop, report.balances),
@@ -70,11 +61,9 @@ fn balance_and_time_limits_stop_with_a_balanced_budget() {
     let limit = std::time::Duration::from_millis(1);
     let mut solver = Solver::new(
         &scene,
-        SolveOptions {
-            time_limit: Some(limit),
-            threshold: 1e-9,
-            ..SolveOptions::default()
-        },
+        SolveOptions::default()
+            .with_time_limit(Some(limit))
+            .with_threshold(1e-9),
     )
     .unwrap();
     let report = solver.solve();
@@ -220,11 +209,7 @@ fn a_raise_from_another_thread_stops_before_the_next_balance_and_the_solve_conti
 fn a_time_limit_counts_from_the_start_of_solving_and_a_stopped_solve_continues() {
     let scene = scenes::scene2();
     let limit = std::time::Duration::from_millis(150);
-    let options = SolveOptions {
-        time_limit: Some(limit),
-        threshold: 1e-12,
-        ..options()
-    };
+    let options = options().with_time_limit(Some(limit)).with_threshold(1e-12);
     let mut solver = Solver::new(&scene, options).unwrap();
     // Built long before it is solved: the limit counts from the solve, not from building.
     std::thread::sleep(2 * limit);

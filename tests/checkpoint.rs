@@ -12,13 +12,11 @@ use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
 fn options() -> SolveOptions {
-    SolveOptions {
-        directions: 48,
-        sexels: 2,
-        max_depth: 2,
-        threshold: 1e-3,
-        ..SolveOptions::default()
-    }
+    SolveOptions::default()
+        .with_directions(48)
+        .with_sexels(2)
+        .with_max_depth(2)
+        .with_threshold(1e-3)
 }
 
 /// A fresh folder of this test process.
@@ -88,10 +86,7 @@ fn resume_matches(scene: &Scene, at: usize, make: impl Fn() -> Box<dyn Strategy>
     let path = dir.join("state.fiat");
     {
         let mut strategy = make();
-        let stopped = SolveOptions {
-            max_balances: Some(at),
-            ..options()
-        };
+        let stopped = options().with_max_balances(Some(at));
         let mut part = parallel::solver(scene, stopped, strategy.as_mut()).unwrap();
         let r = parallel::solve(&mut part, strategy.as_mut()).unwrap();
         assert_eq!(r.balances, at, "{tag}");
@@ -147,21 +142,11 @@ fn a_solve_saved_twice_and_resumed_twice_still_ends_bit_identical() {
     straight.solve();
     let dir = temp_dir("twice");
     let path = dir.join("state.fiat");
-    let mut s = Solver::new(
-        &scene,
-        SolveOptions {
-            max_balances: Some(3),
-            ..options()
-        },
-    )
-    .unwrap();
+    let mut s = Solver::new(&scene, options().with_max_balances(Some(3))).unwrap();
     s.solve();
     s.checkpoint(&path).unwrap();
     for stop in [9, usize::MAX] {
-        let o = SolveOptions {
-            max_balances: (stop != usize::MAX).then_some(stop),
-            ..options()
-        };
+        let o = options().with_max_balances((stop != usize::MAX).then_some(stop));
         let mut s = Solver::resume_with(&scene, o, &path).unwrap();
         s.solve();
         s.checkpoint(&path).unwrap();
@@ -209,13 +194,11 @@ fn saved_bytes() -> &'static (Scene, Vec<u8>) {
     static SAVED: OnceLock<(Scene, Vec<u8>)> = OnceLock::new();
     SAVED.get_or_init(|| {
         let scene = scenes::scene2a();
-        let o = SolveOptions {
-            directions: 12,
-            sexels: 1,
-            max_depth: 1,
-            threshold: 1e-2,
-            ..SolveOptions::default()
-        };
+        let o = SolveOptions::default()
+            .with_directions(12)
+            .with_sexels(1)
+            .with_max_depth(1)
+            .with_threshold(1e-2);
         let mut s = Solver::new(&scene, o).unwrap();
         s.solve();
         let dir = temp_dir("bytes");
@@ -316,7 +299,7 @@ fn another_scene_or_other_options_are_refused() {
     std::fs::write(&path, bytes).unwrap();
     let saved = fiat::checkpoint::saved_options(&path).unwrap();
     assert_eq!((saved.directions, saved.sexels), (12, 1));
-    let asked = SolveOptions { sexels: 2, ..saved };
+    let asked = saved.with_sexels(2);
     let e = checkpoint_error(Solver::resume_with(scene, asked, &path));
     assert!(
         matches!(
@@ -329,18 +312,11 @@ fn another_scene_or_other_options_are_refused() {
         "{e}"
     );
     assert!(e.to_string().contains("`sexels` = 1"), "{e}");
-    let asked = SolveOptions {
-        normalisation: fiat::Normalisation::UpperBound,
-        ..saved
-    };
+    let asked = saved.with_normalisation(fiat::Normalisation::UpperBound);
     let e = checkpoint_error(Solver::resume_with(scene, asked, &path));
     assert!(e.to_string().contains("normalisation"), "{e}");
     // What only says when to stop may change.
-    let asked = SolveOptions {
-        threshold: 1e-4,
-        max_balances: Some(1),
-        ..saved
-    };
+    let asked = saved.with_threshold(1e-4).with_max_balances(Some(1));
     assert!(Solver::resume_with(scene, asked, &path).is_ok());
     std::fs::remove_dir_all(&dir).ok();
 }
@@ -362,14 +338,7 @@ fn a_crash_during_a_write_leaves_the_last_save_whole() {
     // A crash while writing leaves the temporary file the write was filling (here: half of a
     // newer save) beside the destination, which the rename never replaced.
     let scene = scenes::scene2a();
-    let mut s = Solver::new(
-        &scene,
-        SolveOptions {
-            max_balances: Some(4),
-            ..options()
-        },
-    )
-    .unwrap();
+    let mut s = Solver::new(&scene, options().with_max_balances(Some(4))).unwrap();
     s.solve();
     let dir = temp_dir("crash");
     let path = dir.join("state.fiat");
@@ -410,12 +379,10 @@ fn a_save_into_a_missing_folder_is_an_error_naming_it() {
     let (scene, _) = saved_bytes();
     let s = Solver::new(
         scene,
-        SolveOptions {
-            directions: 12,
-            sexels: 1,
-            max_depth: 1,
-            ..SolveOptions::default()
-        },
+        SolveOptions::default()
+            .with_directions(12)
+            .with_sexels(1)
+            .with_max_depth(1),
     )
     .unwrap();
     let path = Path::new("/nonexistent-fiat-folder/state.fiat");
@@ -457,14 +424,7 @@ proptest! {
 #[test]
 fn a_snapshot_written_later_is_the_checkpoint_of_when_it_was_taken() {
     let scene = scenes::scene2a();
-    let mut s = Solver::new(
-        &scene,
-        SolveOptions {
-            max_balances: Some(5),
-            ..options()
-        },
-    )
-    .unwrap();
+    let mut s = Solver::new(&scene, options().with_max_balances(Some(5))).unwrap();
     s.solve();
     let dir = temp_dir("snapshot");
     let snapshot = s.snapshot().unwrap();

@@ -78,15 +78,13 @@ fn a_footprint_part_never_returns_to_the_leaf_it_left() {
         directional_lights: vec![],
         camera: None,
     };
-    let options = fiat::SolveOptions {
-        directions: 48,
-        sexels: 1,
-        max_objects: 1,
-        max_depth: 3,
-        threshold: 1e-4,
-        max_balances: Some(60),
-        ..fiat::SolveOptions::default()
-    };
+    let options = fiat::SolveOptions::default()
+        .with_directions(48)
+        .with_sexels(1)
+        .with_max_objects(1)
+        .with_max_depth(3)
+        .with_threshold(1e-4)
+        .with_max_balances(Some(60));
     let mut solver = Solver::new(&scene, options).unwrap();
     while let Some(leaf) = solver.step() {
         assert_balanced(&solver, &format!("after balancing leaf {leaf}"));

@@ -1,4 +1,4 @@
-//! glTF 2.0 in and out (issue 17): every built-in scene survives a round trip through the writer
+//! glTF 2.0 in and out: every built-in scene survives a round trip through the writer
 //! and the reader, `.gltf` and `.glb`, to the same triangles, materials, lights, camera and
 //! image; a hand-written document is placed by its node hierarchy as worked out by hand; bad
 //! files are errors that name the accessor, buffer or node.
@@ -82,13 +82,11 @@ fn a_scene_read_from_glb_renders_the_image_of_its_twin() {
     })
     .unwrap()
     .scene;
-    let options = SolveOptions {
-        directions: 48,
-        sexels: 2,
-        max_depth: 2,
-        threshold: 1e-3,
-        ..SolveOptions::default()
-    };
+    let options = SolveOptions::default()
+        .with_directions(48)
+        .with_sexels(2)
+        .with_max_depth(2)
+        .with_threshold(1e-3);
     let image = |s: &Scene| {
         let mut solver = Solver::new(s, options).unwrap();
         solver.solve();
@@ -404,9 +402,7 @@ fn zero_area_triangles_are_refused_or_skipped_with_a_warning() {
         &["mesh 0 (`floor`), primitive 0", "triangle 0", "zero area"],
     );
     let bytes = serde_json::to_vec(&quad_document()).unwrap();
-    let skip = LoadOptions {
-        degenerate: Degenerate::Skip,
-    };
+    let skip = LoadOptions::default().with_degenerate(Degenerate::Skip);
     let loaded = parse_gltf_with(Path::new("q.gltf"), &bytes, skip, |_| Ok(buf.clone())).unwrap();
     assert_eq!(loaded.scene.triangles.len(), 3);
     assert_eq!(loaded.skipped_triangles(), 1);
@@ -467,13 +463,11 @@ fn the_writer_stores_metallic_roughness_that_other_viewers_read() {
 fn a_bake_reads_back_with_the_gltf_crate_and_holds_the_solved_light() {
     use fiat::bake::{bake, diffuse_radiance, read_point, BakeOptions};
     let scene = scenes::by_name("cornell").unwrap();
-    let options = SolveOptions {
-        directions: 48,
-        sexels: 2,
-        max_depth: 2,
-        threshold: 1e-3,
-        ..SolveOptions::default()
-    };
+    let options = SolveOptions::default()
+        .with_directions(48)
+        .with_sexels(2)
+        .with_max_depth(2)
+        .with_threshold(1e-3);
     let mut solver = Solver::new(&scene, options).unwrap();
     solver.solve();
     let mut bake_options = BakeOptions::default();

@@ -28,14 +28,8 @@ static GLOBAL: Counting = Counting;
 
 #[test]
 fn balancing_does_not_allocate_per_beam_or_hit() {
-    let mut solver = Solver::new(
-        &scenes::scene3(),
-        SolveOptions {
-            sexels: 2,
-            ..SolveOptions::default()
-        },
-    )
-    .unwrap();
+    let mut solver =
+        Solver::new(&scenes::scene3(), SolveOptions::default().with_sexels(2)).unwrap();
     for _ in 0..20 {
         solver.step();
     }

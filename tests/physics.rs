@@ -7,14 +7,12 @@ use fiat::glam::{DVec3, Vec3};
 use fiat::{scenes, DirectionalLight, Material, Normalisation, Scene, SolveOptions, Solver};
 
 fn small() -> SolveOptions {
-    SolveOptions {
-        directions: 48,
-        sexels: 2,
-        max_depth: 2,
-        max_objects: 2,
-        threshold: 1e-4,
-        ..SolveOptions::default()
-    }
+    SolveOptions::default()
+        .with_directions(48)
+        .with_sexels(2)
+        .with_max_depth(2)
+        .with_max_objects(2)
+        .with_threshold(1e-4)
 }
 
 #[test]
@@ -27,10 +25,7 @@ fn linearity_scaling_the_emitters_scales_everything() {
     }
     for options in [
         small(),
-        SolveOptions {
-            normalisation: Normalisation::UpperBound,
-            ..small()
-        },
+        small().with_normalisation(Normalisation::UpperBound),
     ] {
         let mut a = Solver::new(&base, options).unwrap();
         let mut b = Solver::new(&scaled, options).unwrap();
@@ -62,14 +57,12 @@ fn linearity_scaling_the_emitters_scales_everything() {
 fn closed_box_nothing_escapes_and_arrivals_sum_to_the_geometric_series() {
     for rho in [0.3f32, 0.6] {
         let scene = closed_box(rho, 1.0);
-        let options = SolveOptions {
-            directions: 48,
-            sexels: 2,
-            max_depth: 2,
-            max_objects: 2,
-            threshold: 1e-4,
-            ..SolveOptions::default()
-        };
+        let options = SolveOptions::default()
+            .with_directions(48)
+            .with_sexels(2)
+            .with_max_depth(2)
+            .with_max_objects(2)
+            .with_threshold(1e-4);
         let mut solver = Solver::new(&scene, options).unwrap();
         let report = solver.solve();
         assert_balanced(&solver, "closed box");
@@ -111,14 +104,12 @@ fn black_square(theta_deg: f32, direction: Vec3) -> Scene {
 /// Solves a black-square scene finely enough for 1% (32 x 32 sexels, 4 x 4 rays a beam, the
 /// root cell only) and returns its budget, checked for balance.
 fn solve_square(scene: &Scene, directions: usize) -> fiat::Budget {
-    let options = SolveOptions {
-        directions,
-        sexels: 32,
-        beam_rays: 4,
-        max_depth: 0,
-        threshold: 1e-6,
-        ..SolveOptions::default()
-    };
+    let options = SolveOptions::default()
+        .with_directions(directions)
+        .with_sexels(32)
+        .with_beam_rays(4)
+        .with_max_depth(0)
+        .with_threshold(1e-6);
     let mut solver = Solver::new(scene, options).unwrap();
     let b = solver.solve().budget;
     assert_balanced(&solver, &scene.name);
@@ -165,10 +156,7 @@ fn directional_light_off_the_direction_set_keeps_its_irradiance() {
 #[test]
 fn order_independence_two_orders_reach_the_same_budget() {
     let scene = scenes::scene3a();
-    let options = SolveOptions {
-        threshold: 1e-6,
-        ..small()
-    };
+    let options = small().with_threshold(1e-6);
     let mut a = Solver::new(&scene, options).unwrap();
     a.solve();
     // Order B: sweep the leaves from last to first, balancing any that holds power.
@@ -218,10 +206,7 @@ fn upper_bound_loses_power_and_reports_it() {
     let exact = Solver::new(&scene, small()).unwrap().solve().budget;
     let ub = Solver::new(
         &scene,
-        SolveOptions {
-            normalisation: Normalisation::UpperBound,
-            ..small()
-        },
+        small().with_normalisation(Normalisation::UpperBound),
     )
     .unwrap()
     .solve()

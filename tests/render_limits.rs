@@ -1,4 +1,4 @@
-//! The `render` example's limits (issue 20): every numeric flag checked when parsed, the run's
+//! The `render` example's limits: every numeric flag checked when parsed, the run's
 //! memory estimated and refused before it is allocated, outputs checked before the solve and
 //! written to a fallback when they cannot be, and Ctrl-C or SIGTERM stopping the solve with the
 //! light so far written and exit status 130.

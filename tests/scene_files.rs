@@ -158,9 +158,7 @@ fn zero_area_triangles_are_refused_or_skipped_with_a_warning() {
     // Refused by default, naming the line of the flat face.
     assert_parse_error(obj(text), 8, "zero-area triangle");
     // Skipped on request: the other two triangles stay, one warning names file and line.
-    let skip = LoadOptions {
-        degenerate: Degenerate::Skip,
-    };
+    let skip = LoadOptions::default().with_degenerate(Degenerate::Skip);
     let loaded = parse_obj_with(Path::new("t.obj"), text, skip, |_| {
         parse_mtl(Path::new("t.mtl"), mtl)
     })

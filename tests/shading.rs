@@ -66,10 +66,7 @@ fn plane_interior(
     if options.max_depth >= 2 {
         assert!(solver.octree().leaves().len() > 16, "the plane is split");
     }
-    let shade = ShadeOptions {
-        gather,
-        ..ShadeOptions::default()
-    };
+    let shade = ShadeOptions::default().with_gather(gather);
     let shader = Shader::new(&solver.transport(), scene.camera.unwrap(), shade).unwrap();
     let pixels = seen(&solver, &shader, |p| p.x.abs() < 0.4 && p.z.abs() < 0.4);
     let expect = DVec3::new(1.0, 2.0, 0.5)
@@ -84,12 +81,10 @@ fn lambertian_plane_under_a_directional_light() {
         let scene = lit_plane(rho, theta);
         // One cell: the beams that reach the plane are the uniform field injected at the root
         // faces. Split over cells, the light is lumpier (see the footprint test below).
-        let options = SolveOptions {
-            max_depth: 0,
-            sexels: 4,
-            threshold: 1e-6,
-            ..SolveOptions::default()
-        };
+        let options = SolveOptions::default()
+            .with_max_depth(0)
+            .with_sexels(4)
+            .with_threshold(1e-6);
         // Both readings: the field's beams (sexels), and direct light by shadow rays.
         for gather in [Gather::Sexels, Gather::Surface, Gather::Final] {
             let (pixels, expect) = plane_interior(&scene, options, gather, rho, theta);
@@ -123,14 +118,12 @@ fn split_plane_error(theta: f32, beam_footprints: bool) -> f64 {
         Vec3::new(0.49, 0.6, 0.495),
         m,
     );
-    let options = SolveOptions {
-        max_depth: 2,
-        max_objects: 1,
-        sexels: 4,
-        threshold: 1e-6,
-        beam_footprints,
-        ..SolveOptions::default()
-    };
+    let options = SolveOptions::default()
+        .with_max_depth(2)
+        .with_max_objects(1)
+        .with_sexels(4)
+        .with_threshold(1e-6)
+        .with_beam_footprints(beam_footprints);
     // The beams' lumpiness across cells: read the beams themselves (direct light by shadow
     // rays would hide it).
     let (pixels, expect) = plane_interior(&scene, options, Gather::Sexels, rho, theta);
@@ -187,10 +180,7 @@ fn furnace(kd: f32, ks: f32, ns: f32, le: f32) -> Scene {
 fn furnace_error(scene: &Scene, options: SolveOptions, gather: Gather) -> f64 {
     let mut solver = Solver::new(scene, options).unwrap();
     solver.solve();
-    let shade = ShadeOptions {
-        gather,
-        ..ShadeOptions::default()
-    };
+    let shade = ShadeOptions::default().with_gather(gather);
     let shader = Shader::new(&solver.transport(), scene.camera.unwrap(), shade).unwrap();
     let m = &scene.materials[0];
     let expect = m.ke.x as f64 / (1.0 - (m.kd.x + m.ks.x) as f64);
@@ -206,13 +196,11 @@ fn furnace_error(scene: &Scene, options: SolveOptions, gather: Gather) -> f64 {
 fn furnace_every_pixel_sees_le_over_one_minus_rho() {
     // The whole cube in one cell: every watt travels as intra-cell light (see the note on
     // multi-cell artefacts in docs/ and the closing notes: beams through faces are lumpy).
-    let options = SolveOptions {
-        directions: 768,
-        sexels: 4,
-        max_depth: 0,
-        threshold: 1e-5,
-        ..SolveOptions::default()
-    };
+    let options = SolveOptions::default()
+        .with_directions(768)
+        .with_sexels(4)
+        .with_max_depth(0)
+        .with_threshold(1e-5);
     for gather in [Gather::Sexels, Gather::Surface, Gather::Final] {
         let err = furnace_error(&furnace(0.5, 0.0, 1.0, 1.0), options, gather);
         assert!(
@@ -226,18 +214,16 @@ fn furnace_every_pixel_sees_le_over_one_minus_rho() {
 /// The furnace settings for glossy walls: one cell, the conserving normalisation, walls sampled
 /// `m x m` per triangle, the emission sent as the paper sends it. 16 bounces inside the cell leave at most 0.6^16 = 3e-4 of the light.
 fn glossy_options(directions: usize, m: usize) -> SolveOptions {
-    SolveOptions {
-        directions,
-        sexels: 4,
-        max_depth: 0,
-        threshold: 1e-3,
-        max_intra_bounces: 16,
-        normalisation: Normalisation::Conserving,
-        surface_samples: m,
+    SolveOptions::default()
+        .with_directions(directions)
+        .with_sexels(4)
+        .with_max_depth(0)
+        .with_threshold(1e-3)
+        .with_max_intra_bounces(16)
+        .with_normalisation(Normalisation::Conserving)
+        .with_surface_samples(m)
         // The model's own furnace needs the emission in the field: along the D directions.
-        emission_rays: 0,
-        ..SolveOptions::default()
-    }
+        .with_emission_rays(0)
 }
 
 #[test]
@@ -271,10 +257,7 @@ fn the_glossy_furnace_needs_both_the_reciprocal_lobe_and_the_sampling() {
     // Without either part the same furnace misses by more than the tolerance: each part fixes
     // something real, and the test above does not pass by accident.
     let scene = furnace(0.0, 0.5, 10.0, 1.0);
-    let exact_lobe = SolveOptions {
-        normalisation: Normalisation::Exact,
-        ..glossy_options(48, 12)
-    };
+    let exact_lobe = (glossy_options(48, 12)).with_normalisation(Normalisation::Exact);
     let one_point = glossy_options(48, 1);
     for (what, options) in [("exact lobe", exact_lobe), ("one point", one_point)] {
         let err = furnace_error(&scene, options, Gather::Sexels);
@@ -290,12 +273,10 @@ fn the_glossy_furnace_needs_both_the_reciprocal_lobe_and_the_sampling() {
 #[test]
 fn progressive_updates_end_in_the_image_shaded_once() {
     let scene = scenes::scene2a();
-    let options = SolveOptions {
-        sexels: 2,
-        max_depth: 2,
-        threshold: 1e-3,
-        ..SolveOptions::default()
-    };
+    let options = SolveOptions::default()
+        .with_sexels(2)
+        .with_max_depth(2)
+        .with_threshold(1e-3);
     let camera = Camera {
         width: 32,
         height: 32,
@@ -320,12 +301,10 @@ fn progressive_updates_end_in_the_image_shaded_once() {
 #[test]
 fn view_independence_a_second_camera_needs_no_new_balance() {
     let scene = scenes::scene2();
-    let options = SolveOptions {
-        sexels: 2,
-        max_depth: 2,
-        threshold: 1e-3,
-        ..SolveOptions::default()
-    };
+    let options = SolveOptions::default()
+        .with_sexels(2)
+        .with_max_depth(2)
+        .with_threshold(1e-3);
     let second = Camera {
         position: Vec3::new(0.8, 0.7, 0.9),
         target: Vec3::new(0.3, 0.2, 0.1),
@@ -360,10 +339,7 @@ fn view_independence_a_second_camera_needs_no_new_balance() {
 #[test]
 fn reconstruction_modes_conserve_the_mean_and_bilinear_is_smoother() {
     let scene = scenes::scene2();
-    let options = SolveOptions {
-        threshold: 1e-3,
-        ..SolveOptions::default()
-    };
+    let options = SolveOptions::default().with_threshold(1e-3);
     let mut solver = Solver::new(&scene, options).unwrap();
     solver.solve();
     let camera = Camera {
@@ -376,12 +352,10 @@ fn reconstruction_modes_conserve_the_mean_and_bilinear_is_smoother() {
             &Shader::new(
                 &solver.transport(),
                 camera,
-                ShadeOptions {
-                    reconstruction: recon,
-                    // Reconstruction is how sexels are read: read them.
-                    gather: Gather::Sexels,
-                    ..ShadeOptions::default()
-                },
+                // Reconstruction is how sexels are read: read them.
+                ShadeOptions::default()
+                    .with_reconstruction(recon)
+                    .with_gather(Gather::Sexels),
             )
             .unwrap(),
         )
@@ -481,13 +455,11 @@ fn scene1_caustic_in_the_bowl() {
     let m = &mut diffuse.materials[0];
     m.kd += m.ks;
     m.ks = Vec3::ZERO;
-    let options = SolveOptions {
-        sexels: 2,
-        max_depth: 4,
-        max_objects: 8,
-        threshold: 1e-2,
-        ..SolveOptions::default()
-    };
+    let options = SolveOptions::default()
+        .with_sexels(2)
+        .with_max_depth(4)
+        .with_max_objects(8)
+        .with_threshold(1e-2);
     let camera = Camera {
         width: 64,
         height: 64,
@@ -558,11 +530,9 @@ fn the_final_gathers_one_point_direct_light_is_unbiased() {
     // block's penumbra and on the tall block's face with the lamp half behind its plane. The
     // visible points' stratified sum must be as close.
     let scene = scenes::cornell_box();
-    let options = SolveOptions {
-        max_depth: 2,
-        threshold: 1e-1,
-        ..SolveOptions::default()
-    };
+    let options = SolveOptions::default()
+        .with_max_depth(2)
+        .with_threshold(1e-1);
     let mut solver = Solver::new(&scene, options).unwrap();
     solver.solve();
     let view = solver.light_view();
@@ -627,7 +597,7 @@ fn the_final_gathers_one_point_direct_light_is_unbiased() {
 }
 
 #[test]
-#[ignore = "issue 13, not met: split over a depth-3 octree the glossy furnace reads 30-83% off"]
+#[ignore = "not met yet: split over a depth-3 octree the glossy furnace reads 30-83% off"]
 fn glossy_furnace_split_over_an_octree_sees_le_over_one_minus_rho() {
     // Issue 13's target for glossy walls: the furnace above at depth 3 (and with it the
     // glossy light that crosses cells). Measured on 2 cores (6 minutes): the worst pixel
@@ -637,10 +607,7 @@ fn glossy_furnace_split_over_an_octree_sees_le_over_one_minus_rho() {
     // Ks 0 read 24%, 16% and 4.5%: glossy light crossing a cell face is what goes wrong. Run
     // with `--ignored` when working on it.
     for (directions, m, kd, ks, ns) in [(48, 12, 0.2, 0.4, 20.0), (192, 8, 0.2, 0.4, 20.0)] {
-        let options = SolveOptions {
-            max_depth: 3,
-            ..glossy_options(directions, m)
-        };
+        let options = (glossy_options(directions, m)).with_max_depth(3);
         let err = furnace_error(&furnace(kd, ks, ns, 1.0), options, Gather::Sexels);
         println!(
             "D {directions}, m {m}: worst pixel off by {:.2}%",
@@ -759,12 +726,10 @@ fn glossy_direct_light_next_to_an_emitter_is_integrated_by_solid_angle() {
         p3(0., 1., 0.),
         wall,
     );
-    let options = SolveOptions {
-        directions: 48,
-        max_depth: 1,
-        threshold: 1e-1,
-        ..SolveOptions::default()
-    };
+    let options = SolveOptions::default()
+        .with_directions(48)
+        .with_max_depth(1)
+        .with_threshold(1e-1);
     let mut solver = Solver::new(&scene, options).unwrap();
     solver.solve();
     let view = solver.light_view();
@@ -796,12 +761,10 @@ fn glossy_direct_light_next_to_an_emitter_is_integrated_by_solid_angle() {
 fn a_shader_is_refused_by_a_solver_whose_octree_it_was_not_built_for() {
     // Scene 2a and 3a share their geometry (and so their octree); the Cornell box does not.
     let (a, b) = (scenes::scene2a(), scenes::cornell_box());
-    let options = SolveOptions {
-        directions: 48,
-        max_depth: 2,
-        threshold: 1e-1,
-        ..SolveOptions::default()
-    };
+    let options = SolveOptions::default()
+        .with_directions(48)
+        .with_max_depth(2)
+        .with_threshold(1e-1);
     let mut solver = Solver::new(&a, options).unwrap();
     solver.solve();
     let other = Solver::new(&b, options).unwrap();
@@ -818,14 +781,7 @@ fn a_shader_is_refused_by_a_solver_whose_octree_it_was_not_built_for() {
         fiat::FiatError::ShaderMismatch
     );
     // The same scene at another depth has other leaves: refused too.
-    let deeper = Solver::new(
-        &a,
-        SolveOptions {
-            max_depth: 3,
-            ..options
-        },
-    )
-    .unwrap();
+    let deeper = Solver::new(&a, options.with_max_depth(3)).unwrap();
     assert!(!shader.fits(&deeper.transport()));
     // Another solver of the same scene and settings has the same octree: it fits.
     let mut twin = Solver::new(&a, options).unwrap();

@@ -12,24 +12,15 @@ use fiat::parallel::{self, DirectionOwnership, Serial, Strategy};
 use fiat::{scenes, Camera, Lub, Normalisation, ShadeOptions, Shader, SolveOptions, Solver};
 
 fn options(scene: &str, normalisation: Normalisation) -> SolveOptions {
-    let base = SolveOptions {
-        directions: 48,
-        sexels: 2,
-        threshold: 1e-2,
-        normalisation,
-        ..SolveOptions::default()
-    };
+    let base = SolveOptions::default()
+        .with_directions(48)
+        .with_sexels(2)
+        .with_threshold(1e-2)
+        .with_normalisation(normalisation);
     if scene == "scene1" {
-        SolveOptions {
-            max_depth: 3,
-            max_objects: 16,
-            ..base
-        }
+        base.with_max_depth(3).with_max_objects(16)
     } else {
-        SolveOptions {
-            max_depth: 2,
-            ..base
-        }
+        base.with_max_depth(2)
     }
 }
 
@@ -253,12 +244,12 @@ impl Strategy for Bomb {
     }
     fn balance_cell(
         &mut self,
-        tr: &fiat::Transport<'_>,
+        tr: &fiat::kernel::Transport<'_>,
         leaf: usize,
         pending: &mut [fiat::glam::Vec3],
         gathered: &mut [fiat::glam::Vec3],
-        tally: &mut fiat::Tally,
-        scratch: &mut fiat::Scratch,
+        tally: &mut fiat::kernel::Tally,
+        scratch: &mut fiat::kernel::Scratch,
     ) {
         self.cells += 1;
         if self.cells == 3 {
@@ -358,5 +349,68 @@ fn instrumentation_explains_the_schemes() {
             assert!(st.threads.iter().map(|t| t.buffer_flushes).sum::<u64>() > 0);
         }
         assert!(st.imbalance() >= 1.0);
+    }
+}
+
+#[test]
+fn one_caller_pool_serves_every_strategy_and_the_shading() {
+    use parallel::{rayon, Atomics, Locks, ParallelSolver, RayonReduce};
+    use std::sync::Arc;
+    let name = "scene2a";
+    let scene = scenes::by_name(name).unwrap();
+    let options = options(name, Normalisation::Exact);
+    let camera = Camera {
+        width: 24,
+        height: 24,
+        ..scene.view()
+    };
+    let pool = Arc::new(
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .build()
+            .unwrap(),
+    );
+    // The caller's own work on the pool before, between and after the solves.
+    let busy = || pool.install(|| rayon::join(|| 1 + 1, || 2 + 2));
+    busy();
+    // Private pools against the shared one, strategy by strategy: the same budget and image.
+    let privately = run(
+        name,
+        Normalisation::Exact,
+        &mut DirectionOwnership::new(2).unwrap(),
+    );
+    let mut shared =
+        ParallelSolver::new(&scene, options, DirectionOwnership::with_pool(pool.clone())).unwrap();
+    assert!(Arc::ptr_eq(shared.strategy().pool(), &pool));
+    let report = shared.solve().unwrap();
+    busy();
+    assert_eq!(
+        report.budget, privately.budget,
+        "direction ownership on the caller's pool"
+    );
+    assert_eq!(report.balances, privately.balances);
+    // Shaded on the same pool (the strategy's): the serial render of the same light.
+    let image = shared.shade(camera).unwrap();
+    assert_eq!(image, privately.image, "shading on the shared pool");
+    let boxed: Vec<Box<dyn Strategy>> = vec![
+        Box::new(Locks::with_pool(pool.clone(), 64)),
+        Box::new(Atomics::with_pool(pool.clone())),
+        Box::new(RayonReduce::with_pool(pool.clone())),
+    ];
+    for strategy in boxed {
+        let label = strategy.name();
+        assert_eq!(strategy.threads(), 2, "{label}: the pool's threads");
+        assert!(
+            strategy.pool().is_some_and(|p| Arc::ptr_eq(p, &pool)),
+            "{label}"
+        );
+        let mut solver = ParallelSolver::new(&scene, options, strategy).unwrap();
+        let r = solver.solve().unwrap();
+        assert!(
+            rel(r.budget.absorbed, privately.budget.absorbed) < 1e-5,
+            "{label}"
+        );
+        assert_eq!(r.balances, privately.balances, "{label}");
+        busy();
     }
 }

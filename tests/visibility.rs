@@ -6,7 +6,8 @@
 
 use fiat::direct::DirectLight;
 use fiat::glam::{DVec3, Vec3};
-use fiat::{scenes, Ray, Scene, SolveOptions, Solver, Transport};
+use fiat::kernel::Transport;
+use fiat::{scenes, Ray, Scene, SolveOptions, Solver};
 
 /// A small deterministic generator (xorshift64), uniform in [0, 1).
 struct Rng(u64);
@@ -42,10 +43,7 @@ fn brute_force(tr: &Transport<'_>, tri: u32, p: Vec3, dir: Vec3, length: f32, ep
 }
 
 fn solver(scene: &Scene) -> Solver {
-    let options = SolveOptions {
-        max_balances: Some(0),
-        ..SolveOptions::default()
-    };
+    let options = SolveOptions::default().with_max_balances(Some(0));
     Solver::new(scene, options).unwrap()
 }
 

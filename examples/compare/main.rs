@@ -2,7 +2,7 @@
 //! utilisation PU, scaled S' and PU', size, and the counters that explain them.
 //!
 //! `cargo run --release --example compare -- --preset small --repeats 3 --plot plots`
-//! Definitions (design note section 8): t_n is the median wall time on n threads, t_1 the plain
+//! Definitions (docs/design.md section 8): t_n is the median wall time on n threads, t_1 the plain
 //! serial solver's; S_n = t_1 / t_n; PU_n = S_n / n; s = time in serial parts (setup: octree,
 //! emitter sampling; and everything outside the strategy's balance_cell and distribute:
 //! scheduling, bookkeeping);
@@ -18,8 +18,9 @@
 mod plot;
 
 use clap::Parser;
+use fiat::kernel::{Scratch, Tally, Transport};
 use fiat::parallel::{self, RunStats, Strategy};
-use fiat::{Scratch, SolveOptions, Tally, Transport};
+use fiat::SolveOptions;
 use serde::{Deserialize, Serialize};
 use std::time::{Duration, Instant};
 
@@ -145,10 +146,10 @@ impl Strategy for Timed<'_> {
         &mut self,
         tr: &Transport<'_>,
         leaf: usize,
-        hits: &[fiat::Hit],
+        hits: &[fiat::kernel::Hit],
         pending: &mut [fiat::glam::Vec3],
         tally: &mut Tally,
-        bins: &mut fiat::HitBins,
+        bins: &mut fiat::kernel::HitBins,
     ) {
         let t = Instant::now();
         self.inner.distribute(tr, leaf, hits, pending, tally, bins);
@@ -162,24 +163,19 @@ impl Strategy for Timed<'_> {
 fn options(preset: &str, scene: &str) -> Result<SolveOptions, String> {
     let d = SolveOptions::default();
     let base = match preset {
-        "small" => SolveOptions {
-            directions: 48,
-            sexels: 2,
-            max_depth: 2,
-            threshold: 1e-2,
-            ..d
-        },
+        "small" => d
+            .with_directions(48)
+            .with_sexels(2)
+            .with_max_depth(2)
+            .with_threshold(1e-2),
         "default" => d,
         other => return Err(format!("--preset: `{other}` is not small or default")),
     };
     Ok(if scene == "scene1" {
-        SolveOptions {
-            max_depth: base.max_depth + 1,
-            max_objects: 8,
-            threshold: base.threshold * 10.0,
-            sexels: 2,
-            ..base
-        }
+        base.with_max_depth(base.max_depth + 1)
+            .with_max_objects(8)
+            .with_threshold(base.threshold * 10.0)
+            .with_sexels(2)
     } else {
         base
     })

@@ -189,30 +189,25 @@ impl SolveArgs {
     /// The solver's options: the defaults, overridden by the flags given.
     pub fn solve_options(&self) -> SolveOptions {
         let d = SolveOptions::default();
-        SolveOptions {
-            directions: self.directions.unwrap_or(d.directions),
-            sexels: self.sexels.unwrap_or(d.sexels),
-            max_depth: self.max_depth.unwrap_or(d.max_depth),
-            max_objects: self.max_objects.unwrap_or(d.max_objects),
-            threshold: self.threshold.unwrap_or(d.threshold),
-            surface_samples: self.surface_samples.unwrap_or(d.surface_samples),
-            emission_rays: self.emission_rays.unwrap_or(d.emission_rays),
-            beam_rays: self.beam_rays.unwrap_or(d.beam_rays),
-            beam_footprints: !self.central_rays && d.beam_footprints,
-            normalisation: self.normalisation,
-            memory_limit_bytes: self.memory_limit_bytes(),
-            ..d
-        }
+        d.with_directions(self.directions.unwrap_or(d.directions))
+            .with_sexels(self.sexels.unwrap_or(d.sexels))
+            .with_max_depth(self.max_depth.unwrap_or(d.max_depth))
+            .with_max_objects(self.max_objects.unwrap_or(d.max_objects))
+            .with_threshold(self.threshold.unwrap_or(d.threshold))
+            .with_surface_samples(self.surface_samples.unwrap_or(d.surface_samples))
+            .with_emission_rays(self.emission_rays.unwrap_or(d.emission_rays))
+            .with_beam_rays(self.beam_rays.unwrap_or(d.beam_rays))
+            .with_beam_footprints(!self.central_rays && d.beam_footprints)
+            .with_normalisation(self.normalisation)
+            .with_memory_limit_bytes(self.memory_limit_bytes())
     }
 
     /// Shading's options.
     pub fn shade_options(&self) -> ShadeOptions {
         let d = ShadeOptions::default();
-        ShadeOptions {
-            reconstruction: self.reconstruction,
-            gather: self.gather,
-            gather_rays: self.gather_rays.unwrap_or(d.gather_rays),
-        }
+        d.with_reconstruction(self.reconstruction)
+            .with_gather(self.gather)
+            .with_gather_rays(self.gather_rays.unwrap_or(d.gather_rays))
     }
 
     /// [`Self::solve_options`] within what `plan` (the run's other allocations, sized by the
@@ -230,10 +225,9 @@ impl SolveArgs {
                 self.memory_limit_mib
             )
         })?;
-        Ok(SolveOptions {
-            memory_limit_bytes: plan.left(limit).max(1),
-            ..self.solve_options()
-        })
+        Ok(self
+            .solve_options()
+            .with_memory_limit_bytes(plan.left(limit).max(1)))
     }
 
     /// `--memory-limit-mib` in bytes.

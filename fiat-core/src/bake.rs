@@ -1,4 +1,4 @@
-//! The solved light baked into vertex colours, for any glTF viewer (issue 17).
+//! The solved light baked into vertex colours, for any glTF viewer.
 //!
 //! Owns the refinement of the scene's triangles and the reading of the light at their corners;
 //! [`crate::io::gltf_write`] writes the result. Reads the solve through shading's
@@ -37,6 +37,13 @@ pub struct BakeOptions {
     /// How the light is read at each corner.
     pub shade: ShadeOptions,
 }
+
+with_setters!(BakeOptions {
+    with_max_edge => max_edge: Option<f32>,
+    with_max_triangles => max_triangles: usize,
+    with_exposure => exposure: f32,
+    with_shade => shade: ShadeOptions,
+});
 
 impl Default for BakeOptions {
     fn default() -> Self {

@@ -646,7 +646,7 @@ impl Transport<'_> {
     }
 
     /// A point of an emitter, sending `power` over its front hemisphere with cosine weights,
-    /// exactly normalised (design note section 3). Distributed with [`Self::distrib_light`].
+    /// exactly normalised (docs/design.md section 3). Distributed with [`Self::distrib_light`].
     #[must_use]
     pub fn emission(&self, tri: u32, point: Vec3, power: DVec3) -> Hit {
         let f = &self.facets[tri as usize];

@@ -1,4 +1,4 @@
-//! The power budget (paper section 2, design note section 1): where every watt went.
+//! The power budget (paper section 2, docs/design.md section 1): where every watt went.
 //!
 //! Owns the bookkeeping types: the global [`Budget`], the per-cell [`CellBudget`], and the
 //! [`Tally`] a worker fills while balancing a cell. Knows nothing of geometry.
@@ -14,7 +14,7 @@ use crate::intra::IntraKey;
 use glam::DVec3;
 
 /// The global budget, per channel, in watts.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Budget {
     /// Power put into the light field by area emitters and directional lights.
     pub emitted: DVec3,

@@ -1,4 +1,4 @@
-//! The pinhole camera (design note section 6), as plain data.
+//! The pinhole camera (docs/design.md section 6), as plain data.
 //!
 //! Owns the camera description and its validation. Shading (which casts the eye rays) is not
 //! here.
@@ -9,8 +9,12 @@ use glam::Vec3;
 /// Largest image width or height [`Camera::validate`] accepts: pixel indices stay in `u32`.
 pub const MAX_IMAGE_SIDE: u32 = 1 << 15;
 
+/// Image height of a camera a scene file does not size (a glTF camera, a scene's default
+/// view, [`crate::Scene::view`]): 256 pixels.
+pub const DEFAULT_IMAGE_HEIGHT: u32 = 256;
+
 /// A pinhole camera: position, target, up, vertical field of view, image size.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Camera {
     /// Eye position.
     pub position: Vec3,

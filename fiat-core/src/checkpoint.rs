@@ -70,6 +70,9 @@ pub enum CheckpointError {
         kind: std::io::ErrorKind,
         /// The system's message.
         message: String,
+        /// The system's error (also [`std::error::Error::source`]).
+        #[source]
+        source: crate::error::IoSource,
     },
     /// The file is empty.
     #[error("{path}: the file is empty, not a saved FIAT solve")]
@@ -187,12 +190,13 @@ impl From<CheckpointError> for FiatError {
     }
 }
 
-fn io_error(path: &str, action: &'static str, e: &std::io::Error) -> CheckpointError {
+fn io_error(path: &str, action: &'static str, e: std::io::Error) -> CheckpointError {
     CheckpointError::Io {
         path: path.to_owned(),
         action,
         kind: e.kind(),
         message: e.to_string(),
+        source: e.into(),
     }
 }
 
@@ -629,16 +633,16 @@ fn save(state: &State<'_>, path: &Path) -> Result<u64> {
     }
     let tmp = builder
         .tempfile_in(dir)
-        .map_err(|e| io_error(&name, "create a temporary file beside it", &e))?;
+        .map_err(|e| io_error(&name, "create a temporary file beside it", e))?;
     let (out, written) = write_all(BufWriter::with_capacity(1 << 20, tmp.as_file()), state)
-        .map_err(|e| io_error(&name, "write", &e))?;
+        .map_err(|e| io_error(&name, "write", e))?;
     out.into_inner()
-        .map_err(|e| io_error(&name, "write", e.error()))?
+        .map_err(|e| io_error(&name, "write", e.into_error()))?
         .sync_all()
-        .map_err(|e| io_error(&name, "sync", &e))?;
+        .map_err(|e| io_error(&name, "sync", e))?;
     // The rename is atomic: readers see the old file or the new one, never a part.
     tmp.persist(path)
-        .map_err(|e| io_error(&name, "rename the temporary file over it", &e.error))?;
+        .map_err(|e| io_error(&name, "rename the temporary file over it", e.error))?;
     #[cfg(unix)]
     if let Ok(d) = std::fs::File::open(dir) {
         // Makes the rename itself durable; a filesystem that cannot sync folders still has
@@ -674,7 +678,7 @@ impl Reader {
         }
         self.file
             .read_exact(buf)
-            .map_err(|e| io_error(&self.path, "read", &e))?;
+            .map_err(|e| io_error(&self.path, "read", e))?;
         self.offset += buf.len() as u64;
         Ok(())
     }
@@ -915,10 +919,10 @@ fn open(path: &Path) -> Result<(Reader, SolveOptions)> {
     if cfg!(target_endian = "big") {
         return Err(CheckpointError::BigEndian { path: name }.into());
     }
-    let file = std::fs::File::open(path).map_err(|e| io_error(&name, "open", &e))?;
+    let file = std::fs::File::open(path).map_err(|e| io_error(&name, "open", e))?;
     let len = file
         .metadata()
-        .map_err(|e| io_error(&name, "read the size", &e))?
+        .map_err(|e| io_error(&name, "read the size", e))?
         .len();
     if len == 0 {
         return Err(CheckpointError::Empty { path: name }.into());

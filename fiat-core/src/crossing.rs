@@ -1,6 +1,6 @@
 //! Which sexels of each leaf's faces a triangle of the leaf crosses: the fast answer to "can a
 //! triangle separate these two points of the face?" that the same-side rule of
-//! `FindDestinationSexel` asks for every beam it stores ([`crate::Transport::same_side_sexel`]).
+//! `FindDestinationSexel` asks for every beam it stores ([`crate::kernel::Transport::same_side_sexel`]).
 //!
 //! Owns one summed-area table per face of every leaf that has triangles, counting the sexels
 //! whose square (thickened by a thousandth of the leaf's side) some triangle of the leaf

@@ -1,7 +1,7 @@
-//! Direct light at a visible point, exactly (issues 13 and 14): shadow rays to stratified,
+//! Direct light at a visible point, exactly (docs/design.md section 6): shadow rays to stratified,
 //! deterministic points of every area emitter (strata of equal area, or of equal solid angle
 //! where the emitter is large seen from the point) and one to every directional light,
-//! evaluated with the continuous BRDF of design note section 6.
+//! evaluated with the continuous BRDF of docs/design.md section 6.
 //!
 //! Why: the light field carries an emitter's light from one point per triangle and cell along
 //! 192 directions, and a directional light split over the directions next to it, so direct

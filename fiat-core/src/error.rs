@@ -2,7 +2,53 @@
 //!
 //! This module owns the error type only; it must not decide policy (which checks run where).
 
+use std::path::Path;
+use std::sync::Arc;
 use thiserror::Error;
+
+/// The system's error behind a failed read or write, kept as the [`std::error::Error::source`]
+/// of [`FiatError::Io`] and [`crate::CheckpointError::Io`]. Shared, so that the errors stay
+/// `Clone`; two are equal when their kind and message are.
+#[derive(Clone, Debug)]
+pub struct IoSource(Arc<std::io::Error>);
+
+impl IoSource {
+    /// The system's error.
+    #[must_use]
+    pub fn get(&self) -> &std::io::Error {
+        &self.0
+    }
+
+    /// Its kind ([`std::io::ErrorKind::NotFound`], ...).
+    #[must_use]
+    pub fn kind(&self) -> std::io::ErrorKind {
+        self.0.kind()
+    }
+}
+
+impl From<std::io::Error> for IoSource {
+    fn from(e: std::io::Error) -> Self {
+        IoSource(Arc::new(e))
+    }
+}
+
+impl std::fmt::Display for IoSource {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        self.0.fmt(f)
+    }
+}
+
+impl std::error::Error for IoSource {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        self.0.source()
+    }
+}
+
+impl PartialEq for IoSource {
+    fn eq(&self, other: &Self) -> bool {
+        self.kind() == other.kind() && self.0.to_string() == other.0.to_string()
+    }
+}
 
 /// Everything that fiat-core refuses, with the place and the bound that was broken.
 #[derive(Debug, Error, Clone, PartialEq)]
@@ -52,13 +98,22 @@ pub enum FiatError {
         /// What was wrong.
         reason: String,
     },
-    /// A scene file could not be read.
+    /// A file could not be read or written.
     #[error("{path}: {message}")]
     Io {
         /// The file.
         path: String,
-        /// The system's reason.
+        /// What went wrong, the system's reason included.
         message: String,
+        /// The system's error, where there was one (also [`std::error::Error::source`]).
+        #[source]
+        source: Option<IoSource>,
+    },
+    /// A scene file of a format FIAT does not read ([`crate::Scene::load`]).
+    #[error("{path}: not a scene file FIAT reads (.json with its OBJ, .gltf, .glb or .obj)")]
+    UnknownFormat {
+        /// The file.
+        path: String,
     },
     /// A scene file is malformed.
     #[error("{path}:{line}: {message}")]
@@ -142,3 +197,21 @@ pub enum FiatError {
 
 /// Result with [`FiatError`].
 pub type Result<T, E = FiatError> = std::result::Result<T, E>;
+
+impl FiatError {
+    /// [`FiatError::Io`] for `path`: the system's error `e`, its message prefixed by `what`
+    /// was being done when that is not empty ("could not rename: ...").
+    #[must_use]
+    pub fn io(path: &Path, what: &str, e: std::io::Error) -> Self {
+        let message = if what.is_empty() {
+            e.to_string()
+        } else {
+            format!("{what}: {e}")
+        };
+        FiatError::Io {
+            path: path.display().to_string(),
+            message,
+            source: Some(e.into()),
+        }
+    }
+}

@@ -41,10 +41,7 @@ use serde::Deserialize;
 use std::path::{Path, PathBuf};
 
 fn read(path: &Path) -> Result<String> {
-    std::fs::read_to_string(path).map_err(|e| FiatError::Io {
-        path: path.display().to_string(),
-        message: e.to_string(),
-    })
+    std::fs::read_to_string(path).map_err(|e| FiatError::io(path, "", e))
 }
 
 fn parse_err(path: &Path, line: usize, message: impl Into<String>) -> FiatError {
@@ -65,12 +62,24 @@ pub enum Degenerate {
     Skip,
 }
 
-/// How scene files are read.
+/// How scene files are read. `#[non_exhaustive]`: build it from [`LoadOptions::default`] and
+/// its `with_*` setters.
+///
+/// ```
+/// use fiat_core::io::{Degenerate, LoadOptions};
+/// let options = LoadOptions::default().with_degenerate(Degenerate::Skip);
+/// assert_eq!(options.degenerate, Degenerate::Skip);
+/// ```
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[non_exhaustive]
 pub struct LoadOptions {
     /// Zero-area triangles: an error, or skipped with a warning.
     pub degenerate: Degenerate,
 }
+
+with_setters!(LoadOptions {
+    with_degenerate => degenerate: Degenerate,
+});
 
 /// Something a loader did to a scene that its user must hear about.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -471,19 +480,51 @@ pub fn parse_scene_with(
     Ok(loaded)
 }
 
+impl Scene {
+    /// Reads the scene file `path`, by its extension: `.json` (a JSON sidecar and the OBJ and
+    /// MTL it names, [`load_scene`]), `.gltf` or `.glb` (glTF 2.0, [`gltf::load_gltf`]) or
+    /// `.obj` (a bare mesh, [`load_obj`]). What a file holds that FIAT cannot represent is
+    /// dropped with a warning: [`Scene::load_with`] returns the warnings.
+    ///
+    /// ```
+    /// let file = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenes/scene2a.json");
+    /// let scene = fiat_core::Scene::load(file)?;
+    /// assert_eq!(scene.name, "scene2a");
+    /// assert!(fiat_core::Scene::load("room.fbx").is_err()); // not a format FIAT reads
+    /// # Ok::<(), fiat_core::FiatError>(())
+    /// ```
+    pub fn load(path: impl AsRef<Path>) -> Result<Scene> {
+        Self::load_with(path, LoadOptions::default()).map(|l| l.scene)
+    }
+
+    /// [`Scene::load`] with [`LoadOptions`], returning the loader's warnings with the scene.
+    pub fn load_with(path: impl AsRef<Path>, options: LoadOptions) -> Result<Loaded> {
+        let path = path.as_ref();
+        let ext = path
+            .extension()
+            .and_then(|e| e.to_str())
+            .map(str::to_ascii_lowercase);
+        match ext.as_deref() {
+            Some("json") => load_scene_with(path, options),
+            Some("gltf" | "glb") => gltf::load_gltf_with(path, options),
+            Some("obj") => load_obj_with(path, options),
+            _ => Err(FiatError::UnknownFormat {
+                path: path.display().to_string(),
+            }),
+        }
+    }
+}
+
 /// The built-in scene `name`, or the scene file `name` if it ends in `.json` (a JSON sidecar
-/// and its OBJ), `.gltf` or `.glb` ([`gltf`]).
+/// and its OBJ), `.gltf` or `.glb` ([`Scene::load`]).
 pub fn scene_by_name_or_file(name: &str) -> Result<Scene> {
     scene_by_name_or_file_with(name, LoadOptions::default()).map(|l| l.scene)
 }
 
 /// [`scene_by_name_or_file`] with [`LoadOptions`] (built-in scenes have no warnings).
 pub fn scene_by_name_or_file_with(name: &str, options: LoadOptions) -> Result<Loaded> {
-    if name.ends_with(".json") {
-        return load_scene_with(Path::new(name), options);
-    }
-    if name.ends_with(".gltf") || name.ends_with(".glb") {
-        return gltf::load_gltf_with(Path::new(name), options);
+    if [".json", ".gltf", ".glb"].iter().any(|e| name.ends_with(e)) {
+        return Scene::load_with(name, options);
     }
     let scene = crate::scenes::by_name(name).ok_or_else(|| FiatError::UnknownScene {
         name: name.to_owned(),

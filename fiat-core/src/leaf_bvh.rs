@@ -1,5 +1,5 @@
 //! A bounding volume hierarchy over the triangles of each octree leaf that holds many
-//! (issue 17): `BeamIntersect` (paper Figure 3a) in such a leaf visits the triangles near the
+//! triangles: `BeamIntersect` (paper Figure 3a) in such a leaf visits the triangles near the
 //! ray instead of all of them.
 //!
 //! Owns the hierarchies and their traversal. It knows triangles by their position in the

@@ -4,14 +4,20 @@
 //! octree of cells whose faces are tiled with sexels holding beams in a fixed global set of
 //! directions.
 //!
-//! Data flows one way: [`Scene`] -> [`Octree`] -> [`LightField`] -> balance ([`Transport`]
-//! kernels, [`Solver`] loop) -> [`Budget`].
+//! Data flows one way: [`Scene`] -> [`Octree`] -> [`LightField`](field::LightField) ->
+//! balance ([`Transport`](kernel::Transport) kernels, [`Solver`] loop) -> [`Budget`] ->
+//! shading ([`Shader`], [`Lub`]).
+//!
+//! What a user needs is at the root: [`Scene::load`], [`Solver::new`], [`Solver::solve`] (or
+//! [`Solver::solve_observed`] with [`Progress`], stopped by an [`Interrupt`]) and
+//! [`Solver::shade`]. The kernels and their data, for authors of strategies, are in
+//! [`kernel`]. `docs/design.md` in the repository says what every quantity means.
 //!
 //! ```
 //! use fiat_core::{scenes, SolveOptions, Solver};
 //!
 //! let scene = scenes::scene2a();
-//! let options = SolveOptions { sexels: 2, max_depth: 2, threshold: 0.05, ..SolveOptions::default() };
+//! let options = SolveOptions::default().with_sexels(2).with_max_depth(2).with_threshold(0.05);
 //! let mut solver = Solver::new(&scene, options)?;
 //! let report = solver.solve();
 //! let b = report.budget;
@@ -20,6 +26,9 @@
 //! # Ok::<(), fiat_core::FiatError>(())
 //! ```
 #![deny(missing_docs)]
+
+#[macro_use]
+mod setters;
 
 pub mod bake;
 pub mod balance;
@@ -53,26 +62,38 @@ pub mod shoot;
 pub mod solve;
 pub mod surface;
 
-pub use balance::{
-    Arrival, BeamAt, Destination, DirectOutlet, Entry, Facet, Hit, HitBins, IntraKey, KernelConfig,
-    Outlet, Scratch, SegmentEnd, Transport,
-};
-pub use budget::{Budget, CellBudget, Tally};
+pub use budget::Budget;
 pub use camera::Camera;
 pub use checkpoint::{CheckpointError, Snapshot};
-pub use crossing::FaceCrossings;
-pub use directions::{DirectionSet, Face, SUPPORTED_DIRECTIONS};
-pub use error::{FiatError, Result};
-pub use field::{FieldLayout, LightField};
+pub use directions::{DirectionSet, SUPPORTED_DIRECTIONS};
+pub use error::{FiatError, IoSource, Result};
 pub use geometry::{Aabb, Ray, Triangle};
 pub use glam;
 pub use interrupt::Interrupt;
+pub use io::{LoadOptions, Loaded, Warning};
 pub use limits::MemoryPlan;
-pub use octree::{Leaf, Octree};
-pub use paths::BeamPaths;
+pub use octree::Octree;
 pub use progress::Progress;
 pub use reflectance::{Normalisation, Reflectance, Surface};
 pub use scene::{DirectionalLight, Material, Scene, SceneTriangle};
-pub use shade::{Gather, Lub, Reconstruction, ShadeOptions, Shader};
-pub use solve::{BalanceCell, IntraLight, SolveOptions, SolveReport, Solver, StopReason};
-pub use surface::SurfaceLight;
+pub use shade::{Gather, LightView, Lub, Reconstruction, ShadeOptions, Shader};
+pub use solve::{SolveOptions, SolveReport, Solver, StopReason};
+
+/// For authors of strategies (and of benchmarks of the kernels): the balancing kernels of
+/// paper Figure 3a, the data they read and the books they fill. A user who loads, solves and
+/// shades needs none of this; `fiat-parallel`'s strategies are built on it.
+pub mod kernel {
+    pub use crate::balance::{
+        Arrival, BeamAt, Destination, DirectOutlet, Entry, Facet, Hit, HitBins, KernelConfig,
+        Outlet, Scratch, SegmentEnd, Transport,
+    };
+    pub use crate::budget::{CellBudget, Tally};
+    pub use crate::crossing::FaceCrossings;
+    pub use crate::directions::Face;
+    pub use crate::field::{FieldLayout, LightField};
+    pub use crate::intra::{IntraKey, IntraLight};
+    pub use crate::octree::Leaf;
+    pub use crate::paths::BeamPaths;
+    pub use crate::solve::BalanceCell;
+    pub use crate::surface::SurfaceLight;
+}

@@ -1,4 +1,4 @@
-//! Light sources as the light field sees them (design note section 3): sample points of area
+//! Light sources as the light field sees them (docs/design.md section 3): sample points of area
 //! emitters, and directional lights split over the direction set.
 //!
 //! Owns the discretisation of sources. Knows nothing of cells: the solver puts the result into

@@ -1,4 +1,4 @@
-//! The octree of cells (paper section 2, design note section 2): a root cube around the scene,
+//! The octree of cells (paper section 2, docs/design.md section 2): a root cube around the scene,
 //! split where a cell holds more than `max_objects` triangles, down to `max_depth`.
 //!
 //! Owns the cell hierarchy, the triangles of each leaf, point location and the step from a leaf

@@ -18,10 +18,14 @@ pub fn srgb_encode(x: f32) -> f32 {
     }
 }
 
-fn io_err(path: &Path, e: impl std::fmt::Display) -> FiatError {
-    FiatError::Io {
-        path: path.display().to_string(),
-        message: e.to_string(),
+fn io_err(path: &Path, e: image::ImageError) -> FiatError {
+    match e {
+        image::ImageError::IoError(e) => FiatError::io(path, "", e),
+        e => FiatError::Io {
+            path: path.display().to_string(),
+            message: e.to_string(),
+            source: None,
+        },
     }
 }
 
@@ -58,8 +62,13 @@ pub fn write_png(lub: &Lub, path: &Path, exposure: f32) -> Result<()> {
 /// Writes `lub` as a linear float OpenEXR file (radiance in W/(m^2 sr)).
 pub fn write_exr(lub: &Lub, path: &Path) -> Result<()> {
     let data: Vec<f32> = lub.pixels().iter().flat_map(|p| p.to_array()).collect();
-    let img = image::Rgb32FImage::from_raw(lub.width(), lub.height(), data)
-        .ok_or_else(|| io_err(path, "image size mismatch"))?;
+    let img = image::Rgb32FImage::from_raw(lub.width(), lub.height(), data).ok_or_else(|| {
+        FiatError::Io {
+            path: path.display().to_string(),
+            message: "image size mismatch".into(),
+            source: None,
+        }
+    })?;
     img.save_with_format(path, image::ImageFormat::OpenExr)
         .map_err(|e| io_err(path, e))
 }

@@ -16,7 +16,7 @@ use std::time::Duration;
 /// let p = Progress::new(10, 1e-2, 1e-4, std::time::Duration::ZERO);
 /// assert!((p.fraction() - 0.5).abs() < 1e-12);
 /// ```
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 #[non_exhaustive]
 pub struct Progress {
     /// Balances made since the solver was built.

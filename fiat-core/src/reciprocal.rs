@@ -1,5 +1,5 @@
 //! Reciprocal lobe factors: the scaling that makes the discrete specular lobe of the
-//! `Conserving` normalisation both energy conserving and reciprocal (design note section 5).
+//! `Conserving` normalisation both energy conserving and reciprocal (docs/design.md section 5).
 //!
 //! Owns one computation: for a side normal `m` and a lobe exponent `n`, the factors `t` over the
 //! direction set such that the discrete BRDF `f(a, b) = t_a t_b W(a, b)`, with the symmetric

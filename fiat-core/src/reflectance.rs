@@ -1,4 +1,4 @@
-//! The normalised local illumination model (paper sections 5.1 and 6, design note section 5):
+//! The normalised local illumination model (paper sections 5.1 and 6, docs/design.md section 5):
 //! discrete lobe weights, the precomputed upper bound Pu, and `PowerCalc`.
 //!
 //! Owns the per-material constants and the normalisation modes. Knows nothing of cells or beams:
@@ -10,7 +10,11 @@ use crate::scene::Material;
 use glam::{DVec3, Vec3};
 
 /// How the discrete lobes are normalised so that no hit sends out more than arrives.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "kebab-case")]
+#[non_exhaustive]
 pub enum Normalisation {
     /// Serial FIAT: scale by `1 / sum_i w_i` computed at each hit. Sends out exactly `Kd + Ks`
     /// of the power, less the part of the specular lobe below the horizon. Loses nothing.
@@ -123,7 +127,7 @@ pub fn lobe_sum(dirs: &[Vec3], axis: Vec3, ns: Exponent) -> f64 {
 }
 
 /// `Pu(n) = max over unit r of sum_i max(0, d_i . r)^n`: the tight discrete upper bound of
-/// design note section 5 (the paper's printed `2 pi Int cos^n` bounds the continuous integral).
+/// docs/design.md section 5 (the paper's printed `2 pi Int cos^n` bounds the continuous integral).
 ///
 /// Found by evaluating a HEALPix grid four times finer than the set (twice for D >= 3072) and the
 /// directions themselves, then climbing from the best eight by the fixed-point iteration

@@ -1,5 +1,5 @@
-//! Deterministic sample patterns shared by the kernels that sample continuous directions
-//! (issue 13): the first flight's rays ([`crate::shoot`]), shading's final gather
+//! Deterministic sample patterns shared by the kernels that sample continuous directions:
+//! the first flight's rays ([`crate::shoot`]), shading's final gather
 //! ([`crate::shade::Gather::Final`]) and the direct light of a nearby emitter
 //! ([`crate::direct`], by solid angle).
 //!

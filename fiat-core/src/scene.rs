@@ -3,12 +3,12 @@
 //! Owns the description a user gives and its validation. Knows nothing of cells or light
 //! fields; loaders and built-in scenes produce a [`Scene`], the solver consumes it.
 
-use crate::camera::Camera;
+use crate::camera::{Camera, DEFAULT_IMAGE_HEIGHT};
 use crate::error::{FiatError, Result};
-use crate::geometry::Triangle;
+use crate::geometry::{Aabb, Triangle};
 use glam::Vec3;
 
-/// A material of the reflectance model (design note section 5), MTL's fields.
+/// A material of the reflectance model (docs/design.md section 5), MTL's fields.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Material {
     /// Name (MTL `newmtl`).
@@ -61,7 +61,7 @@ impl Material {
         self.ke.max_element() > 0.0
     }
 
-    /// Checks the rules of design note section 5: finite, non-negative, Kd + Ks <= 1, Ns > 0.
+    /// Checks the rules of docs/design.md section 5: finite, non-negative, Kd + Ks <= 1, Ns > 0.
     pub fn validate(&self) -> Result<()> {
         let bad = |field: &'static str, reason: String| FiatError::InvalidMaterial {
             material: self.name.clone(),
@@ -90,7 +90,7 @@ impl Material {
     }
 }
 
-/// A directional light (design note section 3).
+/// A directional light (docs/design.md section 3).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct DirectionalLight {
     /// Direction the light travels (normalised on use).
@@ -124,6 +124,39 @@ pub struct Scene {
 }
 
 impl Scene {
+    /// The camera that shades the scene: its own, or [`Scene::default_view`] when it has none.
+    ///
+    /// ```
+    /// let scene = fiat_core::scenes::scene2a();
+    /// assert_eq!(scene.view(), scene.camera.unwrap());
+    /// let bare = fiat_core::Scene { camera: None, ..scene };
+    /// assert_eq!(bare.view(), bare.default_view());
+    /// ```
+    #[must_use]
+    pub fn view(&self) -> Camera {
+        self.camera.unwrap_or_else(|| self.default_view())
+    }
+
+    /// The view of a scene that has no camera: from outside its bounding box on the +z side,
+    /// looking at the box's centre with +y up, a 45 degree field of view that holds the whole
+    /// box, [`DEFAULT_IMAGE_HEIGHT`] pixels square.
+    #[must_use]
+    pub fn default_view(&self) -> Camera {
+        let bounds = Aabb::around(self.triangles.iter().flat_map(|t| t.triangle.v));
+        let centre = 0.5 * (bounds.min + bounds.max);
+        let radius = (0.5 * (bounds.max - bounds.min).length()).max(1e-3);
+        let vfov_deg: f32 = 45.0;
+        let distance = radius / (0.5 * vfov_deg.to_radians()).sin();
+        Camera {
+            position: centre + Vec3::Z * distance,
+            target: centre,
+            up: Vec3::Y,
+            vfov_deg,
+            width: DEFAULT_IMAGE_HEIGHT,
+            height: DEFAULT_IMAGE_HEIGHT,
+        }
+    }
+
     /// An empty scene with a name.
     #[must_use]
     pub fn new(name: &str) -> Self {

@@ -1,4 +1,4 @@
-//! Shading (paper Figure 3b, design note section 6): eye rays, `RayIntersect`, `FindHitSexel`,
+//! Shading (paper Figure 3b, docs/design.md section 6): eye rays, `RayIntersect`, `FindHitSexel`,
 //! `ShineBeam`, and the light update buffer (LUB) they write.
 //!
 //! Owns the view-dependent half of FIAT. Reads the balanced light field (accumulated power per
@@ -23,7 +23,11 @@ use std::f64::consts::PI;
 use std::sync::Arc;
 
 /// How the power of beams is read at a point of a sexel (paper section 10, reconstruction).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "kebab-case")]
+#[non_exhaustive]
 pub enum Reconstruction {
     /// The beam of the sexel that contains the point: blocky, one constant per sexel.
     Nearest,
@@ -128,7 +132,11 @@ impl Lub {
 }
 
 /// How shading reads the light that beams bring to a visible point.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "kebab-case")]
+#[non_exhaustive]
 pub enum Gather {
     /// The paper's `FindHitSexel` + `ShineBeam`: every direction's beam read as a uniform flux
     /// over its sexel. Reads dark where a triangle cuts a cell's side face (light passes only
@@ -717,7 +725,11 @@ fn final_gather(view: &LightView<'_>, v: &Visible, m: Vec3, rays: u32) -> (DVec3
 }
 
 /// Options of shading.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+///
+/// `#[non_exhaustive]`: build one from [`ShadeOptions::default`] and its `with_*` setters.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+#[non_exhaustive]
 pub struct ShadeOptions {
     /// How beams are read between sexel centres.
     pub reconstruction: Reconstruction,
@@ -744,6 +756,12 @@ impl ShadeOptions {
         Ok(())
     }
 }
+
+with_setters!(ShadeOptions {
+    with_reconstruction => reconstruction: Reconstruction,
+    with_gather => gather: Gather,
+    with_gather_rays => gather_rays: u32,
+});
 
 impl Default for ShadeOptions {
     fn default() -> Self {

@@ -1,4 +1,4 @@
-//! The first flight of area emitters shot as rays in continuous directions (issue 13), the
+//! The first flight of area emitters shot as rays in continuous directions (docs/design.md section 3), the
 //! alternative to `DistribLight` of the emission over the direction set (paper section 2).
 //!
 //! Owns one kernel, [`Transport::shoot`]: rays from an emitter's sample point, cosine

@@ -1,4 +1,4 @@
-//! The solver loop (paper section 2, design note section 4): options, setup (octree, light
+//! The solver loop (paper section 2, docs/design.md section 4): options, setup (octree, light
 //! field, sources), the choice of the next cell, and the bookkeeping after each balance.
 //!
 //! Owns the order of work and the budgets. The light transport itself is in [`crate::balance`];
@@ -25,7 +25,19 @@ use std::ops::ControlFlow;
 
 /// Settings of a solve. Every field is checked by [`SolveOptions::validate`] before anything
 /// large is allocated.
-#[derive(Clone, Copy, Debug, PartialEq)]
+///
+/// Marked `#[non_exhaustive]`, since settings are added as the solver grows: build one from
+/// [`SolveOptions::default`] and its `with_*` setters (or assign its fields).
+///
+/// ```
+/// let options = fiat_core::SolveOptions::default().with_directions(48).with_max_depth(2);
+/// assert_eq!((options.directions, options.max_depth, options.sexels), (48, 2, 4));
+/// options.validate()?;
+/// # Ok::<(), fiat_core::FiatError>(())
+/// ```
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+#[non_exhaustive]
 pub struct SolveOptions {
     /// Number of directions D, one of [`crate::SUPPORTED_DIRECTIONS`]. Default 192 (the paper's).
     pub directions: usize,
@@ -56,13 +68,13 @@ pub struct SolveOptions {
     /// work of each intra-cell generation.
     pub surface_samples: usize,
     /// A beam that leaves a cell arrives on the next cell's face as its footprint, split by
-    /// area among the sexels it covers ([`crate::Transport::propagate_beam`]); off, it goes
+    /// area among the sexels it covers ([`crate::kernel::Transport::propagate_beam`]); off, it goes
     /// whole to the sexel of its central ray (the paper's `FindDestinationSexel`). Default
     /// true: a lit plane split over cells is far less lumpy (mean error 41-60% -> 2-19%); a
     /// solve of scene 2a costs 1.8 times the instructions, a render of scene 2 1.36 times.
     pub beam_footprints: bool,
     /// Rays an area emitter's sample point shoots its first flight as, in continuous
-    /// cosine-distributed directions, each to its first hit ([`crate::Transport::shoot`]);
+    /// cosine-distributed directions, each to its first hit ([`crate::kernel::Transport::shoot`]);
     /// 0..=2^20, 0 for the paper's `DistribLight` of the emission over the D directions. A
     /// triangle with more than 64 samples spreads 64 x this over them (at least 16 each).
     /// Default 1024: along the D directions a small emitter's light arrives as shifted spots
@@ -97,6 +109,24 @@ impl Default for SolveOptions {
         }
     }
 }
+
+with_setters!(SolveOptions {
+    with_directions => directions: usize,
+    with_sexels => sexels: usize,
+    with_max_objects => max_objects: usize,
+    with_max_depth => max_depth: u32,
+    with_threshold => threshold: f64,
+    with_normalisation => normalisation: Normalisation,
+    with_max_balances => max_balances: Option<usize>,
+    with_beam_rays => beam_rays: usize,
+    with_skip_empty => skip_empty: bool,
+    with_max_intra_bounces => max_intra_bounces: u32,
+    with_surface_samples => surface_samples: usize,
+    with_beam_footprints => beam_footprints: bool,
+    with_emission_rays => emission_rays: usize,
+    with_memory_limit_bytes => memory_limit_bytes: u64,
+    with_time_limit => time_limit: Option<std::time::Duration>,
+});
 
 fn invalid(field: &'static str, value: impl ToString, bound: &str) -> FiatError {
     FiatError::InvalidOption {
@@ -180,7 +210,7 @@ impl SolveOptions {
 const FIELDS: u64 = 2;
 
 /// Why a solve stopped.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[non_exhaustive]
 pub enum StopReason {
     /// Unprocessed power fell below the threshold.
@@ -199,6 +229,21 @@ pub enum StopReason {
     Running,
 }
 
+impl std::fmt::Display for StopReason {
+    /// In words: "converged", "balance limit", ...
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            StopReason::Converged => "converged",
+            StopReason::BalanceLimit => "balance limit",
+            StopReason::Exhausted => "exhausted",
+            StopReason::TimeLimit => "time limit",
+            StopReason::Cancelled => "cancelled",
+            StopReason::Interrupted => "interrupted",
+            StopReason::Running => "running",
+        })
+    }
+}
+
 /// A balancer of one cell, as the solve loops take it ([`Solver::solve_observed_with`],
 /// [`Solver::solve_progressive_with`]): given the kernels' data, the leaf, both beam arrays,
 /// the tally to fill and reusable scratch, it must do what [`Transport::balance_cell`] does.
@@ -214,7 +259,7 @@ impl<F> BalanceCell for F where
 }
 
 /// What a finished [`Solver::solve`] reports.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SolveReport {
     /// Why it stopped.
     pub stop: StopReason,
@@ -550,7 +595,7 @@ impl Solver {
         (t, pending, gathered, &mut self.tally, &mut self.scratch)
     }
 
-    /// Each area emitter sends `pi Ke A` from its sample points (design note section 3). The
+    /// Each area emitter sends `pi Ke A` from its sample points (docs/design.md section 3). The
     /// samples are batched per leaf (in leaf order, triangle order within a leaf) and each batch
     /// is distributed by `distribute`, then inter-reflected within the leaf.
     fn emit_area_lights(
@@ -675,7 +720,7 @@ impl Solver {
     }
 
     /// A directional light enters the root cube through the faces its (split) directions enter;
-    /// a face of area A with inward normal n takes `E w_k A |d_k . n|` (design note section 3).
+    /// a face of area A with inward normal n takes `E w_k A |d_k . n|` (docs/design.md section 3).
     fn inject_directional(&mut self, direction: Vec3, irradiance: DVec3) {
         let n = self.options.sexels;
         let k = self.options.beam_rays;
@@ -929,7 +974,7 @@ impl Solver {
     /// ```
     /// use std::ops::ControlFlow;
     /// let scene = fiat_core::scenes::scene2a();
-    /// let options = fiat_core::SolveOptions { directions: 48, max_depth: 2, ..Default::default() };
+    /// let options = fiat_core::SolveOptions::default().with_directions(48).with_max_depth(2);
     /// let mut solver = fiat_core::Solver::new(&scene, options)?;
     /// let report = solver.solve_observed(|p| {
     ///     eprintln!("{} balances, {:.0}% done", p.balances, 100.0 * p.fraction());
@@ -1073,6 +1118,34 @@ impl Solver {
         let mut lub = shader.new_lub();
         shader.shade_all(&self.light_view(), &mut lub);
         lub
+    }
+
+    /// The solved light seen from `camera` under the default [`crate::ShadeOptions`]: builds
+    /// the shader ([`crate::Shader::new`]) and shades every pixel on this thread. For another
+    /// shading mode use [`Solver::shade_with`]; to shade many views, or a progressive image,
+    /// keep a [`crate::Shader`] and call [`Solver::render`].
+    ///
+    /// ```
+    /// use fiat_core::{scenes, Camera, SolveOptions, Solver};
+    /// let scene = scenes::scene2a();
+    /// let mut solver = Solver::new(&scene, SolveOptions::default().with_directions(48).with_max_depth(2))?;
+    /// solver.solve();
+    /// let image = solver.shade(Camera { width: 16, height: 16, ..scene.view() })?;
+    /// assert!(image.pixels().iter().all(|p| p.is_finite() && p.min_element() >= 0.0));
+    /// # Ok::<(), fiat_core::FiatError>(())
+    /// ```
+    pub fn shade(&self, camera: crate::Camera) -> Result<crate::shade::Lub> {
+        self.shade_with(camera, crate::ShadeOptions::default())
+    }
+
+    /// [`Solver::shade`] under `options`.
+    pub fn shade_with(
+        &self,
+        camera: crate::Camera,
+        options: crate::ShadeOptions,
+    ) -> Result<crate::shade::Lub> {
+        let shader = crate::shade::Shader::new(&self.transport(), camera, options)?;
+        Ok(self.render(&shader))
     }
 
     /// [`Solver::render`], refusing a shader built for another octree (another scene or

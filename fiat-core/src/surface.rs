@@ -1,5 +1,5 @@
 //! Surface light: the power that the balanced beams deposited on each triangle of each leaf, on
-//! a grid of texels, and the irradiance shading reads from it (issue 13).
+//! a grid of texels, and the irradiance shading reads from it (docs/design.md section 6).
 //!
 //! Why: the paper's `FindHitSexel` + `ShineBeam` read a beam as a uniform flux over its whole
 //! sexel. Where a triangle cuts a side face of its cell (every wall a little inside the root

@@ -12,7 +12,7 @@
 //! chunk, and the same chunks are heavy for every hit on one surface.
 
 use fiat_core::glam::Vec3;
-use fiat_core::Hit;
+use fiat_core::kernel::Hit;
 use std::ops::Range;
 
 /// Distinct hit normals counted apart; hits with other normals are left out of the estimate

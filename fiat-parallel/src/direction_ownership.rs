@@ -35,7 +35,9 @@ use crate::phase::{self, Clocked};
 use crate::{ParallelError, RunStats, Strategy, ThreadStats};
 use crossbeam_utils::CachePadded;
 use fiat_core::glam::{DVec3, Vec3};
-use fiat_core::{BeamAt, DirectOutlet, FieldLayout, Hit, HitBins, Scratch, Tally, Transport};
+use fiat_core::kernel::{
+    BeamAt, DirectOutlet, FieldLayout, Hit, HitBins, Scratch, Tally, Transport,
+};
 use parking_lot::{Mutex, MutexGuard};
 use std::ops::Range;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -113,24 +115,39 @@ impl DirectionOwnership {
 
     /// A pool of `threads` workers (0: one per core; at most [`crate::max_threads`]).
     pub fn new(threads: usize) -> Result<Self, ParallelError> {
-        let threads = crate::worker_count(threads)?;
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .thread_name(|i| format!("fiat-direction-{i}"))
-            .build()
-            .map_err(|e| ParallelError::Pool {
-                message: e.to_string(),
-            })?;
-        Ok(DirectionOwnership {
+        Ok(Self::with_pool(crate::pool(threads, "direction")?))
+    }
+
+    /// On the caller's `pool`, as many workers as it has threads: share one pool between a
+    /// solve, shading ([`crate::shading::RayonShade::with_pool`]) and the caller's own work.
+    ///
+    /// ```
+    /// use fiat_parallel::{rayon, DirectionOwnership, Strategy};
+    /// use std::sync::Arc;
+    /// let pool = Arc::new(rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap());
+    /// let strategy = DirectionOwnership::with_pool(Arc::clone(&pool));
+    /// assert_eq!(strategy.threads(), 2);
+    /// assert!(Arc::ptr_eq(strategy.pool(), &pool));
+    /// ```
+    #[must_use]
+    pub fn with_pool(pool: Arc<rayon::ThreadPool>) -> Self {
+        let threads = pool.current_num_threads();
+        DirectionOwnership {
             threads,
             chunks: Self::DEFAULT_CHUNKS,
-            pool: Arc::new(pool),
+            pool,
             workers: (0..threads).map(|_| Worker::default()).collect(),
             tallies: Vec::new(),
             bins: Vec::new(),
             order: ClaimOrder::default(),
             barriers: 0,
-        })
+        }
+    }
+
+    /// The pool the strategy runs on, to share with shading or other work.
+    #[must_use]
+    pub fn pool(&self) -> &Arc<rayon::ThreadPool> {
+        &self.pool
     }
 
     /// [`DirectionOwnership::new`]: results bit-identical for any thread count. (The name is
@@ -433,6 +450,10 @@ impl Strategy for DirectionOwnership {
             gather_bins(&mut chunks, bins);
             finish(chunks, workers, tally);
         });
+    }
+
+    fn pool(&self) -> Option<&Arc<rayon::ThreadPool>> {
+        Some(&self.pool)
     }
 
     fn stats(&self) -> RunStats {

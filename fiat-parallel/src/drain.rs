@@ -7,7 +7,7 @@
 //! exact normalisation sums its lobe over all D directions.
 
 use crate::phase::{self, Clocked};
-use fiat_core::{Hit, HitBins, Transport};
+use fiat_core::kernel::{Hit, HitBins, Transport};
 use rayon::prelude::*;
 use std::ops::Range;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -125,7 +125,8 @@ mod tests {
     use super::*;
     use crate::phase::tests::W;
     use fiat_core::glam::DVec3;
-    use fiat_core::{Arrival, SolveOptions, Solver};
+    use fiat_core::kernel::Arrival;
+    use fiat_core::{SolveOptions, Solver};
 
     /// Bins of scene 3a's most crowded leaf: light arriving on each of its triangles from
     /// every `step`-th direction (a bin per direction on its glossy mirror).

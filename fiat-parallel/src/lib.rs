@@ -9,9 +9,11 @@
 //! [`PrivateBuffers`], [`PooledBuffers`] (the paper's first-order schemes),
 //! [`DirectionOwnership`] (the paper's scheme, Figure 7, with ownership dealt in chunks),
 //! [`Atomics`] (lock-free accumulation) and [`RayonReduce`] (work stealing with folds and a
-//! reduce). Build the solver with [`solver`] so the setup's emitter light runs on the strategy's
-//! threads too ([`Strategy::distribute`]), then run it with [`solve`], [`solve_observed`] (a
-//! progress callback) or [`solve_progressive`].
+//! reduce). [`ParallelSolver`] holds a solver and the strategy that balances it, so that the
+//! setup's emitter light ([`Strategy::distribute`]) and every balance run on the same threads;
+//! the functions [`solver`], [`solve`], [`solve_observed`], [`step`] and [`solve_progressive`]
+//! do the same for a solver and a strategy kept apart. Every strategy builds its own rayon pool,
+//! or runs on the caller's (`with_pool`), shared with shading and the caller's own work.
 //! `unsafe` lives in one module (`shared`), used only by the strategies whose threads write any
 //! sexel; the timing of phases is one module (`phase`), shared by the pooled strategies.
 #![deny(missing_docs)]
@@ -19,6 +21,7 @@
 mod claim_order;
 mod direction_ownership;
 mod drain;
+mod parallel_solver;
 mod phase;
 mod rayon_reduce;
 mod serial;
@@ -29,17 +32,19 @@ mod stats;
 mod threads;
 
 pub use direction_ownership::DirectionOwnership;
+pub use parallel_solver::ParallelSolver;
+/// The rayon of the strategies' pools, so that a caller builds a pool to share
+/// (`with_pool` constructors) without a rayon of another version.
+pub use rayon;
 pub use rayon_reduce::RayonReduce;
 pub use serial::Serial;
 pub use shared_write::{Atomics, FaceSplit, Locks, PooledBuffers, PrivateBuffers, SexelSplit};
 pub use stats::{RunStats, ThreadStats, LATE_START};
-pub use threads::{available_cores, max_threads, worker_count};
+pub use threads::{available_cores, max_threads, pool, worker_count};
 
 use fiat_core::glam::Vec3;
-use fiat_core::{
-    Budget, FiatError, Hit, HitBins, Lub, Scene, Scratch, Shader, SolveOptions, SolveReport,
-    Solver, Tally, Transport,
-};
+use fiat_core::kernel::{Hit, HitBins, Scratch, Tally, Transport};
+use fiat_core::{Budget, FiatError, Lub, Scene, Shader, SolveOptions, SolveReport, Solver};
 use std::ops::ControlFlow;
 
 /// A way of balancing one cell, possibly on several threads.
@@ -80,6 +85,55 @@ pub trait Strategy: Send {
     }
     /// What the strategy counted so far, per thread.
     fn stats(&self) -> RunStats;
+    /// The rayon pool the strategy runs on, if it has one, to share with shading
+    /// ([`ParallelSolver::shade`]) or the caller's work. `None` (the default) for a strategy
+    /// without a pool.
+    fn pool(&self) -> Option<&std::sync::Arc<rayon::ThreadPool>> {
+        None
+    }
+}
+
+/// A boxed strategy is a strategy ([`ParallelSolver`]'s default), whatever its type.
+impl<S: Strategy + ?Sized> Strategy for Box<S> {
+    fn name(&self) -> &'static str {
+        (**self).name()
+    }
+
+    fn threads(&self) -> usize {
+        (**self).threads()
+    }
+
+    fn balance_cell(
+        &mut self,
+        tr: &Transport<'_>,
+        leaf: usize,
+        pending: &mut [Vec3],
+        gathered: &mut [Vec3],
+        tally: &mut Tally,
+        scratch: &mut Scratch,
+    ) {
+        (**self).balance_cell(tr, leaf, pending, gathered, tally, scratch);
+    }
+
+    fn distribute(
+        &mut self,
+        tr: &Transport<'_>,
+        leaf: usize,
+        hits: &[Hit],
+        pending: &mut [Vec3],
+        tally: &mut Tally,
+        bins: &mut HitBins,
+    ) {
+        (**self).distribute(tr, leaf, hits, pending, tally, bins);
+    }
+
+    fn stats(&self) -> RunStats {
+        (**self).stats()
+    }
+
+    fn pool(&self) -> Option<&std::sync::Arc<rayon::ThreadPool>> {
+        (**self).pool()
+    }
 }
 
 /// Why a parallel solve failed.

@@ -5,8 +5,9 @@
 use crate::drain;
 use crate::{ParallelError, RunStats, Strategy, ThreadStats};
 use fiat_core::glam::{DVec3, Vec3};
-use fiat_core::{Arrival, BeamAt, Hit, HitBins, Outlet, Scratch, Tally, Transport};
+use fiat_core::kernel::{Arrival, BeamAt, Hit, HitBins, Outlet, Scratch, Tally, Transport};
 use rayon::prelude::*;
+use std::sync::Arc;
 use std::time::Instant;
 
 /// A deferred write: (destination slot, beam index, power).
@@ -45,7 +46,7 @@ impl Outlet for DeferOutlet<'_, '_> {
 #[derive(Debug)]
 pub struct RayonReduce {
     threads: usize,
-    pool: rayon::ThreadPool,
+    pool: Arc<rayon::ThreadPool>,
     stats: Vec<ThreadStats>,
     barriers: u64,
     beams: Vec<(usize, BeamAt, DVec3)>,
@@ -54,21 +55,26 @@ pub struct RayonReduce {
 impl RayonReduce {
     /// A rayon pool of `threads` workers (0: one per core; at most [`crate::max_threads`]).
     pub fn new(threads: usize) -> Result<Self, ParallelError> {
-        let threads = crate::worker_count(threads)?;
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .thread_name(|i| format!("fiat-rayon-{i}"))
-            .build()
-            .map_err(|e| ParallelError::Pool {
-                message: e.to_string(),
-            })?;
-        Ok(RayonReduce {
+        Ok(Self::with_pool(crate::pool(threads, "rayon")?))
+    }
+
+    /// On the caller's `pool`, as many workers as it has threads.
+    #[must_use]
+    pub fn with_pool(pool: Arc<rayon::ThreadPool>) -> Self {
+        let threads = pool.current_num_threads();
+        RayonReduce {
             threads,
             pool,
             stats: vec![ThreadStats::default(); threads],
             barriers: 0,
             beams: Vec::new(),
-        })
+        }
+    }
+
+    /// The pool the strategy runs on, to share with shading or other work.
+    #[must_use]
+    pub fn pool(&self) -> &Arc<rayon::ThreadPool> {
+        &self.pool
     }
 
     /// Every hit of `hits` distributed into every direction (booked first when `book`), as
@@ -265,6 +271,10 @@ impl Strategy for RayonReduce {
             s.busy += busy;
         }
         self.stats = stats;
+    }
+
+    fn pool(&self) -> Option<&Arc<rayon::ThreadPool>> {
+        Some(&self.pool)
     }
 
     fn stats(&self) -> RunStats {

@@ -2,7 +2,7 @@
 
 use crate::{RunStats, Strategy, ThreadStats};
 use fiat_core::glam::Vec3;
-use fiat_core::{Scratch, Tally, Transport};
+use fiat_core::kernel::{Scratch, Tally, Transport};
 use std::time::Instant;
 
 /// The serial `BalanceCell` of paper Figure 3(a), on the calling thread.

@@ -4,11 +4,13 @@ use fiat_core::glam::Vec3;
 use fiat_core::shade::LightView;
 use fiat_core::{Lub, Shader};
 use rayon::prelude::*;
+use std::sync::Arc;
 
 /// The paper's scheme (Figure 8): on every scan line, thread `i` of `n` shades pixels
 /// `i, i + n, i + 2n, ...`. Each thread collects its pixels, which are then written in place.
+/// `threads = 0` is one per core, as everywhere in this crate.
 pub fn shade_interleaved(shader: &Shader, view: &LightView<'_>, lub: &mut Lub, threads: usize) {
-    let n = threads.max(1);
+    let n = interleaved_threads(threads);
     let (w, h) = (lub.width() as usize, lub.height() as usize);
     let parts: Vec<Vec<Vec3>> = std::thread::scope(|s| {
         let handles: Vec<_> = (0..n)
@@ -46,6 +48,15 @@ pub fn shade_interleaved(shader: &Shader, view: &LightView<'_>, lub: &mut Lub, t
     }
 }
 
+/// Threads of an interleaved pass: `threads`, or one per core for 0.
+fn interleaved_threads(threads: usize) -> usize {
+    if threads == 0 {
+        crate::available_cores()
+    } else {
+        threads
+    }
+}
+
 /// Rayon's work stealing over the pixels, on `pool`.
 pub fn shade_rayon(shader: &Shader, view: &LightView<'_>, lub: &mut Lub, pool: &rayon::ThreadPool) {
     pool.install(|| {
@@ -76,7 +87,7 @@ pub trait ShadeStrategy {
 /// The paper's interleaved pixels (Figure 8) on `threads` scoped threads.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Interleaved {
-    /// Threads.
+    /// Threads (0: one per core).
     pub threads: usize,
 }
 
@@ -88,7 +99,7 @@ impl ShadeStrategy for Interleaved {
     fn shade(&mut self, shader: &Shader, view: &LightView<'_>, lub: &mut Lub) -> ShadeStats {
         let t = std::time::Instant::now();
         shade_interleaved(shader, view, lub, self.threads);
-        let n = self.threads.max(1);
+        let n = interleaved_threads(self.threads);
         let (w, h) = (lub.width() as u64, lub.height() as u64);
         let pixels = (0..n as u64)
             .map(|i| h * ((w + n as u64 - 1 - i) / n as u64))
@@ -103,19 +114,20 @@ impl ShadeStrategy for Interleaved {
 /// Rayon's work stealing over pixels, on a pool started once.
 #[derive(Debug)]
 pub struct RayonShade {
-    pool: rayon::ThreadPool,
+    pool: Arc<rayon::ThreadPool>,
 }
 
 impl RayonShade {
-    /// A pool of `threads` workers.
+    /// A pool of `threads` workers (0: one per core; at most [`crate::max_threads`]).
     pub fn new(threads: usize) -> Result<Self, crate::ParallelError> {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(crate::worker_count(threads)?)
-            .build()
-            .map_err(|e| crate::ParallelError::Pool {
-                message: e.to_string(),
-            })?;
-        Ok(RayonShade { pool })
+        Ok(Self::with_pool(crate::pool(threads, "shade")?))
+    }
+
+    /// On the caller's `pool`: the one a strategy solved on ([`crate::DirectionOwnership::pool`]),
+    /// say, so that a solve and its shading share one set of threads.
+    #[must_use]
+    pub fn with_pool(pool: Arc<rayon::ThreadPool>) -> Self {
+        RayonShade { pool }
     }
 }
 

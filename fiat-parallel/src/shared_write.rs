@@ -9,7 +9,7 @@ use crate::phase::{self, Clocked};
 use crate::shared::{SharedBeams, Stripes};
 use crate::{ParallelError, RunStats, Strategy, ThreadStats};
 use fiat_core::glam::{DVec3, Vec3};
-use fiat_core::{BeamAt, Hit, HitBins, Outlet, Scratch, Tally, Transport};
+use fiat_core::kernel::{BeamAt, Hit, HitBins, Outlet, Scratch, Tally, Transport};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -149,7 +149,7 @@ impl Outlet for SharedOutlet<'_, '_> {
         self.tally.deposit(slot, power, stored);
     }
 
-    fn hit(&mut self, arrival: fiat_core::Arrival) {
+    fn hit(&mut self, arrival: fiat_core::kernel::Arrival) {
         self.bins.add(arrival, self.transport);
     }
 }
@@ -169,27 +169,25 @@ pub(crate) struct Engine {
 impl Engine {
     pub(crate) fn new(
         name: &'static str,
-        threads: usize,
+        pool: Arc<rayon::ThreadPool>,
         split: Split,
         write: Write,
-    ) -> Result<Self, ParallelError> {
-        let threads = crate::worker_count(threads)?;
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .thread_name(move |i| format!("fiat-{name}-{i}"))
-            .build()
-            .map_err(|e| ParallelError::Pool {
-                message: e.to_string(),
-            })?;
-        Ok(Engine {
+    ) -> Self {
+        let threads = pool.current_num_threads();
+        Engine {
             name,
             threads,
             split,
             write,
-            pool: Arc::new(pool),
+            pool,
             workers: (0..threads).map(|_| Worker::default()).collect(),
             barriers: 0,
-        })
+        }
+    }
+
+    /// The pool the engine runs on.
+    pub(crate) fn pool(&self) -> &Arc<rayon::ThreadPool> {
+        &self.pool
     }
 
     /// Bytes of synchronisation state (the locks).
@@ -516,7 +514,19 @@ macro_rules! shared_strategy {
         impl $ty {
             /// Builds the strategy on a pool of `threads` workers started once.
             pub fn new(threads: usize, $($arg: $argty),*) -> Result<Self, ParallelError> {
-                Ok($ty { engine: Engine::new($name, threads, $split, $write)? })
+                Ok(Self::with_pool(crate::pool(threads, $name)?, $($arg),*))
+            }
+
+            /// Builds the strategy on the caller's `pool`, as many workers as it has threads.
+            #[must_use]
+            pub fn with_pool(pool: Arc<rayon::ThreadPool>, $($arg: $argty),*) -> Self {
+                $ty { engine: Engine::new($name, pool, $split, $write) }
+            }
+
+            /// The pool the strategy runs on, to share with shading or other work.
+            #[must_use]
+            pub fn pool(&self) -> &Arc<rayon::ThreadPool> {
+                self.engine.pool()
             }
 
             /// Bytes of synchronisation state (locks).
@@ -541,6 +551,10 @@ macro_rules! shared_strategy {
 
             fn distribute(&mut self, tr: &Transport<'_>, leaf: usize, hits: &[Hit], pending: &mut [Vec3], tally: &mut Tally, bins: &mut HitBins) {
                 self.engine.distribute(tr, leaf, hits, pending, tally, bins)
+            }
+
+            fn pool(&self) -> Option<&Arc<rayon::ThreadPool>> {
+                Some(self.engine.pool())
             }
 
             fn stats(&self) -> RunStats {

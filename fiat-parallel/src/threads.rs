@@ -1,9 +1,11 @@
 //! How many worker threads a strategy may start: the one bound every constructor applies
 //! before it spawns anything (`0` means one per core, as in rayon).
 //!
-//! Owns the bound and its check; the pools themselves are the strategies'.
+//! Owns the bound, its check and the building of a pool; what runs on a pool is the
+//! strategies'.
 
 use crate::ParallelError;
+use std::sync::Arc;
 
 /// Threads a strategy may use at most: 64, or 8 per core where that is more. Past the cores,
 /// threads only take turns (the strategies' barriers then wait on the scheduler), so the bound
@@ -30,6 +32,28 @@ pub fn worker_count(threads: usize) -> Result<usize, ParallelError> {
             cores: available_cores(),
         }),
     }
+}
+
+/// A rayon pool of `threads` workers (0: one per core; at most [`max_threads`]), its threads
+/// named `fiat-{name}-{i}`: what every strategy builds when it is not given a pool of the
+/// caller's (the `with_pool` constructors). Share it between strategies and shading with
+/// [`Arc::clone`].
+///
+/// ```
+/// let pool = fiat_parallel::pool(2, "mine")?;
+/// assert_eq!(pool.current_num_threads(), 2);
+/// # Ok::<(), fiat_parallel::ParallelError>(())
+/// ```
+pub fn pool(threads: usize, name: &'static str) -> Result<Arc<rayon::ThreadPool>, ParallelError> {
+    let threads = worker_count(threads)?;
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .thread_name(move |i| format!("fiat-{name}-{i}"))
+        .build()
+        .map(Arc::new)
+        .map_err(|e| ParallelError::Pool {
+            message: e.to_string(),
+        })
 }
 
 #[cfg(test)]

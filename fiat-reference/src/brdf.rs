@@ -1,4 +1,4 @@
-//! The continuous reflectance model of design note section 5, as a BRDF: evaluation, sampling
+//! The continuous reflectance model of docs/design.md section 5, as a BRDF: evaluation, sampling
 //! and density, in the form a path tracer needs.
 //!
 //! `f(wo, wi) = Kd / pi + Ks (n+1)/(2 pi) (wo . r)+^n / (wo . m)`, `r` the mirror of the light's

@@ -1,4 +1,4 @@
-//! The error measures between an image and a reference (issue 13): relative L1 of block means
+//! The error measures between an image and a reference (docs/design.md section 8): relative L1 of block means
 //! and of pixels, and the reference's own noise from its two halves.
 //!
 //! Owns the arithmetic only; knows nothing of how either image was made.

@@ -6,7 +6,7 @@
 //!
 //! It shares with FIAT only the scene as plain data, the camera, the ray-triangle test and the
 //! image type. It never reads the light field, the direction set, the octree or FIAT's
-//! normalised reflectance: its BRDF is the continuous model of design note section 5.
+//! normalised reflectance: its BRDF is the continuous model of docs/design.md section 5.
 //!
 //! ```
 //! use fiat_reference::{PathTracer, ReferenceOptions};

@@ -238,19 +238,17 @@ pub fn options() -> impl Strategy<Value = SolveOptions> {
                 beam_rays,
                 surface_samples,
             )| {
-                SolveOptions {
-                    directions,
-                    sexels,
-                    max_depth,
-                    max_objects,
-                    normalisation,
-                    skip_empty,
-                    beam_rays,
-                    surface_samples,
-                    threshold: 1e-4,
-                    max_balances: Some(60),
-                    ..SolveOptions::default()
-                }
+                SolveOptions::default()
+                    .with_directions(directions)
+                    .with_sexels(sexels)
+                    .with_max_depth(max_depth)
+                    .with_max_objects(max_objects)
+                    .with_normalisation(normalisation)
+                    .with_skip_empty(skip_empty)
+                    .with_beam_rays(beam_rays)
+                    .with_surface_samples(surface_samples)
+                    .with_threshold(1e-4)
+                    .with_max_balances(Some(60))
             },
         )
 }

@@ -1,4 +1,4 @@
-//! glTF 2.0 scenes, `.gltf` with its buffers and `.glb`, read into a plain [`Scene`] (issue 17).
+//! glTF 2.0 scenes, `.gltf` with its buffers and `.glb`, read into a plain [`Scene`].
 //!
 //! Owns the reading of a glTF document: its buffers, the node hierarchy's transforms, meshes,
 //! materials, the first perspective camera and `KHR_lights_punctual` directional lights. The
@@ -40,7 +40,7 @@ use super::pbr::{MetallicRoughness, Phong};
 use super::{Degenerate, LoadOptions, Loaded, Warning};
 use crate::camera::{Camera, MAX_IMAGE_SIDE};
 use crate::error::{FiatError, Result};
-use crate::geometry::{Aabb, Triangle};
+use crate::geometry::Triangle;
 use crate::scene::{DirectionalLight, Material, Scene};
 use base64::Engine as _;
 use glam::{Mat4, Vec3};
@@ -48,8 +48,8 @@ use gltf::accessor::{DataType, Dimensions};
 use gltf::mesh::Mode;
 use std::path::{Component, Path, PathBuf};
 
-/// Image height of a camera read from glTF, which gives only an aspect ratio.
-pub const DEFAULT_IMAGE_HEIGHT: u32 = 256;
+/// Image height of a glTF camera (glTF gives only its aspect ratio).
+pub use crate::camera::DEFAULT_IMAGE_HEIGHT;
 
 /// Diffuse albedo of the material given to primitives that have none.
 pub const DEFAULT_ALBEDO: f32 = 0.8;
@@ -100,10 +100,7 @@ pub fn load_gltf(path: &Path) -> Result<Scene> {
 
 /// [`load_gltf`] with [`LoadOptions`].
 pub fn load_gltf_with(path: &Path, options: LoadOptions) -> Result<Loaded> {
-    let bytes = std::fs::read(path).map_err(|e| FiatError::Io {
-        path: path.display().to_string(),
-        message: e.to_string(),
-    })?;
+    let bytes = std::fs::read(path).map_err(|e| FiatError::io(path, "", e))?;
     let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
     parse_gltf_with(path, &bytes, options, |rel| {
         let file = dir.join(rel);
@@ -330,24 +327,10 @@ fn percent_decode(uri: &str) -> std::result::Result<String, String> {
     String::from_utf8(out).map_err(|_| "escapes that are not UTF-8".into())
 }
 
-/// The view of a scene that has no camera: from outside its bounding box on the +z side,
-/// looking at the box's centre with +y up, a 45 degree field of view that holds the whole box,
-/// [`DEFAULT_IMAGE_HEIGHT`] pixels square.
+/// The view of a scene that has no camera: [`Scene::default_view`].
 #[must_use]
 pub fn default_camera(scene: &Scene) -> Camera {
-    let bounds = Aabb::around(scene.triangles.iter().flat_map(|t| t.triangle.v));
-    let centre = 0.5 * (bounds.min + bounds.max);
-    let radius = (0.5 * (bounds.max - bounds.min).length()).max(1e-3);
-    let vfov_deg: f32 = 45.0;
-    let distance = radius / (0.5 * vfov_deg.to_radians()).sin();
-    Camera {
-        position: centre + Vec3::Z * distance,
-        target: centre,
-        up: Vec3::Y,
-        vfov_deg,
-        width: DEFAULT_IMAGE_HEIGHT,
-        height: DEFAULT_IMAGE_HEIGHT,
-    }
+    scene.default_view()
 }
 
 /// The state of one read: the file's name, its buffers and the warnings so far.

@@ -1,4 +1,4 @@
-//! A [`Scene`] written as glTF 2.0, `.gltf` with a `.bin` beside it or one `.glb` (issue 17).
+//! A [`Scene`] written as glTF 2.0, `.gltf` with a `.bin` beside it or one `.glb`.
 //!
 //! Owns the writing only; [`super::gltf`] reads what this writes back to the same triangles,
 //! materials, lights and camera. Each material is written twice: as metallic-roughness factors
@@ -324,10 +324,7 @@ fn with_path(e: FiatError, path: &Path) -> FiatError {
 
 /// Writes `bytes` to a temporary file beside `path`, then renames it over `path`.
 fn write_whole(path: &Path, bytes: &[u8]) -> Result<()> {
-    let io = |what: &str, e: &std::io::Error| FiatError::Io {
-        path: path.display().to_string(),
-        message: format!("could not {what}: {e}"),
-    };
+    let io = |what: &str, e: std::io::Error| FiatError::io(path, &format!("could not {what}"), e);
     let dir = match path.parent() {
         Some(d) if !d.as_os_str().is_empty() => d,
         _ => Path::new("."),
@@ -343,10 +340,10 @@ fn write_whole(path: &Path, bytes: &[u8]) -> Result<()> {
     }
     let mut tmp = builder
         .tempfile_in(dir)
-        .map_err(|e| io("create a temporary file beside it", &e))?;
-    tmp.write_all(bytes).map_err(|e| io("write", &e))?;
-    tmp.as_file().sync_all().map_err(|e| io("sync", &e))?;
+        .map_err(|e| io("create a temporary file beside it", e))?;
+    tmp.write_all(bytes).map_err(|e| io("write", e))?;
+    tmp.as_file().sync_all().map_err(|e| io("sync", e))?;
     tmp.persist(path)
-        .map_err(|e| io("rename the temporary file over it", &e.error))?;
+        .map_err(|e| io("rename the temporary file over it", e.error))?;
     Ok(())
 }

@@ -1,4 +1,4 @@
-//! glTF's metallic-roughness material as FIAT's Kd, Ks, Ns (issue 17), and back.
+//! glTF's metallic-roughness material as FIAT's Kd, Ks, Ns, and back.
 //!
 //! Owns the mapping and nothing else: the glTF reader ([`super::gltf`]) and writer
 //! ([`super::gltf_write`]) both call it. It must not read files.
@@ -8,7 +8,7 @@
 //! each in [0, 1] (glTF 2.0 specification, appendix B). A dielectric (m = 0) reflects
 //! `F0 = 0.04` of the light specularly at normal incidence and sends the rest, tinted by `c`,
 //! into a diffuse layer; a metal (m = 1) reflects `c` specularly and has no diffuse layer. FIAT's
-//! material (design note section 5) is a Lambertian part `Kd` plus a Phong lobe of power `Ks`
+//! material (docs/design.md section 5) is a Lambertian part `Kd` plus a Phong lobe of power `Ks`
 //! and exponent `Ns` about the mirror direction. Per channel:
 //!
 //! - `Ks = m c + (1 - m) F0`

@@ -1,5 +1,5 @@
 //! Rooms with a floor of many triangles, for measuring how a solve grows with the triangle
-//! count at fixed octree settings (issue 17).
+//! count at fixed octree settings.
 //!
 //! Owns the construction of these scenes only.
 
