@@ -33,6 +33,12 @@ struct Args {
     /// Reference paths per pixel in each of its two halves (1..=2^30).
     #[arg(long, default_value_t = 256, value_parser = solve_args::count)]
     spp: u32,
+    /// The reference's pixels: `area` (eye rays jittered over each pixel, a box filter, as a
+    /// converged renderer's picture) or `centre` (one point a pixel, the centre). Default:
+    /// `area` when FIAT casts several eye rays a pixel (`--pixel-samples` above 1, the
+    /// default), `centre` for one.
+    #[arg(long, value_parser = ["area", "centre"])]
+    reference_pixels: Option<String>,
     /// Folder of cached reference images (keyed by scene, camera and reference settings).
     #[arg(long, default_value = "target/accuracy-cache")]
     cache: PathBuf,
@@ -95,15 +101,19 @@ fn fingerprint(scene: &Scene, camera: &Camera, o: &ReferenceOptions) -> u64 {
     h
 }
 
-/// The two halves of the reference, from the cache or rendered (then cached).
+/// The two halves of the reference, from the cache or rendered (then cached). `antialias`:
+/// eye rays jittered over each pixel (a box filter), to compare with FIAT's pixels of several
+/// eye rays; otherwise through pixel centres, as FIAT's one ray a pixel.
 fn reference(
     scene: &Scene,
     camera: &Camera,
     spp: u32,
+    antialias: bool,
     cache: &Path,
 ) -> Result<([Lub; 2], f64), Box<dyn std::error::Error>> {
     let options = ReferenceOptions {
         samples_per_half: spp,
+        antialias,
         ..ReferenceOptions::default()
     };
     let key = fingerprint(scene, camera, &options);
@@ -224,7 +234,7 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         }
         camera.validate()?;
         // The FIAT image and the reference's two halves (f32 RGB) with their f64 copies.
-        let mut plan = fiat::MemoryPlan::for_image(&camera);
+        let mut plan = fiat::MemoryPlan::for_image(&camera, &args.solve.shade_options());
         let pixels = u64::from(camera.width) * u64::from(camera.height);
         plan.add(
             "the reference's halves and their copies",
@@ -242,7 +252,11 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         fiat::parallel::solve(&mut solver, strategy.as_mut())?;
         let lub = solver.render(&shader);
         let fiat_secs = start.elapsed().as_secs_f64();
-        let (halves, ref_secs) = reference(&scene, &camera, args.spp, &args.cache)?;
+        let antialias = match args.reference_pixels.as_deref() {
+            Some(p) => p == "area",
+            None => shade.pixel_samples > 1,
+        };
+        let (halves, ref_secs) = reference(&scene, &camera, args.spp, antialias, &args.cache)?;
         let (w, h) = (camera.width as usize, camera.height as usize);
         let f: Vec<DVec3> = lub.pixels().iter().map(|p| p.as_dvec3()).collect();
         let ha: Vec<DVec3> = halves[0].pixels().iter().map(|p| p.as_dvec3()).collect();
@@ -337,6 +351,8 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
             "pixel_l1": pixel,
             "reference_noise": noise,
             "reference_spp": 2 * args.spp,
+            "reference_pixels": if antialias { "area" } else { "centre" },
+            "pixel_samples": shade.pixel_samples,
             "fiat_seconds": fiat_secs,
             "groups": ratios.iter().map(|(n, q, c)| serde_json::json!({"material": n, "ratio": q, "pixels": c})).collect::<Vec<_>>(),
         }));

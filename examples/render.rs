@@ -231,7 +231,7 @@ fn run(args: Args, interrupt: Interrupt) -> Result<bool, Box<dyn std::error::Err
             fiat::parallel::available_cores()
         );
     }
-    let mut plan = MemoryPlan::for_image(&camera);
+    let mut plan = MemoryPlan::for_image(&camera, &args.solve.shade_options());
     plan.add(
         "worker threads' stacks",
         format!("--threads {threads}"),

@@ -27,7 +27,11 @@ fn furnace() -> Scene {
 }
 
 fn render(solver: &Solver, camera: Camera, gather: Gather) -> Vec<DVec3> {
-    let options = ShadeOptions::default().with_gather(gather);
+    // The references of this file cast one ray through each pixel's centre; so does FIAT
+    // here, so that both images see the same points and only the light differs.
+    let options = ShadeOptions::default()
+        .with_gather(gather)
+        .with_pixel_samples(1);
     let shader = Shader::new(&solver.transport(), camera, options).unwrap();
     solver
         .render(&shader)
@@ -116,7 +120,7 @@ fn scene2a_stays_close_to_the_reference() {
         noise * 100.0
     );
     assert!(noise < 0.01, "reference noise {noise}");
-    // Issue 13's bounds: the final gather measured 0.53% and 0.996-1.005 here.
+    // The bounds: the final gather measured 0.53% and 0.996-1.005 here.
     assert!(block < 0.015, "block L1 {:.2}%", block * 100.0);
     for (m, (f, r)) in scene.materials.iter().zip(&ratio) {
         if r.element_sum() > 0.0 {
@@ -248,4 +252,44 @@ fn the_final_gather_reflects_the_glossy_block_by_its_lobe() {
         "final gather block L1 {fg_l1} vs {surface_l1}"
     );
     assert!(surface < 0.96, "surface gather: glossy block {surface:.3}");
+}
+
+#[test]
+fn several_eye_rays_a_pixel_are_closer_to_a_picture_that_averages_each_pixel() {
+    // A converged renderer's pixel is the mean over its area. Against such a reference, one
+    // eye ray through the centre mis-reads every silhouette (scene 2a's walls end against the
+    // open front); 2 x 2 jittered rays a pixel read them as the reference does.
+    let scene = scenes::scene2a();
+    let mut camera = scene.camera.unwrap();
+    (camera.width, camera.height) = (64, 64);
+    let mut solver = Solver::new(&scene, SolveOptions::default().with_max_depth(2)).unwrap();
+    solver.solve();
+    let reference = PathTracer::new(&scene)
+        .unwrap()
+        .render(
+            &camera,
+            ReferenceOptions {
+                samples_per_half: 128,
+                antialias: true,
+                ..ReferenceOptions::default()
+            },
+        )
+        .unwrap();
+    let r = reference.mean();
+    let noise = compare::noise(&reference.half(0), &reference.half(1), 64, 64, 16);
+    assert!(noise < 0.01, "reference noise {noise}");
+    let l1 = |s: u32| {
+        let options = ShadeOptions::default().with_pixel_samples(s);
+        let image = solver.shade_with(camera, options).unwrap();
+        let fiat: Vec<DVec3> = image.pixels().iter().map(|p| p.as_dvec3()).collect();
+        compare::block_l1(&fiat, &r, 64, 64, 16)
+    };
+    let (one, four) = (l1(1), l1(2));
+    println!(
+        "scene2a 64x64 against an area-averaged reference: block L1 {:.2}% one ray, {:.2}% 2 x 2 (noise {:.2}%)",
+        one * 100.0,
+        four * 100.0,
+        noise * 100.0
+    );
+    assert!(four < 0.8 * one, "2 x 2 rays {four} against one ray {one}");
 }

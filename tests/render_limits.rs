@@ -61,6 +61,8 @@ fn every_numeric_flag_is_checked_when_parsed() {
             &["--strategy", "direction-ownership"],
         ),
         (&["--gather", "all"], &["--gather", "all"]),
+        (&["--pixel-samples", "0"], &["--pixel-samples", "1..=16"]),
+        (&["--pixel-samples", "17"], &["--pixel-samples", "1..=16"]),
     ];
     for (args, words) in cases {
         let err = assert_fails_naming(args, words);

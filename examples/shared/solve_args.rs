@@ -152,9 +152,14 @@ pub struct SolveArgs {
     /// paper's FindHitSexel and ShineBeam).
     #[arg(long, default_value = "final", value_parser = parsed::<Gather>)]
     pub gather: Gather,
-    /// Rays of the final gather a visible point (1..=4096, rounded up to a square; default 64).
+    /// Rays of the final gather a pixel (1..=4096; default 64), shared among its eye rays, each
+    /// taking its share rounded up to a square.
     #[arg(long, value_parser = gather_rays)]
     pub gather_rays: Option<u32>,
+    /// Eye rays per side of a pixel, averaged (1..=16; default 2: four rays a pixel, a box
+    /// filter; 1 is one ray through the centre, which aliases edges).
+    #[arg(long, value_parser = pixel_samples)]
+    pub pixel_samples: Option<u32>,
     /// Balancing strategy: direction-ownership (the paper's scheme, the default), serial,
     /// face-split, sexel-split, locks, private-buffers, pooled-buffers, atomics, rayon-reduce.
     #[arg(long, default_value = "direction-ownership", value_parser = strategy)]
@@ -175,6 +180,10 @@ fn emission_rays(s: &str) -> Result<usize, String> {
 
 fn gather_rays(s: &str) -> Result<u32, String> {
     in_range(s, 1, 4096)
+}
+
+fn pixel_samples(s: &str) -> Result<u32, String> {
+    in_range(s, 1, 16)
 }
 
 fn beam_rays(s: &str) -> Result<usize, String> {
@@ -208,6 +217,7 @@ impl SolveArgs {
         d.with_reconstruction(self.reconstruction)
             .with_gather(self.gather)
             .with_gather_rays(self.gather_rays.unwrap_or(d.gather_rays))
+            .with_pixel_samples(self.pixel_samples.unwrap_or(d.pixel_samples))
     }
 
     /// [`Self::solve_options`] within what `plan` (the run's other allocations, sized by the

@@ -8,7 +8,7 @@
 
 use crate::camera::Camera;
 use crate::error::{FiatError, Result};
-use crate::shade::{Lub, Shader};
+use crate::shade::{Lub, ShadeOptions, Shader};
 
 /// One allocation a run will make: what it is, the input that sizes it, its bytes.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -34,10 +34,11 @@ impl MemoryPlan {
         Self::default()
     }
 
-    /// What an image of `camera`'s size costs: the LUB, the shader's visible point and leaf
-    /// list per pixel, and the PNG and EXR encoding buffers (`crate::output`).
+    /// What an image of `camera`'s size shaded under `shading` costs: the LUB, the shader's
+    /// visible points (one per eye ray) and leaf lists, and the PNG and EXR encoding buffers
+    /// (`crate::output`).
     #[must_use]
-    pub fn for_image(camera: &Camera) -> Self {
+    pub fn for_image(camera: &Camera, shading: &ShadeOptions) -> Self {
         let size = format!("image {}x{}", camera.width, camera.height);
         let mut plan = Self::new();
         plan.add(
@@ -48,7 +49,7 @@ impl MemoryPlan {
         plan.add(
             "visible points of the eye rays",
             size.clone(),
-            Shader::bytes_for(camera),
+            Shader::bytes_for(camera, shading),
         );
         plan.add(
             "PNG and EXR encoding buffers",
@@ -128,7 +129,8 @@ mod tests {
 
     #[test]
     fn an_image_costs_what_its_buffers_hold() {
-        let plan = MemoryPlan::for_image(&camera(64, 32));
+        let one_ray = ShadeOptions::default().with_pixel_samples(1);
+        let plan = MemoryPlan::for_image(&camera(64, 32), &one_ray);
         let pixels = 64 * 32;
         // The LUB is one Vec3 of f32 per pixel.
         assert_eq!(plan.allocations()[0].bytes, pixels * 12);
@@ -136,11 +138,14 @@ mod tests {
         assert!(plan.allocations()[1].bytes >= pixels * (32 + 4));
         assert!(plan.total() > pixels * 48);
         assert!(plan.check(plan.total()).is_ok());
+        // Four eye rays a pixel hold four visible points.
+        let four = MemoryPlan::for_image(&camera(64, 32), &one_ray.with_pixel_samples(2));
+        assert!(four.allocations()[1].bytes >= pixels * (4 * 32 + 4));
     }
 
     #[test]
     fn a_plan_over_the_limit_names_its_largest_part_and_input() {
-        let plan = MemoryPlan::for_image(&camera(60_000, 60_000));
+        let plan = MemoryPlan::for_image(&camera(60_000, 60_000), &ShadeOptions::default());
         let e = plan.check(4 << 30).unwrap_err().to_string();
         assert!(
             e.contains("visible points") && e.contains("image 60000x60000"),

@@ -302,13 +302,20 @@ impl<'a> LightView<'a> {
 /// The eye ray through the centre of pixel (x, y), unit direction.
 #[must_use]
 pub fn eye_ray(c: &Camera, x: u32, y: u32) -> Ray {
+    eye_ray_at(c, x as f32 + 0.5, y as f32 + 0.5)
+}
+
+/// The eye ray through the point `(px, py)` of the image, in pixels from its top-left corner
+/// (`(x + 0.5, y + 0.5)` is pixel `(x, y)`'s centre).
+#[must_use]
+pub fn eye_ray_at(c: &Camera, px: f32, py: f32) -> Ray {
     let forward = (c.target - c.position).normalize();
     let right = forward.cross(c.up).normalize();
     let up = right.cross(forward);
     let tan = (c.vfov_deg.to_radians() * 0.5).tan();
     let aspect = c.width as f32 / c.height as f32;
-    let u = ((x as f32 + 0.5) / c.width as f32 * 2.0 - 1.0) * tan * aspect;
-    let v = (1.0 - (y as f32 + 0.5) / c.height as f32 * 2.0) * tan;
+    let u = (px / c.width as f32 * 2.0 - 1.0) * tan * aspect;
+    let v = (1.0 - py / c.height as f32 * 2.0) * tan;
     Ray::new(c.position, (forward + right * u + up * v).normalize())
 }
 
@@ -457,18 +464,76 @@ pub fn shine_beam(travel: Vec3, m: Vec3, axis: usize, area: f32, power: DVec3) -
 /// uniform field reflects exactly `Ks`.
 #[must_use]
 pub fn shade_point(view: &LightView<'_>, v: &Visible, options: ShadeOptions) -> DVec3 {
-    gather(view, v, options).0
+    gather(view, v, options, GatherGrid::whole(options.gather_rays)).0
 }
 
 /// The irradiance (W/m^2) on the side of a visible point that the eye sees: every beam that
 /// reaches it and the intra-cell light on its triangle. View independent, unlike the radiance.
 #[must_use]
 pub fn irradiance(view: &LightView<'_>, v: &Visible, options: ShadeOptions) -> DVec3 {
-    gather(view, v, options).1
+    gather(view, v, options, GatherGrid::whole(options.gather_rays)).1
+}
+
+/// Which cells of the final gather's jittered grid a visible point samples. One eye ray a
+/// pixel takes the whole `side x side` grid. The `s x s` eye rays of a pixel share one grid of
+/// `(s side) x (s side)` cells: ray `(a, b)` takes the cells `(p s + a, q s + b)`, one in each
+/// block of `s x s`, so that together they sample the hemisphere as finely as one ray with all
+/// the pixel's gather rays would (split into independent grids of `side x side`, the strata
+/// are `s` times coarser, and the image grainier: pixel L1 3.4% against 2.6% on scene 2a).
+#[derive(Clone, Copy, Debug)]
+struct GatherGrid {
+    /// Cells per side that this point samples.
+    side: usize,
+    /// Eye rays per side of the pixel, `s`.
+    interleave: usize,
+    /// This point's offset `(a, b)` in each block.
+    cell: (usize, usize),
+}
+
+impl GatherGrid {
+    /// The whole grid of `rays` rounded up to a square: one eye ray a pixel.
+    fn whole(rays: u32) -> Self {
+        GatherGrid {
+            side: f64::from(rays.max(1)).sqrt().ceil() as usize,
+            interleave: 1,
+            cell: (0, 0),
+        }
+    }
+
+    /// Eye ray `k` of the `s x s` of a pixel that gathers along `rays` rays in all.
+    fn of_eye_ray(rays: u32, s: usize, k: usize) -> Self {
+        let whole = f64::from(rays.max(1)).sqrt().ceil() as usize;
+        GatherGrid {
+            side: whole.div_ceil(s).max(1),
+            interleave: s,
+            cell: (k % s, k / s),
+        }
+    }
+
+    /// Rays this point casts.
+    fn count(self) -> usize {
+        self.side * self.side
+    }
+
+    /// The jittered point of this point's `i`-th cell in the unit square.
+    fn point(self, i: usize, seed: u64) -> (f32, f32) {
+        if self.interleave == 1 {
+            return jittered(i, self.side, seed);
+        }
+        let total = self.side * self.interleave;
+        let u = (i % self.side) * self.interleave + self.cell.0;
+        let v = (i / self.side) * self.interleave + self.cell.1;
+        jittered(v * total + u, total, seed)
+    }
 }
 
 /// (radiance to the eye, irradiance) of a visible point.
-fn gather(view: &LightView<'_>, v: &Visible, options: ShadeOptions) -> (DVec3, DVec3) {
+fn gather(
+    view: &LightView<'_>,
+    v: &Visible,
+    options: ShadeOptions,
+    grid: GatherGrid,
+) -> (DVec3, DVec3) {
     let recon = options.reconstruction;
     let surface = options.gather != Gather::Sexels;
     let split = view.splits_direct(options.gather);
@@ -483,7 +548,7 @@ fn gather(view: &LightView<'_>, v: &Visible, options: ShadeOptions) -> (DVec3, D
         return (radiance, DVec3::ZERO);
     };
     if options.gather == Gather::Final && split {
-        let (l, e) = final_gather(view, v, m, options.gather_rays);
+        let (l, e) = final_gather(view, v, m, grid);
         let (ld, ed) = view
             .direct
             .reflected(tr, leaf, v.triangle, v.point, m, v.to_eye);
@@ -635,13 +700,12 @@ fn intra_irradiance(view: &LightView<'_>) -> HashMap<(u32, u32, bool), DVec3> {
 /// [`Gather::Surface`]; the reflection uses the continuous BRDF of direct light. The jittered
 /// grids are seeded by the point itself: a pixel shades the same on every run and thread. A
 /// ray that escapes brings nothing.
-fn final_gather(view: &LightView<'_>, v: &Visible, m: Vec3, rays: u32) -> (DVec3, DVec3) {
+fn final_gather(view: &LightView<'_>, v: &Visible, m: Vec3, grid: GatherGrid) -> (DVec3, DVec3) {
     let tr = &view.transport;
     let s = tr
         .reflectance
         .surface(tr.facets[v.triangle as usize].material);
-    let side = f64::from(rays.max(1)).sqrt().ceil() as usize;
-    let count = side * side;
+    let count = grid.count();
     let seed = mix(u64::from(v.triangle)
         ^ mix(u64::from(v.point.x.to_bits()) << 32 | u64::from(v.point.y.to_bits()))
         ^ mix(u64::from(v.point.z.to_bits())));
@@ -670,7 +734,7 @@ fn final_gather(view: &LightView<'_>, v: &Visible, m: Vec3, rays: u32) -> (DVec3
         let hs = tr.reflectance.surface(facet.material);
         if hs.is_glossy() {
             let emitted = if front { hs.ke } else { DVec3::ZERO };
-            return gather(view, &hit, hit_options).0 - emitted;
+            return gather(view, &hit, hit_options, GatherGrid::whole(1)).0 - emitted;
         }
         // A diffuse hit reflects Kd / pi of its irradiance: the surface light, the intra-cell
         // light, and direct light from one point of each emitter (the rays average it).
@@ -690,7 +754,7 @@ fn final_gather(view: &LightView<'_>, v: &Visible, m: Vec3, rays: u32) -> (DVec3
     let Some((axis, n)) = lobe else {
         // Cosine sampling alone: f cos / pdf = Kd.
         for i in 0..count {
-            let (a, b) = jittered(i, side, seed);
+            let (a, b) = grid.point(i, seed);
             irradiance += incoming(cosine_direction(m, a, b), i);
         }
         irradiance *= PI / count as f64;
@@ -704,7 +768,7 @@ fn final_gather(view: &LightView<'_>, v: &Visible, m: Vec3, rays: u32) -> (DVec3
         (c / PI, (n64 + 1.0) / (2.0 * PI) * l)
     };
     for i in 0..2 * count {
-        let (a, b) = jittered(i % count, side, seed ^ (i / count) as u64);
+        let (a, b) = grid.point(i % count, seed ^ (i / count) as u64);
         let w = if i < count {
             cosine_direction(m, a, b)
         } else {
@@ -735,16 +799,30 @@ pub struct ShadeOptions {
     pub reconstruction: Reconstruction,
     /// How the light of beams is read at a visible point.
     pub gather: Gather,
-    /// Rays a visible point gathers its bounced light along under [`Gather::Final`], rounded
-    /// up to a square (default 64).
+    /// Rays a pixel gathers its bounced light along under [`Gather::Final`] (default 64),
+    /// rounded up to a square, shared among its eye rays ([`ShadeOptions::pixel_samples`]):
+    /// each takes every `s`-th cell of the pixel's grid in both directions (the grid's side
+    /// rounded up to a multiple of `s`).
     pub gather_rays: u32,
+    /// Eye rays per side of a pixel, in `1..=`[`MAX_PIXEL_SAMPLES`]: for `s > 1`, one ray
+    /// through a jittered point of each cell of an `s x s` grid over the pixel (stratified, the
+    /// same on every run), their radiance averaged: a box filter over the pixel's area, as a
+    /// renderer's pixel is. 1 is one ray through the pixel's centre, which aliases every edge.
+    pub pixel_samples: u32,
 }
 
-/// The most final-gather rays a visible point may ask for ([`ShadeOptions::gather_rays`]).
+/// The most final-gather rays a pixel may ask for ([`ShadeOptions::gather_rays`]).
 pub const MAX_GATHER_RAYS: u32 = 1 << 16;
 
+/// The most eye rays per side of a pixel ([`ShadeOptions::pixel_samples`]): 256 rays a pixel.
+pub const MAX_PIXEL_SAMPLES: u32 = 16;
+
+/// Seeds the jitter of the eye rays, with the pixel's index: the same rays on every run.
+const EYE_RAY_SEED: u64 = 0x0e1e_5eed;
+
 impl ShadeOptions {
-    /// Refuses options no shading can honour: `gather_rays` outside `1..=MAX_GATHER_RAYS`.
+    /// Refuses options no shading can honour: `gather_rays` outside `1..=MAX_GATHER_RAYS`,
+    /// `pixel_samples` outside `1..=MAX_PIXEL_SAMPLES`.
     pub fn validate(&self) -> Result<()> {
         if !(1..=MAX_GATHER_RAYS).contains(&self.gather_rays) {
             return Err(FiatError::InvalidOption {
@@ -753,7 +831,20 @@ impl ShadeOptions {
                 bound: format!("must be in 1..={MAX_GATHER_RAYS}"),
             });
         }
+        if !(1..=MAX_PIXEL_SAMPLES).contains(&self.pixel_samples) {
+            return Err(FiatError::InvalidOption {
+                field: "pixel_samples",
+                value: self.pixel_samples.to_string(),
+                bound: format!("must be in 1..={MAX_PIXEL_SAMPLES}"),
+            });
+        }
         Ok(())
+    }
+
+    /// Eye rays a pixel casts: `pixel_samples^2`.
+    #[must_use]
+    pub fn rays_per_pixel(&self) -> u32 {
+        self.pixel_samples * self.pixel_samples
     }
 }
 
@@ -761,6 +852,7 @@ with_setters!(ShadeOptions {
     with_reconstruction => reconstruction: Reconstruction,
     with_gather => gather: Gather,
     with_gather_rays => gather_rays: u32,
+    with_pixel_samples => pixel_samples: u32,
 });
 
 impl Default for ShadeOptions {
@@ -769,65 +861,87 @@ impl Default for ShadeOptions {
             reconstruction: Reconstruction::default(),
             gather: Gather::default(),
             gather_rays: 64,
+            pixel_samples: 2,
         }
     }
 }
 
-/// A camera's view of a scene: the visible point of every pixel, and the pixels of each leaf.
-/// Built once per camera; shading it again after more balancing costs only the gathers.
+/// A camera's view of a scene: the visible points of every pixel's eye rays, and the pixels
+/// of each leaf. Built once per camera; shading it again after more balancing costs only the
+/// gathers.
 #[derive(Clone, Debug)]
 pub struct Shader {
     /// The fingerprint of the octree its visible points index ([`Shader::fits`]).
     octree: u64,
     camera: Camera,
     options: ShadeOptions,
+    /// Eye rays per pixel; the visible points of pixel `i` are `visible[i * rays..][..rays]`.
+    rays: usize,
     visible: Vec<Option<Visible>>,
     pixels_of_leaf: Vec<Vec<u32>>,
 }
 
 impl Shader {
-    /// Casts every eye ray of `camera` once (`RayIntersect`) and sorts the pixels by leaf.
+    /// Casts every eye ray of `camera` once (`RayIntersect`; [`ShadeOptions::pixel_samples`]
+    /// squared a pixel) and sorts the pixels by the leaves their rays meet.
     pub fn new(tr: &Transport<'_>, camera: Camera, options: ShadeOptions) -> Result<Self> {
         camera.validate()?;
         options.validate()?;
-        let mut pixels_of_leaf = vec![Vec::new(); tr.octree.leaves().len()];
+        let side = options.pixel_samples;
+        let rays = options.rays_per_pixel() as usize;
+        let mut pixels_of_leaf: Vec<Vec<u32>> = vec![Vec::new(); tr.octree.leaves().len()];
         let mut visible = Vec::new();
         visible
-            .try_reserve_exact(camera.width as usize * camera.height as usize)
+            .try_reserve_exact(camera.width as usize * camera.height as usize * rays)
             .map_err(|_| FiatError::AllocationFailed {
                 what: "visible points of the eye rays",
-                bytes: Self::bytes_for(&camera),
+                bytes: Self::bytes_for(&camera, &options),
             })?;
         for y in 0..camera.height {
             for x in 0..camera.width {
-                let ray = eye_ray(&camera, x, y);
-                let v = ray_intersect(tr, &ray).map(|(t, leaf, tri)| Visible {
-                    leaf: leaf as u32,
-                    triangle: tri,
-                    point: ray.at(t),
-                    to_eye: -ray.dir,
-                });
-                if let Some(v) = &v {
-                    pixels_of_leaf[v.leaf as usize].push(y * camera.width + x);
+                let pixel = y * camera.width + x;
+                for k in 0..rays {
+                    let (jx, jy) = if rays == 1 {
+                        (0.5, 0.5)
+                    } else {
+                        jittered(k, side as usize, mix(u64::from(pixel) ^ EYE_RAY_SEED))
+                    };
+                    let ray = eye_ray_at(&camera, x as f32 + jx, y as f32 + jy);
+                    let v = ray_intersect(tr, &ray).map(|(t, leaf, tri)| Visible {
+                        leaf: leaf as u32,
+                        triangle: tri,
+                        point: ray.at(t),
+                        to_eye: -ray.dir,
+                    });
+                    if let Some(v) = &v {
+                        let list = &mut pixels_of_leaf[v.leaf as usize];
+                        if list.last() != Some(&pixel) {
+                            list.push(pixel);
+                        }
+                    }
+                    visible.push(v);
                 }
-                visible.push(v);
             }
         }
         Ok(Shader {
             octree: tr.octree.fingerprint(),
             camera,
             options,
+            rays,
             visible,
             pixels_of_leaf,
         })
     }
 
-    /// Bytes a shader of `camera` holds: a visible point and a leaf-list entry per pixel
-    /// (for [`crate::limits::MemoryPlan`]).
+    /// Bytes a shader of `camera` under `options` holds: a visible point per eye ray and a
+    /// leaf-list entry per pixel and leaf it sees (one, for most pixels) (for
+    /// [`crate::limits::MemoryPlan`]).
     #[must_use]
-    pub fn bytes_for(camera: &Camera) -> u64 {
-        let per_pixel = std::mem::size_of::<Option<Visible>>() + std::mem::size_of::<u32>();
-        u64::from(camera.width) * u64::from(camera.height) * per_pixel as u64
+    pub fn bytes_for(camera: &Camera, options: &ShadeOptions) -> u64 {
+        let per_ray = std::mem::size_of::<Option<Visible>>() as u64;
+        let per_pixel = u64::from(options.rays_per_pixel()) * per_ray
+            + std::mem::size_of::<u32>() as u64 * u64::from(options.rays_per_pixel().min(4));
+        u64::from(camera.width) * u64::from(camera.height) * per_pixel
     }
 
     /// The camera.
@@ -848,10 +962,17 @@ impl Shader {
         Lub::new(self.camera.width, self.camera.height)
     }
 
-    /// The visible point of pixel `i` (row-major), if the eye ray meets the scene.
+    /// The visible point of pixel `i`'s first eye ray (row-major; the pixel's centre under
+    /// one ray a pixel), if that ray meets the scene.
     #[must_use]
     pub fn visible(&self, i: usize) -> Option<&Visible> {
-        self.visible[i].as_ref()
+        self.visible[i * self.rays].as_ref()
+    }
+
+    /// The visible points of all of pixel `i`'s eye rays (`None` for a ray that meets nothing).
+    #[must_use]
+    pub fn samples(&self, i: usize) -> &[Option<Visible>] {
+        &self.visible[i * self.rays..(i + 1) * self.rays]
     }
 
     /// The pixels whose visible point lies in `leaf`.
@@ -888,19 +1009,39 @@ impl Shader {
     #[must_use]
     pub fn shade_pixel(&self, view: &LightView<'_>, i: usize) -> Vec3 {
         self.check(view);
-        self.visible[i].map_or(Vec3::ZERO, |v| {
-            shade_point(view, &v, self.options).as_vec3()
-        })
+        self.mean(i, |v, grid| gather(view, v, self.options, grid).0)
+            .as_vec3()
     }
 
-    /// The irradiance at the visible point of pixel `i` (zero where the eye ray meets nothing).
+    /// The mean of `f` over pixel `i`'s eye rays, each with its cells of the pixel's gather
+    /// grid ([`GatherGrid`]), zero for a ray that meets nothing.
+    fn mean(&self, i: usize, f: impl Fn(&Visible, GatherGrid) -> DVec3) -> DVec3 {
+        let rays = self.samples(i);
+        if rays.len() == 1 {
+            let grid = GatherGrid::whole(self.options.gather_rays);
+            return rays[0].as_ref().map_or(DVec3::ZERO, |v| f(v, grid));
+        }
+        let s = self.options.pixel_samples as usize;
+        let sum: DVec3 = rays
+            .iter()
+            .enumerate()
+            .filter_map(|(k, v)| {
+                let grid = GatherGrid::of_eye_ray(self.options.gather_rays, s, k);
+                v.as_ref().map(|v| f(v, grid))
+            })
+            .sum();
+        sum / rays.len() as f64
+    }
+
+    /// The irradiance at the visible points of pixel `i`, averaged over its eye rays (zero for
+    /// a ray that meets nothing).
     ///
     /// # Panics
     /// If the shader does not fit `view` ([`Shader::fits`]).
     #[must_use]
     pub fn irradiance_at(&self, view: &LightView<'_>, i: usize) -> DVec3 {
         self.check(view);
-        self.visible[i].map_or(DVec3::ZERO, |v| irradiance(view, &v, self.options))
+        self.mean(i, |v, grid| gather(view, v, self.options, grid).1)
     }
 
     /// `ShadeCell` (Figure 3b): re-shades the pixels whose visible point lies in `leaf`.
@@ -912,8 +1053,65 @@ impl Shader {
 
     /// Shades every pixel.
     pub fn shade_all(&self, view: &LightView<'_>, lub: &mut Lub) {
-        for i in 0..self.visible.len() {
+        for i in 0..lub.pixels.len() {
             lub.pixels[i] = self.shade_pixel(view, i);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::GatherGrid;
+
+    /// The cell of the unit square a point of the grid lies in, on a grid of `total` a side.
+    fn cell(p: (f32, f32), total: usize) -> (usize, usize) {
+        ((p.0 * total as f32) as usize, (p.1 * total as f32) as usize)
+    }
+
+    #[test]
+    fn the_eye_rays_of_a_pixel_share_one_gather_grid_each_cell_once() {
+        for (rays, s) in [
+            (64, 1),
+            (64, 2),
+            (64, 3),
+            (64, 4),
+            (50, 2),
+            (1, 3),
+            (4096, 16),
+        ] {
+            let whole = GatherGrid::whole(rays).side;
+            let grids: Vec<GatherGrid> = (0..s * s)
+                .map(|k| {
+                    if s == 1 {
+                        GatherGrid::whole(rays)
+                    } else {
+                        GatherGrid::of_eye_ray(rays, s, k)
+                    }
+                })
+                .collect();
+            let side = grids[0].side;
+            let total = side * s;
+            assert!(
+                total >= whole,
+                "{rays} rays, {s}: at least the rays asked for"
+            );
+            assert!(
+                total < whole + s,
+                "{rays} rays, {s}: rounded up by less than s"
+            );
+            let mut seen = vec![0u32; total * total];
+            for (k, g) in grids.iter().enumerate() {
+                for i in 0..g.count() {
+                    let p = g.point(i, 0x5eed ^ k as u64);
+                    assert!((0.0..1.0).contains(&p.0) && (0.0..1.0).contains(&p.1));
+                    let (u, v) = cell(p, total);
+                    seen[v * total + u] += 1;
+                }
+            }
+            assert!(
+                seen.iter().all(|&n| n == 1),
+                "{rays} rays, {s} a side: {seen:?}"
+            );
         }
     }
 }
