@@ -180,15 +180,10 @@ fn furnace(kd: f32, ks: f32, ns: f32, le: f32) -> Scene {
 fn furnace_error(scene: &Scene, options: SolveOptions, gather: Gather) -> f64 {
     let mut solver = Solver::new(scene, options).unwrap();
     solver.solve();
-    // One eye ray a pixel: the furnace checks the light at points, not the pixel filter. With
-    // the default 2 x 2 jittered rays the worst pixel of the diffuse furnace below reads 2.3%
-    // off (0.08% here): one of its rays meets the floor 2 um from the back wall, and from
-    // there the final gather's rays, offset by 1e-5 of the cell, slip past the adjacent wall
-    // and leave the cube (that point alone reads 1.81 of 2). A known edge case of the gather
-    // at concave edges, not of the filter.
-    let shade = ShadeOptions::default()
-        .with_gather(gather)
-        .with_pixel_samples(1);
+    // The default 2 x 2 jittered eye rays a pixel: some land within microns of the cube's
+    // edges, where the final gather once leaked (its rays skipped every triangle nearer than
+    // 1e-5 of the cell; the worst pixel read 2.3% off, now 0.07%).
+    let shade = ShadeOptions::default().with_gather(gather);
     let shader = Shader::new(&solver.transport(), scene.camera.unwrap(), shade).unwrap();
     let m = &scene.materials[0];
     let expect = m.ke.x as f64 / (1.0 - (m.kd.x + m.ks.x) as f64);

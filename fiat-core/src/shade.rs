@@ -709,7 +709,6 @@ fn final_gather(view: &LightView<'_>, v: &Visible, m: Vec3, grid: GatherGrid) ->
     let seed = mix(u64::from(v.triangle)
         ^ mix(u64::from(v.point.x.to_bits()) << 32 | u64::from(v.point.y.to_bits()))
         ^ mix(u64::from(v.point.z.to_bits())));
-    let eps = 1e-5 * tr.octree.leaf(v.leaf as usize).side();
     let hit_options = ShadeOptions {
         gather: Gather::Surface,
         ..ShadeOptions::default()
@@ -719,7 +718,11 @@ fn final_gather(view: &LightView<'_>, v: &Visible, m: Vec3, grid: GatherGrid) ->
         (s.is_glossy() && v.to_eye.dot(m) > 0.0).then(|| (mirror(-v.to_eye, m), s.ns.value()));
     let incoming = |w: Vec3, i: usize| -> DVec3 {
         let ray = Ray::new(v.point, w);
-        let Some((t, leaf, tri)) = march(tr, v.leaf as usize, ray, 0.0, eps, Some(v.triangle))
+        // Only the point's own triangle is skipped, at any distance: a triangle that meets the
+        // ray however near is a hit. (Skipping every triangle nearer than 1e-5 of the cell let
+        // the rays of a point 2 um from a concave edge pass the adjacent wall and leave a closed
+        // cube: that point read 1.81 of the furnace's 2.)
+        let Some((t, leaf, tri)) = march(tr, v.leaf as usize, ray, 0.0, 0.0, Some(v.triangle))
         else {
             return DVec3::ZERO;
         };
