@@ -936,15 +936,16 @@ impl Shader {
         })
     }
 
-    /// Bytes a shader of `camera` under `options` holds: a visible point per eye ray and a
-    /// leaf-list entry per pixel and leaf it sees (one, for most pixels) (for
+    /// Bytes a shader of `camera` under `options` holds at most: a visible point per eye ray,
+    /// and a leaf-list entry per pixel and leaf its rays meet (at most one per ray) (for
     /// [`crate::limits::MemoryPlan`]).
     #[must_use]
     pub fn bytes_for(camera: &Camera, options: &ShadeOptions) -> u64 {
-        let per_ray = std::mem::size_of::<Option<Visible>>() as u64;
-        let per_pixel = u64::from(options.rays_per_pixel()) * per_ray
-            + std::mem::size_of::<u32>() as u64 * u64::from(options.rays_per_pixel().min(4));
-        u64::from(camera.width) * u64::from(camera.height) * per_pixel
+        let per_ray = (std::mem::size_of::<Option<Visible>>() + std::mem::size_of::<u32>()) as u64;
+        u64::from(camera.width)
+            * u64::from(camera.height)
+            * u64::from(options.rays_per_pixel())
+            * per_ray
     }
 
     /// The camera.

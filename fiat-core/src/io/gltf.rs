@@ -21,7 +21,7 @@
 //! - **Camera**: the first perspective camera met in the node hierarchy, looking down its node's
 //!   -z axis with +y up; `yfov` is the vertical field of view, and the image is
 //!   [`DEFAULT_IMAGE_HEIGHT`] pixels high and as wide as `aspectRatio` makes it (square without
-//!   one). A scene without one gets [`default_camera`].
+//!   one). A scene without one gets [`Scene::default_view`].
 //! - **Scene**: the document's default scene, or its first, or (with none) every root node.
 //!
 //! # Warnings and errors
@@ -260,7 +260,7 @@ pub fn parse_gltf_with(
         }
     }
     if scene.camera.is_none() && !scene.triangles.is_empty() {
-        scene.camera = Some(default_camera(&scene));
+        scene.camera = Some(scene.default_view());
     }
     Ok(Loaded {
         scene,
@@ -325,12 +325,6 @@ fn percent_decode(uri: &str) -> std::result::Result<String, String> {
         }
     }
     String::from_utf8(out).map_err(|_| "escapes that are not UTF-8".into())
-}
-
-/// The view of a scene that has no camera: [`Scene::default_view`].
-#[must_use]
-pub fn default_camera(scene: &Scene) -> Camera {
-    scene.default_view()
 }
 
 /// The state of one read: the file's name, its buffers and the warnings so far.
