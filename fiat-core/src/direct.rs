@@ -54,6 +54,37 @@ const MAX_SOURCE_BOXES: usize = 8;
 /// take); a larger scene walks the octree for every shadow ray.
 pub const MAX_OCCLUDER_TESTS: u64 = 1 << 28;
 
+/// Which strata of each emitter one of a pixel's `s x s` eye rays samples for direct light:
+/// those of grid cell `(u, v)` with `u % s == a` and `v % s == b`, so that the pixel's rays
+/// together take every stratum once, as they share the final gather's grid
+/// ([`crate::shade`]). A pixel then costs one ray's shadow rays, not `s^2` times as many, and
+/// its rays see the emitter through different points instead of the same ones.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) struct StrataShare {
+    /// Eye rays per side of the pixel, `s`.
+    pub(crate) of: usize,
+    /// This ray's offset `(a, b)` in each block of `s x s` strata.
+    pub(crate) cell: (usize, usize),
+}
+
+impl StrataShare {
+    /// Every stratum: one eye ray a pixel.
+    pub(crate) const WHOLE: StrataShare = StrataShare {
+        of: 1,
+        cell: (0, 0),
+    };
+
+    /// Whether this ray takes the stratum of grid cell `(u, v)`.
+    fn takes(self, u: usize, v: usize) -> bool {
+        u % self.of == self.cell.0 && v % self.of == self.cell.1
+    }
+
+    /// [`Self::takes`] as a closure that owns its copy.
+    fn keep(self) -> impl Fn(usize, usize) -> bool + Copy + 'static {
+        move |u, v| self.takes(u, v)
+    }
+}
+
 /// The light sources, as shading sees them.
 #[derive(Clone, Debug, Default)]
 pub struct DirectLight {
@@ -277,6 +308,24 @@ impl DirectLight {
         m: Vec3,
         to_eye: Vec3,
     ) -> (DVec3, DVec3) {
+        self.reflected_share(tr, leaf, tri, p, m, to_eye, StrataShare::WHOLE)
+    }
+
+    /// [`Self::reflected`] from the strata of each emitter that `share` gives this point, one
+    /// of a pixel's eye rays: each estimate is scaled to the whole emitter, and the pixel's
+    /// rays together take every stratum once.
+    #[allow(clippy::too_many_arguments)]
+    #[must_use]
+    pub(crate) fn reflected_share(
+        &self,
+        tr: &Transport<'_>,
+        leaf: usize,
+        tri: u32,
+        p: Vec3,
+        m: Vec3,
+        to_eye: Vec3,
+        share: StrataShare,
+    ) -> (DVec3, DVec3) {
         let s = tr.reflectance.surface(tr.facets[tri as usize].material);
         let (mut l, mut irradiance) = (DVec3::ZERO, DVec3::ZERO);
         for (light, &e) in self.emitters.iter().enumerate() {
@@ -291,14 +340,31 @@ impl DirectLight {
             if (p - c).dot(f.normal) <= 0.0 {
                 continue; // behind the emitting side
             }
+            if !s.is_glossy() && self.unblocked(tr, leaf, tri, light) {
+                // Nothing can hide the emitter and no lobe needs its directions: the samples
+                // would all be seen, and the polygon formula is the answer alone.
+                let e = ke * polygon_irradiance(&f.triangle.v, p, m);
+                l += s.kd / PI * e;
+                irradiance += e;
+                continue;
+            }
             let dist = (c - p).length().max(1e-9) as f64;
             let strata = ((STRATA_AT_UNIT_DISTANCE * area.sqrt() / dist).ceil() as usize)
                 .clamp(MIN_STRATA, MAX_STRATA);
+            // Every share must hold a stratum of the area's triangle of cells (`i + j < m`).
+            let share = if 2 * (share.of - 1) < strata {
+                share
+            } else {
+                StrataShare::WHOLE
+            };
             // The stratified directions give visibility and the glossy lobe; the diffuse part
             // is scaled to the exact unoccluded irradiance (Lambert's polygon formula), so that
             // a receiver close to an emitter (a room's corner) is not under-sampled.
             let (mut seen, mut all) = (0.0f64, 0.0f64);
             let mut glossy = DVec3::ZERO;
+            // Strata this point takes, of the `strata^2` (the solid-angle grid's cells or the
+            // area's sub-triangles, a cell of the latter holding one or two).
+            let mut taken = 0usize;
             let mut add = |wi: Vec3, r: f32, w: f64| {
                 all += w;
                 if self.visible(tr, leaf, tri, p, wi, r, light) {
@@ -313,12 +379,16 @@ impl DirectLight {
                 // the points next to p would weigh 1 / r^2: a glossy corner read 30% off.
                 let d_omega = st.solid_angle() / (strata * strata) as f64;
                 let (n, h) = (f.normal.as_dvec3(), (f.triangle.v[0] - p).dot(f.normal));
+                let columns: [_; MAX_STRATA] = std::array::from_fn(|u| {
+                    (u < strata).then(|| st.column((u as f64 + 0.5) / strata as f64))
+                });
                 for i in 0..strata * strata {
                     let (u, v) = (i % strata, i / strata);
-                    let wi = st.sample(
-                        (u as f64 + 0.5) / strata as f64,
-                        (v as f64 + 0.5) / strata as f64,
-                    );
+                    let Some(column) = columns[u].filter(|_| share.takes(u, v)) else {
+                        continue;
+                    };
+                    taken += 1;
+                    let wi = column.at((v as f64 + 0.5) / strata as f64);
                     let (cos_e, cos_s) = (-wi.dot(n), wi.dot(m.as_dvec3()));
                     if cos_e <= 0.0 || cos_s <= 0.0 {
                         continue;
@@ -331,7 +401,8 @@ impl DirectLight {
                 }
             } else {
                 let da = area / (strata * strata) as f64;
-                for q in f.triangle.sub_centroids(strata) {
+                for q in f.triangle.sub_centroids_where(strata, share.keep()) {
+                    taken += 1;
                     let d = q - p;
                     let r2 = d.length_squared() as f64;
                     if r2 <= 0.0 {
@@ -348,7 +419,8 @@ impl DirectLight {
             }
             if all > 0.0 {
                 let e = ke * (polygon_irradiance(&f.triangle.v, p, m) * seen / all);
-                l += s.kd / PI * e + glossy;
+                // The lobe's part from the strata taken, scaled to all of them.
+                l += s.kd / PI * e + glossy * ((strata * strata) as f64 / taken as f64);
                 irradiance += e;
             }
         }
@@ -424,6 +496,15 @@ impl DirectLight {
                 f(wi, e * cos_s);
             }
         }
+    }
+
+    /// Whether no triangle can lie between `light` and the points of `tri` in `leaf` (its
+    /// list of occluders is empty): every shadow ray [`Self::visible`] tests is clear.
+    fn unblocked(&self, tr: &Transport<'_>, leaf: usize, tri: u32, light: usize) -> bool {
+        self.occluders
+            .of(leaf, light)
+            .is_some_and(|list| list.is_empty())
+            && tr.octree.leaf_triangles(leaf).contains(&tri)
     }
 
     /// Whether the segment from `p` (on `tri`, in `leaf`) along unit `dir` for `length`
@@ -548,6 +629,42 @@ pub(crate) fn brdf(s: &Surface, wo: Vec3, wi: Vec3, m: Vec3) -> DVec3 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::geometry::Triangle;
+
+    #[test]
+    fn the_eye_rays_of_a_pixel_share_every_stratum_of_an_emitter_once() {
+        let t = Triangle::new(
+            Vec3::ZERO,
+            Vec3::new(1.0, 0.0, 0.0),
+            Vec3::new(0.2, 0.0, 0.9),
+        );
+        for strata in [MIN_STRATA, 9, MAX_STRATA] {
+            let all: Vec<Vec3> = t.sub_centroids(strata).collect();
+            // The largest share the shading allows for this many strata.
+            for of in (1..=16).filter(|&of| 2 * (of - 1) < strata) {
+                let shares = (0..of * of).map(|k| StrataShare {
+                    of,
+                    cell: (k % of, k / of),
+                });
+                let (mut grid, mut area) = (vec![0; strata * strata], Vec::new());
+                for share in shares {
+                    let mine: Vec<Vec3> = t.sub_centroids_where(strata, share.keep()).collect();
+                    assert!(!mine.is_empty(), "{strata} strata, {of}: {share:?} takes none");
+                    area.extend(mine);
+                    for i in 0..strata * strata {
+                        grid[i] += usize::from(share.takes(i % strata, i / strata));
+                    }
+                }
+                assert!(grid.iter().all(|&n| n == 1), "{strata}, {of}: {grid:?}");
+                let key = |p: &Vec3| p.to_array().map(f32::to_bits);
+                let mut a: Vec<_> = area.iter().map(key).collect();
+                let mut b: Vec<_> = all.iter().map(key).collect();
+                a.sort_unstable();
+                b.sort_unstable();
+                assert_eq!(a, b, "{strata} strata, {of} a side");
+            }
+        }
+    }
 
     #[test]
     fn polygon_formula_matches_a_disc_like_limit_and_a_half_space() {

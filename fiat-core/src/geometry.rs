@@ -183,10 +183,20 @@ impl Triangle {
     /// The centroids of the `m^2` congruent sub-triangles that cutting each edge into `m` equal
     /// parts makes (`m >= 1`; `m = 1` gives the centroid). Each stands for `1 / m^2` of the area.
     pub fn sub_centroids(&self, m: usize) -> impl Iterator<Item = Vec3> + '_ {
+        self.sub_centroids_where(m, |_, _| true)
+    }
+
+    /// [`Self::sub_centroids`] of the cells `(i, j)` (the `i`-th strip along the first edge,
+    /// `j`-th along the second; one or two sub-triangles each) that `keep` keeps.
+    pub(crate) fn sub_centroids_where(
+        &self,
+        m: usize,
+        keep: impl Fn(usize, usize) -> bool + Copy + 'static,
+    ) -> impl Iterator<Item = Vec3> + '_ {
         let m = m.max(1);
         let mf = m as f32;
         (0..m).flat_map(move |i| {
-            (0..m - i).flat_map(move |j| {
+            (0..m - i).filter(move |&j| keep(i, j)).flat_map(move |j| {
                 let up = self.point((i as f32 + 1.0 / 3.0) / mf, (j as f32 + 1.0 / 3.0) / mf);
                 let down = (i + j + 2 <= m)
                     .then(|| self.point((i as f32 + 2.0 / 3.0) / mf, (j as f32 + 2.0 / 3.0) / mf));

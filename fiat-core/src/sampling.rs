@@ -106,7 +106,14 @@ impl SphericalTriangle {
     /// The unit direction for `(u, v)` in the unit square: uniform by solid angle, and the
     /// map keeps strata (a grid over the square is a partition of the triangle into cells of
     /// equal solid angle).
+    #[cfg(test)]
     pub(crate) fn sample(&self, u: f64, v: f64) -> DVec3 {
+        self.column(u).at(v)
+    }
+
+    /// The arc of the directions `sample(u, _)`, for every `v` at the cost of one: a grid of
+    /// strata takes its trigonometry once per column instead of once per point.
+    pub(crate) fn column(&self, u: f64) -> ArvoColumn {
         let (a, b) = (self.a, self.b);
         let (sin_alpha, cos_alpha) = self.alpha.sin_cos();
         // The sub-triangle A B C' of area u x area: C' on the arc from A to C.
@@ -119,11 +126,32 @@ impl SphericalTriangle {
             1.0
         };
         let c = a * cos_b + self.towards_c * (1.0 - cos_b * cos_b).max(0.0).sqrt();
-        // Then uniformly along the arc from B to C', by the cosine of its length.
-        let z = 1.0 - v * (1.0 - c.dot(b));
-        match (c - b * c.dot(b)).try_normalize() {
-            Some(tangent) => (b * z + tangent * (1.0 - z * z).max(0.0).sqrt()).normalize(),
-            None => b,
+        let cos_bc = c.dot(b);
+        ArvoColumn {
+            b,
+            cos_bc,
+            tangent: (c - b * cos_bc).try_normalize(),
+        }
+    }
+}
+
+/// The great arc from a spherical triangle's vertex `B` to a point `C'` of its opposite side
+/// ([`SphericalTriangle::column`]), sampled uniformly by the cosine of its length.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct ArvoColumn {
+    b: DVec3,
+    cos_bc: f64,
+    /// The unit tangent at `B` towards `C'`; `None` where they coincide.
+    tangent: Option<DVec3>,
+}
+
+impl ArvoColumn {
+    /// The direction at fraction `v` of the column's solid angle.
+    pub(crate) fn at(&self, v: f64) -> DVec3 {
+        let z = 1.0 - v * (1.0 - self.cos_bc);
+        match self.tangent {
+            Some(t) => (self.b * z + t * (1.0 - z * z).max(0.0).sqrt()).normalize(),
+            None => self.b,
         }
     }
 }

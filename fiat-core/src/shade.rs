@@ -8,7 +8,7 @@
 use crate::balance::Transport;
 use crate::camera::Camera;
 use crate::direct::brdf;
-use crate::direct::DirectLight;
+use crate::direct::{DirectLight, StrataShare};
 use crate::error::{FiatError, Result};
 use crate::field::sexel;
 use crate::geometry::Ray;
@@ -510,6 +510,15 @@ impl GatherGrid {
         }
     }
 
+    /// The strata of each emitter this point takes for its direct light: the same share of
+    /// them as of the grid.
+    fn strata(self) -> StrataShare {
+        StrataShare {
+            of: self.interleave,
+            cell: self.cell,
+        }
+    }
+
     /// Rays this point casts.
     fn count(self) -> usize {
         self.side * self.side
@@ -549,9 +558,9 @@ fn gather(
     };
     if options.gather == Gather::Final && split {
         let (l, e) = final_gather(view, v, m, grid);
-        let (ld, ed) = view
-            .direct
-            .reflected(tr, leaf, v.triangle, v.point, m, v.to_eye);
+        let (ld, ed) =
+            view.direct
+                .reflected_share(tr, leaf, v.triangle, v.point, m, v.to_eye, grid.strata());
         return (radiance + l + ld, e + ed);
     }
     let l = tr.octree.leaf(leaf);
@@ -612,9 +621,9 @@ fn gather(
     });
     radiance += s.kd / PI * irradiance;
     if split {
-        let (l, e) = view
-            .direct
-            .reflected(tr, leaf, v.triangle, v.point, m, v.to_eye);
+        let (l, e) =
+            view.direct
+                .reflected_share(tr, leaf, v.triangle, v.point, m, v.to_eye, grid.strata());
         radiance += l;
         irradiance += e;
     }
