@@ -61,7 +61,7 @@ fn furnace_split_over_an_octree_reads_what_arrived() {
         (mean, worst)
     };
     let (mean, worst) = stats(&render(&solver, camera, Gather::Surface));
-    let (sexels, _) = stats(&render(&solver, camera, Gather::Sexels));
+    let (sexels, _) = stats(&render(&solver, camera, Gather::Beams));
     println!(
         "furnace depth 3: surface gather mean {mean:.4}, worst pixel {:.1}%; sexels {sexels:.4}",
         worst * 100.0

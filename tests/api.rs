@@ -203,7 +203,13 @@ fn every_option_enum_parses_what_it_prints_and_serialises_as_it_prints() {
         Normalisation::UpperBound,
     ]);
     check(&[Reconstruction::Bilinear, Reconstruction::Nearest]);
-    check(&[Gather::Final, Gather::Surface, Gather::Sexels]);
+    check(&[Gather::Final, Gather::Surface, Gather::Beams]);
+    // The paper's mode was called `sexels` before it was `beams`: both are read.
+    assert_eq!("sexels".parse::<Gather>().unwrap(), Gather::Beams);
+    assert_eq!(
+        serde_json::from_str::<Gather>("\"sexels\"").unwrap(),
+        Gather::Beams
+    );
     assert_eq!(StopReason::BalanceLimit.to_string(), "balance limit");
 }
 

@@ -60,7 +60,8 @@ fn every_numeric_flag_is_checked_when_parsed() {
             &["--strategy", "fastest"],
             &["--strategy", "direction-ownership"],
         ),
-        (&["--gather", "all"], &["--gather", "all"]),
+        (&["--shading", "all"], &["--shading", "all", "beams"]),
+        (&["--gather", "all"], &["--shading", "all", "beams"]),
         (&["--pixel-samples", "0"], &["--pixel-samples", "1..=16"]),
         (&["--pixel-samples", "17"], &["--pixel-samples", "1..=16"]),
     ];

@@ -86,7 +86,7 @@ fn lambertian_plane_under_a_directional_light() {
             .with_sexels(4)
             .with_threshold(1e-6);
         // Both readings: the field's beams (sexels), and direct light by shadow rays.
-        for gather in [Gather::Sexels, Gather::Surface, Gather::Final] {
+        for gather in [Gather::Beams, Gather::Surface, Gather::Final] {
             let (pixels, expect) = plane_interior(&scene, options, gather, rho, theta);
             check_plane(&pixels, expect, theta);
         }
@@ -126,7 +126,7 @@ fn split_plane_error(theta: f32, beam_footprints: bool) -> f64 {
         .with_beam_footprints(beam_footprints);
     // The beams' lumpiness across cells: read the beams themselves (direct light by shadow
     // rays would hide it).
-    let (pixels, expect) = plane_interior(&scene, options, Gather::Sexels, rho, theta);
+    let (pixels, expect) = plane_interior(&scene, options, Gather::Beams, rho, theta);
     pixels
         .iter()
         .map(|(_, l)| ((*l - expect) / expect).abs().max_element())
@@ -204,7 +204,7 @@ fn furnace_every_pixel_sees_le_over_one_minus_rho() {
         .with_sexels(4)
         .with_max_depth(0)
         .with_threshold(1e-5);
-    for gather in [Gather::Sexels, Gather::Surface, Gather::Final] {
+    for gather in [Gather::Beams, Gather::Surface, Gather::Final] {
         let err = furnace_error(&furnace(0.5, 0.0, 1.0, 1.0), options, gather);
         println!("{gather:?}: worst pixel off by {:.2}%", err * 100.0);
         assert!(
@@ -246,7 +246,7 @@ fn glossy_furnace_every_pixel_sees_le_over_one_minus_rho() {
         let err = furnace_error(
             &furnace(kd, ks, ns, 1.0),
             glossy_options(directions, m),
-            Gather::Sexels,
+            Gather::Beams,
         );
         assert!(
             err < 0.02,
@@ -264,7 +264,7 @@ fn the_glossy_furnace_needs_both_the_reciprocal_lobe_and_the_sampling() {
     let exact_lobe = (glossy_options(48, 12)).with_normalisation(Normalisation::Exact);
     let one_point = glossy_options(48, 1);
     for (what, options) in [("exact lobe", exact_lobe), ("one point", one_point)] {
-        let err = furnace_error(&scene, options, Gather::Sexels);
+        let err = furnace_error(&scene, options, Gather::Beams);
         println!("{what}: worst pixel off by {:.2}%", err * 100.0);
         assert!(
             err > 0.03,
@@ -359,7 +359,7 @@ fn reconstruction_modes_conserve_the_mean_and_bilinear_is_smoother() {
                 // Reconstruction is how sexels are read: read them.
                 ShadeOptions::default()
                     .with_reconstruction(recon)
-                    .with_gather(Gather::Sexels),
+                    .with_gather(Gather::Beams),
             )
             .unwrap(),
         )
@@ -612,7 +612,7 @@ fn glossy_furnace_split_over_an_octree_sees_le_over_one_minus_rho() {
     // with `--ignored` when working on it.
     for (directions, m, kd, ks, ns) in [(48, 12, 0.2, 0.4, 20.0), (192, 8, 0.2, 0.4, 20.0)] {
         let options = (glossy_options(directions, m)).with_max_depth(3);
-        let err = furnace_error(&furnace(kd, ks, ns, 1.0), options, Gather::Sexels);
+        let err = furnace_error(&furnace(kd, ks, ns, 1.0), options, Gather::Beams);
         println!(
             "D {directions}, m {m}: worst pixel off by {:.2}%",
             err * 100.0
@@ -642,7 +642,7 @@ fn option_enums_print_the_names_they_parse() {
     }
     assert_eq!(Gather::default(), Gather::Final);
     for (field, err) in [
-        ("gather", "beams".parse::<Gather>().unwrap_err()),
+        ("gather", "rays".parse::<Gather>().unwrap_err()),
         (
             "reconstruction",
             "cubic".parse::<Reconstruction>().unwrap_err(),

@@ -146,11 +146,16 @@ pub struct SolveArgs {
     /// Reconstruction of beams between sexels: bilinear or nearest.
     #[arg(long, default_value = "bilinear", value_parser = parsed::<Reconstruction>)]
     pub reconstruction: Reconstruction,
-    /// How shading reads the beams' light: final (the default, a final gather: a point's
-    /// bounced light along --gather-rays rays to the surfaces it sees, which read theirs from
-    /// the surface light), surface (the power the beams deposited, replayed) or sexels (the
-    /// paper's FindHitSexel and ShineBeam).
-    #[arg(long, default_value = "final", value_parser = parsed::<Gather>)]
+    /// How shading reads the solved light: final (the default: direct light by shadow rays,
+    /// and a final gather, a point's bounced light along --gather-rays rays to the surfaces it
+    /// sees, which read theirs from the surface light), surface (direct light by shadow rays,
+    /// bounced light as the beams deposited it) or beams (the paper's ShadeCell: FindHitSexel
+    /// and ShineBeam on the whole field). Also spelt --gather.
+    #[arg(
+        long = "shading",
+        visible_alias = "gather",
+        value_name = "MODE",
+        default_value = "final", value_parser = parsed::<Gather>)]
     pub gather: Gather,
     /// Rays of the final gather a pixel (1..=4096; default 64), shared among its eye rays, each
     /// taking its share rounded up to a square.

@@ -138,10 +138,12 @@ impl Lub {
 #[serde(rename_all = "kebab-case")]
 #[non_exhaustive]
 pub enum Gather {
-    /// The paper's `FindHitSexel` + `ShineBeam`: every direction's beam read as a uniform flux
-    /// over its sexel. Reads dark where a triangle cuts a cell's side face (light passes only
-    /// part of the sexel): the closed furnace at depth 3 by 3.3%.
-    Sexels,
+    /// The paper's `ShadeCell`, `FindHitSexel` + `ShineBeam`: every direction's beam read as a
+    /// uniform flux over its sexel. Reads dark where a triangle cuts a cell's side face (light
+    /// passes only part of the sexel): the closed furnace at depth 3 by 3.3%. Named `beams`
+    /// (`sexels`, its earlier name, is still read).
+    #[serde(alias = "sexels")]
+    Beams,
     /// The power the beams deposited on the triangle, replayed along the balancer's own rays
     /// ([`crate::surface`]): the irradiance integrates to what the budget booked. Glossy
     /// surfaces keep the sexels' directional distribution, scaled to that irradiance.
@@ -160,13 +162,13 @@ pub enum Gather {
 
 impl Gather {
     /// Every mode, in the order `--help` lists them.
-    pub const ALL: [Gather; 3] = [Gather::Final, Gather::Surface, Gather::Sexels];
+    pub const ALL: [Gather; 3] = [Gather::Final, Gather::Surface, Gather::Beams];
 
     /// The name used on command lines and in reports.
     #[must_use]
     pub fn name(self) -> &'static str {
         match self {
-            Gather::Sexels => "sexels",
+            Gather::Beams => "beams",
             Gather::Surface => "surface",
             Gather::Final => "final",
         }
@@ -189,15 +191,17 @@ impl std::fmt::Display for Gather {
 impl std::str::FromStr for Gather {
     type Err = crate::FiatError;
 
-    /// Parses a [`Gather::name`]: `final`, `surface` or `sexels`.
+    /// Parses a [`Gather::name`]: `final`, `surface` or `beams` (or `sexels`, the earlier
+    /// name of `beams`).
     fn from_str(s: &str) -> Result<Self> {
+        let s = if s == "sexels" { "beams" } else { s };
         Gather::ALL
             .into_iter()
             .find(|g| g.name() == s)
             .ok_or_else(|| crate::FiatError::InvalidOption {
                 field: "gather",
                 value: s.to_owned(),
-                bound: "must be final, surface or sexels".to_owned(),
+                bound: "must be final, surface or beams".to_owned(),
             })
     }
 }
@@ -295,7 +299,7 @@ impl<'a> LightView<'a> {
     /// beams hold no direct light of theirs to read).
     #[must_use]
     pub fn splits_direct(&self, mode: Gather) -> bool {
-        self.first.is_some() && (mode != Gather::Sexels || self.transport.config.shot_emission)
+        self.first.is_some() && (mode != Gather::Beams || self.transport.config.shot_emission)
     }
 }
 
@@ -544,7 +548,7 @@ fn gather(
     grid: GatherGrid,
 ) -> (DVec3, DVec3) {
     let recon = options.reconstruction;
-    let surface = options.gather != Gather::Sexels;
+    let surface = options.gather != Gather::Beams;
     let split = view.splits_direct(options.gather);
     let tr = &view.transport;
     let leaf = v.leaf as usize;
