@@ -173,6 +173,42 @@ fn parallel_shading_gives_the_serial_image() {
         .num_threads(3)
         .build()
         .unwrap();
+    // The eye rays cast by bands of rows on the pool: the same shader, point for point.
+    let banded =
+        parallel::shading::shader_on(&pool, &solver.transport(), camera, ShadeOptions::default())
+            .unwrap();
+    for i in 0..37 * 23 {
+        assert_eq!(banded.samples(i), shader.samples(i), "pixel {i}");
+    }
+    for leaf in 0..solver.octree().leaves().len() {
+        assert_eq!(
+            banded.pixels_of(leaf),
+            shader.pixels_of(leaf),
+            "leaf {leaf}"
+        );
+    }
+    assert_eq!(solver.render(&banded), serial, "banded eye rays");
+    // Rows put together wrongly are refused, not shaded.
+    let mut short = Shader::eye_rays(
+        &solver.transport(),
+        &camera,
+        &ShadeOptions::default(),
+        0..22,
+    )
+    .unwrap();
+    let err = Shader::from_eye_rays(
+        &solver.transport(),
+        camera,
+        ShadeOptions::default(),
+        short.clone(),
+    )
+    .unwrap_err();
+    assert!(err.to_string().contains("eye rays"), "{err}");
+    short.extend(short[..37 * 4].to_vec());
+    assert!(
+        Shader::from_eye_rays(&solver.transport(), camera, ShadeOptions::default(), short).is_ok(),
+        "a full count of points on this octree is accepted"
+    );
     for threads in 1..=4 {
         let mut lub = shader.new_lub();
         parallel::shading::shade_interleaved(&shader, &view, &mut lub, threads);

@@ -901,19 +901,33 @@ impl Shader {
     /// Casts every eye ray of `camera` once (`RayIntersect`; [`ShadeOptions::pixel_samples`]
     /// squared a pixel) and sorts the pixels by the leaves their rays meet.
     pub fn new(tr: &Transport<'_>, camera: Camera, options: ShadeOptions) -> Result<Self> {
+        let visible = Self::eye_rays(tr, &camera, &options, 0..camera.height)?;
+        Self::from_eye_rays(tr, camera, options, visible)
+    }
+
+    /// The visible points of the eye rays of the pixels of rows `rows` of `camera`, pixel by
+    /// pixel, [`ShadeOptions::rays_per_pixel`] each: the part of [`Shader::new`] that threads
+    /// can share out by rows ([`Shader::from_eye_rays`] puts the rows together).
+    pub fn eye_rays(
+        tr: &Transport<'_>,
+        camera: &Camera,
+        options: &ShadeOptions,
+        rows: std::ops::Range<u32>,
+    ) -> Result<Vec<Option<Visible>>> {
         camera.validate()?;
         options.validate()?;
         let side = options.pixel_samples;
         let rays = options.rays_per_pixel() as usize;
-        let mut pixels_of_leaf: Vec<Vec<u32>> = vec![Vec::new(); tr.octree.leaves().len()];
+        let rows = rows.start.min(camera.height)..rows.end.min(camera.height);
         let mut visible = Vec::new();
+        let count = camera.width as usize * rows.len() * rays;
         visible
-            .try_reserve_exact(camera.width as usize * camera.height as usize * rays)
+            .try_reserve_exact(count)
             .map_err(|_| FiatError::AllocationFailed {
                 what: "visible points of the eye rays",
-                bytes: Self::bytes_for(&camera, &options),
+                bytes: (count * std::mem::size_of::<Option<Visible>>()) as u64,
             })?;
-        for y in 0..camera.height {
+        for y in rows {
             for x in 0..camera.width {
                 let pixel = y * camera.width + x;
                 for k in 0..rays {
@@ -922,20 +936,51 @@ impl Shader {
                     } else {
                         jittered(k, side as usize, mix(u64::from(pixel) ^ EYE_RAY_SEED))
                     };
-                    let ray = eye_ray_at(&camera, x as f32 + jx, y as f32 + jy);
-                    let v = ray_intersect(tr, &ray).map(|(t, leaf, tri)| Visible {
+                    let ray = eye_ray_at(camera, x as f32 + jx, y as f32 + jy);
+                    visible.push(ray_intersect(tr, &ray).map(|(t, leaf, tri)| Visible {
                         leaf: leaf as u32,
                         triangle: tri,
                         point: ray.at(t),
                         to_eye: -ray.dir,
-                    });
-                    if let Some(v) = &v {
-                        let list = &mut pixels_of_leaf[v.leaf as usize];
-                        if list.last() != Some(&pixel) {
-                            list.push(pixel);
-                        }
-                    }
-                    visible.push(v);
+                    }));
+                }
+            }
+        }
+        Ok(visible)
+    }
+
+    /// The shader of every eye ray's visible point `visible` ([`Shader::eye_rays`] of all the
+    /// rows, in order): refused unless there is one per eye ray of `camera` and each names a
+    /// leaf and triangle of `tr`.
+    pub fn from_eye_rays(
+        tr: &Transport<'_>,
+        camera: Camera,
+        options: ShadeOptions,
+        visible: Vec<Option<Visible>>,
+    ) -> Result<Self> {
+        camera.validate()?;
+        options.validate()?;
+        let rays = options.rays_per_pixel() as usize;
+        let expected = camera.width as usize * camera.height as usize * rays;
+        let leaves = tr.octree.leaves().len();
+        let fits =
+            |v: &Visible| (v.leaf as usize) < leaves && (v.triangle as usize) < tr.facets.len();
+        if visible.len() != expected || !visible.iter().flatten().all(fits) {
+            return Err(FiatError::InvalidOption {
+                field: "visible",
+                value: format!("{} visible points", visible.len()),
+                bound: format!(
+                    "must be the {expected} eye rays of this camera, on this octree's leaves"
+                ),
+            });
+        }
+        let mut pixels_of_leaf: Vec<Vec<u32>> = vec![Vec::new(); leaves];
+        for (i, v) in visible.iter().enumerate() {
+            if let Some(v) = v {
+                let pixel = (i / rays) as u32;
+                let list = &mut pixels_of_leaf[v.leaf as usize];
+                if list.last() != Some(&pixel) {
+                    list.push(pixel);
                 }
             }
         }

@@ -76,9 +76,10 @@ impl<S: Strategy> ParallelSolver<S> {
 
     /// [`ParallelSolver::shade`] under `options`.
     pub fn shade_with(&self, camera: Camera, options: ShadeOptions) -> Result<Lub, ParallelError> {
-        let shader = Shader::new(&self.solver.transport(), camera, options)?;
         Ok(match self.strategy.pool() {
             Some(pool) => {
+                let shader =
+                    crate::shading::shader_on(pool, &self.solver.transport(), camera, options)?;
                 let mut lub = shader.new_lub();
                 RayonShade::with_pool(pool.clone()).shade(
                     &shader,
@@ -87,7 +88,9 @@ impl<S: Strategy> ParallelSolver<S> {
                 );
                 lub
             }
-            None => self.solver.render(&shader),
+            None => self
+                .solver
+                .render(&Shader::new(&self.solver.transport(), camera, options)?),
         })
     }
 

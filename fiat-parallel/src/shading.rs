@@ -1,8 +1,9 @@
 //! Parallel shading (paper section 7): every pixel is independent, so threads need no locks.
 
 use fiat_core::glam::Vec3;
+use fiat_core::kernel::Transport;
 use fiat_core::shade::LightView;
-use fiat_core::{Lub, Shader};
+use fiat_core::{Camera, Lub, ShadeOptions, Shader};
 use rayon::prelude::*;
 use std::sync::Arc;
 
@@ -65,6 +66,38 @@ pub fn shade_rayon(shader: &Shader, view: &LightView<'_>, lub: &mut Lub, pool: &
             .enumerate()
             .for_each(|(i, p)| *p = shader.shade_pixel(view, i));
     });
+}
+
+/// [`Shader::new`] on `pool`: the eye rays cast by bands of rows as tasks of the pool, then put
+/// together in order, so the shader is the one [`Shader::new`] builds, bit for bit.
+pub fn shader_on(
+    pool: &rayon::ThreadPool,
+    tr: &Transport<'_>,
+    camera: Camera,
+    options: ShadeOptions,
+) -> fiat_core::Result<Shader> {
+    camera.validate()?;
+    options.validate()?;
+    // Bands of a few rows: enough tasks to balance the threads, few enough to cost nothing.
+    const BAND: u32 = 4;
+    let bands: Vec<u32> = (0..camera.height.div_ceil(BAND)).collect();
+    let parts = pool.install(|| {
+        bands
+            .par_iter()
+            .map(|&b| Shader::eye_rays(tr, &camera, &options, b * BAND..(b + 1) * BAND))
+            .collect::<fiat_core::Result<Vec<_>>>()
+    })?;
+    let mut visible = Vec::new();
+    visible
+        .try_reserve_exact(parts.iter().map(Vec::len).sum())
+        .map_err(|_| fiat_core::FiatError::AllocationFailed {
+            what: "visible points of the eye rays",
+            bytes: Shader::bytes_for(&camera, &options),
+        })?;
+    for part in parts {
+        visible.extend(part);
+    }
+    Shader::from_eye_rays(tr, camera, options, visible)
 }
 
 /// What a parallel shading pass did.
