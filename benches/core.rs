@@ -139,6 +139,9 @@ fn shading(c: &mut Criterion) {
     for (id, gather) in [
         ("scene2/shade-all-256x256", fiat::Gather::Surface),
         ("scene2/shade-all-256x256-final-gather", fiat::Gather::Final),
+        // The view shares its lattices between iterations, as views of one light do: every
+        // iteration after the first measures what a further view costs.
+        ("scene2/shade-all-256x256-cached", fiat::Gather::Cached),
     ] {
         let options = fiat::ShadeOptions::default().with_gather(gather);
         let shader = fiat::Shader::new(&solver.transport(), camera, options).unwrap();

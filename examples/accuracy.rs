@@ -235,6 +235,11 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         camera.validate()?;
         // The FIAT image and the reference's two halves (f32 RGB) with their f64 copies.
         let mut plan = fiat::MemoryPlan::for_image(&camera, &args.solve.shade_options());
+        plan.add_shading(
+            &scene,
+            &args.solve.solve_options(),
+            &args.solve.shade_options(),
+        );
         let pixels = u64::from(camera.width) * u64::from(camera.height);
         plan.add(
             "the reference's halves and their copies",

@@ -232,6 +232,12 @@ fn run(args: Args, interrupt: Interrupt) -> Result<bool, Box<dyn std::error::Err
         );
     }
     let mut plan = MemoryPlan::for_image(&camera, &args.solve.shade_options());
+    // The shape of the light shading reads: a saved solution's own, else the flags'.
+    let shape = match &args.from_solution {
+        Some(path) => fiat::checkpoint::saved_options(path)?,
+        None => args.solve.solve_options(),
+    };
+    plan.add_shading(&scene, &shape, &shade);
     plan.add(
         "worker threads' stacks",
         format!("--threads {threads}"),

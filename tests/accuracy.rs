@@ -86,6 +86,21 @@ fn furnace_split_over_an_octree_reads_what_arrived() {
         "final gather worst pixel {:.1}% off",
         fg_worst * 100.0
     );
+    // The same gather made once at a lattice on each wall and interpolated: as exact.
+    let (c_mean, c_worst) = stats(&render(&solver, camera, Gather::Cached));
+    println!(
+        "furnace depth 3: cached gather mean {c_mean:.4}, worst pixel {:.1}%",
+        c_worst * 100.0
+    );
+    assert!(
+        (c_mean - 2.0).abs() < 0.005 * 2.0,
+        "cached gather mean {c_mean}, exact 2"
+    );
+    assert!(
+        c_worst < 0.05,
+        "cached gather worst pixel {:.1}% off",
+        c_worst * 100.0
+    );
     // The paper's reading is measurably dark on the same field: the test can tell them apart
     // (with the first flight shot it reads the bounced light only, direct light exact: 1.966).
     assert!(sexels < 2.0 * 0.99, "sexels mean {sexels}");
@@ -98,7 +113,6 @@ fn scene2a_stays_close_to_the_reference() {
     (camera.width, camera.height) = (64, 64);
     let mut solver = Solver::new(&scene, SolveOptions::default()).unwrap();
     solver.solve();
-    let fiat = render(&solver, camera, Gather::Final);
     let tracer = PathTracer::new(&scene).unwrap();
     let reference = tracer
         .render(
@@ -111,26 +125,29 @@ fn scene2a_stays_close_to_the_reference() {
         .unwrap();
     let (w, h) = (64, 64);
     let r = reference.mean();
-    let block = compare::block_l1(&fiat, &r, w, h, 16);
     let noise = compare::noise(&reference.half(0), &reference.half(1), w, h, 16);
-    let ratio = material_sums(&scene, &camera, &fiat, &r);
-    println!(
-        "scene2a 64x64: block L1 {:.2}%, reference noise {:.2}%",
-        block * 100.0,
-        noise * 100.0
-    );
     assert!(noise < 0.01, "reference noise {noise}");
-    // The bounds: the final gather measured 0.53% and 0.996-1.005 here.
-    assert!(block < 0.015, "block L1 {:.2}%", block * 100.0);
-    for (m, (f, r)) in scene.materials.iter().zip(&ratio) {
-        if r.element_sum() > 0.0 {
-            let q = f.element_sum() / r.element_sum();
-            println!("  {}: {q:.3}", m.name);
-            assert!(
-                (q - 1.0).abs() < 0.02,
-                "{}: FIAT / reference {q:.3}",
-                m.name
-            );
+    for gather in [Gather::Final, Gather::Cached] {
+        let fiat = render(&solver, camera, gather);
+        let block = compare::block_l1(&fiat, &r, w, h, 16);
+        let ratio = material_sums(&scene, &camera, &fiat, &r);
+        println!(
+            "scene2a 64x64, {gather}: block L1 {:.2}%, reference noise {:.2}%",
+            block * 100.0,
+            noise * 100.0
+        );
+        // The bounds: the final gather measured 0.53% and 0.996-1.005 here.
+        assert!(block < 0.015, "{gather}: block L1 {:.2}%", block * 100.0);
+        for (m, (f, r)) in scene.materials.iter().zip(&ratio) {
+            if r.element_sum() > 0.0 {
+                let q = f.element_sum() / r.element_sum();
+                println!("  {}: {q:.3}", m.name);
+                assert!(
+                    (q - 1.0).abs() < 0.02,
+                    "{gather}, {}: FIAT / reference {q:.3}",
+                    m.name
+                );
+            }
         }
     }
 }

@@ -203,7 +203,12 @@ fn every_option_enum_parses_what_it_prints_and_serialises_as_it_prints() {
         Normalisation::UpperBound,
     ]);
     check(&[Reconstruction::Bilinear, Reconstruction::Nearest]);
-    check(&[Gather::Final, Gather::Surface, Gather::Beams]);
+    check(&[
+        Gather::Cached,
+        Gather::Final,
+        Gather::Surface,
+        Gather::Beams,
+    ]);
     // The paper's mode was called `sexels` before it was `beams`: both are read.
     assert_eq!("sexels".parse::<Gather>().unwrap(), Gather::Beams);
     assert_eq!(

@@ -86,7 +86,12 @@ fn lambertian_plane_under_a_directional_light() {
             .with_sexels(4)
             .with_threshold(1e-6);
         // Both readings: the field's beams (sexels), and direct light by shadow rays.
-        for gather in [Gather::Beams, Gather::Surface, Gather::Final] {
+        for gather in [
+            Gather::Beams,
+            Gather::Surface,
+            Gather::Final,
+            Gather::Cached,
+        ] {
             let (pixels, expect) = plane_interior(&scene, options, gather, rho, theta);
             check_plane(&pixels, expect, theta);
         }
@@ -204,7 +209,12 @@ fn furnace_every_pixel_sees_le_over_one_minus_rho() {
         .with_sexels(4)
         .with_max_depth(0)
         .with_threshold(1e-5);
-    for gather in [Gather::Beams, Gather::Surface, Gather::Final] {
+    for gather in [
+        Gather::Beams,
+        Gather::Surface,
+        Gather::Final,
+        Gather::Cached,
+    ] {
         let err = furnace_error(&furnace(0.5, 0.0, 1.0, 1.0), options, gather);
         println!("{gather:?}: worst pixel off by {:.2}%", err * 100.0);
         assert!(
@@ -640,7 +650,7 @@ fn option_enums_print_the_names_they_parse() {
     ] {
         assert_eq!(n.to_string().parse::<Normalisation>().unwrap(), n);
     }
-    assert_eq!(Gather::default(), Gather::Final);
+    assert_eq!(Gather::default(), Gather::Cached);
     for (field, err) in [
         ("gather", "rays".parse::<Gather>().unwrap_err()),
         (

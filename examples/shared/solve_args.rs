@@ -146,21 +146,26 @@ pub struct SolveArgs {
     /// Reconstruction of beams between sexels: bilinear or nearest.
     #[arg(long, default_value = "bilinear", value_parser = parsed::<Reconstruction>)]
     pub reconstruction: Reconstruction,
-    /// How shading reads the solved light: final (the default: direct light by shadow rays,
-    /// and a final gather, a point's bounced light along --gather-rays rays to the surfaces it
-    /// sees, which read theirs from the surface light), surface (direct light by shadow rays,
-    /// bounced light as the beams deposited it) or beams (the paper's ShadeCell: FindHitSexel
-    /// and ShineBeam on the whole field). Also spelt --gather.
+    /// How shading reads the solved light: cached (the default: direct light by shadow rays
+    /// per eye ray, and on diffuse surfaces the bounced light of a final gather made once per
+    /// light at a lattice of sexel spacing, --cache-rays rays a point, and interpolated: fast
+    /// views, no grain), final (that gather per pixel, along --gather-rays rays to the surfaces
+    /// it sees, which read theirs from the surface light), surface (direct light by shadow
+    /// rays, bounced light as the beams deposited it) or beams (the paper's ShadeCell:
+    /// FindHitSexel and ShineBeam on the whole field). Also spelt --gather.
     #[arg(
         long = "shading",
         visible_alias = "gather",
         value_name = "MODE",
-        default_value = "final", value_parser = parsed::<Gather>)]
+        default_value = "cached", value_parser = parsed::<Gather>)]
     pub gather: Gather,
     /// Rays of the final gather a pixel (1..=4096; default 64), shared among its eye rays, each
     /// taking its share rounded up to a square.
     #[arg(long, value_parser = gather_rays)]
     pub gather_rays: Option<u32>,
+    /// Rays each lattice point of --shading cached gathers along (1..=65536; default 256).
+    #[arg(long, value_parser = cache_rays)]
+    pub cache_rays: Option<u32>,
     /// Eye rays per side of a pixel, averaged (1..=16; default 2: four rays a pixel, a box
     /// filter; 1 is one ray through the centre, which aliases edges).
     #[arg(long, value_parser = pixel_samples)]
@@ -185,6 +190,10 @@ fn emission_rays(s: &str) -> Result<usize, String> {
 
 fn gather_rays(s: &str) -> Result<u32, String> {
     in_range(s, 1, 4096)
+}
+
+fn cache_rays(s: &str) -> Result<u32, String> {
+    in_range(s, 1, fiat::shade::MAX_GATHER_RAYS)
 }
 
 fn pixel_samples(s: &str) -> Result<u32, String> {
@@ -223,6 +232,7 @@ impl SolveArgs {
             .with_gather(self.gather)
             .with_gather_rays(self.gather_rays.unwrap_or(d.gather_rays))
             .with_pixel_samples(self.pixel_samples.unwrap_or(d.pixel_samples))
+            .with_cache_rays(self.cache_rays.unwrap_or(d.cache_rays))
     }
 
     /// [`Self::solve_options`] within what `plan` (the run's other allocations, sized by the

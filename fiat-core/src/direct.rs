@@ -649,10 +649,13 @@ mod tests {
                 let (mut grid, mut area) = (vec![0; strata * strata], Vec::new());
                 for share in shares {
                     let mine: Vec<Vec3> = t.sub_centroids_where(strata, share.keep()).collect();
-                    assert!(!mine.is_empty(), "{strata} strata, {of}: {share:?} takes none");
+                    assert!(
+                        !mine.is_empty(),
+                        "{strata} strata, {of}: {share:?} takes none"
+                    );
                     area.extend(mine);
-                    for i in 0..strata * strata {
-                        grid[i] += usize::from(share.takes(i % strata, i / strata));
+                    for (i, n) in grid.iter_mut().enumerate() {
+                        *n += usize::from(share.takes(i % strata, i / strata));
                     }
                 }
                 assert!(grid.iter().all(|&n| n == 1), "{strata}, {of}: {grid:?}");

@@ -40,6 +40,7 @@ pub mod direct;
 pub mod directions;
 pub mod error;
 pub mod field;
+pub mod gather_cache;
 pub mod geometry;
 pub mod interrupt;
 pub mod intra;

@@ -59,6 +59,28 @@ impl MemoryPlan {
         plan
     }
 
+    /// Adds what shading `scene` under `shading` keeps beside the image, for a solve under
+    /// `solve`: under [`crate::shade::Gather::Cached`], the gather lattices of one light
+    /// ([`crate::gather_cache::bytes_bound`]); nothing otherwise.
+    pub fn add_shading(
+        &mut self,
+        scene: &crate::Scene,
+        solve: &crate::SolveOptions,
+        shading: &ShadeOptions,
+    ) -> &mut Self {
+        if shading.gather == crate::shade::Gather::Cached {
+            self.add(
+                "the gather lattices of --shading cached",
+                format!(
+                    "the scene's triangles, max depth {}, {} sexels",
+                    solve.max_depth, solve.sexels
+                ),
+                crate::gather_cache::bytes_bound(scene, solve.max_depth, solve.sexels),
+            );
+        }
+        self
+    }
+
     /// Adds an allocation of `bytes`, sized by `input`.
     pub fn add(&mut self, what: &'static str, input: impl Into<String>, bytes: u64) -> &mut Self {
         self.allocations.push(Allocation {

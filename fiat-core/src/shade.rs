@@ -11,6 +11,7 @@ use crate::direct::brdf;
 use crate::direct::{DirectLight, StrataShare};
 use crate::error::{FiatError, Result};
 use crate::field::sexel;
+use crate::gather_cache::GatherCache;
 use crate::geometry::Ray;
 use crate::intra::{IntraKey, IntraLight};
 use crate::octree::Exit;
@@ -155,14 +156,26 @@ pub enum Gather {
     /// light. Light that bounced once reaches the point along exact rays instead of through
     /// sexels and directions: the near-field transfer between surfaces a sexel or two apart
     /// (a block standing on a lit floor) and the cell-sized steps of the surface light, at the
-    /// cost of the rays and some noise. The default.
-    #[default]
+    /// cost of the rays and some noise.
     Final,
+    /// [`Gather::Final`]'s bounced irradiance on diffuse surfaces gathered once per light at a
+    /// lattice of sexel spacing on every triangle ([`ShadeOptions::cache_rays`] rays a point)
+    /// and interpolated between ([`crate::gather_cache`]); direct light exact per eye ray as
+    /// always, glossy surfaces gathered per pixel as [`Gather::Final`] does. Every view after
+    /// the first reads the lattice back: a tenth of the final gather's cost a view, and no
+    /// grain, at the price of the lattice's resolution. The default.
+    #[default]
+    Cached,
 }
 
 impl Gather {
     /// Every mode, in the order `--help` lists them.
-    pub const ALL: [Gather; 3] = [Gather::Final, Gather::Surface, Gather::Beams];
+    pub const ALL: [Gather; 4] = [
+        Gather::Cached,
+        Gather::Final,
+        Gather::Surface,
+        Gather::Beams,
+    ];
 
     /// The name used on command lines and in reports.
     #[must_use]
@@ -171,6 +184,7 @@ impl Gather {
             Gather::Beams => "beams",
             Gather::Surface => "surface",
             Gather::Final => "final",
+            Gather::Cached => "cached",
         }
     }
 
@@ -178,7 +192,7 @@ impl Gather {
     /// gather's rays): re-shading only the cells whose light changed is then not enough.
     #[must_use]
     pub fn reads_other_cells(self) -> bool {
-        self == Gather::Final
+        matches!(self, Gather::Final | Gather::Cached)
     }
 }
 
@@ -191,7 +205,7 @@ impl std::fmt::Display for Gather {
 impl std::str::FromStr for Gather {
     type Err = crate::FiatError;
 
-    /// Parses a [`Gather::name`]: `final`, `surface` or `beams` (or `sexels`, the earlier
+    /// Parses a [`Gather::name`]: `cached`, `final`, `surface` or `beams` (or `sexels`, the earlier
     /// name of `beams`).
     fn from_str(s: &str) -> Result<Self> {
         let s = if s == "sexels" { "beams" } else { s };
@@ -201,7 +215,7 @@ impl std::str::FromStr for Gather {
             .ok_or_else(|| crate::FiatError::InvalidOption {
                 field: "gather",
                 value: s.to_owned(),
-                bound: "must be final, surface or beams".to_owned(),
+                bound: "must be cached, final, surface or beams".to_owned(),
             })
     }
 }
@@ -237,6 +251,8 @@ pub struct LightView<'a> {
     /// The bounced intra-cell irradiance per (leaf, triangle, back side), for the final
     /// gather's hits.
     intra_irradiance: Arc<HashMap<(u32, u32, bool), DVec3>>,
+    /// The lattices of [`Gather::Cached`], shared between views of the same light.
+    cache: Arc<GatherCache>,
 }
 
 impl<'a> LightView<'a> {
@@ -270,6 +286,7 @@ impl<'a> LightView<'a> {
             direct,
             surface: Arc::new(SurfaceLight::default()),
             intra_irradiance: Arc::default(),
+            cache: Arc::default(),
         };
         view.intra_irradiance = Arc::new(intra_irradiance(&view));
         view.surface = surface.unwrap_or_else(|| {
@@ -280,6 +297,19 @@ impl<'a> LightView<'a> {
             ))
         });
         view
+    }
+
+    /// This view with the lattices `cache` of an earlier view of the same light.
+    #[must_use]
+    pub(crate) fn with_cache(mut self, cache: Arc<GatherCache>) -> Self {
+        self.cache = cache;
+        self
+    }
+
+    /// The lattices of [`Gather::Cached`] this view fills and reads.
+    #[must_use]
+    pub fn gather_cache(&self) -> &Arc<GatherCache> {
+        &self.cache
     }
 
     /// The accumulated power (balanced + pending) of beam `k`; with `bounced`, less its first
@@ -560,7 +590,21 @@ fn gather(
     let Some(slot) = tr.layout.slot(leaf) else {
         return (radiance, DVec3::ZERO);
     };
-    if options.gather == Gather::Final && split {
+    if options.gather == Gather::Cached && split && !s.is_glossy() {
+        if let Some(e) = cached_gather(view, v, m, options.cache_rays) {
+            let (ld, ed) = view.direct.reflected_share(
+                tr,
+                leaf,
+                v.triangle,
+                v.point,
+                m,
+                v.to_eye,
+                grid.strata(),
+            );
+            return (radiance + s.kd / PI * e + ld, e + ed);
+        }
+    }
+    if matches!(options.gather, Gather::Final | Gather::Cached) && split {
         let (l, e) = final_gather(view, v, m, grid);
         let (ld, ed) =
             view.direct
@@ -804,6 +848,33 @@ fn final_gather(view: &LightView<'_>, v: &Visible, m: Vec3, grid: GatherGrid) ->
     (radiance, irradiance * (PI / count as f64))
 }
 
+/// The bounced irradiance at visible point `v` (side facing the eye of normal `m`), from the
+/// lattice of its triangle ([`Gather::Cached`]): each lattice point a final gather of `rays`
+/// rays from the leaf that holds it. `None` where a lattice point lies in no leaf that lists
+/// the triangle (the pixel is then gathered itself).
+fn cached_gather(view: &LightView<'_>, v: &Visible, m: Vec3, rays: u32) -> Option<DVec3> {
+    let tr = &view.transport;
+    let facet = &tr.facets[v.triangle as usize];
+    let back = facet.normal.dot(m) < 0.0;
+    let lattices = view.cache.lattices(tr, rays);
+    let grid = GatherGrid::whole(lattices.rays());
+    lattices.irradiance(&facet.triangle, v.triangle, back, v.point, |q| {
+        // The leaf on the side the point is read from, else the other (a point on a leaf's
+        // face belongs to both).
+        let leaf = [-m, m]
+            .into_iter()
+            .map(|d| tr.octree.locate(q, d))
+            .find(|&l| tr.octree.leaf_triangles(l).contains(&v.triangle))?;
+        let at = Visible {
+            leaf: leaf as u32,
+            triangle: v.triangle,
+            point: q,
+            to_eye: m,
+        };
+        Some(final_gather(view, &at, m, grid).1)
+    })
+}
+
 /// Options of shading.
 ///
 /// `#[non_exhaustive]`: build one from [`ShadeOptions::default`] and its `with_*` setters.
@@ -825,6 +896,9 @@ pub struct ShadeOptions {
     /// same on every run), their radiance averaged: a box filter over the pixel's area, as a
     /// renderer's pixel is. 1 is one ray through the pixel's centre, which aliases every edge.
     pub pixel_samples: u32,
+    /// Rays each lattice point of [`Gather::Cached`] gathers along (default 256, in
+    /// `1..=`[`MAX_GATHER_RAYS`]), rounded up to a square.
+    pub cache_rays: u32,
 }
 
 /// The most final-gather rays a pixel may ask for ([`ShadeOptions::gather_rays`]).
@@ -837,13 +911,21 @@ pub const MAX_PIXEL_SAMPLES: u32 = 16;
 const EYE_RAY_SEED: u64 = 0x0e1e_5eed;
 
 impl ShadeOptions {
-    /// Refuses options no shading can honour: `gather_rays` outside `1..=MAX_GATHER_RAYS`,
+    /// Refuses options no shading can honour: `gather_rays` or `cache_rays` outside
+    /// `1..=MAX_GATHER_RAYS`,
     /// `pixel_samples` outside `1..=MAX_PIXEL_SAMPLES`.
     pub fn validate(&self) -> Result<()> {
         if !(1..=MAX_GATHER_RAYS).contains(&self.gather_rays) {
             return Err(FiatError::InvalidOption {
                 field: "gather_rays",
                 value: self.gather_rays.to_string(),
+                bound: format!("must be in 1..={MAX_GATHER_RAYS}"),
+            });
+        }
+        if !(1..=MAX_GATHER_RAYS).contains(&self.cache_rays) {
+            return Err(FiatError::InvalidOption {
+                field: "cache_rays",
+                value: self.cache_rays.to_string(),
                 bound: format!("must be in 1..={MAX_GATHER_RAYS}"),
             });
         }
@@ -869,6 +951,7 @@ with_setters!(ShadeOptions {
     with_gather => gather: Gather,
     with_gather_rays => gather_rays: u32,
     with_pixel_samples => pixel_samples: u32,
+    with_cache_rays => cache_rays: u32,
 });
 
 impl Default for ShadeOptions {
@@ -878,6 +961,7 @@ impl Default for ShadeOptions {
             gather: Gather::default(),
             gather_rays: 64,
             pixel_samples: 2,
+            cache_rays: 256,
         }
     }
 }

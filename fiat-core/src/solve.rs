@@ -312,10 +312,18 @@ pub struct Solver {
     /// Shading's light sources and their visibility, built on first use (they depend on the
     /// scene alone).
     direct: std::sync::OnceLock<std::sync::Arc<crate::direct::DirectLight>>,
-    /// The surface light of the last view and the balance count it was replayed at, so views
-    /// of the same light share it.
-    surface: std::sync::Mutex<Option<(usize, std::sync::Arc<crate::surface::SurfaceLight>)>>,
+    /// The surface light and the gather lattices of the last view, and the balance count they
+    /// belong to, so views of the same light share them.
+    surface: std::sync::Mutex<Option<SharedLight>>,
 }
+
+/// What the views of one light share: the balance count, the surface light replayed from the
+/// beams, and the lattices of [`crate::shade::Gather::Cached`].
+type SharedLight = (
+    usize,
+    std::sync::Arc<crate::surface::SurfaceLight>,
+    std::sync::Arc<crate::gather_cache::GatherCache>,
+);
 
 /// Emitter samples of one triangle that each shoot the full `emission_rays`.
 const FULL_SAMPLES: usize = 64;
@@ -1091,8 +1099,9 @@ impl Solver {
             .unwrap_or_else(std::sync::PoisonError::into_inner);
         let reuse = cache
             .as_ref()
-            .filter(|(balances, _)| *balances == self.balances)
-            .map(|(_, s)| s.clone());
+            .filter(|(balances, ..)| *balances == self.balances)
+            .map(|(_, s, g)| (s.clone(), g.clone()));
+        let (surface, lattices) = reuse.unzip();
         let view = crate::shade::LightView::with_direct(
             transport,
             crate::shade::FieldView {
@@ -1102,9 +1111,17 @@ impl Solver {
             },
             first,
             direct,
-            reuse,
+            surface,
         );
-        *cache = Some((self.balances, view.surface.clone()));
+        let view = match lattices {
+            Some(l) => view.with_cache(l),
+            None => view,
+        };
+        *cache = Some((
+            self.balances,
+            view.surface.clone(),
+            view.gather_cache().clone(),
+        ));
         view
     }
 

@@ -1,0 +1,249 @@
+//! The final gather's bounced irradiance kept at a lattice on every triangle and interpolated
+//! between its points ([`crate::shade::Gather::Cached`], docs/design.md section 6): view
+//! independent, so each point is gathered once per light and every view after the first reads
+//! it back for the cost of a look-up.
+//!
+//! A triangle is cut into `k x k` congruent small ones, `k` its longest edge over the side of
+//! a sexel of the deepest leaf (as [`crate::bake`] cuts it), and a point's irradiance is the
+//! linear interpolation of the three lattice points of the small triangle it lies in. Each
+//! lattice point is gathered the first time a shaded point needs it, on whichever thread
+//! shades that point: its value depends only on where it is and on the light, never on the
+//! view or the order, so an image is the same on any number of threads.
+//!
+//! Owns the lattices and their filling; the gather itself is handed in by the caller
+//! (`crate::shade`), so this module knows nothing of cameras, fields or rays.
+
+use crate::balance::Transport;
+use crate::geometry::Triangle;
+use glam::{DVec3, Vec3};
+use std::sync::{Arc, OnceLock, RwLock};
+
+/// The most lattice points the lattices of one light may hold; above it the lattice is
+/// coarsened (each is a 16-byte cell: 64 MiB in all).
+pub const MAX_CACHE_POINTS: usize = 1 << 22;
+
+/// The lattices of one light, one set per count of rays a point gathers along (the shading
+/// options of different views may ask for different counts). Shared by the views of that light.
+#[derive(Debug, Default)]
+pub struct GatherCache {
+    sets: RwLock<Vec<Arc<Lattices>>>,
+}
+
+impl GatherCache {
+    /// The lattices whose points gather along `rays` rays, made (empty) on first use.
+    pub(crate) fn lattices(&self, tr: &Transport<'_>, rays: u32) -> Arc<Lattices> {
+        let find = |sets: &[Arc<Lattices>]| sets.iter().find(|l| l.rays == rays).cloned();
+        if let Some(l) = find(&self.sets.read().unwrap_or_else(|e| e.into_inner())) {
+            return l;
+        }
+        let mut sets = self.sets.write().unwrap_or_else(|e| e.into_inner());
+        if let Some(l) = find(&sets) {
+            return l;
+        }
+        let l = Arc::new(Lattices::new(tr, rays));
+        sets.push(l.clone());
+        l
+    }
+
+    /// Lattice points gathered so far, and the bytes the lattices hold, over every set.
+    #[must_use]
+    pub fn filled(&self) -> (usize, usize) {
+        let sets = self.sets.read().unwrap_or_else(|e| e.into_inner());
+        sets.iter().fold((0, 0), |(n, b), l| {
+            let (ln, lb) = l.filled();
+            (n + ln, b + lb)
+        })
+    }
+}
+
+/// No value: a lattice point whose triangle no leaf at that point lists.
+const NONE: [f32; 3] = [f32::NAN; 3];
+
+/// The points of one side of a triangle's lattice, each gathered on first use.
+type Side = Box<[OnceLock<[f32; 3]>]>;
+
+/// Every triangle's lattice, for one count of gather rays.
+#[derive(Debug)]
+pub(crate) struct Lattices {
+    rays: u32,
+    /// Per triangle, the cuts `k` of each edge.
+    cuts: Vec<u32>,
+    /// Per triangle and side (`2 t + back`), its `(k + 1)(k + 2) / 2` points, row by row,
+    /// allocated on first use and each gathered on first use.
+    sides: Vec<OnceLock<Side>>,
+}
+
+/// The longest edge of `t`.
+fn longest(t: &Triangle) -> f32 {
+    (t.v[1] - t.v[0])
+        .length()
+        .max((t.v[2] - t.v[1]).length())
+        .max((t.v[0] - t.v[2]).length())
+}
+
+/// Points of a lattice of `k` cuts a side.
+fn points(k: usize) -> usize {
+    (k + 1) * (k + 2) / 2
+}
+
+/// The cuts of the edges of `t` for lattice points `spacing` apart.
+fn cuts_of(t: &Triangle, spacing: f32) -> u32 {
+    ((longest(t) / spacing).ceil() as u32).clamp(1, 4096)
+}
+
+/// The cuts of each of `triangles` for lattice points `spacing` apart, the spacing grown until
+/// both sides of every triangle fit [`MAX_CACHE_POINTS`] (or every triangle is one cut).
+fn lattice_cuts<'t>(
+    triangles: impl Iterator<Item = &'t Triangle> + Clone,
+    mut spacing: f32,
+) -> Vec<u32> {
+    let cuts =
+        |spacing: f32| -> Vec<u32> { triangles.clone().map(|t| cuts_of(t, spacing)).collect() };
+    let mut k = cuts(spacing);
+    while 2 * k.iter().map(|&k| points(k as usize)).sum::<usize>() > MAX_CACHE_POINTS
+        && k.iter().any(|&k| k > 1)
+    {
+        spacing *= 1.25;
+        k = cuts(spacing);
+    }
+    k
+}
+
+/// The most bytes the lattices of one light can take for `scene` solved to `max_depth` with
+/// `sexels` a side, before the octree is built (for [`crate::limits::MemoryPlan`]): the
+/// spacing of a leaf at `max_depth` of a root cube the scene's extent wide, which no octree's
+/// deepest leaf is finer than, and both sides of every triangle.
+#[must_use]
+pub fn bytes_bound(scene: &crate::Scene, max_depth: u32, sexels: usize) -> u64 {
+    let triangles: Vec<Triangle> = scene.triangles.iter().map(|t| t.triangle).collect();
+    let extent = crate::geometry::Aabb::around(triangles.iter().flat_map(|t| t.v))
+        .size()
+        .max_element()
+        .max(1e-3);
+    let depth = max_depth.min(crate::octree::MAX_SUPPORTED_DEPTH);
+    let spacing = extent / (1u64 << depth) as f32 / sexels.max(1) as f32;
+    // Finer cuts than any octree's, or what the coarsening leaves: at most MAX_CACHE_POINTS,
+    // or one cut a triangle where even that is more.
+    let finest: u64 = triangles
+        .iter()
+        .map(|t| 2 * points(cuts_of(t, spacing) as usize) as u64)
+        .sum();
+    let coarsest = 2 * points(1) as u64 * triangles.len() as u64;
+    let most = finest.min((MAX_CACHE_POINTS as u64).max(coarsest));
+    let cell = std::mem::size_of::<OnceLock<[f32; 3]>>() as u64;
+    let side = std::mem::size_of::<OnceLock<Side>>() as u64;
+    most * cell + 2 * side * triangles.len() as u64
+}
+
+impl Lattices {
+    /// Empty lattices over `tr`'s triangles, gathering `rays` rays a point.
+    fn new(tr: &Transport<'_>, rays: u32) -> Self {
+        let deepest = tr
+            .octree
+            .leaves()
+            .iter()
+            .map(|l| l.side())
+            .fold(f32::INFINITY, f32::min);
+        let spacing = deepest / tr.layout.sexels() as f32;
+        let k = lattice_cuts(tr.facets.iter().map(|f| &f.triangle), spacing);
+        Lattices {
+            rays,
+            sides: (0..2 * k.len()).map(|_| OnceLock::new()).collect(),
+            cuts: k,
+        }
+    }
+
+    /// Rays each lattice point gathers along.
+    pub(crate) fn rays(&self) -> u32 {
+        self.rays
+    }
+
+    /// Points gathered, and bytes held.
+    fn filled(&self) -> (usize, usize) {
+        let cell = std::mem::size_of::<OnceLock<[f32; 3]>>();
+        self.sides
+            .iter()
+            .filter_map(OnceLock::get)
+            .fold((0, 0), |(n, b), side| {
+                let got = side.iter().filter(|p| p.get().is_some()).count();
+                (n + got, b + side.len() * cell)
+            })
+    }
+
+    /// The interpolated irradiance at `p` on side `back` of triangle `tri` (geometry `t`),
+    /// gathering any lattice point not yet known with `gather(point)` (`None` where it
+    /// cannot). `None` if a point the interpolation needs has no value.
+    pub(crate) fn irradiance(
+        &self,
+        t: &Triangle,
+        tri: u32,
+        back: bool,
+        p: Vec3,
+        gather: impl Fn(Vec3) -> Option<DVec3>,
+    ) -> Option<DVec3> {
+        let k = self.cuts[tri as usize] as usize;
+        let side = self.sides[2 * tri as usize + usize::from(back)]
+            .get_or_init(|| (0..points(k)).map(|_| OnceLock::new()).collect());
+        let [a, b, c] = t.v;
+        let (e1, e2, d) = (b - a, c - a, p - a);
+        let (d00, d01, d11) = (e1.dot(e1), e1.dot(e2), e2.dot(e2));
+        let (d20, d21) = (d.dot(e1), d.dot(e2));
+        let denominator = d00 * d11 - d01 * d01;
+        if denominator.is_nan() || denominator <= 0.0 {
+            return None;
+        }
+        let u = ((d11 * d20 - d01 * d21) / denominator).clamp(0.0, 1.0);
+        let v = ((d00 * d21 - d01 * d20) / denominator).clamp(0.0, 1.0 - u);
+        let (x, y) = (u * k as f32, v * k as f32);
+        let j = (y.floor() as usize).min(k - 1);
+        let i = (x.floor() as usize).min(k - 1 - j);
+        let (fx, fy) = (x - i as f32, y - j as f32);
+        // The small triangle upright at (i, j), or the inverted one beside it, and the
+        // weights of its corners.
+        let corners = if fx + fy <= 1.0 || i + j + 1 >= k {
+            [(i, j, 1.0 - fx - fy), (i + 1, j, fx), (i, j + 1, fy)]
+        } else {
+            [
+                (i + 1, j, 1.0 - fy),
+                (i + 1, j + 1, fx + fy - 1.0),
+                (i, j + 1, 1.0 - fx),
+            ]
+        };
+        let centroid = (a + b + c) / 3.0;
+        let row = |j: usize| j * (k + 1) - j * j.saturating_sub(1) / 2;
+        let mut sum = DVec3::ZERO;
+        for (i, j, w) in corners {
+            let value = side[row(j) + i].get_or_init(|| {
+                let q = a + e1 * (i as f32 / k as f32) + e2 * (j as f32 / k as f32);
+                // A thousandth of the way to the centroid: a point of an edge inside the
+                // triangle, as the bake reads its corners.
+                let q = q + 1e-3 * (centroid - q);
+                gather(q).map_or(NONE, |e| e.as_vec3().to_array())
+            });
+            if value[0].is_nan() {
+                return None;
+            }
+            sum += Vec3::from_array(*value).as_dvec3() * f64::from(w.max(0.0));
+        }
+        Some(sum)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::points;
+
+    #[test]
+    fn rows_of_the_lattice_index_every_point_once() {
+        for k in 1..20usize {
+            let row = |j: usize| j * (k + 1) - j * j.saturating_sub(1) / 2;
+            let mut seen = vec![0; points(k)];
+            for j in 0..=k {
+                for i in 0..=k - j {
+                    seen[row(j) + i] += 1;
+                }
+            }
+            assert!(seen.iter().all(|&n| n == 1), "{k}: {seen:?}");
+        }
+    }
+}
