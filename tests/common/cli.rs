@@ -11,23 +11,31 @@ use std::time::Duration;
 /// The path of the built `render` program.
 pub fn render_binary() -> PathBuf {
     static BIN: OnceLock<PathBuf> = OnceLock::new();
-    BIN.get_or_init(|| {
-        let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-        let target = root.join("target").join("render-cli");
-        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_owned());
-        let status = Command::new(cargo)
-            .args(["build", "--quiet", "--example", "render"])
-            .env("CARGO_TARGET_DIR", &target)
-            .current_dir(&root)
-            .status()
-            .expect("run cargo");
-        assert!(status.success(), "building the render example failed");
-        target
-            .join("debug")
-            .join("examples")
-            .join(format!("render{}", std::env::consts::EXE_SUFFIX))
-    })
-    .clone()
+    BIN.get_or_init(|| example_binary("render")).clone()
+}
+
+/// The `walkthrough` example, built as [`render_binary`] builds `render`.
+pub fn walkthrough_binary() -> PathBuf {
+    static BIN: OnceLock<PathBuf> = OnceLock::new();
+    BIN.get_or_init(|| example_binary("walkthrough")).clone()
+}
+
+/// Builds example `name` from the current sources into a target folder of the tests' own.
+fn example_binary(name: &str) -> PathBuf {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let target = root.join("target").join("render-cli");
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_owned());
+    let status = Command::new(cargo)
+        .args(["build", "--quiet", "--example", name])
+        .env("CARGO_TARGET_DIR", &target)
+        .current_dir(&root)
+        .status()
+        .expect("run cargo");
+    assert!(status.success(), "building the {name} example failed");
+    target
+        .join("debug")
+        .join("examples")
+        .join(format!("{name}{}", std::env::consts::EXE_SUFFIX))
 }
 
 /// `render` with `args`, run to its end.
