@@ -203,7 +203,7 @@ fn material_sums(
 /// (surface gather, final gather) readings of material `name` in `scene` at 64 x 64, depth 2
 /// (one level shallower than the default keeps the suite quick): (FIAT / reference mean
 /// radiance of the material, block L1 of the whole image).
-fn near_field(scene: &Scene, name: &str) -> [(f64, f64); 2] {
+fn near_field(scene: &Scene, name: &str) -> [(f64, f64); 3] {
     let mut camera = scene.camera.unwrap();
     (camera.width, camera.height) = (64, 64);
     let options = SolveOptions::default().with_max_depth(2);
@@ -223,7 +223,7 @@ fn near_field(scene: &Scene, name: &str) -> [(f64, f64); 2] {
     let noise = compare::noise(&reference.half(0), &reference.half(1), 64, 64, 16);
     assert!(noise < 0.01, "reference noise {noise}");
     let block = scene.materials.iter().position(|m| m.name == name).unwrap();
-    [Gather::Surface, Gather::Final].map(|gather| {
+    [Gather::Surface, Gather::Final, Gather::Cached].map(|gather| {
         let fiat = render(&solver, camera, gather);
         let (f, r_m) = material_sums(scene, &camera, &fiat, &r)[block];
         let q = f.element_sum() / r_m.element_sum();
@@ -244,8 +244,18 @@ fn the_final_gather_lights_the_tall_block_of_the_cornell_box() {
     // sexel or two away: read from the surface light, that near-field transfer came through
     // sexels and directions and the block read 6-8% dark; gathered along exact rays it is the
     // reference's.
-    let [(surface, surface_l1), (fg, fg_l1)] = near_field(&scenes::cornell_box(), "tall block");
+    let [(surface, surface_l1), (fg, fg_l1), (cached, cached_l1)] =
+        near_field(&scenes::cornell_box(), "tall block");
     assert!((fg - 1.0).abs() < 0.03, "final gather: tall block {fg:.3}");
+    // The same gather from the lattice, interpolated across the block's faces.
+    assert!(
+        (cached - 1.0).abs() < 0.03,
+        "cached gather: tall block {cached:.3}"
+    );
+    assert!(
+        cached_l1 < surface_l1,
+        "cached gather block L1 {cached_l1} vs {surface_l1}"
+    );
     assert!(
         fg_l1 < surface_l1,
         "final gather block L1 {fg_l1} vs {surface_l1}"
@@ -258,8 +268,17 @@ fn the_final_gather_lights_the_tall_block_of_the_cornell_box() {
 fn the_final_gather_reflects_the_glossy_block_by_its_lobe() {
     // The glossy block (Ks 0.6, n 30) reflects mostly along its lobe: the final gather samples
     // the lobe as well as the cosine and weighs them by the balance heuristic.
-    let [(surface, surface_l1), (fg, fg_l1)] =
+    let [(surface, surface_l1), (fg, fg_l1), (cached, cached_l1)] =
         near_field(&scenes::cornell_glossy(), "glossy block");
+    // The diffuse part from the lattice, the lobe along its own rays: as close.
+    assert!(
+        (cached - 1.0).abs() < 0.03,
+        "cached gather: glossy block {cached:.3}"
+    );
+    assert!(
+        cached_l1 < surface_l1,
+        "cached gather block L1 {cached_l1} vs {surface_l1}"
+    );
     assert!(
         (fg - 1.0).abs() < 0.03,
         "final gather: glossy block {fg:.3}"

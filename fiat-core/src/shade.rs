@@ -158,12 +158,13 @@ pub enum Gather {
     /// (a block standing on a lit floor) and the cell-sized steps of the surface light, at the
     /// cost of the rays and some noise.
     Final,
-    /// [`Gather::Final`]'s bounced irradiance on diffuse surfaces gathered once per light at a
-    /// lattice of sexel spacing on every triangle ([`ShadeOptions::cache_rays`] rays a point)
-    /// and interpolated between ([`crate::gather_cache`]); direct light exact per eye ray as
-    /// always, glossy surfaces gathered per pixel as [`Gather::Final`] does. Every view after
-    /// the first reads the lattice back: a tenth of the final gather's cost a view, and no
-    /// grain, at the price of the lattice's resolution. The default.
+    /// [`Gather::Final`]'s bounced irradiance gathered once per light at a lattice of sexel
+    /// spacing on every triangle ([`ShadeOptions::cache_rays`] rays a point) and interpolated
+    /// between ([`crate::gather_cache`]), for the diffuse part of the reflection; a glossy
+    /// surface's lobe, which depends on the eye, gathered per pixel along the lobe's rays
+    /// alone; direct light exact per eye ray as always. Every view after the first reads the
+    /// lattice back: a tenth of the final gather's cost a view or less, and no grain, at the
+    /// price of the lattice's resolution. The default.
     #[default]
     Cached,
 }
@@ -590,7 +591,7 @@ fn gather(
     let Some(slot) = tr.layout.slot(leaf) else {
         return (radiance, DVec3::ZERO);
     };
-    if options.gather == Gather::Cached && split && !s.is_glossy() {
+    if options.gather == Gather::Cached && split {
         if let Some(e) = cached_gather(view, v, m, options.cache_rays) {
             let (ld, ed) = view.direct.reflected_share(
                 tr,
@@ -601,11 +602,17 @@ fn gather(
                 v.to_eye,
                 grid.strata(),
             );
-            return (radiance + s.kd / PI * e + ld, e + ed);
+            // A glossy surface's lobe depends on the eye: gathered here, along its rays alone.
+            let specular = if s.is_glossy() {
+                final_gather(view, v, m, grid, GatherRays::Lobe).0
+            } else {
+                DVec3::ZERO
+            };
+            return (radiance + s.kd / PI * e + specular + ld, e + ed);
         }
     }
     if matches!(options.gather, Gather::Final | Gather::Cached) && split {
-        let (l, e) = final_gather(view, v, m, grid);
+        let (l, e) = final_gather(view, v, m, grid, GatherRays::Both);
         let (ld, ed) =
             view.direct
                 .reflected_share(tr, leaf, v.triangle, v.point, m, v.to_eye, grid.strata());
@@ -757,7 +764,13 @@ fn intra_irradiance(view: &LightView<'_>) -> HashMap<(u32, u32, bool), DVec3> {
 /// [`Gather::Surface`]; the reflection uses the continuous BRDF of direct light. The jittered
 /// grids are seeded by the point itself: a pixel shades the same on every run and thread. A
 /// ray that escapes brings nothing.
-fn final_gather(view: &LightView<'_>, v: &Visible, m: Vec3, grid: GatherGrid) -> (DVec3, DVec3) {
+fn final_gather(
+    view: &LightView<'_>,
+    v: &Visible,
+    m: Vec3,
+    grid: GatherGrid,
+    rays: GatherRays,
+) -> (DVec3, DVec3) {
     let tr = &view.transport;
     let s = tr
         .reflectance
@@ -771,8 +784,8 @@ fn final_gather(view: &LightView<'_>, v: &Visible, m: Vec3, grid: GatherGrid) ->
         ..ShadeOptions::default()
     };
     // The lobe's axis and exponent, where the surface is glossy and the eye above it.
-    let lobe =
-        (s.is_glossy() && v.to_eye.dot(m) > 0.0).then(|| (mirror(-v.to_eye, m), s.ns.value()));
+    let lobe = (rays != GatherRays::Cosine && s.is_glossy() && v.to_eye.dot(m) > 0.0)
+        .then(|| (mirror(-v.to_eye, m), s.ns.value()));
     let incoming = |w: Vec3, i: usize| -> DVec3 {
         let ray = Ray::new(v.point, w);
         // Only the point's own triangle is skipped, at any distance: a triangle that meets the
@@ -811,6 +824,24 @@ fn final_gather(view: &LightView<'_>, v: &Visible, m: Vec3, grid: GatherGrid) ->
         hs.kd / PI * e
     };
     let (mut radiance, mut irradiance) = (DVec3::ZERO, DVec3::ZERO);
+    if let (GatherRays::Lobe, Some((axis, n))) = (rays, lobe) {
+        // The lobe's rays alone, for the specular part of the BRDF: each weighs
+        // (f - Kd / pi) cos / p_lobe. The irradiance is not estimated (zero).
+        let n64 = f64::from(n);
+        let mut radiance = DVec3::ZERO;
+        for i in 0..count {
+            let (a, b) = grid.point(i, seed ^ 1);
+            let w = lobe_direction(axis, n, a, b);
+            let cos = f64::from(w.dot(m));
+            let p = (n64 + 1.0) / (2.0 * PI) * f64::from(s.ns.lobe(w.dot(axis)));
+            if cos <= 0.0 || p <= 0.0 {
+                continue; // a lobe ray below the surface
+            }
+            let l = incoming(w, count + i);
+            radiance += (brdf(s, v.to_eye, w, m) - s.kd / PI) * l * (cos / (count as f64 * p));
+        }
+        return (radiance, DVec3::ZERO);
+    }
     let Some((axis, n)) = lobe else {
         // Cosine sampling alone: f cos / pdf = Kd.
         for i in 0..count {
@@ -871,8 +902,20 @@ fn cached_gather(view: &LightView<'_>, v: &Visible, m: Vec3, rays: u32) -> Optio
             point: q,
             to_eye: m,
         };
-        Some(final_gather(view, &at, m, grid).1)
+        Some(final_gather(view, &at, m, grid, GatherRays::Cosine).1)
     })
+}
+
+/// Which rays [`final_gather`] casts.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum GatherRays {
+    /// Cosine rays, and on a glossy surface as many from the lobe, combined by the balance
+    /// heuristic: radiance and irradiance.
+    Both,
+    /// Cosine rays only: the irradiance (and the diffuse radiance).
+    Cosine,
+    /// Lobe rays only, on a glossy surface: the specular part of the radiance alone.
+    Lobe,
 }
 
 /// Options of shading.
