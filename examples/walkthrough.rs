@@ -348,9 +348,5 @@ fn reference(
 }
 
 fn main() {
-    let args: Args = solve_args::parse_or_exit();
-    if let Err(e) = run(args) {
-        eprintln!("error: {e}");
-        std::process::exit(1);
-    }
+    solve_args::run_or_exit(run);
 }

@@ -18,6 +18,17 @@ pub fn parse_or_exit<T: clap::Parser>() -> T {
     }
 }
 
+/// Parses the command line into `T` ([`parse_or_exit`]) and runs `run` on it; an error is
+/// printed as `error: ` and its message, and the process exits 1. (`render` has its own
+/// `main`: its exit status also tells an interrupted run.)
+#[allow(dead_code)]
+pub fn run_or_exit<T: clap::Parser>(run: impl FnOnce(T) -> Result<(), Box<dyn std::error::Error>>) {
+    if let Err(e) = run(parse_or_exit()) {
+        eprintln!("error: {e}");
+        std::process::exit(1);
+    }
+}
+
 /// A number in `lo..=hi`, or an error that names the range.
 fn in_range<T>(s: &str, lo: T, hi: T) -> Result<T, String>
 where
