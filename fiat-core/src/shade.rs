@@ -786,6 +786,9 @@ fn final_gather(
     // The lobe's axis and exponent, where the surface is glossy and the eye above it.
     let lobe = (rays != GatherRays::Cosine && s.is_glossy() && v.to_eye.dot(m) > 0.0)
         .then(|| (mirror(-v.to_eye, m), s.ns.value()));
+    // Rays that meet the back of a surface: many, and the point is inside something (a
+    // lattice point under a floor that meets a wall, inside a block standing on one).
+    let backs = std::cell::Cell::new(0usize);
     let incoming = |w: Vec3, i: usize| -> DVec3 {
         let ray = Ray::new(v.point, w);
         // Only the point's own triangle is skipped, at any distance: a triangle that meets the
@@ -804,6 +807,7 @@ fn final_gather(
         };
         let facet = &tr.facets[tri as usize];
         let front = facet.normal.dot(hit.to_eye) > 0.0;
+        backs.set(backs.get() + usize::from(!front));
         let hs = tr.reflectance.surface(facet.material);
         if hs.is_glossy() {
             let emitted = if front { hs.ke } else { DVec3::ZERO };
@@ -849,6 +853,9 @@ fn final_gather(
             irradiance += incoming(cosine_direction(m, a, b), i);
         }
         irradiance *= PI / count as f64;
+        if rays == GatherRays::Cosine && backs.get() * INSIDE_BACKS > count {
+            return (DVec3::ZERO, DVec3::NAN);
+        }
         return (s.kd / PI * irradiance, irradiance);
     };
     // Both strategies, `count` rays each: every ray weighs f cos / (count (p_cos + p_lobe)).
@@ -902,9 +909,16 @@ fn cached_gather(view: &LightView<'_>, v: &Visible, m: Vec3, rays: u32) -> Optio
             point: q,
             to_eye: m,
         };
-        Some(final_gather(view, &at, m, grid, GatherRays::Cosine).1)
+        Some(final_gather(view, &at, m, grid, GatherRays::Cosine).1).filter(|e| !e.is_nan())
     })
 }
+
+/// A lattice point more than one in this many of whose gather rays meet the back of a surface
+/// is taken to lie inside something (under a floor that meets a wall, inside a block): it has
+/// no value, and the pixels next to it are gathered themselves ([`GatherRays::Cosine`]).
+/// Interpolated, its darkness bled across the line where the surfaces meet. In a room of
+/// surfaces facing in, a point that can be seen meets fronts only.
+const INSIDE_BACKS: usize = 10;
 
 /// Which rays [`final_gather`] casts.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -912,7 +926,8 @@ enum GatherRays {
     /// Cosine rays, and on a glossy surface as many from the lobe, combined by the balance
     /// heuristic: radiance and irradiance.
     Both,
-    /// Cosine rays only: the irradiance (and the diffuse radiance).
+    /// Cosine rays only: the irradiance (and the diffuse radiance); NaN where the point seems
+    /// to lie inside something ([`INSIDE_BACKS`]).
     Cosine,
     /// Lobe rays only, on a glossy surface: the specular part of the radiance alone.
     Lobe,
