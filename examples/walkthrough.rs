@@ -275,6 +275,13 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         median(shade_s.clone()),
         views_s / n
     );
+    // The first view also gathers the lattice points it sees (`cached`); later ones read them.
+    println!(
+        "  the first view {:.4} s (eye rays {:.4} s + shading {:.4} s)",
+        rays_s[0] + shade_s[0],
+        rays_s[0],
+        shade_s[0]
+    );
     println!(
         "  all views {views_s:.3} s; solve and views {:.3} s",
         solve_s + views_s

@@ -66,6 +66,7 @@ fn frames_an_animation_and_the_first_view_is_the_scene_camera_s() {
     for line in [
         "solve (setup and balancing)",
         "a view: eye rays",
+        "the first view",
         "reference: a view",
     ] {
         assert!(stdout.contains(line), "`{line}` missing from:\n{stdout}");
