@@ -232,12 +232,18 @@ fn run(args: Args, interrupt: Interrupt) -> Result<bool, Box<dyn std::error::Err
         );
     }
     let mut plan = MemoryPlan::for_image(&camera, &args.solve.shade_options());
-    // The shape of the light shading reads: a saved solution's own, else the flags'.
-    let shape = match &args.from_solution {
-        Some(path) => fiat::checkpoint::saved_options(path)?,
-        None => args.solve.solve_options(),
-    };
-    plan.add_shading(&scene, &shape, &shade);
+    // The solver settings of a saved solution are the file's, read once: they shape the light
+    // shading reads (and its lattices), as the flags do otherwise.
+    let saved = args
+        .from_solution
+        .as_deref()
+        .map(fiat::checkpoint::saved_options)
+        .transpose()?;
+    plan.add_shading(
+        &scene,
+        &saved.unwrap_or_else(|| args.solve.solve_options()),
+        &shade,
+    );
     plan.add(
         "worker threads' stacks",
         format!("--threads {threads}"),
@@ -253,10 +259,9 @@ fn run(args: Args, interrupt: Interrupt) -> Result<bool, Box<dyn std::error::Err
         options.memory_limit_bytes = options.memory_limit_bytes / 3 * 2;
     }
     let from_file = args.resume.as_ref().or(args.from_solution.as_ref());
-    if let Some(path) = &args.from_solution {
+    if let Some(saved) = saved {
         // The solver settings are the file's; the memory limit is this run's.
-        options = fiat::checkpoint::saved_options(path)?
-            .with_memory_limit_bytes(options.memory_limit_bytes);
+        options = saved.with_memory_limit_bytes(options.memory_limit_bytes);
     }
 
     let mut strategy = fiat::parallel::by_name(&args.solve.strategy, threads)?;

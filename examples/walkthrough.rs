@@ -282,6 +282,13 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         rays_s[0],
         shade_s[0]
     );
+    let (points, bytes) = view.gather_cache().filled();
+    if points > 0 {
+        println!(
+            "  gather lattice: {points} points gathered, {:.2} MB held",
+            bytes as f64 / 1e6
+        );
+    }
     println!(
         "  all views {views_s:.3} s; solve and views {:.3} s",
         solve_s + views_s

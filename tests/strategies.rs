@@ -188,25 +188,29 @@ fn parallel_shading_gives_the_serial_image() {
         );
     }
     assert_eq!(solver.render(&banded), serial, "banded eye rays");
+    let options = ShadeOptions::default();
+    let mut all = Shader::blank_eye_rays(&camera, &options).unwrap();
+    Shader::eye_rays(&solver.transport(), &camera, &options, 0, &mut all).unwrap();
+    let row = 37 * 4;
+    // Rows cast apart, by halves that do not start at row 0, are the same points.
+    let mut halves = Shader::blank_eye_rays(&camera, &options).unwrap();
+    let (top, bottom) = halves.split_at_mut(11 * row);
+    Shader::eye_rays(&solver.transport(), &camera, &options, 0, top).unwrap();
+    Shader::eye_rays(&solver.transport(), &camera, &options, 11, bottom).unwrap();
+    assert_eq!(halves, all, "rows cast in two parts");
+    // A part that is not whole rows, or runs past the last row, is refused.
+    for (first, len) in [(0, row + 1), (20, 4 * row)] {
+        let mut part = vec![None; len];
+        let err =
+            Shader::eye_rays(&solver.transport(), &camera, &options, first, &mut part).unwrap_err();
+        assert!(err.to_string().contains("whole rows"), "{err}");
+    }
     // Rows put together wrongly are refused, not shaded.
-    let mut short = Shader::eye_rays(
-        &solver.transport(),
-        &camera,
-        &ShadeOptions::default(),
-        0..22,
-    )
-    .unwrap();
-    let err = Shader::from_eye_rays(
-        &solver.transport(),
-        camera,
-        ShadeOptions::default(),
-        short.clone(),
-    )
-    .unwrap_err();
+    let err = Shader::from_eye_rays(&solver.transport(), camera, options, all[row..].to_vec())
+        .unwrap_err();
     assert!(err.to_string().contains("eye rays"), "{err}");
-    short.extend(short[..37 * 4].to_vec());
     assert!(
-        Shader::from_eye_rays(&solver.transport(), camera, ShadeOptions::default(), short).is_ok(),
+        Shader::from_eye_rays(&solver.transport(), camera, options, all).is_ok(),
         "a full count of points on this octree is accepted"
     );
     for threads in 1..=4 {

@@ -67,6 +67,7 @@ fn frames_an_animation_and_the_first_view_is_the_scene_camera_s() {
         "solve (setup and balancing)",
         "a view: eye rays",
         "the first view",
+        "gather lattice:",
         "reference: a view",
     ] {
         assert!(stdout.contains(line), "`{line}` missing from:\n{stdout}");

@@ -504,7 +504,7 @@ impl DirectLight {
         self.occluders
             .of(leaf, light)
             .is_some_and(|list| list.is_empty())
-            && tr.octree.leaf_triangles(leaf).contains(&tri)
+            && tr.octree.leaf_holds(leaf, tri)
     }
 
     /// Whether the segment from `p` (on `tri`, in `leaf`) along unit `dir` for `length`
@@ -525,7 +525,7 @@ impl DirectLight {
         light: usize,
     ) -> bool {
         // The lists bound the points on the leaf's own triangles.
-        let listed = || tr.octree.leaf_triangles(leaf).contains(&tri);
+        let listed = || tr.octree.leaf_holds(leaf, tri);
         match self.occluders.of(leaf, light).filter(|_| listed()) {
             Some(list) => {
                 let eps = 1e-5 * tr.octree.leaf(leaf).side();

@@ -16,43 +16,34 @@
 use crate::balance::Transport;
 use crate::geometry::Triangle;
 use glam::{DVec3, Vec3};
-use std::sync::{Arc, OnceLock, RwLock};
+use std::sync::OnceLock;
 
 /// The most lattice points the lattices of one light may hold; above it the lattice is
 /// coarsened (each is a 16-byte cell: 64 MiB in all).
 pub const MAX_CACHE_POINTS: usize = 1 << 22;
 
-/// The lattices of one light, one set per count of rays a point gathers along (the shading
-/// options of different views may ask for different counts). Shared by the views of that light.
+/// The lattices of one light, shared by the views of that light. One set: its points gather
+/// along the rays the first view asked for ([`crate::ShadeOptions::cache_rays`]); a view of the
+/// same light that asks for another count gathers its pixels itself, as
+/// [`crate::shade::Gather::Final`] does, so the memory is that of one set (what
+/// [`bytes_bound`] counts). Reading it takes no lock.
 #[derive(Debug, Default)]
 pub struct GatherCache {
-    sets: RwLock<Vec<Arc<Lattices>>>,
+    set: OnceLock<Lattices>,
 }
 
 impl GatherCache {
-    /// The lattices whose points gather along `rays` rays, made (empty) on first use.
-    pub(crate) fn lattices(&self, tr: &Transport<'_>, rays: u32) -> Arc<Lattices> {
-        let find = |sets: &[Arc<Lattices>]| sets.iter().find(|l| l.rays == rays).cloned();
-        if let Some(l) = find(&self.sets.read().unwrap_or_else(|e| e.into_inner())) {
-            return l;
-        }
-        let mut sets = self.sets.write().unwrap_or_else(|e| e.into_inner());
-        if let Some(l) = find(&sets) {
-            return l;
-        }
-        let l = Arc::new(Lattices::new(tr, rays));
-        sets.push(l.clone());
-        l
+    /// The lattices, made (empty) on first use with `rays` rays a point; `None` if they were
+    /// made with another count.
+    pub(crate) fn lattices(&self, tr: &Transport<'_>, rays: u32) -> Option<&Lattices> {
+        let set = self.set.get_or_init(|| Lattices::new(tr, rays));
+        (set.rays == rays).then_some(set)
     }
 
-    /// Lattice points gathered so far, and the bytes the lattices hold, over every set.
+    /// Lattice points gathered so far, and the bytes the lattices hold.
     #[must_use]
     pub fn filled(&self) -> (usize, usize) {
-        let sets = self.sets.read().unwrap_or_else(|e| e.into_inner());
-        sets.iter().fold((0, 0), |(n, b), l| {
-            let (ln, lb) = l.filled();
-            (n + ln, b + lb)
-        })
+        self.set.get().map_or((0, 0), Lattices::filled)
     }
 }
 

@@ -360,12 +360,21 @@ impl Octree {
         &self.bvh
     }
 
-    /// Indices of the triangles that overlap leaf `i`.
+    /// Indices of the triangles that overlap leaf `i`, ascending (each leaf's list is its
+    /// parent's filtered, from all the triangles in order).
     #[inline]
     #[must_use]
     pub fn leaf_triangles(&self, i: usize) -> &[u32] {
         let l = &self.leaves[i];
         &self.leaf_tris[l.tri_start as usize..(l.tri_start + l.tri_len) as usize]
+    }
+
+    /// Whether leaf `i` lists triangle `tri` (a binary search of its ascending list: a leaf of
+    /// a large mesh holds thousands).
+    #[inline]
+    #[must_use]
+    pub fn leaf_holds(&self, i: usize, tri: u32) -> bool {
+        self.leaf_triangles(i).binary_search(&tri).is_ok()
     }
 
     /// Indices of the triangles of leaf `i` that meet its `face` (within a thousandth of the
@@ -488,6 +497,31 @@ impl Octree {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn leaf_lists_ascend_so_membership_is_a_binary_search() {
+        let mut tris = wall_scene();
+        for k in 0..20 {
+            let x = 0.05 * k as f32;
+            tris.push(Triangle::new(
+                Vec3::new(x, 0.3, 0.3),
+                Vec3::new(x + 0.04, 0.3, 0.3),
+                Vec3::new(x, 0.34, 0.3),
+            ));
+        }
+        let tree = Octree::build(&tris, 2, 4, 1 << 20).unwrap();
+        for i in 0..tree.leaves().len() {
+            let list = tree.leaf_triangles(i);
+            assert!(list.windows(2).all(|w| w[0] < w[1]), "leaf {i}: {list:?}");
+            for t in 0..tris.len() as u32 {
+                assert_eq!(
+                    tree.leaf_holds(i, t),
+                    list.contains(&t),
+                    "leaf {i}, triangle {t}"
+                );
+            }
+        }
+    }
 
     #[test]
     fn the_node_across_a_face_finds_the_leaf_the_root_finds() {

@@ -889,12 +889,13 @@ fn final_gather(
 /// The bounced irradiance at visible point `v` (side facing the eye of normal `m`), from the
 /// lattice of its triangle ([`Gather::Cached`]): each lattice point a final gather of `rays`
 /// rays from the leaf that holds it. `None` where a lattice point lies in no leaf that lists
-/// the triangle (the pixel is then gathered itself).
+/// the triangle or inside something, or where this light's lattices gather along another count
+/// of rays (the pixel is then gathered itself).
 fn cached_gather(view: &LightView<'_>, v: &Visible, m: Vec3, rays: u32) -> Option<DVec3> {
     let tr = &view.transport;
     let facet = &tr.facets[v.triangle as usize];
     let back = facet.normal.dot(m) < 0.0;
-    let lattices = view.cache.lattices(tr, rays);
+    let lattices = view.cache.lattices(tr, rays)?;
     let grid = GatherGrid::whole(lattices.rays());
     lattices.irradiance(&facet.triangle, v.triangle, back, v.point, |q| {
         // The leaf on the side the point is read from, else the other (a point on a leaf's
@@ -902,7 +903,7 @@ fn cached_gather(view: &LightView<'_>, v: &Visible, m: Vec3, rays: u32) -> Optio
         let leaf = [-m, m]
             .into_iter()
             .map(|d| tr.octree.locate(q, d))
-            .find(|&l| tr.octree.leaf_triangles(l).contains(&v.triangle))?;
+            .find(|&l| tr.octree.leaf_holds(l, v.triangle))?;
         let at = Visible {
             leaf: leaf as u32,
             triangle: v.triangle,
@@ -1043,52 +1044,76 @@ impl Shader {
     /// Casts every eye ray of `camera` once (`RayIntersect`; [`ShadeOptions::pixel_samples`]
     /// squared a pixel) and sorts the pixels by the leaves their rays meet.
     pub fn new(tr: &Transport<'_>, camera: Camera, options: ShadeOptions) -> Result<Self> {
-        let visible = Self::eye_rays(tr, &camera, &options, 0..camera.height)?;
+        let mut visible = Self::blank_eye_rays(&camera, &options)?;
+        Self::eye_rays(tr, &camera, &options, 0, &mut visible)?;
         Self::from_eye_rays(tr, camera, options, visible)
     }
 
-    /// The visible points of the eye rays of the pixels of rows `rows` of `camera`, pixel by
-    /// pixel, [`ShadeOptions::rays_per_pixel`] each: the part of [`Shader::new`] that threads
-    /// can share out by rows ([`Shader::from_eye_rays`] puts the rows together).
-    pub fn eye_rays(
-        tr: &Transport<'_>,
-        camera: &Camera,
-        options: &ShadeOptions,
-        rows: std::ops::Range<u32>,
-    ) -> Result<Vec<Option<Visible>>> {
+    /// One empty visible point per eye ray of `camera`, row by row and pixel by pixel, in one
+    /// allocation (refused, not aborted, where it fails): what [`Shader::eye_rays`] fills.
+    pub fn blank_eye_rays(camera: &Camera, options: &ShadeOptions) -> Result<Vec<Option<Visible>>> {
         camera.validate()?;
         options.validate()?;
-        let side = options.pixel_samples;
-        let rays = options.rays_per_pixel() as usize;
-        let rows = rows.start.min(camera.height)..rows.end.min(camera.height);
+        let count =
+            camera.width as usize * camera.height as usize * options.rays_per_pixel() as usize;
         let mut visible = Vec::new();
-        let count = camera.width as usize * rows.len() * rays;
         visible
             .try_reserve_exact(count)
             .map_err(|_| FiatError::AllocationFailed {
                 what: "visible points of the eye rays",
-                bytes: (count * std::mem::size_of::<Option<Visible>>()) as u64,
+                bytes: Self::bytes_for(camera, options),
             })?;
-        for y in rows {
-            for x in 0..camera.width {
-                let pixel = y * camera.width + x;
-                for k in 0..rays {
-                    let (jx, jy) = if rays == 1 {
-                        (0.5, 0.5)
-                    } else {
-                        jittered(k, side as usize, mix(u64::from(pixel) ^ EYE_RAY_SEED))
-                    };
-                    let ray = eye_ray_at(camera, x as f32 + jx, y as f32 + jy);
-                    visible.push(ray_intersect(tr, &ray).map(|(t, leaf, tri)| Visible {
-                        leaf: leaf as u32,
-                        triangle: tri,
-                        point: ray.at(t),
-                        to_eye: -ray.dir,
-                    }));
-                }
-            }
-        }
+        visible.resize(count, None);
         Ok(visible)
+    }
+
+    /// Fills `out` with the visible points of the eye rays of whole rows of `camera` from row
+    /// `first_row` on, pixel by pixel, [`ShadeOptions::rays_per_pixel`] each: the part of
+    /// [`Shader::new`] that threads can share out by rows, each filling its own part of one
+    /// [`Shader::blank_eye_rays`] ([`Shader::from_eye_rays`] then sorts them by leaf).
+    /// Refused unless `out` holds whole rows of the camera.
+    pub fn eye_rays(
+        tr: &Transport<'_>,
+        camera: &Camera,
+        options: &ShadeOptions,
+        first_row: u32,
+        out: &mut [Option<Visible>],
+    ) -> Result<()> {
+        camera.validate()?;
+        options.validate()?;
+        let side = options.pixel_samples;
+        let rays = options.rays_per_pixel() as usize;
+        let row = camera.width as usize * rays;
+        let rows = out.len() / row;
+        if out.len() % row != 0 || first_row as usize + rows > camera.height as usize {
+            return Err(FiatError::InvalidOption {
+                field: "visible",
+                value: format!("{} visible points from row {first_row}", out.len()),
+                bound: format!(
+                    "must be whole rows of {row} eye rays within the camera's {} rows",
+                    camera.height
+                ),
+            });
+        }
+        let points = (first_row..first_row + rows as u32)
+            .flat_map(|y| (0..camera.width).map(move |x| (x, y)))
+            .flat_map(|(x, y)| (0..rays).map(move |k| (x, y, k)));
+        for (slot, (x, y, k)) in out.iter_mut().zip(points) {
+            let pixel = y * camera.width + x;
+            let (jx, jy) = if rays == 1 {
+                (0.5, 0.5)
+            } else {
+                jittered(k, side as usize, mix(u64::from(pixel) ^ EYE_RAY_SEED))
+            };
+            let ray = eye_ray_at(camera, x as f32 + jx, y as f32 + jy);
+            *slot = ray_intersect(tr, &ray).map(|(t, leaf, tri)| Visible {
+                leaf: leaf as u32,
+                triangle: tri,
+                point: ray.at(t),
+                to_eye: -ray.dir,
+            });
+        }
+        Ok(())
     }
 
     /// The shader of every eye ray's visible point `visible` ([`Shader::eye_rays`] of all the

@@ -68,35 +68,27 @@ pub fn shade_rayon(shader: &Shader, view: &LightView<'_>, lub: &mut Lub, pool: &
     });
 }
 
-/// [`Shader::new`] on `pool`: the eye rays cast by bands of rows as tasks of the pool, then put
-/// together in order, so the shader is the one [`Shader::new`] builds, bit for bit.
+/// [`Shader::new`] on `pool`: the eye rays cast by bands of rows as tasks of the pool, each
+/// filling its part of one list of visible points, so the shader is the one [`Shader::new`]
+/// builds, bit for bit, in the memory it takes.
 pub fn shader_on(
     pool: &rayon::ThreadPool,
     tr: &Transport<'_>,
     camera: Camera,
     options: ShadeOptions,
 ) -> fiat_core::Result<Shader> {
-    camera.validate()?;
-    options.validate()?;
+    let mut visible = Shader::blank_eye_rays(&camera, &options)?;
     // Bands of a few rows: enough tasks to balance the threads, few enough to cost nothing.
     const BAND: u32 = 4;
-    let bands: Vec<u32> = (0..camera.height.div_ceil(BAND)).collect();
-    let parts = pool.install(|| {
-        bands
-            .par_iter()
-            .map(|&b| Shader::eye_rays(tr, &camera, &options, b * BAND..(b + 1) * BAND))
-            .collect::<fiat_core::Result<Vec<_>>>()
+    let band = BAND as usize * camera.width as usize * options.rays_per_pixel() as usize;
+    pool.install(|| {
+        visible
+            .par_chunks_mut(band)
+            .enumerate()
+            .try_for_each(|(b, part)| {
+                Shader::eye_rays(tr, &camera, &options, b as u32 * BAND, part)
+            })
     })?;
-    let mut visible = Vec::new();
-    visible
-        .try_reserve_exact(parts.iter().map(Vec::len).sum())
-        .map_err(|_| fiat_core::FiatError::AllocationFailed {
-            what: "visible points of the eye rays",
-            bytes: Shader::bytes_for(&camera, &options),
-        })?;
-    for part in parts {
-        visible.extend(part);
-    }
     Shader::from_eye_rays(tr, camera, options, visible)
 }
 
