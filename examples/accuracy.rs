@@ -76,6 +76,10 @@ fn fingerprint(scene: &Scene, camera: &Camera, o: &ReferenceOptions) -> u64 {
             v(&mut eat, p);
         }
         eat(t.material as u64);
+        // Vertex normals change the picture (a scene without them keeps its old key).
+        for n in t.normals.iter().flatten() {
+            v(&mut eat, *n);
+        }
     }
     for m in &scene.materials {
         for c in [m.kd, m.ks, m.ke] {
@@ -225,7 +229,8 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     }
     let mut records = Vec::new();
     for name in &args.scenes {
-        let scene = fiat::io::scene_by_name_or_file(name)?;
+        let mut scene = fiat::io::scene_by_name_or_file(name)?;
+        args.solve.apply_normals(&mut scene);
         let mut camera = scene
             .camera
             .ok_or_else(|| format!("{name}: the scene has no camera"))?;

@@ -205,7 +205,8 @@ fn run(args: Args, interrupt: Interrupt) -> Result<bool, Box<dyn std::error::Err
     if let Some(first) = first_skipped {
         eprintln!("warning: {skipped} zero-area triangles skipped (first: {first})");
     }
-    let scene = loaded.scene;
+    let mut scene = loaded.scene;
+    args.solve.apply_normals(&mut scene);
     let shade = args.solve.shade_options();
     let mut camera = scene.camera.ok_or("the scene has no camera")?;
     camera.width = args.width.unwrap_or(camera.width);

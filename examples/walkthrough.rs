@@ -182,7 +182,8 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
         )
         .into());
     }
-    let scene = fiat::io::scene_by_name_or_file(&args.scene)?;
+    let mut scene = fiat::io::scene_by_name_or_file(&args.scene)?;
+    args.solve.apply_normals(&mut scene);
     let first = Camera {
         width: args.width,
         height: args.height,

@@ -42,6 +42,7 @@ fn a_footprint_part_never_returns_to_the_leaf_it_left() {
     let t = |a: [f32; 3], b: [f32; 3], c: [f32; 3], material: u32| fiat::SceneTriangle {
         triangle: fiat::Triangle::new(Vec3::from(a), Vec3::from(b), Vec3::from(c)),
         material,
+        normals: None,
     };
     let scene = fiat::Scene {
         name: "random".into(),

@@ -256,6 +256,67 @@ fn nodes_place_meshes_lights_and_the_camera_as_worked_out_by_hand() {
     assert_eq!(text.len(), 3, "{text:#?}");
 }
 
+/// [`quad_document`] with vertex normals (local (0.6, 0, 0.8), or `normal`) on both meshes,
+/// `count` of them.
+fn quad_with_normals(normal: [f32; 3], count: usize) -> (Value, Vec<u8>) {
+    let mut b = quad_buffer();
+    for _ in 0..4 {
+        for c in normal {
+            b.extend_from_slice(&c.to_le_bytes());
+        }
+    }
+    let mut doc = quad_document();
+    doc["accessors"]
+        .as_array_mut()
+        .unwrap()
+        .push(json!({ "bufferView": 2, "componentType": 5126, "count": count, "type": "VEC3" }));
+    doc["bufferViews"]
+        .as_array_mut()
+        .unwrap()
+        .push(json!({ "buffer": 0, "byteOffset": 68, "byteLength": 48 }));
+    doc["buffers"][0]["byteLength"] = json!(116);
+    for m in 0..2 {
+        doc["meshes"][m]["primitives"][0]["attributes"]["NORMAL"] = json!(3);
+    }
+    (doc, b)
+}
+
+#[test]
+fn vertex_normals_are_placed_by_the_inverse_transpose_and_bad_ones_are_errors() {
+    let (doc, buffer) = quad_with_normals([0.6, 0.0, 0.8], 4);
+    let s = parse(&doc, &buffer).unwrap().scene;
+    // The room's uniform scale keeps the direction; the mirror (x scaled by -1) turns it.
+    for (i, t) in s.triangles.iter().enumerate() {
+        let want = if i < 2 {
+            Vec3::new(0.6, 0.0, 0.8)
+        } else {
+            Vec3::new(-0.6, 0.0, 0.8)
+        };
+        for n in t.normals.unwrap() {
+            assert!((n - want).length() < 1e-6, "triangle {i}: {n} vs {want}");
+        }
+    }
+    s.validate().unwrap();
+    let (doc, buffer) = quad_with_normals([0.6, 0.0, 0.8], 3);
+    assert_gltf_error(
+        parse(&doc, &buffer),
+        &["accessor 3", "NORMAL", "3 normals for 4 positions"],
+    );
+    let (doc, buffer) = quad_with_normals([0.0, 0.0, 0.0], 4);
+    assert_gltf_error(parse(&doc, &buffer), &["accessor 3", "NORMAL 0", "zero"]);
+    // A scene with normals survives the writer and the reader bit for bit.
+    let smooth = scenes::scene1();
+    assert_eq!(smooth.triangles_with_normals(), smooth.triangles.len());
+    let back = parse_gltf_with(
+        Path::new("s.glb"),
+        &to_glb(&smooth).unwrap(),
+        LoadOptions::default(),
+        |_| Err("no files".to_string()),
+    )
+    .unwrap();
+    assert_eq!(back.scene.triangles, smooth.triangles);
+}
+
 #[test]
 fn a_scene_without_a_camera_gets_the_default_view_of_its_bounds() {
     let mut doc = quad_document();

@@ -64,6 +64,22 @@ fn every_numeric_flag_is_checked_when_parsed() {
         (&["--gather", "all"], &["--shading", "all", "beams"]),
         (&["--pixel-samples", "0"], &["--pixel-samples", "1..=16"]),
         (&["--pixel-samples", "17"], &["--pixel-samples", "1..=16"]),
+        (
+            &["--smooth-normals", "0"],
+            &["--smooth-normals", "(0, 180)"],
+        ),
+        (
+            &["--smooth-normals", "180"],
+            &["--smooth-normals", "(0, 180)"],
+        ),
+        (
+            &["--smooth-normals", "flat"],
+            &["--smooth-normals", "degrees"],
+        ),
+        (
+            &["--flat-normals", "--smooth-normals", "30"],
+            &["--flat-normals", "--smooth-normals", "cannot be used with"],
+        ),
     ];
     for (args, words) in cases {
         let err = assert_fails_naming(args, words);

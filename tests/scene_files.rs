@@ -30,7 +30,17 @@ fn assert_same(built: &Scene, loaded: &Scene) {
             "{}: triangle {i} material",
             built.name
         );
+        assert_eq!(
+            a.normals.is_some(),
+            b.normals.is_some(),
+            "{}: triangle {i} vertex normals",
+            built.name
+        );
         for k in 0..3 {
+            if let (Some(na), Some(nb)) = (a.normals, b.normals) {
+                let d = (na[k] - nb[k]).length();
+                assert!(d < 1e-4, "{}: triangle {i} normal {k}", built.name);
+            }
             let d = (a.triangle.v[k] - b.triangle.v[k]).abs().max_element();
             assert!(
                 d < 1e-5,
@@ -112,6 +122,95 @@ fn malformed_obj_names_file_and_line() {
     let quad =
         obj("mtllib t.mtl\nv 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nusemtl a\nf -4 -3 -2 -1\n").unwrap();
     assert_eq!(quad.triangles.len(), 2);
+}
+
+#[test]
+fn obj_vertex_normals_are_read_and_bad_ones_name_the_line() {
+    let head = "mtllib t.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nvn 0 0 1\nvn 0 0.6 0.8\nusemtl a\n";
+    // `v//vn` and `v/vt/vn` name normals; a `vn` is normalised; a bare face has none.
+    let s = obj(&format!(
+        "{head}f 1//1 2//2 3//1\nf 1/7/2 2/7/1 3/7/1\nf 1 2 3\n"
+    ))
+    .unwrap();
+    assert_eq!(
+        s.triangles[0].normals,
+        Some([
+            fiat::glam::Vec3::Z,
+            fiat::glam::Vec3::new(0.0, 0.6, 0.8),
+            fiat::glam::Vec3::Z
+        ])
+    );
+    assert_eq!(
+        s.triangles[1].normals.map(|n| n[0]),
+        Some(fiat::glam::Vec3::new(0.0, 0.6, 0.8))
+    );
+    assert_eq!(s.triangles[2].normals, None);
+    assert_eq!(s.triangles_with_normals(), 2);
+    let n = obj("mtllib t.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nvn 0 0 2\nusemtl a\nf 1//1 2//1 3//1\n")
+        .unwrap();
+    assert_eq!(n.triangles[0].normals, Some([fiat::glam::Vec3::Z; 3]));
+    // A polygon's fan keeps each corner's normal.
+    let quad = obj("mtllib t.mtl\nv 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nvn 0 0 1\nvn 0 0.6 0.8\nusemtl a\nf 1//1 2//1 3//2 4//2\n")
+        .unwrap();
+    assert_eq!(
+        quad.triangles[1].normals.map(|n| n[2]),
+        Some(fiat::glam::Vec3::new(0.0, 0.6, 0.8))
+    );
+    assert_parse_error(
+        obj(&format!("{head}f 1//1 2//3 3//1\n")),
+        8,
+        "normal index 3 out of range",
+    );
+    assert_parse_error(obj(&format!("{head}f 1//0 2//1 3//1\n")), 8, "out of range");
+    assert_parse_error(
+        obj(&format!("{head}f 1//1 2//x 3//1\n")),
+        8,
+        "not an integer",
+    );
+    assert_parse_error(obj(&format!("{head}f 1//1 2 3//1\n")), 8, "names no normal");
+    assert_parse_error(obj(&format!("{head}f 1 2//1 3//1\n")), 8, "some corners");
+    assert_parse_error(obj("vn 0 0 0\n"), 1, "zero vector");
+    assert_parse_error(obj("vn 0 nan 1\n"), 1, "not finite");
+    assert_parse_error(obj("vn 0 1\n"), 1, "needs 3 numbers");
+}
+
+#[test]
+fn a_scene_file_can_ask_for_smooth_normals_and_a_bad_angle_is_an_error() {
+    let dir = std::env::temp_dir().join(format!("fiat-smooth-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("t.mtl"), "newmtl a\nKd 0.5 0.5 0.5\nKe 1 1 1\n").unwrap();
+    // Two triangles folded 10 degrees along a shared edge, and one far away.
+    std::fs::write(
+        dir.join("t.obj"),
+        "mtllib t.mtl\nv 0 0 0\nv 0 1 0\nv -1 0 0\nv 0.9848 0 0.1736\nusemtl a\nf 1 2 3\nf 1 4 2\n",
+    )
+    .unwrap();
+    let json =
+        |deg: &str| format!(r#"{{"name": "t", "mesh": "t.obj", "smooth_normals_deg": {deg}}}"#);
+    std::fs::write(dir.join("t.json"), json("30")).unwrap();
+    let s = load_scene(&dir.join("t.json")).unwrap();
+    let (a, b) = (
+        s.triangles[0].normals.unwrap(),
+        s.triangles[1].normals.unwrap(),
+    );
+    assert!((a[0] - b[0]).length() < 1e-6, "the shared vertex is smooth");
+    assert!(a[0].dot(s.triangles[0].triangle.normal()) < 1.0 - 1e-4);
+    std::fs::write(dir.join("t.json"), json("5")).unwrap();
+    let s = load_scene(&dir.join("t.json")).unwrap();
+    assert_eq!(
+        s.triangles[0].normals.unwrap()[0],
+        s.triangles[0].triangle.normal(),
+        "a crease"
+    );
+    for bad in ["0", "180", "-3"] {
+        std::fs::write(dir.join("t.json"), json(bad)).unwrap();
+        let e = load_scene(&dir.join("t.json")).unwrap_err().to_string();
+        assert!(
+            e.contains("smooth_normals_deg") && e.contains("t.json"),
+            "{e}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]

@@ -878,3 +878,139 @@ fn a_pixel_across_an_edge_reads_the_part_of_its_area_that_sees_the_surface() {
         .unwrap_err();
     assert!(e.to_string().contains("pixel_samples"), "{e}");
 }
+
+/// `lit_plane` at 45 degrees with every vertex normal tilted `tilt_deg` towards the light.
+fn tilted_plane(tilt_deg: f32) -> Scene {
+    let mut s = lit_plane(0.5, 45.0);
+    let t = tilt_deg.to_radians();
+    let n = Vec3::new(-t.sin(), t.cos(), 0.0);
+    for tri in &mut s.triangles {
+        tri.normals = Some([n; 3]);
+    }
+    s
+}
+
+#[test]
+fn vertex_normals_shade_a_plane_by_the_cosine_to_the_tilted_normal() {
+    let options = SolveOptions::default()
+        .with_max_depth(0)
+        .with_sexels(4)
+        .with_threshold(1e-6);
+    // Tilted 20 degrees towards a light 45 degrees off the flat normal: cos 25 degrees; tilted
+    // 20 degrees away: cos 65; shaded flat: cos 45.
+    for (tilt, angle) in [(20.0f32, 25.0f32), (-20.0, 65.0)] {
+        let scene = tilted_plane(tilt);
+        for gather in [Gather::Final, Gather::Cached] {
+            let (pixels, expect) = plane_interior(&scene, options, gather, 0.5, angle);
+            check_plane(&pixels, expect, angle);
+        }
+        let mut flat = scene.clone();
+        flat.flat_normals();
+        let (pixels, expect) = plane_interior(&flat, options, Gather::Cached, 0.5, 45.0);
+        check_plane(&pixels, expect, 45.0);
+        // The reference renderer shades with the same normals: its direct light is exact
+        // here (one directional light, nothing to bounce from).
+        let tracer = fiat::reference::PathTracer::new(&scene).unwrap();
+        let camera = scene.camera.unwrap();
+        let mut rng = fiat::reference::sampling::Rng::new(&[7]);
+        let i = (camera.height / 2 * camera.width + camera.width / 2) as usize;
+        let ray = fiat::reference::camera_ray(&camera, (i % 48) as u32, (i / 48) as u32, 0.5, 0.5);
+        let l = tracer.radiance(ray, 4, &mut rng).as_dvec3();
+        let (_, expect) = plane_interior(&scene, options, Gather::Cached, 0.5, angle);
+        assert!(
+            ((l - expect) / expect).abs().max_element() < 1e-4,
+            "reference {l} vs {expect}"
+        );
+    }
+}
+
+/// A tube of `segments` flat sides, radius 0.3, along z through the origin, under a
+/// directional light; seen from above by `lit_plane`'s camera.
+fn tube(segments: usize) -> Scene {
+    let mut s = Scene::new("tube");
+    let m = s.add_material(Material::diffuse("tube", Vec3::splat(0.6)));
+    let at = |j: usize, z: f32| {
+        let a = std::f32::consts::TAU * (j % segments) as f32 / segments as f32;
+        Vec3::new(0.3 * a.cos(), 0.3 * a.sin(), z)
+    };
+    for j in 0..segments {
+        // Counter-clockwise seen from outside.
+        s.add_quad(at(j, -0.6), at(j + 1, -0.6), at(j + 1, 0.6), at(j, 0.6), m);
+    }
+    s.directional_lights.push(DirectionalLight {
+        direction: Vec3::new(0.5, -1.0, -0.3).normalize(),
+        irradiance: Vec3::ONE,
+    });
+    s.camera = lit_plane(0.5, 0.0).camera;
+    s
+}
+
+#[test]
+fn smooth_normals_take_the_facets_off_a_tube_and_agree_with_the_reference() {
+    let options = SolveOptions::default()
+        .with_max_depth(2)
+        .with_sexels(2)
+        .with_threshold(1e-2);
+    // The row of pixels across the tube's middle, away from its silhouette: radiance.
+    let row = |scene: &Scene| {
+        let mut solver = Solver::new(scene, options).unwrap();
+        solver.solve();
+        let camera = scene.camera.unwrap();
+        let shader = Shader::new(&solver.transport(), camera, ShadeOptions::default()).unwrap();
+        let lub = solver.render(&shader);
+        let y = camera.height / 2;
+        (0..camera.width)
+            .filter_map(|x| {
+                let i = (y * camera.width + x) as usize;
+                let v = shader.visible(i)?;
+                (v.point.x.abs() < 0.2).then(|| (x, lub.pixels()[i].x as f64))
+            })
+            .collect::<Vec<_>>()
+    };
+    // Facets are plateaus with steps between: large second differences. A smooth curve's
+    // are small.
+    let jump = |r: &[(u32, f64)]| {
+        r.windows(3)
+            .map(|w| (w[2].1 - 2.0 * w[1].1 + w[0].1).abs())
+            .fold(0.0, f64::max)
+    };
+    let faceted = tube(16);
+    assert_eq!(faceted.triangles_with_normals(), 0);
+    let mut smooth = faceted.clone();
+    smooth.smooth_normals(30.0);
+    assert_eq!(smooth.triangles_with_normals(), smooth.triangles.len());
+    let (f, s) = (row(&faceted), row(&smooth));
+    assert!(f.len() > 20 && f.len() == s.len());
+    let (jf, js) = (jump(&f), jump(&s));
+    println!("largest second difference along the row: faceted {jf:.4}, smooth {js:.4}");
+    assert!(js < jf / 4.0, "faceted {jf}, smooth {js}");
+    // Pixel by pixel, the reference renderer's smooth tube (direct light only: a convex tube
+    // sees nothing of itself), box-filtered by an 8 x 8 grid over each pixel: FIAT's 2 x 2
+    // jittered eye rays are within 2% where the light changes fastest, and unbiased.
+    let tracer = fiat::reference::PathTracer::new(&smooth).unwrap();
+    let camera = smooth.camera.unwrap();
+    let mut rng = fiat::reference::sampling::Rng::new(&[3]);
+    let mut signed = 0.0;
+    for &(x, l) in &s {
+        let k = 8;
+        let mut r = 0.0;
+        for j in 0..k * k {
+            let (jx, jy) = ((j % k) as f32 + 0.5, (j / k) as f32 + 0.5);
+            let ray = fiat::reference::camera_ray(
+                &camera,
+                x,
+                camera.height / 2,
+                jx / k as f32,
+                jy / k as f32,
+            );
+            r += tracer.radiance(ray, 4, &mut rng).x as f64 / (k * k) as f64;
+        }
+        assert!(
+            (l - r).abs() < 0.02 * r,
+            "pixel {x}: fiat {l}, reference {r}"
+        );
+        signed += (l / r - 1.0) / s.len() as f64;
+    }
+    println!("mean relative difference to the reference: {signed:.5}");
+    assert!(signed.abs() < 2e-3, "mean relative difference {signed}");
+}

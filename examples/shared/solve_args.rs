@@ -181,6 +181,15 @@ pub struct SolveArgs {
     /// filter; 1 is one ray through the centre, which aliases edges).
     #[arg(long, value_parser = pixel_samples)]
     pub pixel_samples: Option<u32>,
+    /// Shade every triangle flat, ignoring the file's vertex normals (OBJ `vn`, glTF
+    /// `NORMAL`), which shading otherwise interpolates (the light's transport is always flat).
+    #[arg(long, conflicts_with = "smooth_normals")]
+    pub flat_normals: bool,
+    /// Give triangles without vertex normals smooth ones: shared vertices averaged across
+    /// edges no sharper than DEG degrees (0 < DEG < 180; 30 smooths a tessellated curve and
+    /// keeps a box's edges).
+    #[arg(long, value_name = "DEG", value_parser = crease_deg)]
+    pub smooth_normals: Option<f32>,
     /// Balancing strategy: direction-ownership (the paper's scheme, the default), serial,
     /// face-split, sexel-split, locks, private-buffers, pooled-buffers, atomics, rayon-reduce.
     #[arg(long, default_value = "direction-ownership", value_parser = strategy)]
@@ -205,6 +214,17 @@ fn gather_rays(s: &str) -> Result<u32, String> {
 
 fn cache_rays(s: &str) -> Result<u32, String> {
     in_range(s, 1, fiat::shade::MAX_GATHER_RAYS)
+}
+
+fn crease_deg(s: &str) -> Result<f32, String> {
+    let v: f32 = s
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{s}` is not an angle in degrees, in (0, 180)"))?;
+    if !(v > 0.0 && v < 180.0) {
+        return Err(format!("{v} is outside (0, 180) degrees"));
+    }
+    Ok(v)
 }
 
 fn pixel_samples(s: &str) -> Result<u32, String> {
@@ -234,6 +254,15 @@ impl SolveArgs {
             .with_beam_footprints(!self.central_rays && d.beam_footprints)
             .with_normalisation(self.normalisation)
             .with_memory_limit_bytes(self.memory_limit_bytes())
+    }
+
+    /// Applies `--flat-normals` and `--smooth-normals` to `scene`'s vertex normals.
+    pub fn apply_normals(&self, scene: &mut fiat::Scene) {
+        if self.flat_normals {
+            scene.flat_normals();
+        } else if let Some(deg) = self.smooth_normals {
+            scene.smooth_normals(deg);
+        }
     }
 
     /// Shading's options.

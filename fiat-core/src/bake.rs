@@ -188,6 +188,9 @@ pub fn bake(solver: &Solver, scene: &Scene, options: &BakeOptions) -> Result<Bak
                     out.triangles.push(SceneTriangle {
                         triangle: Triangle::new(p, q, r),
                         material: t.material,
+                        normals: t.normals.as_ref().map(|n| {
+                            [p, q, r].map(|x| crate::normals::interpolated(&t.triangle, n, x))
+                        }),
                     });
                     colors.extend(corners.map(|(i, j)| color(i, j)));
                 }

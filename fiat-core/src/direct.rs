@@ -327,6 +327,7 @@ impl DirectLight {
         share: StrataShare,
     ) -> (DVec3, DVec3) {
         let s = tr.reflectance.surface(tr.facets[tri as usize].material);
+        let g = flat_side(tr, tri, m);
         let (mut l, mut irradiance) = (DVec3::ZERO, DVec3::ZERO);
         for (light, &e) in self.emitters.iter().enumerate() {
             if e == tri {
@@ -343,7 +344,7 @@ impl DirectLight {
             if !s.is_glossy() && self.unblocked(tr, leaf, tri, light) {
                 // Nothing can hide the emitter and no lobe needs its directions: the samples
                 // would all be seen, and the polygon formula is the answer alone.
-                let e = ke * polygon_irradiance(&f.triangle.v, p, m);
+                let e = ke * polygon_irradiance(&f.triangle.v, p, m, g);
                 l += s.kd / PI * e;
                 irradiance += e;
                 continue;
@@ -390,7 +391,7 @@ impl DirectLight {
                     taken += 1;
                     let wi = column.at((v as f64 + 0.5) / strata as f64);
                     let (cos_e, cos_s) = (-wi.dot(n), wi.dot(m.as_dvec3()));
-                    if cos_e <= 0.0 || cos_s <= 0.0 {
+                    if cos_e <= 0.0 || cos_s <= 0.0 || wi.dot(g.as_dvec3()) <= 0.0 {
                         continue;
                     }
                     add(
@@ -411,14 +412,14 @@ impl DirectLight {
                     let wi = d.normalize();
                     let cos_e = -(wi.dot(f.normal)) as f64;
                     let cos_s = wi.dot(m) as f64;
-                    if cos_e <= 0.0 || cos_s <= 0.0 {
+                    if cos_e <= 0.0 || cos_s <= 0.0 || wi.dot(g) <= 0.0 {
                         continue;
                     }
                     add(wi, r2.sqrt() as f32, cos_s * cos_e * da / r2);
                 }
             }
             if all > 0.0 {
-                let e = ke * (polygon_irradiance(&f.triangle.v, p, m) * seen / all);
+                let e = ke * (polygon_irradiance(&f.triangle.v, p, m, g) * seen / all);
                 // The lobe's part from the strata taken, scaled to all of them.
                 l += s.kd / PI * e + glossy * ((strata * strata) as f64 / taken as f64);
                 irradiance += e;
@@ -448,6 +449,7 @@ impl DirectLight {
         seed: u64,
     ) -> DVec3 {
         let mut irradiance = DVec3::ZERO;
+        let g = flat_side(tr, tri, m);
         for (light, &emitter) in self.emitters.iter().enumerate() {
             if emitter == tri {
                 continue;
@@ -460,7 +462,7 @@ impl DirectLight {
             // says is hidden (the polygon formula as a control variate): exact where the
             // emitter is wholly seen, unbiased where it is partly hidden.
             let ke = tr.reflectance.surface(f.material).ke;
-            let mut e = polygon_irradiance(&f.triangle.v, p, m);
+            let mut e = polygon_irradiance(&f.triangle.v, p, m, g);
             let z = mix(seed ^ mix(light as u64));
             let q = triangle_point(&f.triangle.v, unit(z), unit(mix(z)));
             let d = q - p;
@@ -468,7 +470,8 @@ impl DirectLight {
             if r > 0.0 {
                 let w = d / r;
                 let (cs, ce) = (w.dot(m) as f64, -w.dot(f.normal) as f64);
-                if cs > 0.0 && ce > 0.0 && !self.visible(tr, leaf, tri, p, w, r, light) {
+                let above = cs > 0.0 && ce > 0.0 && w.dot(g) > 0.0;
+                if above && !self.visible(tr, leaf, tri, p, w, r, light) {
                     e -= f.triangle.area() * cs * ce / (r as f64 * r as f64);
                 }
             }
@@ -489,10 +492,12 @@ impl DirectLight {
         m: Vec3,
         mut f: impl FnMut(Vec3, DVec3),
     ) {
+        let g = flat_side(tr, tri, m);
         for (k, &(wi, e)) in self.directional.iter().enumerate() {
             let cos_s = wi.dot(m) as f64;
             let light = self.emitters.len() + k;
-            if cos_s > 0.0 && self.visible(tr, leaf, tri, p, wi, f32::INFINITY, light) {
+            let above = cos_s > 0.0 && wi.dot(g) > 0.0;
+            if above && self.visible(tr, leaf, tri, p, wi, f32::INFINITY, light) {
                 f(wi, e * cos_s);
             }
         }
@@ -562,33 +567,53 @@ impl DirectLight {
     }
 }
 
-/// Triangle `v` relative to `p`, clipped to the half-space `(x - p) . m >= 0` above `p`
-/// (Sutherland-Hodgman, one plane): at most 4 corners, and how many.
-fn above(v: &[Vec3; 3], p: Vec3, m: DVec3) -> ([DVec3; 4], usize) {
-    let rel = v.map(|q| (q - p).as_dvec3());
-    let mut poly = [DVec3::ZERO; 4];
+/// The flat normal of triangle `tri` on the side of (shading) normal `m`: light is counted
+/// only from above both ([`crate::normals::facing`]).
+fn flat_side(tr: &Transport<'_>, tri: u32, m: Vec3) -> Vec3 {
+    let n = tr.facets[tri as usize].normal;
+    if n.dot(m) >= 0.0 {
+        n
+    } else {
+        -n
+    }
+}
+
+/// The corners of a polygon, at most 5: a triangle clipped by two planes.
+type Clipped = ([DVec3; 5], usize);
+
+/// Polygon `poly` (its first `len` corners) clipped to the half-space `x . m >= 0`
+/// (Sutherland-Hodgman, one plane; corners relative to the plane's point).
+fn clip(poly: &[DVec3], m: DVec3) -> Clipped {
+    let mut out = [DVec3::ZERO; 5];
     let mut len = 0;
-    for k in 0..3 {
-        let (a, b) = (rel[k], rel[(k + 1) % 3]);
+    for k in 0..poly.len() {
+        let (a, b) = (poly[k], poly[(k + 1) % poly.len()]);
         let (da, db) = (a.dot(m), b.dot(m));
-        if da >= 0.0 {
-            poly[len] = a;
+        if da >= 0.0 && len < 5 {
+            out[len] = a;
             len += 1;
         }
-        if (da >= 0.0) != (db >= 0.0) {
-            poly[len] = a + (b - a) * (da / (da - db));
+        if (da >= 0.0) != (db >= 0.0) && len < 5 {
+            out[len] = a + (b - a) * (da / (da - db));
             len += 1;
         }
     }
-    (poly, len)
+    (out, len)
 }
 
 /// The irradiance at `p` (unit normal `m`) from a polygon of unit radiance, unoccluded:
 /// Lambert's formula, `1/2 sum_k angle_k (g_k . m)` over the edges of the polygon clipped to the
-/// half-space above `p`.
-fn polygon_irradiance(v: &[Vec3; 3], p: Vec3, m: Vec3) -> f64 {
+/// half-space above `p`, and, where the flat normal `g` of the receiver differs from its
+/// shading normal `m`, to the half-space above the flat surface too.
+fn polygon_irradiance(v: &[Vec3; 3], p: Vec3, m: Vec3, g: Vec3) -> f64 {
+    let rel = v.map(|q| (q - p).as_dvec3());
+    let (poly, len) = clip(&rel, m.as_dvec3());
+    let (poly, len) = if g == m {
+        (poly, len)
+    } else {
+        clip(&poly[..len], g.as_dvec3())
+    };
     let m = m.as_dvec3();
-    let (poly, len) = above(v, p, m);
     if len < 3 {
         return 0.0;
     }
@@ -630,6 +655,36 @@ pub(crate) fn brdf(s: &Surface, wo: Vec3, wi: Vec3, m: Vec3) -> DVec3 {
 mod tests {
     use super::*;
     use crate::geometry::Triangle;
+
+    #[test]
+    fn the_polygon_formula_counts_only_light_above_both_normals() {
+        // A receiver at the origin, flat normal +y, shaded with a normal tilted 30 degrees to
+        // +x; an emitter that straddles the flat plane on the +x side.
+        let g = Vec3::Y;
+        let m = Vec3::new(0.5, 0.75f32.sqrt(), 0.0);
+        let t = Triangle::new(
+            Vec3::new(1.0, -0.5, -0.6),
+            Vec3::new(0.4, 0.8, 0.1),
+            Vec3::new(1.2, 0.6, 0.7),
+        );
+        let e = polygon_irradiance(&t.v, Vec3::ZERO, m, g);
+        // Independently: midpoints of a fine subdivision of the emitter, cos_m cos_e / r^2 dA
+        // where the direction is above both planes.
+        let k = 400;
+        let n = t.normal();
+        let (mut sum, da) = (0.0f64, t.area() / (k * k) as f64);
+        for q in t.sub_centroids_where(k, |_, _| true) {
+            let r2 = q.length_squared() as f64;
+            let w = q.normalize();
+            let (cm, cg, ce) = (w.dot(m), w.dot(g), w.dot(n).abs());
+            if cm > 0.0 && cg > 0.0 {
+                sum += f64::from(cm) * f64::from(ce) * da / r2;
+            }
+        }
+        assert!((e - sum).abs() < 2e-3 * sum, "formula {e}, sum {sum}");
+        // Clipped by the flat plane it is less than by the shading plane alone.
+        assert!(polygon_irradiance(&t.v, Vec3::ZERO, m, m) > e * 1.05);
+    }
 
     #[test]
     fn the_eye_rays_of_a_pixel_share_every_stratum_of_an_emitter_once() {
@@ -677,7 +732,7 @@ mod tests {
             Vec3::new(1e4, 1.0, -1e4),
             Vec3::new(0.0, 1.0, 2e4),
         ];
-        let e = polygon_irradiance(&big, Vec3::ZERO, Vec3::Y);
+        let e = polygon_irradiance(&big, Vec3::ZERO, Vec3::Y, Vec3::Y);
         assert!((e - PI).abs() < 1e-3, "{e}");
         // A small triangle of area a at distance h straight above: about a / h^2.
         let a = 1e-4f32;
@@ -687,10 +742,13 @@ mod tests {
             Vec3::new(s, 1.0, 0.0),
             Vec3::new(0.0, 1.0, s),
         ];
-        let e = polygon_irradiance(&small, Vec3::ZERO, Vec3::Y);
+        let e = polygon_irradiance(&small, Vec3::ZERO, Vec3::Y, Vec3::Y);
         assert!((e - a as f64).abs() < 1e-3 * a as f64, "{e}");
         // Below the horizon: nothing.
         let below = big.map(|v| Vec3::new(v.x, -1.0, v.z));
-        assert_eq!(polygon_irradiance(&below, Vec3::ZERO, Vec3::Y), 0.0);
+        assert_eq!(
+            polygon_irradiance(&below, Vec3::ZERO, Vec3::Y, Vec3::Y),
+            0.0
+        );
     }
 }

@@ -5,10 +5,11 @@
 //! Owns parsing only, into a plain [`Scene`]; validation is [`Scene::validate`]'s. Every error
 //! names the file, the line and what was wrong.
 //!
-//! The OBJ and MTL readers are small and our own: the subset the scenes use (`v`, `f`, `usemtl`,
-//! `mtllib`; `newmtl`, `Kd`, `Ks`, `Ns`, `Ke`) and line-precise errors, which the OBJ crates we
-//! looked at do not report. Other statements (`vn`, `vt`, `o`, `g`, `s`, `Ka`, `d`, `illum`, ...)
-//! are ignored.
+//! The OBJ and MTL readers are small and our own: the subset the scenes use (`v`, `vn`, `f`,
+//! `usemtl`, `mtllib`; `newmtl`, `Kd`, `Ks`, `Ns`, `Ke`) and line-precise errors, which the OBJ
+//! crates we looked at do not report. A face whose corners name normals (`v//vn`, `v/vt/vn`)
+//! gives its triangles those vertex normals for shading ([`crate::normals`]). Other statements
+//! (`vt`, `o`, `g`, `s`, `Ka`, `d`, `illum`, ...) are ignored.
 //!
 //! # Errors and warnings
 //! Nothing in a scene is changed silently. Every problem below is an error ([`FiatError`]),
@@ -16,8 +17,9 @@
 //! zero-area triangle is left out and reported as a [`Warning`] (file and line) in [`Loaded`].
 //! - reading: a missing or unreadable file (`Io`, with the path);
 //! - OBJ/MTL syntax (`Parse`, with `file:line`): a number that does not parse or is not finite, a
-//!   `v`/`Kd`/`Ks`/`Ke` with too few numbers, a face with fewer than 3 vertices, a face index that
-//!   is 0, out of range or not an integer, a face before any `usemtl`, an unknown `usemtl`, a
+//!   `v`/`vn`/`Kd`/`Ks`/`Ke` with too few numbers, a face with fewer than 3 vertices, a face
+//!   index (vertex or normal) that is 0, out of range or not an integer, a face that names
+//!   normals for some corners and not others, a zero normal, a face before any `usemtl`, an unknown `usemtl`, a
 //!   material defined twice, a material value before any `newmtl`, a zero-area triangle (unless
 //!   skipped, above);
 //! - JSON (`Parse`, with the line from serde_json): malformed JSON, a wrong type, an unknown
@@ -278,11 +280,19 @@ pub fn parse_obj_with(
         .unwrap_or_default();
     let mut scene = Scene::new(&name);
     let mut vertices: Vec<Vec3> = Vec::new();
+    let mut normals: Vec<Vec3> = Vec::new();
     let mut current: Option<u32> = None;
     for (line, words) in statements(text) {
         let (key, rest) = (words[0], &words[1..]);
         match key {
             "v" => vertices.push(Vec3::from(numbers::<3>(path, line, "v", rest)?)),
+            "vn" => {
+                let n = Vec3::from(numbers::<3>(path, line, "vn", rest)?);
+                if n.length() < 1e-12 {
+                    return Err(parse_err(path, line, "`vn` is the zero vector"));
+                }
+                normals.push(n.normalize());
+            }
             "mtllib" => {
                 for lib in rest {
                     for m in load_mtl(lib)? {
@@ -323,21 +333,45 @@ pub fn parse_obj_with(
                 let material =
                     current.ok_or_else(|| parse_err(path, line, "face before any `usemtl`"))?;
                 let mut idx = Vec::with_capacity(rest.len());
-                for w in rest {
-                    let first = w.split('/').next().unwrap_or("");
-                    let k: i64 = first.parse().map_err(|_| {
+                let mut nidx = Vec::with_capacity(rest.len());
+                // A face index: 1-based, or negative from the end of the `count` so far.
+                let resolve = |w: &str, part: &str, count: usize, what: &str| {
+                    let k: i64 = part.parse().map_err(|_| {
                         parse_err(path, line, format!("face index `{w}` is not an integer"))
                     })?;
-                    let n = vertices.len() as i64;
+                    let n = count as i64;
                     let resolved = if k > 0 { k - 1 } else { n + k };
                     if k == 0 || resolved < 0 || resolved >= n {
                         return Err(parse_err(
                             path,
                             line,
-                            format!("face index {k} out of range (1..={n} vertices so far)"),
+                            format!("face {what} index {k} out of range (1..={n} so far)"),
                         ));
                     }
-                    idx.push(resolved as usize);
+                    Ok(resolved as usize)
+                };
+                for w in rest {
+                    let mut parts = w.split('/');
+                    let first = parts.next().unwrap_or("");
+                    idx.push(resolve(w, first, vertices.len(), "vertex")?);
+                    match parts.nth(1).filter(|n| !n.is_empty()) {
+                        Some(n) => nidx.push(resolve(w, n, normals.len(), "normal")?),
+                        None if !nidx.is_empty() => {
+                            return Err(parse_err(
+                                path,
+                                line,
+                                format!("corner `{w}` names no normal, the face's first did"),
+                            ))
+                        }
+                        None => {}
+                    }
+                }
+                if !nidx.is_empty() && nidx.len() != idx.len() {
+                    return Err(parse_err(
+                        path,
+                        line,
+                        "a face names normals for some corners and not for others",
+                    ));
                 }
                 for j in 1..idx.len() - 1 {
                     let (a, b, c) = (vertices[idx[0]], vertices[idx[j]], vertices[idx[j + 1]]);
@@ -360,6 +394,12 @@ pub fn parse_obj_with(
                         }
                     }
                     scene.add_triangle(a, b, c, material);
+                    if !nidx.is_empty() {
+                        let n = [normals[nidx[0]], normals[nidx[j]], normals[nidx[j + 1]]];
+                        if let Some(t) = scene.triangles.last_mut() {
+                            t.normals = Some(n);
+                        }
+                    }
                 }
             }
             _ => {}
@@ -398,6 +438,10 @@ struct JsonScene {
     camera: Option<JsonCamera>,
     #[serde(default)]
     directional_lights: Vec<JsonLight>,
+    /// Smooth vertex normals for the triangles the mesh gives none, by this crease angle
+    /// ([`Scene::smooth_normals`]).
+    #[serde(default)]
+    smooth_normals_deg: Option<f32>,
 }
 
 /// Reads a scene: the JSON sidecar and the OBJ (and MTL) it names, relative to it. The scene
@@ -476,6 +520,16 @@ pub fn parse_scene_with(
             direction: d.normalize_or_zero(),
             irradiance: e,
         });
+    }
+    if let Some(deg) = desc.smooth_normals_deg {
+        if !(deg > 0.0 && deg < 180.0) {
+            return Err(parse_err(
+                json,
+                0,
+                format!("`smooth_normals_deg` = {deg} is outside (0, 180) degrees"),
+            ));
+        }
+        scene.smooth_normals(deg);
     }
     Ok(loaded)
 }

@@ -49,6 +49,7 @@ pub mod leaf_bvh;
 pub mod lights;
 pub mod limits;
 pub mod lobe;
+pub mod normals;
 pub mod octree;
 pub mod output;
 pub mod paths;

@@ -106,6 +106,19 @@ pub struct SceneTriangle {
     pub triangle: Triangle,
     /// Index into [`Scene::materials`].
     pub material: u32,
+    /// The file's vertex normals (OBJ `vn`, glTF `NORMAL`), one per vertex, for shading
+    /// alone ([`crate::normals`]); `None`: shaded flat. The light's transport always uses
+    /// the flat triangle.
+    pub normals: Option<[Vec3; 3]>,
+}
+
+impl SceneTriangle {
+    /// The unit normal point `p` of this triangle is shaded with, seen along unit `wo`
+    /// ([`crate::normals::facing`]).
+    #[must_use]
+    pub fn shading_normal(&self, p: Vec3, wo: Vec3) -> Vec3 {
+        crate::normals::facing(&self.triangle, self.normals.as_ref(), p, wo)
+    }
 }
 
 /// A scene: triangles with materials, and directional lights. Metres, right-handed, +y up.
@@ -177,7 +190,41 @@ impl Scene {
         self.triangles.push(SceneTriangle {
             triangle: Triangle::new(a, b, c),
             material,
+            normals: None,
         });
+    }
+
+    /// Gives every triangle without vertex normals the normals of
+    /// [`crate::normals::smoothed`]: shared vertices averaged across edges no sharper than
+    /// `crease_deg` degrees. Triangles that have normals keep them.
+    pub fn smooth_normals(&mut self, crease_deg: f32) {
+        let tris: Vec<Triangle> = self.triangles.iter().map(|t| t.triangle).collect();
+        let smooth = crate::normals::smoothed(&tris, crease_deg);
+        for (t, n) in self.triangles.iter_mut().zip(smooth) {
+            t.normals.get_or_insert(n);
+        }
+    }
+
+    /// Drops every vertex normal: every triangle is shaded flat.
+    pub fn flat_normals(&mut self) {
+        for t in &mut self.triangles {
+            t.normals = None;
+        }
+    }
+
+    /// Every triangle's vertex normals, for shading.
+    #[must_use]
+    pub fn vertex_normals(&self) -> crate::normals::VertexNormals {
+        crate::normals::VertexNormals::new(self.triangles.iter().map(|t| t.normals).collect())
+    }
+
+    /// How many triangles have vertex normals.
+    #[must_use]
+    pub fn triangles_with_normals(&self) -> usize {
+        self.triangles
+            .iter()
+            .filter(|t| t.normals.is_some())
+            .count()
     }
 
     /// Adds the quad a b c d (counter-clockwise) as triangles (a b c) and (a c d).
@@ -187,8 +234,8 @@ impl Scene {
     }
 
     /// A 64-bit fingerprint (FNV-1a) of everything the light depends on: triangles, their
-    /// materials and the directional lights, bit for bit. The name and the camera are left
-    /// out (a solve is view independent). A saved solve ([`crate::checkpoint`]) records it
+    /// materials and the directional lights, bit for bit. The name, the camera and the
+    /// vertex normals are left out (a solve is view independent, and its transport flat). A saved solve ([`crate::checkpoint`]) records it
     /// so it is never applied to another scene.
     #[must_use]
     pub fn fingerprint(&self) -> u64 {
@@ -254,6 +301,14 @@ impl Scene {
                         self.materials.len()
                     ),
                 });
+            }
+            if let Some(n) = &t.normals {
+                if let Some(bad) = n.iter().find(|n| !n.is_finite() || n.length() < 1e-6) {
+                    return Err(FiatError::InvalidTriangle {
+                        index,
+                        reason: format!("vertex normal {bad} is zero or not finite"),
+                    });
+                }
             }
             if t.triangle.is_degenerate() {
                 return Err(FiatError::InvalidTriangle {

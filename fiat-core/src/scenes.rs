@@ -119,8 +119,13 @@ fn open_room(name: &str, ceiling: Material) -> Scene {
     s
 }
 
+/// The crease angle of scene 1's vertex normals, in degrees.
+pub const SCENE1_CREASE_DEG: f32 = 20.0;
+
 /// Scene 1: the shiny ashtray (Kd 0.32, Ks 0.48, Ns 50), 600 triangles, under a directional
-/// light travelling (1, -1, 0)/sqrt 2 with irradiance 1 W/m^2: a caustic in the bowl.
+/// light travelling (1, -1, 0)/sqrt 2 with irradiance 1 W/m^2: a caustic in the bowl. Shaded
+/// smooth around its axis ([`Scene::smooth_normals`] at [`SCENE1_CREASE_DEG`]: the 9 degrees
+/// between segments are smoothed, the profile's corners of 27 degrees and more kept).
 #[must_use]
 pub fn scene1() -> Scene {
     const PROFILE: [(f32, f32); 9] = [
@@ -163,6 +168,7 @@ pub fn scene1() -> Scene {
         direction: Vec3::new(1.0, -1.0, 0.0).normalize(),
         irradiance: Vec3::ONE,
     });
+    s.smooth_normals(SCENE1_CREASE_DEG);
     s.camera = Some(Camera {
         position: Vec3::new(0.0, 1.1, 1.1),
         target: Vec3::new(0.0, 0.04, 0.0),

@@ -14,6 +14,7 @@ use crate::field::sexel;
 use crate::gather_cache::GatherCache;
 use crate::geometry::Ray;
 use crate::intra::{IntraKey, IntraLight};
+use crate::normals::VertexNormals;
 use crate::octree::Exit;
 use crate::reflectance::mirror;
 use crate::sampling::{cosine_direction, jittered, lobe_direction, mix};
@@ -254,6 +255,9 @@ pub struct LightView<'a> {
     intra_irradiance: Arc<HashMap<(u32, u32, bool), DVec3>>,
     /// The lattices of [`Gather::Cached`], shared between views of the same light.
     cache: Arc<GatherCache>,
+    /// The scene's vertex normals: direct light and the gathers shade with them
+    /// ([`crate::normals::facing`]); the field is read on the flat triangles.
+    normals: Arc<VertexNormals>,
 }
 
 impl<'a> LightView<'a> {
@@ -288,6 +292,7 @@ impl<'a> LightView<'a> {
             surface: Arc::new(SurfaceLight::default()),
             intra_irradiance: Arc::default(),
             cache: Arc::default(),
+            normals: Arc::default(),
         };
         view.intra_irradiance = Arc::new(intra_irradiance(&view));
         view.surface = surface.unwrap_or_else(|| {
@@ -298,6 +303,14 @@ impl<'a> LightView<'a> {
             ))
         });
         view
+    }
+
+    /// This view shading with the vertex normals `normals` (by triangle index, as the
+    /// scene's: [`crate::Scene::vertex_normals`]); a new view shades flat.
+    #[must_use]
+    pub fn with_normals(mut self, normals: Arc<VertexNormals>) -> Self {
+        self.normals = normals;
+        self
     }
 
     /// This view with the lattices `cache` of an earlier view of the same light.
@@ -586,6 +599,10 @@ fn gather(
     let facet = &tr.facets[v.triangle as usize];
     let front = facet.normal.dot(v.to_eye) > 0.0;
     let m = if front { facet.normal } else { -facet.normal };
+    // Direct light and the gathers shade with the vertex normals; the field is read flat.
+    let ms = view
+        .normals
+        .facing(v.triangle, &facet.triangle, v.point, v.to_eye);
     let s = tr.reflectance.surface(facet.material);
     let mut radiance = if front { s.ke } else { DVec3::ZERO };
     let Some(slot) = tr.layout.slot(leaf) else {
@@ -598,13 +615,13 @@ fn gather(
                 leaf,
                 v.triangle,
                 v.point,
-                m,
+                ms,
                 v.to_eye,
                 grid.strata(),
             );
             // A glossy surface's lobe depends on the eye: gathered here, along its rays alone.
             let specular = if s.is_glossy() {
-                final_gather(view, v, m, grid, GatherRays::Lobe).0
+                final_gather(view, v, ms, grid, GatherRays::Lobe).0
             } else {
                 DVec3::ZERO
             };
@@ -612,10 +629,10 @@ fn gather(
         }
     }
     if matches!(options.gather, Gather::Final | Gather::Cached) && split {
-        let (l, e) = final_gather(view, v, m, grid, GatherRays::Both);
+        let (l, e) = final_gather(view, v, ms, grid, GatherRays::Both);
         let (ld, ed) =
             view.direct
-                .reflected_share(tr, leaf, v.triangle, v.point, m, v.to_eye, grid.strata());
+                .reflected_share(tr, leaf, v.triangle, v.point, ms, v.to_eye, grid.strata());
         return (radiance + l + ld, e + ed);
     }
     let l = tr.octree.leaf(leaf);
@@ -678,7 +695,7 @@ fn gather(
     if split {
         let (l, e) =
             view.direct
-                .reflected_share(tr, leaf, v.triangle, v.point, m, v.to_eye, grid.strata());
+                .reflected_share(tr, leaf, v.triangle, v.point, ms, v.to_eye, grid.strata());
         radiance += l;
         irradiance += e;
     }
@@ -772,9 +789,14 @@ fn final_gather(
     rays: GatherRays,
 ) -> (DVec3, DVec3) {
     let tr = &view.transport;
-    let s = tr
-        .reflectance
-        .surface(tr.facets[v.triangle as usize].material);
+    let facet = &tr.facets[v.triangle as usize];
+    let s = tr.reflectance.surface(facet.material);
+    // The flat side of `m` (a shading normal): rays below the flat surface bring nothing.
+    let g = if facet.normal.dot(m) >= 0.0 {
+        facet.normal
+    } else {
+        -facet.normal
+    };
     let count = grid.count();
     let seed = mix(u64::from(v.triangle)
         ^ mix(u64::from(v.point.x.to_bits()) << 32 | u64::from(v.point.y.to_bits()))
@@ -790,6 +812,9 @@ fn final_gather(
     // lattice point under a floor that meets a wall, inside a block standing on one).
     let backs = std::cell::Cell::new(0usize);
     let incoming = |w: Vec3, i: usize| -> DVec3 {
+        if w.dot(g) <= 0.0 {
+            return DVec3::ZERO; // through the surface, from below its flat side
+        }
         let ray = Ray::new(v.point, w);
         // Only the point's own triangle is skipped, at any distance: a triangle that meets the
         // ray however near is a hit. (Skipping every triangle nearer than 1e-5 of the cell let
@@ -815,7 +840,9 @@ fn final_gather(
         }
         // A diffuse hit reflects Kd / pi of its irradiance: the surface light, the intra-cell
         // light, and direct light from one point of each emitter (the rays average it).
-        let n = if front { facet.normal } else { -facet.normal };
+        let n = view
+            .normals
+            .facing(tri, &facet.triangle, hit.point, hit.to_eye);
         let e = view.surface.irradiance(hit.leaf, tri, !front, hit.point)
             + view
                 .intra_irradiance
@@ -910,7 +937,9 @@ fn cached_gather(view: &LightView<'_>, v: &Visible, m: Vec3, rays: u32) -> Optio
             point: q,
             to_eye: m,
         };
-        Some(final_gather(view, &at, m, grid, GatherRays::Cosine).1).filter(|e| !e.is_nan())
+        // The point's own shading normal: its value depends on where it is alone.
+        let mq = view.normals.facing(v.triangle, &facet.triangle, q, m);
+        Some(final_gather(view, &at, mq, grid, GatherRays::Cosine).1).filter(|e| !e.is_nan())
     })
 }
 

@@ -299,6 +299,8 @@ pub struct Solver {
     interrupt: Option<crate::interrupt::Interrupt>,
     /// Directional lights (travel direction, irradiance), for shading's direct light.
     directional: Vec<(Vec3, DVec3)>,
+    /// The scene's vertex normals, which shading reads ([`crate::normals`]).
+    normals: std::sync::Arc<crate::normals::VertexNormals>,
     /// The scene with every surface black, whose solve is the light's first flight alone
     /// ([`Solver::first_flight`]); `None` in that solver itself.
     black: Option<Box<Scene>>,
@@ -526,6 +528,7 @@ impl Solver {
                 .iter()
                 .map(|l| (l.direction, l.irradiance.as_dvec3()))
                 .collect(),
+            normals: std::sync::Arc::new(scene.vertex_normals()),
             black: (!first_flight).then(|| Box::new(black_copy(scene))),
             is_first_flight: first_flight,
             shot_emission: options.emission_rays > 0
@@ -1113,6 +1116,7 @@ impl Solver {
             direct,
             surface,
         );
+        let view = view.with_normals(self.normals.clone());
         let view = match lattices {
             Some(l) => view.with_cache(l),
             None => view,

@@ -65,6 +65,8 @@ impl ReferenceOptions {
 pub struct PathTracer {
     bvh: Bvh,
     normals: Vec<Vec3>,
+    /// The scene's vertex normals, shaded with as FIAT shades ([`fiat_core::normals::facing`]).
+    vertex_normals: Vec<Option<[Vec3; 3]>>,
     brdfs: Vec<Brdf>,
     /// Per triangle: index into `brdfs` and emitted radiance.
     material: Vec<u32>,
@@ -117,6 +119,7 @@ impl PathTracer {
         Ok(PathTracer {
             bvh: Bvh::build(tris),
             normals,
+            vertex_normals: scene.triangles.iter().map(|t| t.normals).collect(),
             brdfs: scene.materials.iter().map(Brdf::new).collect(),
             material,
             emission,
@@ -188,11 +191,19 @@ impl PathTracer {
             if brdf.is_black() {
                 break;
             }
-            let m = if cos_l >= 0.0 { n } else { -n };
-            l += beta * self.direct(p, wo, m, tri as u32, brdf, rng);
+            // The flat side of `wo`, and the normal the point is shaded with on it.
+            let g = if cos_l > 0.0 { n } else { -n };
+            let m = match &self.vertex_normals[tri] {
+                Some(vn) => fiat_core::normals::facing(&self.bvh.triangles()[tri], Some(vn), p, wo),
+                None => g,
+            };
+            l += beta * self.direct(p, wo, m, g, tri as u32, brdf, rng);
             let Some(s) = brdf.sample(wo, m, [rng.uniform(), rng.uniform(), rng.uniform()]) else {
                 break;
             };
+            if s.wi.dot(g) <= 0.0 {
+                break; // below the flat surface: the light would pass through it
+            }
             beta *= s.f * (s.wi.dot(m) / s.pdf);
             if bounce >= ROULETTE_AFTER {
                 let q = beta.max_element().min(0.95);
@@ -209,8 +220,19 @@ impl PathTracer {
     }
 
     /// Next-event estimation at `p`: one point on one area emitter (MIS-weighted against the
-    /// BRDF's draw) and every directional light (a delta: light sampling only).
-    fn direct(&self, p: Vec3, wo: Vec3, m: Vec3, tri: u32, brdf: &Brdf, rng: &mut Rng) -> Vec3 {
+    /// BRDF's draw) and every directional light (a delta: light sampling only). `m` is the
+    /// shading normal, `g` the flat one on the same side: light comes from above both.
+    #[allow(clippy::too_many_arguments)]
+    fn direct(
+        &self,
+        p: Vec3,
+        wo: Vec3,
+        m: Vec3,
+        g: Vec3,
+        tri: u32,
+        brdf: &Brdf,
+        rng: &mut Rng,
+    ) -> Vec3 {
         let mut l = Vec3::ZERO;
         if !self.emitters.is_empty() {
             let e = self.pick_emitter(rng.uniform());
@@ -224,7 +246,7 @@ impl PathTracer {
                 let wi = d / dist;
                 let cos_l = -wi.dot(self.normals[e as usize]);
                 let cos_s = wi.dot(m);
-                if cos_l > 0.0 && cos_s > 0.0 && e != tri {
+                if cos_l > 0.0 && cos_s > 0.0 && wi.dot(g) > 0.0 && e != tri {
                     let f = brdf.eval(wo, wi, m);
                     let ray = Ray::new(p, wi);
                     if f.max_element() > 0.0
@@ -241,7 +263,7 @@ impl PathTracer {
         }
         for &(wi, e) in &self.directional {
             let cos_s = wi.dot(m);
-            if cos_s > 0.0 {
+            if cos_s > 0.0 && wi.dot(g) > 0.0 {
                 let ray = Ray::new(p, wi);
                 if !self.bvh.occluded(&ray, self.eps, f32::INFINITY, Some(tri)) {
                     l += brdf.eval(wo, wi, m) * e * cos_s;

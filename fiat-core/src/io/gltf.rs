@@ -9,7 +9,9 @@
 //! # What is read, and how
 //! - **Meshes**: every primitive of mode triangles, triangle strip or triangle fan, with or
 //!   without indices, placed by its node's world transform (a mirroring transform keeps the
-//!   triangles' front side). A mesh used by several nodes is placed once per node.
+//!   triangles' front side). A mesh used by several nodes is placed once per node. A
+//!   primitive's `NORMAL` attribute gives its triangles vertex normals for shading
+//!   ([`crate::normals`]), placed by the inverse transpose of the node's transform.
 //! - **Materials**: the metallic-roughness factors, mapped by [`super::pbr::MetallicRoughness`];
 //!   `emissiveFactor` times `KHR_materials_emissive_strength` is the emitted radiance `Ke`. A
 //!   material written by fiat's own writer carries its exact Kd, Ks, Ns and Ke under
@@ -33,7 +35,8 @@
 //! ([`FiatError::Gltf`]) names the accessor, buffer or node for: a file that is not glTF or a
 //! truncated GLB, a required extension fiat does not read, a missing buffer or one outside the
 //! scene's folder, an accessor that reaches past its buffer, positions that are not float
-//! triples or not finite, indices out of range, points and lines, a node hierarchy that is not a
+//! triples or not finite, normals that are not float triples, zero, not finite or not one per
+//! position, indices out of range, points and lines, a node hierarchy that is not a
 //! tree, and a zero-area triangle (unless [`Degenerate::Skip`], which warns instead).
 
 use super::pbr::{MetallicRoughness, Phong};
@@ -508,6 +511,11 @@ impl Reader<'_> {
 
     /// Vertex positions: float triples, finite.
     fn positions(&self, accessor: &gltf::Accessor, at: &str) -> Result<Vec<Vec3>> {
+        self.triples(accessor, at, "POSITION")
+    }
+
+    /// Float triples of attribute `what`, finite.
+    fn triples(&self, accessor: &gltf::Accessor, at: &str, what: &str) -> Result<Vec<Vec3>> {
         if accessor.data_type() != DataType::F32
             || accessor.dimensions() != Dimensions::Vec3
             || accessor.normalized()
@@ -515,7 +523,7 @@ impl Reader<'_> {
             return Err(self.err(
                 at,
                 format!(
-                    "POSITION is {:?} {:?}: fiat reads float VEC3 positions only",
+                    "{what} is {:?} {:?}: fiat reads float VEC3 {what} only",
                     accessor.data_type(),
                     accessor.dimensions()
                 ),
@@ -529,7 +537,8 @@ impl Reader<'_> {
                 |k: usize| f32::from_le_bytes([e[4 * k], e[4 * k + 1], e[4 * k + 2], e[4 * k + 3]]);
             let p = Vec3::new(f(0), f(1), f(2));
             if !p.is_finite() {
-                return Err(self.err(at, format!("position {i} = {p} is not finite")));
+                let noun = what.to_lowercase();
+                return Err(self.err(at, format!("{noun} {i} = {p} is not finite")));
             }
             out.push(p);
         }
@@ -602,6 +611,39 @@ impl Reader<'_> {
                 .ok_or_else(|| self.err(&at, "has no POSITION attribute".into()))?;
             let pos_at = format!("accessor {} (POSITION of {at})", pos.index());
             let vertices = self.positions(&pos, &pos_at)?;
+            // Vertex normals for shading, placed by the inverse transpose of `world`.
+            let normals = match prim.get(&gltf::Semantic::Normals) {
+                Some(acc) => {
+                    let n_at = format!("accessor {} (NORMAL of {at})", acc.index());
+                    let n = self.triples(&acc, &n_at, "NORMAL")?;
+                    if n.len() != vertices.len() {
+                        return Err(self.err(
+                            &n_at,
+                            format!("{} normals for {} positions", n.len(), vertices.len()),
+                        ));
+                    }
+                    let to_world = glam::Mat3::from_mat4(world).inverse().transpose();
+                    let mut placed = Vec::with_capacity(n.len());
+                    for (i, v) in n.into_iter().enumerate() {
+                        let w = to_world * v;
+                        // Unit already (a rotation, or none): kept bit for bit.
+                        let w = if (w.length() - 1.0).abs() < 1e-6 {
+                            w
+                        } else {
+                            w.normalize_or_zero()
+                        };
+                        if w == Vec3::ZERO || !w.is_finite() {
+                            return Err(self.err(
+                                &n_at,
+                                format!("NORMAL {i} = {v} is zero or not finite once placed"),
+                            ));
+                        }
+                        placed.push(w);
+                    }
+                    Some(placed)
+                }
+                None => None,
+            };
             let order: Vec<usize> = match prim.indices() {
                 Some(idx) => {
                     let idx_at = format!("accessor {} (indices of {at})", idx.index());
@@ -641,11 +683,8 @@ impl Reader<'_> {
             }
             for (k, [a, b, c]) in corners.into_iter().enumerate() {
                 let p = |i: usize| world.transform_point3(vertices[i]);
-                let (a, b, c) = if mirrored {
-                    (p(a), p(c), p(b))
-                } else {
-                    (p(a), p(b), p(c))
-                };
+                let (ia, ib, ic) = if mirrored { (a, c, b) } else { (a, b, c) };
+                let (a, b, c) = (p(ia), p(ib), p(ic));
                 if !(a.is_finite() && b.is_finite() && c.is_finite()) {
                     return Err(self.err(&at, format!("triangle {k} is not finite once placed")));
                 }
@@ -665,6 +704,9 @@ impl Reader<'_> {
                     }
                 }
                 scene.add_triangle(a, b, c, material);
+                if let (Some(n), Some(t)) = (&normals, scene.triangles.last_mut()) {
+                    t.normals = Some([n[ia], n[ib], n[ic]]);
+                }
             }
         }
         Ok(())

@@ -49,14 +49,15 @@ pub fn document_with(
     let mut views = Vec::new();
     let mut accessors = Vec::new();
     let mut primitives = Vec::new();
-    // One primitive per run of triangles with the same material, so the reader returns the
-    // scene's own order.
+    // One primitive per run of triangles with the same material (and all with vertex normals
+    // or none), so the reader returns the scene's own order.
     let mut start = 0;
     while start < scene.triangles.len() {
         let index = scene.triangles[start].material;
+        let smooth = scene.triangles[start].normals.is_some();
         let len = scene.triangles[start..]
             .iter()
-            .take_while(|t| t.material == index)
+            .take_while(|t| t.material == index && t.normals.is_some() == smooth)
             .count();
         let first = start;
         let tris = &scene.triangles[start..start + len];
@@ -74,6 +75,14 @@ pub fn document_with(
         position["max"] = json!(hi.to_array());
         accessors.push(position);
         let mut attributes = json!({ "POSITION": accessors.len() - 1 });
+        if smooth {
+            let normals: Vec<Vec3> = tris
+                .iter()
+                .flat_map(|t| t.normals.unwrap_or_default())
+                .collect();
+            accessors.push(vec3_accessor(&mut bin, &mut views, &normals));
+            attributes["NORMAL"] = json!(accessors.len() - 1);
+        }
         if let Some(colors) = colors {
             let color = vec3_accessor(&mut bin, &mut views, &colors[3 * first..3 * (first + len)]);
             accessors.push(color);
