@@ -30,7 +30,67 @@ pub struct Camera {
     pub height: u32,
 }
 
+/// The image plane of a [`Camera`]: its frame and scale, from which an eye ray's direction
+/// through an image point, and the image point of a direction, both follow.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ImagePlane {
+    /// Unit view direction.
+    pub forward: Vec3,
+    /// Unit direction of the image's +x.
+    pub right: Vec3,
+    /// Unit direction of the image's -y (rows go down).
+    pub up: Vec3,
+    /// Half the height of the image plane at unit distance: `tan(vfov / 2)`.
+    pub half_height: f32,
+    /// Width over height.
+    pub aspect: f32,
+    /// Image size in pixels.
+    pub size: (f32, f32),
+}
+
+impl ImagePlane {
+    /// The (unnormalised) direction through image point `(px, py)`, in pixels from the
+    /// top-left corner.
+    #[inline]
+    #[must_use]
+    pub fn direction(&self, px: f32, py: f32) -> Vec3 {
+        let u = (px / self.size.0 * 2.0 - 1.0) * self.half_height * self.aspect;
+        let v = (1.0 - py / self.size.1 * 2.0) * self.half_height;
+        self.forward + self.right * u + self.up * v
+    }
+
+    /// The image point (pixels from the top-left corner) of a point at `(x, y, z)` in the
+    /// camera's frame (`z` along [`Self::forward`], > 0).
+    #[inline]
+    #[must_use]
+    pub fn pixel(&self, x: f32, y: f32, z: f32) -> (f32, f32) {
+        let (u, v) = (x / z, y / z);
+        (
+            (u / (self.half_height * self.aspect) + 1.0) * 0.5 * self.size.0,
+            (1.0 - v / self.half_height) * 0.5 * self.size.1,
+        )
+    }
+}
+
 impl Camera {
+    /// The image plane eye rays are cast through.
+    #[must_use]
+    pub fn image_plane(&self) -> ImagePlane {
+        let forward = (self.target - self.position).normalize();
+        let right = forward.cross(self.up).normalize();
+        let up = right.cross(forward);
+        let tan = (self.vfov_deg.to_radians() * 0.5).tan();
+        let aspect = self.width as f32 / self.height as f32;
+        ImagePlane {
+            forward,
+            right,
+            up,
+            half_height: tan,
+            aspect,
+            size: (self.width as f32, self.height as f32),
+        }
+    }
+
     /// Checks that the camera can form an image: finite, a view direction, `up` not parallel to
     /// it, a field of view in (0, 180) degrees and an image of 1..=[`MAX_IMAGE_SIDE`] pixels a side.
     pub fn validate(&self) -> Result<()> {

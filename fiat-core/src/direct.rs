@@ -54,6 +54,10 @@ const MAX_SOURCE_BOXES: usize = 8;
 /// take); a larger scene walks the octree for every shadow ray.
 pub const MAX_OCCLUDER_TESTS: u64 = 1 << 28;
 
+/// How many times farther than a pixel's footprint an unoccluded emitter must lie for the
+/// pixel to read its light once ([`DirectLight::unoccluded_smooth`]).
+pub(crate) const SMOOTH_AT: f32 = 30.0;
+
 /// Which strata of each emitter one of a pixel's `s x s` eye rays samples for direct light:
 /// those of grid cell `(u, v)` with `u % s == a` and `v % s == b`, so that the pixel's rays
 /// together take every stratum once, as they share the final gather's grid
@@ -65,6 +69,10 @@ pub(crate) struct StrataShare {
     pub(crate) of: usize,
     /// This ray's offset `(a, b)` in each block of `s x s` strata.
     pub(crate) cell: (usize, usize),
+    /// Whether this ray also takes the emitters nothing can hide from a diffuse point (the
+    /// polygon formula alone); `false` where its pixel takes them once for all its rays
+    /// ([`DirectLight::unoccluded`]).
+    pub(crate) unoccluded: bool,
 }
 
 impl StrataShare {
@@ -72,6 +80,7 @@ impl StrataShare {
     pub(crate) const WHOLE: StrataShare = StrataShare {
         of: 1,
         cell: (0, 0),
+        unoccluded: true,
     };
 
     /// Whether this ray takes the stratum of grid cell `(u, v)`.
@@ -344,6 +353,9 @@ impl DirectLight {
             if !s.is_glossy() && self.unblocked(tr, leaf, tri, light) {
                 // Nothing can hide the emitter and no lobe needs its directions: the samples
                 // would all be seen, and the polygon formula is the answer alone.
+                if !share.unoccluded {
+                    continue; // the pixel takes it once ([`Self::unoccluded`])
+                }
                 let e = ke * polygon_irradiance(&f.triangle.v, p, m, g);
                 l += s.kd / PI * e;
                 irradiance += e;
@@ -430,6 +442,75 @@ impl DirectLight {
             irradiance += e;
         });
         (l, irradiance)
+    }
+
+    /// Whether every light of a point on `tri` in `leaf` is an emitter nothing can hide (no
+    /// directional light, no emitter with occluders there): its direct light is then
+    /// [`Self::unoccluded`] alone.
+    #[must_use]
+    pub(crate) fn only_unoccluded(&self, tr: &Transport<'_>, leaf: usize, tri: u32) -> bool {
+        self.directional.is_empty()
+            && self
+                .emitters
+                .iter()
+                .enumerate()
+                .all(|(light, &e)| e == tri || self.unblocked(tr, leaf, tri, light))
+    }
+
+    /// Whether the unoccluded emitters' light at a diffuse point on `tri` in `leaf` is smooth
+    /// across a disc of radius `r` about `p`: each such emitter lies farther than
+    /// [`SMOOTH_AT`] times `r` from `p` (measured to its plane), so that the light there read
+    /// at the disc's centre is its mean over the disc to a part in a thousand (the curvature
+    /// of an emitter's irradiance is of order one over the square of its distance).
+    #[must_use]
+    pub(crate) fn unoccluded_smooth(
+        &self,
+        tr: &Transport<'_>,
+        leaf: usize,
+        tri: u32,
+        p: Vec3,
+        r: f32,
+    ) -> bool {
+        self.emitters.iter().enumerate().all(|(light, &e)| {
+            let f = &tr.facets[e as usize];
+            let d = (p - f.triangle.v[0]).dot(f.normal);
+            e == tri || d <= 0.0 || !self.unblocked(tr, leaf, tri, light) || d > SMOOTH_AT * r
+        })
+    }
+
+    /// The part of [`Self::reflected`] that a diffuse point at `p` on `tri` (in `leaf`), unit
+    /// normal `m`, takes from the emitters nothing can hide from the leaf's points of `tri`
+    /// (the polygon formula alone): what the eye rays of a pixel that meet one triangle in one
+    /// leaf share, evaluated once at their mean point, the rest of their direct light taken
+    /// each with [`StrataShare::unoccluded`] false. Zero on a glossy surface (its emitters are
+    /// all sampled per ray, for the lobe).
+    #[must_use]
+    pub(crate) fn unoccluded(
+        &self,
+        tr: &Transport<'_>,
+        leaf: usize,
+        tri: u32,
+        p: Vec3,
+        m: Vec3,
+    ) -> (DVec3, DVec3) {
+        let s = tr.reflectance.surface(tr.facets[tri as usize].material);
+        let g = flat_side(tr, tri, m);
+        let mut irradiance = DVec3::ZERO;
+        if s.is_glossy() {
+            return (DVec3::ZERO, DVec3::ZERO);
+        }
+        for (light, &e) in self.emitters.iter().enumerate() {
+            let f = &tr.facets[e as usize];
+            let c = (f.triangle.v[0] + f.triangle.v[1] + f.triangle.v[2]) / 3.0;
+            if e == tri || (p - c).dot(f.normal) <= 0.0 {
+                continue; // itself, or behind the emitting side (as `reflected_share`)
+            }
+            if self.unblocked(tr, leaf, tri, light) {
+                let ke = tr.reflectance.surface(f.material).ke;
+                irradiance += ke * polygon_irradiance(&f.triangle.v, p, m, g);
+            }
+        }
+        (s.kd / PI * irradiance, irradiance)
     }
 
     /// The direct irradiance at `p` on triangle `tri` (in `leaf`), on the side of unit normal
@@ -620,18 +701,15 @@ fn polygon_irradiance(v: &[Vec3; 3], p: Vec3, m: Vec3, g: Vec3) -> f64 {
     let mut sum = 0.0;
     for k in 0..len {
         let (a, b) = (poly[k], poly[(k + 1) % len]);
-        let (la, lb) = (a.length(), b.length());
-        if la < 1e-12 || lb < 1e-12 {
-            continue;
-        }
-        let (ua, ub) = (a / la, b / lb);
-        let c = ua.cross(ub);
+        // The edge's angle and the unit normal of its plane through p: atan2 and the
+        // direction need no unit corners (both parts of the angle scale by |a| |b|).
+        let c = a.cross(b);
         let s = c.length();
-        if s < 1e-15 {
+        let scale = a.length_squared() * b.length_squared();
+        if s * s < 1e-30 * scale || scale < 1e-24 {
             continue;
         }
-        let angle = s.atan2(ua.dot(ub));
-        sum += angle * (c / s).dot(m);
+        sum += s.atan2(a.dot(b)) * (c.dot(m) / s);
     }
     0.5 * sum.abs()
 }
@@ -698,6 +776,7 @@ mod tests {
             // The largest share the shading allows for this many strata.
             for of in (1..=16).filter(|&of| 2 * (of - 1) < strata) {
                 let shares = (0..of * of).map(|k| StrataShare {
+                    unoccluded: true,
                     of,
                     cell: (k % of, k / of),
                 });

@@ -161,50 +161,75 @@ impl Lattices {
             })
     }
 
-    /// The interpolated irradiance at `p` on side `back` of triangle `tri` (geometry `t`),
-    /// gathering any lattice point not yet known with `gather(point)` (`None` where it
-    /// cannot). `None` if a point the interpolation needs has no value.
-    pub(crate) fn irradiance(
+    /// The mean of the interpolated irradiance at the points `ps` (at most
+    /// [`MAX_MEAN_POINTS`]: a pixel's eye rays) on side `back` of triangle `tri` (geometry
+    /// `t`), each lattice point they need read once, and gathered with `gather(point)` if not
+    /// yet known (`None` where it cannot). `None` if a point the interpolation needs has no
+    /// value.
+    pub(crate) fn mean_irradiance(
         &self,
         t: &Triangle,
         tri: u32,
         back: bool,
-        p: Vec3,
+        ps: &[Vec3],
         gather: impl Fn(Vec3) -> Option<DVec3>,
     ) -> Option<DVec3> {
         let k = self.cuts[tri as usize] as usize;
         let side = self.sides[2 * tri as usize + usize::from(back)]
             .get_or_init(|| (0..points(k)).map(|_| OnceLock::new()).collect());
         let [a, b, c] = t.v;
-        let (e1, e2, d) = (b - a, c - a, p - a);
+        let (e1, e2) = (b - a, c - a);
         let (d00, d01, d11) = (e1.dot(e1), e1.dot(e2), e2.dot(e2));
-        let (d20, d21) = (d.dot(e1), d.dot(e2));
         let denominator = d00 * d11 - d01 * d01;
-        if denominator.is_nan() || denominator <= 0.0 {
+        if denominator.is_nan() || denominator <= 0.0 || ps.len() > MAX_MEAN_POINTS {
             return None;
         }
-        let u = ((d11 * d20 - d01 * d21) / denominator).clamp(0.0, 1.0);
-        let v = ((d00 * d21 - d01 * d20) / denominator).clamp(0.0, 1.0 - u);
-        let (x, y) = (u * k as f32, v * k as f32);
-        let j = (y.floor() as usize).min(k - 1);
-        let i = (x.floor() as usize).min(k - 1 - j);
-        let (fx, fy) = (x - i as f32, y - j as f32);
-        // The small triangle upright at (i, j), or the inverted one beside it, and the
-        // weights of its corners.
-        let corners = if fx + fy <= 1.0 || i + j + 1 >= k {
-            [(i, j, 1.0 - fx - fy), (i + 1, j, fx), (i, j + 1, fy)]
-        } else {
-            [
-                (i + 1, j, 1.0 - fy),
-                (i + 1, j + 1, fx + fy - 1.0),
-                (i, j + 1, 1.0 - fx),
-            ]
-        };
-        let centroid = (a + b + c) / 3.0;
         let row = |j: usize| j * (k + 1) - j * j.saturating_sub(1) / 2;
+        // The weight of each lattice point the points need, summed over them.
+        let mut weights = [(usize::MAX, 0.0f64); 3 * MAX_MEAN_POINTS];
+        let mut used = 0;
+        for &p in ps {
+            let d = p - a;
+            let (d20, d21) = (d.dot(e1), d.dot(e2));
+            let u = ((d11 * d20 - d01 * d21) / denominator).clamp(0.0, 1.0);
+            let v = ((d00 * d21 - d01 * d20) / denominator).clamp(0.0, 1.0 - u);
+            let (x, y) = (u * k as f32, v * k as f32);
+            let j = (y.floor() as usize).min(k - 1);
+            let i = (x.floor() as usize).min(k - 1 - j);
+            let (fx, fy) = (x - i as f32, y - j as f32);
+            // The small triangle upright at (i, j), or the inverted one beside it, and the
+            // weights of its corners.
+            let corners = if fx + fy <= 1.0 || i + j + 1 >= k {
+                [(i, j, 1.0 - fx - fy), (i + 1, j, fx), (i, j + 1, fy)]
+            } else {
+                [
+                    (i + 1, j, 1.0 - fy),
+                    (i + 1, j + 1, fx + fy - 1.0),
+                    (i, j + 1, 1.0 - fx),
+                ]
+            };
+            for (i, j, w) in corners {
+                let index = row(j) + i;
+                let w = f64::from(w.max(0.0));
+                match weights[..used].iter_mut().find(|(at, _)| *at == index) {
+                    Some(slot) => slot.1 += w,
+                    None => {
+                        weights[used] = (index, w);
+                        used += 1;
+                    }
+                }
+            }
+        }
+        let centroid = (a + b + c) / 3.0;
         let mut sum = DVec3::ZERO;
-        for (i, j, w) in corners {
-            let value = side[row(j) + i].get_or_init(|| {
+        for &(index, w) in &weights[..used] {
+            let value = side[index].get_or_init(|| {
+                // The lattice point (i, j) of `index`, row by row.
+                let mut j = 0;
+                while j < k && row(j + 1) <= index {
+                    j += 1;
+                }
+                let i = index - row(j);
                 let q = a + e1 * (i as f32 / k as f32) + e2 * (j as f32 / k as f32);
                 // A thousandth of the way to the centroid: a point of an edge inside the
                 // triangle, as the bake reads its corners.
@@ -214,11 +239,15 @@ impl Lattices {
             if value[0].is_nan() {
                 return None;
             }
-            sum += Vec3::from_array(*value).as_dvec3() * f64::from(w.max(0.0));
+            sum += Vec3::from_array(*value).as_dvec3() * w;
         }
-        Some(sum)
+        Some(sum / ps.len() as f64)
     }
 }
+
+/// Most points [`Lattices::mean_irradiance`] averages: the eye rays of a pixel of up to 4 x 4
+/// (larger pixels read theirs one by one).
+pub(crate) const MAX_MEAN_POINTS: usize = 16;
 
 #[cfg(test)]
 mod tests {

@@ -278,55 +278,7 @@ impl Triangle {
     #[inline]
     #[must_use]
     pub fn intersect(&self, ray: &Ray, t_min: f32, t_max: f32) -> Option<f32> {
-        let d = ray.dir;
-        let ad = d.abs();
-        let kz = if ad.x >= ad.y && ad.x >= ad.z {
-            0
-        } else if ad.y >= ad.z {
-            1
-        } else {
-            2
-        };
-        let kx = (kz + 1) % 3;
-        let ky = (kx + 1) % 3;
-        // Keep the winding: swap x and y if the dominant component is negative.
-        let (kx, ky) = if d[kz] < 0.0 { (ky, kx) } else { (kx, ky) };
-        let sx = d[kx] / d[kz];
-        let sy = d[ky] / d[kz];
-        let sz = 1.0 / d[kz];
-        let a = self.v[0] - ray.origin;
-        let b = self.v[1] - ray.origin;
-        let c = self.v[2] - ray.origin;
-        let ax = a[kx] - sx * a[kz];
-        let ay = a[ky] - sy * a[kz];
-        let bx = b[kx] - sx * b[kz];
-        let by = b[ky] - sy * b[kz];
-        let cx = c[kx] - sx * c[kz];
-        let cy = c[ky] - sy * c[kz];
-        let mut u = cx * by - cy * bx;
-        let mut v = ax * cy - ay * cx;
-        let mut w = bx * ay - by * ax;
-        if u == 0.0 || v == 0.0 || w == 0.0 {
-            let (ax, ay, bx, by, cx, cy) = (
-                ax as f64, ay as f64, bx as f64, by as f64, cx as f64, cy as f64,
-            );
-            u = (cx * by - cy * bx) as f32;
-            v = (ax * cy - ay * cx) as f32;
-            w = (bx * ay - by * ax) as f32;
-        }
-        if (u < 0.0 || v < 0.0 || w < 0.0) && (u > 0.0 || v > 0.0 || w > 0.0) {
-            return None;
-        }
-        let det = u + v + w;
-        if det == 0.0 {
-            return None;
-        }
-        let az = sz * a[kz];
-        let bz = sz * b[kz];
-        let cz = sz * c[kz];
-        let t_scaled = u * az + v * bz + w * cz;
-        let t = t_scaled / det;
-        (t > t_min && t <= t_max).then_some(t)
+        WatertightRay::new(ray).intersect(self, t_min, t_max)
     }
 
     /// Whether the triangle overlaps the closed box (separating-axis test, Akenine-Moeller).
@@ -373,6 +325,82 @@ impl Triangle {
             }
         }
         true
+    }
+}
+
+/// A ray prepared for the watertight test ([`Triangle::intersect`]): its dominant axis and
+/// shear, computed once for the many triangles one ray is tested against.
+#[derive(Clone, Copy, Debug)]
+pub struct WatertightRay {
+    origin: Vec3,
+    k: [usize; 3],
+    s: Vec3,
+}
+
+impl WatertightRay {
+    /// Prepares `ray`.
+    #[inline]
+    #[must_use]
+    pub fn new(ray: &Ray) -> Self {
+        let d = ray.dir;
+        let ad = d.abs();
+        let kz = if ad.x >= ad.y && ad.x >= ad.z {
+            0
+        } else if ad.y >= ad.z {
+            1
+        } else {
+            2
+        };
+        let kx = (kz + 1) % 3;
+        let ky = (kx + 1) % 3;
+        // Keep the winding: swap x and y if the dominant component is negative.
+        let (kx, ky) = if d[kz] < 0.0 { (ky, kx) } else { (kx, ky) };
+        WatertightRay {
+            origin: ray.origin,
+            k: [kx, ky, kz],
+            s: Vec3::new(d[kx] / d[kz], d[ky] / d[kz], 1.0 / d[kz]),
+        }
+    }
+
+    /// The ray parameter where it meets `tri`, if in `(t_min, t_max]`.
+    #[inline]
+    #[must_use]
+    pub fn intersect(&self, tri: &Triangle, t_min: f32, t_max: f32) -> Option<f32> {
+        let [kx, ky, kz] = self.k;
+        let (sx, sy, sz) = (self.s.x, self.s.y, self.s.z);
+        let a = tri.v[0] - self.origin;
+        let b = tri.v[1] - self.origin;
+        let c = tri.v[2] - self.origin;
+        let ax = a[kx] - sx * a[kz];
+        let ay = a[ky] - sy * a[kz];
+        let bx = b[kx] - sx * b[kz];
+        let by = b[ky] - sy * b[kz];
+        let cx = c[kx] - sx * c[kz];
+        let cy = c[ky] - sy * c[kz];
+        let mut u = cx * by - cy * bx;
+        let mut v = ax * cy - ay * cx;
+        let mut w = bx * ay - by * ax;
+        if u == 0.0 || v == 0.0 || w == 0.0 {
+            let (ax, ay, bx, by, cx, cy) = (
+                ax as f64, ay as f64, bx as f64, by as f64, cx as f64, cy as f64,
+            );
+            u = (cx * by - cy * bx) as f32;
+            v = (ax * cy - ay * cx) as f32;
+            w = (bx * ay - by * ax) as f32;
+        }
+        if (u < 0.0 || v < 0.0 || w < 0.0) && (u > 0.0 || v > 0.0 || w > 0.0) {
+            return None;
+        }
+        let det = u + v + w;
+        if det == 0.0 {
+            return None;
+        }
+        let az = sz * a[kz];
+        let bz = sz * b[kz];
+        let cz = sz * c[kz];
+        let t_scaled = u * az + v * bz + w * cz;
+        let t = t_scaled / det;
+        (t > t_min && t <= t_max).then_some(t)
     }
 }
 

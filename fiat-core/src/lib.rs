@@ -54,6 +54,7 @@ pub mod octree;
 pub mod output;
 pub mod paths;
 pub mod progress;
+pub mod raster;
 pub mod reciprocal;
 pub mod reflectance;
 pub(crate) mod sampling;

@@ -32,7 +32,11 @@ pub fn barycentric(t: &Triangle, p: Vec3) -> Option<(f32, f32)> {
 /// other way; the geometric normal where the interpolation is degenerate.
 #[must_use]
 pub fn interpolated(t: &Triangle, n: &[Vec3; 3], p: Vec3) -> Vec3 {
-    let g = t.normal();
+    interpolated_from(t, t.normal(), n, p)
+}
+
+/// [`interpolated`] given the triangle's unit flat normal `g`.
+fn interpolated_from(t: &Triangle, g: Vec3, n: &[Vec3; 3], p: Vec3) -> Vec3 {
     let Some((u, v)) = barycentric(t, p) else {
         return g;
     };
@@ -56,12 +60,18 @@ pub fn interpolated(t: &Triangle, n: &[Vec3; 3], p: Vec3) -> Vec3 {
 /// both count only light arriving on the side of the flat triangle that `wo` is on.
 #[must_use]
 pub fn facing(t: &Triangle, n: Option<&[Vec3; 3]>, p: Vec3, wo: Vec3) -> Vec3 {
-    let g = t.normal();
+    facing_from(t, t.normal(), n, p, wo)
+}
+
+/// [`facing`] given the triangle's unit flat normal `g` ([`Triangle::normal`]).
+#[must_use]
+pub fn facing_from(t: &Triangle, g: Vec3, n: Option<&[Vec3; 3]>, p: Vec3, wo: Vec3) -> Vec3 {
+    let flat = g;
     let g = if g.dot(wo) > 0.0 { g } else { -g };
     let Some(n) = n else {
         return g;
     };
-    let s = interpolated(t, n, p);
+    let s = interpolated_from(t, flat, n, p);
     let s = if s.dot(g) >= 0.0 { s } else { -s };
     if s.dot(wo) > 0.0 {
         s
@@ -94,10 +104,10 @@ impl VertexNormals {
         self.0.get(tri as usize).and_then(Option::as_ref)
     }
 
-    /// [`facing`] for triangle `tri` (geometry `t`).
+    /// [`facing`] for triangle `tri` (geometry `t`, unit flat normal `g`).
     #[must_use]
-    pub fn facing(&self, tri: u32, t: &Triangle, p: Vec3, wo: Vec3) -> Vec3 {
-        facing(t, self.of(tri), p, wo)
+    pub fn facing(&self, tri: u32, t: &Triangle, g: Vec3, p: Vec3, wo: Vec3) -> Vec3 {
+        facing_from(t, g, self.of(tri), p, wo)
     }
 }
 

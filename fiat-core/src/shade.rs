@@ -16,6 +16,7 @@ use crate::geometry::Ray;
 use crate::intra::{IntraKey, IntraLight};
 use crate::normals::VertexNormals;
 use crate::octree::Exit;
+use crate::raster::EyeRaster;
 use crate::reflectance::mirror;
 use crate::sampling::{cosine_direction, jittered, lobe_direction, mix};
 use crate::surface::SurfaceLight;
@@ -357,14 +358,7 @@ pub fn eye_ray(c: &Camera, x: u32, y: u32) -> Ray {
 /// (`(x + 0.5, y + 0.5)` is pixel `(x, y)`'s centre).
 #[must_use]
 pub fn eye_ray_at(c: &Camera, px: f32, py: f32) -> Ray {
-    let forward = (c.target - c.position).normalize();
-    let right = forward.cross(c.up).normalize();
-    let up = right.cross(forward);
-    let tan = (c.vfov_deg.to_radians() * 0.5).tan();
-    let aspect = c.width as f32 / c.height as f32;
-    let u = (px / c.width as f32 * 2.0 - 1.0) * tan * aspect;
-    let v = (1.0 - py / c.height as f32 * 2.0) * tan;
-    Ray::new(c.position, (forward + right * u + up * v).normalize())
+    Ray::new(c.position, c.image_plane().direction(px, py).normalize())
 }
 
 /// `RayIntersect` (Figure 3b): the first triangle `ray` meets in the whole scene, marching the
@@ -536,6 +530,9 @@ struct GatherGrid {
     interleave: usize,
     /// This point's offset `(a, b)` in each block.
     cell: (usize, usize),
+    /// Whether this point takes its own light from the emitters nothing can hide (false:
+    /// its pixel takes it once, [`Shader::shade_pixel`]).
+    unoccluded: bool,
 }
 
 impl GatherGrid {
@@ -545,6 +542,7 @@ impl GatherGrid {
             side: f64::from(rays.max(1)).sqrt().ceil() as usize,
             interleave: 1,
             cell: (0, 0),
+            unoccluded: true,
         }
     }
 
@@ -555,6 +553,7 @@ impl GatherGrid {
             side: whole.div_ceil(s).max(1),
             interleave: s,
             cell: (k % s, k / s),
+            unoccluded: true,
         }
     }
 
@@ -564,6 +563,7 @@ impl GatherGrid {
         StrataShare {
             of: self.interleave,
             cell: self.cell,
+            unoccluded: self.unoccluded,
         }
     }
 
@@ -602,7 +602,7 @@ fn gather(
     // Direct light and the gathers shade with the vertex normals; the field is read flat.
     let ms = view
         .normals
-        .facing(v.triangle, &facet.triangle, v.point, v.to_eye);
+        .facing(v.triangle, &facet.triangle, facet.normal, v.point, v.to_eye);
     let s = tr.reflectance.surface(facet.material);
     let mut radiance = if front { s.ke } else { DVec3::ZERO };
     let Some(slot) = tr.layout.slot(leaf) else {
@@ -842,7 +842,7 @@ fn final_gather(
         // light, and direct light from one point of each emitter (the rays average it).
         let n = view
             .normals
-            .facing(tri, &facet.triangle, hit.point, hit.to_eye);
+            .facing(tri, &facet.triangle, facet.normal, hit.point, hit.to_eye);
         let e = view.surface.irradiance(hit.leaf, tri, !front, hit.point)
             + view
                 .intra_irradiance
@@ -919,12 +919,24 @@ fn final_gather(
 /// the triangle or inside something, or where this light's lattices gather along another count
 /// of rays (the pixel is then gathered itself).
 fn cached_gather(view: &LightView<'_>, v: &Visible, m: Vec3, rays: u32) -> Option<DVec3> {
+    cached_gather_mean(view, v, &[v.point], m, rays)
+}
+
+/// [`cached_gather`]'s mean over the points `ps` of `v`'s triangle and leaf (a pixel's eye
+/// rays), each lattice point read once.
+fn cached_gather_mean(
+    view: &LightView<'_>,
+    v: &Visible,
+    ps: &[Vec3],
+    m: Vec3,
+    rays: u32,
+) -> Option<DVec3> {
     let tr = &view.transport;
     let facet = &tr.facets[v.triangle as usize];
     let back = facet.normal.dot(m) < 0.0;
     let lattices = view.cache.lattices(tr, rays)?;
     let grid = GatherGrid::whole(lattices.rays());
-    lattices.irradiance(&facet.triangle, v.triangle, back, v.point, |q| {
+    lattices.mean_irradiance(&facet.triangle, v.triangle, back, ps, |q| {
         // The leaf on the side the point is read from, else the other (a point on a leaf's
         // face belongs to both).
         let leaf = [-m, m]
@@ -938,7 +950,9 @@ fn cached_gather(view: &LightView<'_>, v: &Visible, m: Vec3, rays: u32) -> Optio
             to_eye: m,
         };
         // The point's own shading normal: its value depends on where it is alone.
-        let mq = view.normals.facing(v.triangle, &facet.triangle, q, m);
+        let mq = view
+            .normals
+            .facing(v.triangle, &facet.triangle, facet.normal, q, m);
         Some(final_gather(view, &at, mq, grid, GatherRays::Cosine).1).filter(|e| !e.is_nan())
     })
 }
@@ -1109,6 +1123,29 @@ impl Shader {
         out: &mut [Option<Visible>],
     ) -> Result<()> {
         camera.validate()?;
+        let raster = Self::eye_raster(tr, camera);
+        Self::eye_rays_in(&raster, tr, options, first_row, out)
+    }
+
+    /// The footprints of `tr`'s triangles on `camera`'s image, which [`Shader::eye_rays_in`]
+    /// finds each eye ray's triangle by: made once for all the bands of an image.
+    #[must_use]
+    pub fn eye_raster(tr: &Transport<'_>, camera: &Camera) -> EyeRaster {
+        // A millionth of the scene's size: no eye sits that close to a surface it sees.
+        let near = 1e-6 * tr.octree.root().size().max_element();
+        EyeRaster::new(tr.facets.iter().map(|f| &f.triangle), camera, near)
+    }
+
+    /// [`Shader::eye_rays`] on the footprints `raster` of its camera ([`Shader::eye_raster`]).
+    pub fn eye_rays_in(
+        raster: &EyeRaster,
+        tr: &Transport<'_>,
+        options: &ShadeOptions,
+        first_row: u32,
+        out: &mut [Option<Visible>],
+    ) -> Result<()> {
+        let camera = raster.camera();
+        camera.validate()?;
         options.validate()?;
         let side = options.pixel_samples;
         let rays = options.rays_per_pixel() as usize;
@@ -1124,22 +1161,56 @@ impl Shader {
                 ),
             });
         }
-        let points = (first_row..first_row + rows as u32)
+        let plane = camera.image_plane();
+        let eye: Vec<Ray> = (first_row..first_row + rows as u32)
             .flat_map(|y| (0..camera.width).map(move |x| (x, y)))
-            .flat_map(|(x, y)| (0..rays).map(move |k| (x, y, k)));
-        for (slot, (x, y, k)) in out.iter_mut().zip(points) {
-            let pixel = y * camera.width + x;
-            let (jx, jy) = if rays == 1 {
-                (0.5, 0.5)
-            } else {
-                jittered(k, side as usize, mix(u64::from(pixel) ^ EYE_RAY_SEED))
-            };
-            let ray = eye_ray_at(camera, x as f32 + jx, y as f32 + jy);
-            *slot = ray_intersect(tr, &ray).map(|(t, leaf, tri)| Visible {
-                leaf: leaf as u32,
-                triangle: tri,
-                point: ray.at(t),
-                to_eye: -ray.dir,
+            .flat_map(|(x, y)| (0..rays).map(move |k| (x, y, k)))
+            .map(|(x, y, k)| {
+                let pixel = y * camera.width + x;
+                let (jx, jy) = if rays == 1 {
+                    (0.5, 0.5)
+                } else {
+                    jittered(k, side as usize, mix(u64::from(pixel) ^ EYE_RAY_SEED))
+                };
+                // `eye_ray_at`, the image plane made once.
+                let d = plane.direction(x as f32 + jx, y as f32 + jy);
+                Ray::new(camera.position, d.normalize())
+            })
+            .collect();
+        let hits = raster.nearest(|i| &tr.facets[i as usize].triangle, rays, first_row, &eye);
+        // The leaf of the last hit, tried first (each row starts afresh, so that bands of rows
+        // find the leaves one pass over the image finds).
+        let mut last: Option<usize> = None;
+        for (r, ((slot, ray), hit)) in out.iter_mut().zip(&eye).zip(hits).enumerate() {
+            if r % row == 0 {
+                last = None;
+            }
+            *slot = hit.and_then(|(t, tri)| {
+                let point = ray.at(t);
+                let holds = |l: usize| tr.octree.leaf_holds(l, tri);
+                let leaf = last
+                    .filter(|&l| tr.octree.leaf(l).bounds.contains(point) && holds(l))
+                    .or_else(|| Some(tr.octree.locate(point, -ray.dir)).filter(|&l| holds(l)))
+                    .or_else(|| Some(tr.octree.locate(point, ray.dir)).filter(|&l| holds(l)));
+                match leaf {
+                    Some(leaf) => {
+                        last = Some(leaf);
+                        Some(Visible {
+                            leaf: leaf as u32,
+                            triangle: tri,
+                            point,
+                            to_eye: -ray.dir,
+                        })
+                    }
+                    // No leaf that lists the triangle holds the point (rounding at a leaf's
+                    // side): the march finds where it enters the leaves that do.
+                    None => ray_intersect(tr, ray).map(|(t, leaf, tri)| Visible {
+                        leaf: leaf as u32,
+                        triangle: tri,
+                        point: ray.at(t),
+                        to_eye: -ray.dir,
+                    }),
+                }
             });
         }
         Ok(())
@@ -1267,8 +1338,104 @@ impl Shader {
     #[must_use]
     pub fn shade_pixel(&self, view: &LightView<'_>, i: usize) -> Vec3 {
         self.check(view);
+        if let Some(l) = self.shade_pixel_shared(view, i) {
+            return l.as_vec3();
+        }
         self.mean(i, |v, grid| gather(view, v, self.options, grid).0)
             .as_vec3()
+    }
+
+    /// [`Self::shade_pixel`] where all of the pixel's eye rays meet one diffuse triangle in
+    /// one leaf under [`Gather::Cached`]: what is smooth across the pixel, the lattice's
+    /// bounced light and the light of the emitters nothing there can hide (Lambert's formula
+    /// alone), is read once at the rays' mean point; what has edges, the shadowed emitters
+    /// and directional lights, per ray. `None` where the pixel does not qualify, or where the
+    /// lattice has no value there (the pixel is gathered ray by ray).
+    fn shade_pixel_shared(&self, view: &LightView<'_>, i: usize) -> Option<DVec3> {
+        let rays = self.samples(i);
+        let first = rays.first()?.as_ref()?;
+        if rays.len() < 2
+            || self.options.gather != Gather::Cached
+            || !view.splits_direct(Gather::Cached)
+        {
+            return None;
+        }
+        let tr = &view.transport;
+        let facet = &tr.facets[first.triangle as usize];
+        if tr.reflectance.surface(facet.material).is_glossy() {
+            return None;
+        }
+        let mut mean = Vec3::ZERO;
+        for v in rays {
+            let v = v.as_ref()?;
+            if v.triangle != first.triangle || v.leaf != first.leaf {
+                return None;
+            }
+            mean += v.point;
+        }
+        let p = mean / rays.len() as f32;
+        let (leaf, tri) = (first.leaf as usize, first.triangle);
+        let r = rays
+            .iter()
+            .flatten()
+            .map(|v| (v.point - p).length())
+            .fold(0.0f32, f32::max);
+        if !view.direct.unoccluded_smooth(tr, leaf, tri, p, r) {
+            return None; // next to an emitter: its light curves within the pixel
+        }
+        let surface = tr.reflectance.surface(facet.material);
+        // The eye sees one side of the plane from all of a pixel's rays.
+        let front = facet.normal.dot(first.to_eye) > 0.0;
+        let m = if front { facet.normal } else { -facet.normal };
+        // The lattice's light: the mean of the rays' readings, each lattice point read once
+        // (read at the mean point instead, it moved a pixel by up to 0.7% where the rays
+        // straddle a lattice cell's edge: scene 2, 40 x 40).
+        let mut points = [Vec3::ZERO; crate::gather_cache::MAX_MEAN_POINTS];
+        let e = if rays.len() <= points.len() {
+            for (slot, v) in points.iter_mut().zip(rays.iter().flatten()) {
+                *slot = v.point;
+            }
+            cached_gather_mean(
+                view,
+                first,
+                &points[..rays.len()],
+                m,
+                self.options.cache_rays,
+            )?
+        } else {
+            let mut e = DVec3::ZERO;
+            for v in rays.iter().flatten() {
+                e += cached_gather(view, v, m, self.options.cache_rays)? / rays.len() as f64;
+            }
+            e
+        };
+        let mut l = surface.kd / PI * e;
+        if front {
+            l += surface.ke;
+        }
+        // Each ray's own direct light: none where every light is an unoccluded emitter.
+        if !view.direct.only_unoccluded(tr, leaf, tri) {
+            let side = self.options.pixel_samples as usize;
+            let mut sum = DVec3::ZERO;
+            for (k, v) in rays.iter().flatten().enumerate() {
+                let grid = GatherGrid {
+                    unoccluded: false,
+                    ..GatherGrid::of_eye_ray(self.options.gather_rays, side, k)
+                };
+                let ms = view
+                    .normals
+                    .facing(tri, &facet.triangle, facet.normal, v.point, v.to_eye);
+                sum += view
+                    .direct
+                    .reflected_share(tr, leaf, tri, v.point, ms, v.to_eye, grid.strata())
+                    .0;
+            }
+            l += sum / rays.len() as f64;
+        }
+        let ms = view
+            .normals
+            .facing(tri, &facet.triangle, facet.normal, p, first.to_eye);
+        Some(l + view.direct.unoccluded(tr, leaf, tri, p, ms).0)
     }
 
     /// The mean of `f` over pixel `i`'s eye rays, each with its cells of the pixel's gather
@@ -1370,6 +1537,56 @@ mod tests {
                 seen.iter().all(|&n| n == 1),
                 "{rays} rays, {s} a side: {seen:?}"
             );
+        }
+    }
+}
+
+#[cfg(test)]
+mod shared_pixel_tests {
+    use super::*;
+    use crate::{scenes, SolveOptions, Solver};
+
+    /// A pixel that reads its smooth light once at its rays' mean point is the pixel whose
+    /// rays each read it (the lattice is linear between its points, the unoccluded emitters'
+    /// light smooth across a pixel), in scene 2 (every emitter unoccluded) and the Cornell box
+    /// (the blocks shadow the lamp: per-ray shadow rays kept).
+    #[test]
+    fn a_pixel_read_once_at_its_mean_point_is_the_mean_of_its_rays() {
+        for (scene, shared_at_least) in [(scenes::scene2(), 0.6), (scenes::cornell_box(), 0.4)] {
+            let options = SolveOptions::default()
+                .with_max_depth(2)
+                .with_sexels(2)
+                .with_threshold(2e-2);
+            let mut solver = Solver::new(&scene, options).unwrap();
+            solver.solve();
+            let camera = Camera {
+                width: 40,
+                height: 40,
+                ..scene.camera.unwrap()
+            };
+            let shader = Shader::new(&solver.transport(), camera, ShadeOptions::default()).unwrap();
+            let view = solver.light_view();
+            let (mut shared, mut worst) = (0, 0.0f64);
+            for i in 0..(camera.width * camera.height) as usize {
+                let Some(once) = shader.shade_pixel_shared(&view, i) else {
+                    continue;
+                };
+                shared += 1;
+                let each = shader.mean(i, |v, grid| gather(&view, v, shader.options, grid).0);
+                let d = ((once - each).abs() / each.max(DVec3::splat(1e-3))).max_element();
+                worst = worst.max(d);
+            }
+            let n = (camera.width * camera.height) as f64;
+            println!(
+                "{}: {shared} of {n} pixels shared, worst {worst:.2e}",
+                scene.name
+            );
+            assert!(
+                shared as f64 > shared_at_least * n,
+                "{}: {shared} pixels shared",
+                scene.name
+            );
+            assert!(worst < 1e-3, "{}: worst pixel {worst}", scene.name);
         }
     }
 }

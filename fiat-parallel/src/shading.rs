@@ -81,12 +81,13 @@ pub fn shader_on(
     // Bands of a few rows: enough tasks to balance the threads, few enough to cost nothing.
     const BAND: u32 = 4;
     let band = BAND as usize * camera.width as usize * options.rays_per_pixel() as usize;
+    let raster = Shader::eye_raster(tr, &camera);
     pool.install(|| {
         visible
             .par_chunks_mut(band)
             .enumerate()
             .try_for_each(|(b, part)| {
-                Shader::eye_rays(tr, &camera, &options, b as u32 * BAND, part)
+                Shader::eye_rays_in(&raster, tr, &options, b as u32 * BAND, part)
             })
     })?;
     Shader::from_eye_rays(tr, camera, options, visible)
