@@ -10,6 +10,27 @@
 
 use crate::camera::Camera;
 use crate::geometry::{Ray, Triangle, WatertightRay};
+use glam::Vec3;
+
+/// Clips the convex polygon of the first `len` corners of `poly` to the half-space
+/// `n . x >= d` (Sutherland-Hodgman, one plane), in place: the new count (at most 8).
+fn clip(poly: &mut [Vec3; 8], len: usize, n: Vec3, d: f32) -> usize {
+    let src = *poly;
+    let mut out = 0;
+    for k in 0..len {
+        let (a, b) = (src[k], src[(k + 1) % len]);
+        let (da, db) = (n.dot(a) - d, n.dot(b) - d);
+        if da >= 0.0 && out < 8 {
+            poly[out] = a;
+            out += 1;
+        }
+        if (da >= 0.0) != (db >= 0.0) && out < 8 {
+            poly[out] = a + (b - a) * (da / (da - db));
+            out += 1;
+        }
+    }
+    out
+}
 
 /// The footprints of a scene's triangles on a camera's image: what [`Self::nearest`] tests.
 #[derive(Clone, Debug)]
@@ -20,12 +41,58 @@ pub struct EyeRaster {
 }
 
 /// A triangle's footprint: the inclusive ranges of pixels its projection may touch, a pixel
-/// wider on every side than the projection (rounding).
+/// wider on every side than the projection (rounding), and the projection itself (the
+/// clipped triangle's corners on the image, at most 8; none where a corner was lost), whose
+/// span on each row is what a row tests.
 #[derive(Clone, Copy, Debug)]
 struct Footprint {
     tri: u32,
     x: (u32, u32),
     y: (u32, u32),
+    corners: [(f32, f32); 8],
+    len: usize,
+}
+
+impl Footprint {
+    /// The inclusive range of pixels of row `y` the projection may touch: its extent over
+    /// the row's band `[y, y + 1]` widened by a pixel, a pixel wider each side, within the
+    /// footprint's box (all of the box without corners).
+    fn span(&self, y: u32) -> Option<(u32, u32)> {
+        let (lo_y, hi_y) = (y as f32 - 1.0, y as f32 + 2.0);
+        let (mut lo, mut hi) = (f32::INFINITY, -f32::INFINITY);
+        let c = &self.corners[..self.len];
+        if c.is_empty() {
+            return Some(self.x);
+        }
+        for k in 0..c.len() {
+            let (a, b) = (c[k], c[(k + 1) % c.len()]);
+            // The part of edge a-b within the band, by its ends.
+            let (t0, t1) = if a.1 == b.1 {
+                if a.1 < lo_y || a.1 > hi_y {
+                    continue;
+                }
+                (0.0, 1.0)
+            } else {
+                let ta = (lo_y - a.1) / (b.1 - a.1);
+                let tb = (hi_y - a.1) / (b.1 - a.1);
+                (ta.min(tb).max(0.0), ta.max(tb).min(1.0))
+            };
+            if t0 > t1 {
+                continue;
+            }
+            for t in [t0, t1] {
+                let x = a.0 + (b.0 - a.0) * t;
+                lo = lo.min(x);
+                hi = hi.max(x);
+            }
+        }
+        if lo > hi {
+            return None; // the projection misses the row
+        }
+        let a = (lo.floor() - 1.0).max(self.x.0 as f32);
+        let b = (hi.floor() + 1.0).min(self.x.1 as f32);
+        (a <= b).then_some((a as u32, b as u32))
+    }
 }
 
 impl EyeRaster {
@@ -41,35 +108,43 @@ impl EyeRaster {
         let (w, h) = (camera.width as f32, camera.height as f32);
         let mut footprints = Vec::new();
         for (i, t) in triangles.into_iter().enumerate() {
-            // The corners in the camera's frame, clipped to z >= near (at most 4).
-            let c = t.v.map(|p| {
+            // The corners in the camera's frame, clipped to z >= near and to the view's
+            // pyramid widened by two pixels each side (at most 8 corners), so that every
+            // corner projects onto the image or just beside it.
+            let mut poly = [Vec3::ZERO; 8];
+            for (k, p) in t.v.into_iter().enumerate() {
                 let r = p - camera.position;
-                (r.dot(plane.right), r.dot(plane.up), r.dot(plane.forward))
-            });
-            let mut poly = [(0.0f32, 0.0f32, 0.0f32); 4];
-            let mut len = 0;
-            for k in 0..3 {
-                let (a, b) = (c[k], c[(k + 1) % 3]);
-                if a.2 >= near {
-                    poly[len] = a;
-                    len += 1;
-                }
-                if (a.2 >= near) != (b.2 >= near) {
-                    let s = (near - a.2) / (b.2 - a.2);
-                    poly[len] = (a.0 + (b.0 - a.0) * s, a.1 + (b.1 - a.1) * s, near);
-                    len += 1;
-                }
+                poly[k] = Vec3::new(r.dot(plane.right), r.dot(plane.up), r.dot(plane.forward));
+            }
+            let mut len = 3;
+            // Half-width and half-height of the widened image at unit distance.
+            let hw = plane.half_height * plane.aspect * (1.0 + 4.0 / w);
+            let hh = plane.half_height * (1.0 + 4.0 / h);
+            let planes = [
+                (Vec3::Z, near),
+                (Vec3::new(1.0, 0.0, hw), 0.0),
+                (Vec3::new(-1.0, 0.0, hw), 0.0),
+                (Vec3::new(0.0, 1.0, hh), 0.0),
+                (Vec3::new(0.0, -1.0, hh), 0.0),
+            ];
+            for (n, d) in planes {
+                len = clip(&mut poly, len, n, d);
             }
             if len < 3 {
-                continue; // wholly behind the eye
+                continue; // wholly behind the eye or outside the view
             }
             let (mut lo, mut hi) = (
                 (f32::INFINITY, f32::INFINITY),
                 (-f32::INFINITY, -f32::INFINITY),
             );
-            for &(x, y, z) in &poly[..len] {
-                let (px, py) = plane.pixel(x, y, z.max(near));
-                // Not a number (a corner on the eye): the whole image.
+            let mut corners = [(0.0f32, 0.0f32); 8];
+            let mut lost = false;
+            for (k, c) in poly[..len].iter().enumerate() {
+                let (px, py) = plane.pixel(c.x, c.y, c.z.max(near));
+                // Not a number, or far off the image by rounding: the whole image, and the
+                // rows test the whole box.
+                lost |= !(px.abs() < 4.0 * w + 8.0 && py.abs() < 4.0 * h + 8.0);
+                corners[k] = (px, py);
                 let (px0, px1) = if px.is_nan() {
                     (-1.0, w + 1.0)
                 } else {
@@ -94,6 +169,8 @@ impl EyeRaster {
                     tri: i as u32,
                     x,
                     y,
+                    corners,
+                    len: if lost { 0 } else { len },
                 });
             }
         }
@@ -136,9 +213,11 @@ impl EyeRaster {
             }
             let t = tri(f.tri);
             for y in f.y.0.max(first_row)..=f.y.1.min(last_row) {
+                let Some((x0, x1)) = f.span(y) else {
+                    continue;
+                };
                 let base = (y - first_row) as usize * row;
-                let span =
-                    base + f.x.0 as usize * per_pixel..base + (f.x.1 as usize + 1) * per_pixel;
+                let span = base + x0 as usize * per_pixel..base + (x1 as usize + 1) * per_pixel;
                 for (w, b) in prepared[span.clone()].iter().zip(&mut best[span]) {
                     if let Some(hit) = w.intersect(t, 0.0, b.0) {
                         // The first of two at the same distance keeps it.
@@ -206,16 +285,22 @@ mod tests {
             Vec3::new(0.4, -0.1, -0.2),
             Vec3::new(0.0, 0.5, 0.3),
         ));
-        for (position, target) in [
-            (Vec3::new(0.2, 0.1, 0.9), Vec3::new(-0.1, 0.0, -1.0)),
-            (Vec3::new(0.9, 0.8, -0.7), Vec3::new(-1.0, -0.5, 0.2)),
-            (Vec3::new(0.3, 2.5, 3.0), Vec3::ZERO),
+        for (position, target, vfov_deg) in [
+            (Vec3::new(0.2, 0.1, 0.9), Vec3::new(-0.1, 0.0, -1.0), 70.0),
+            (Vec3::new(0.9, 0.8, -0.7), Vec3::new(-1.0, -0.5, 0.2), 70.0),
+            (Vec3::new(0.3, 2.5, 3.0), Vec3::ZERO, 70.0),
+            // A millimetre from a wall, looking along it, wide: corners beside the eye.
+            (
+                Vec3::new(0.999, 0.2, 0.1),
+                Vec3::new(0.9, -0.3, -1.0),
+                150.0,
+            ),
         ] {
             let camera = Camera {
                 position,
                 target,
                 up: Vec3::Y,
-                vfov_deg: 70.0,
+                vfov_deg,
                 width: 37,
                 height: 23,
             };
