@@ -26,10 +26,38 @@ pub(crate) fn unit(z: u64) -> f32 {
 
 /// Ray `i` of a jittered `side x side` grid over the unit square, for the sample `seed`.
 pub(crate) fn jittered(i: usize, side: usize, seed: u64) -> (f32, f32) {
-    let z = mix(seed ^ mix(i as u64));
-    let u = ((i % side) as f32 + unit(z)) / side as f32;
-    let v = ((i / side) as f32 + unit(mix(z))) / side as f32;
-    (u.min(1.0 - f32::EPSILON), v)
+    JitterCell::new(i, side).point(seed)
+}
+
+/// Cell `i` of a jittered `side x side` grid, its parts that do not depend on the seed made
+/// once: [`jittered`] for many seeds (the same cell of every pixel).
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct JitterCell {
+    column: f32,
+    row: f32,
+    side: f32,
+    mixed: u64,
+}
+
+impl JitterCell {
+    /// Cell `i` of a grid of `side` a side.
+    pub(crate) fn new(i: usize, side: usize) -> Self {
+        JitterCell {
+            column: (i % side) as f32,
+            row: (i / side) as f32,
+            side: side as f32,
+            mixed: mix(i as u64),
+        }
+    }
+
+    /// The jittered point of the cell for `seed`.
+    #[inline]
+    pub(crate) fn point(self, seed: u64) -> (f32, f32) {
+        let z = mix(seed ^ self.mixed);
+        let u = (self.column + unit(z)) / self.side;
+        let v = (self.row + unit(mix(z))) / self.side;
+        (u.min(1.0 - f32::EPSILON), v)
+    }
 }
 
 /// The cosine-distributed direction about unit `n` for `(u, v)` in the unit square (Malley's

@@ -18,7 +18,7 @@ use crate::normals::VertexNormals;
 use crate::octree::Exit;
 use crate::raster::EyeRaster;
 use crate::reflectance::mirror;
-use crate::sampling::{cosine_direction, jittered, lobe_direction, mix};
+use crate::sampling::{cosine_direction, jittered, lobe_direction, mix, JitterCell};
 use crate::surface::SurfaceLight;
 use glam::{DVec3, Vec3};
 use std::collections::HashMap;
@@ -1162,21 +1162,26 @@ impl Shader {
             });
         }
         let plane = camera.image_plane();
-        let eye: Vec<Ray> = (first_row..first_row + rows as u32)
-            .flat_map(|y| (0..camera.width).map(move |x| (x, y)))
-            .flat_map(|(x, y)| (0..rays).map(move |k| (x, y, k)))
-            .map(|(x, y, k)| {
-                let pixel = y * camera.width + x;
-                let (jx, jy) = if rays == 1 {
-                    (0.5, 0.5)
-                } else {
-                    jittered(k, side as usize, mix(u64::from(pixel) ^ EYE_RAY_SEED))
-                };
-                // `eye_ray_at`, the image plane made once.
-                let d = plane.direction(x as f32 + jx, y as f32 + jy);
-                Ray::new(camera.position, d.normalize())
-            })
+        // A pixel's cells of its `side x side` grid, the same in every pixel.
+        let cells: Vec<JitterCell> = (0..rays)
+            .map(|k| JitterCell::new(k, side as usize))
             .collect();
+        let mut eye: Vec<Ray> = Vec::with_capacity(out.len());
+        for y in first_row..first_row + rows as u32 {
+            for x in 0..camera.width {
+                let seed = mix(u64::from(y * camera.width + x) ^ EYE_RAY_SEED);
+                for cell in &cells {
+                    let (jx, jy) = if rays == 1 {
+                        (0.5, 0.5)
+                    } else {
+                        cell.point(seed)
+                    };
+                    // `eye_ray_at`, the image plane made once.
+                    let d = plane.direction(x as f32 + jx, y as f32 + jy);
+                    eye.push(Ray::new(camera.position, d.normalize()));
+                }
+            }
+        }
         let hits = raster.nearest(|i| &tr.facets[i as usize].triangle, rays, first_row, &eye);
         // The leaf of the last hit, tried first (each row starts afresh, so that bands of rows
         // find the leaves one pass over the image finds).
