@@ -18,7 +18,7 @@
 //! [`Transport`]; knows nothing of the light field.
 
 use crate::balance::{SegmentEnd, Transport};
-use crate::geometry::Ray;
+use crate::geometry::{Ray, Triangle};
 use crate::reflectance::{mirror, Surface};
 use crate::sampling::{mix, triangle_point, unit, SphericalTriangle};
 use glam::{DVec3, Vec3};
@@ -53,6 +53,30 @@ const MAX_SOURCE_BOXES: usize = 8;
 /// Largest leaves x lights x triangles for which [`Occluders`] are built (the plane tests they
 /// take); a larger scene walks the octree for every shadow ray.
 pub const MAX_OCCLUDER_TESTS: u64 = 1 << 28;
+
+/// Most occluders [`DirectLight::occluders_between`] keeps for one point and emitter.
+const HULL_OCCLUDERS: usize = 32;
+
+/// The occluders that can hide an emitter from one point ([`DirectLight::occluders_between`]).
+struct Between {
+    list: [u32; HULL_OCCLUDERS],
+    len: usize,
+}
+
+impl Between {
+    /// [`DirectLight::visible`] against these occluders alone: the same test and tolerance.
+    fn clear(&self, tr: &Transport<'_>, leaf: usize, tri: u32, p: Vec3, dir: Vec3, r: f32) -> bool {
+        let eps = 1e-5 * tr.octree.leaf(leaf).side();
+        let ray = Ray::new(p, dir);
+        !self.list[..self.len].iter().any(|&c| {
+            c != tri
+                && tr.facets[c as usize]
+                    .triangle
+                    .intersect(&ray, eps, r - eps)
+                    .is_some()
+        })
+    }
+}
 
 /// How many times farther than a pixel's footprint an unoccluded emitter must lie for the
 /// pixel to read its light once ([`DirectLight::unoccluded_smooth`]).
@@ -361,6 +385,15 @@ impl DirectLight {
                 irradiance += e;
                 continue;
             }
+            // The leaf's occluders of this emitter that can meet a segment from p to it;
+            // none, on a diffuse point: the polygon formula alone, as where the leaf has none.
+            let hull = self.occluders_between(tr, leaf, tri, p, &f.triangle, light);
+            if !s.is_glossy() && hull.as_ref().is_some_and(|h| h.len == 0) {
+                let e = ke * polygon_irradiance(&f.triangle.v, p, m, g);
+                l += s.kd / PI * e;
+                irradiance += e;
+                continue;
+            }
             let dist = (c - p).length().max(1e-9) as f64;
             let strata = ((STRATA_AT_UNIT_DISTANCE * area.sqrt() / dist).ceil() as usize)
                 .clamp(MIN_STRATA, MAX_STRATA);
@@ -380,7 +413,11 @@ impl DirectLight {
             let mut taken = 0usize;
             let mut add = |wi: Vec3, r: f32, w: f64| {
                 all += w;
-                if self.visible(tr, leaf, tri, p, wi, r, light) {
+                let seen_here = match &hull {
+                    Some(h) => h.clear(tr, leaf, tri, p, wi, r),
+                    None => self.visible(tr, leaf, tri, p, wi, r, light),
+                };
+                if seen_here {
                     seen += w;
                     glossy += (brdf(s, to_eye, wi, m) - s.kd / PI) * ke * w;
                 }
@@ -582,6 +619,58 @@ impl DirectLight {
                 f(wi, e * cos_s);
             }
         }
+    }
+
+    /// The triangles of the leaf's occluders of emitter `light` (geometry `e`) that can meet a
+    /// segment from `p` (on `tri`, in `leaf`) to a point of the emitter: those not wholly
+    /// outside one face of the tetrahedron of `p` and the emitter (with a tolerance). `None`
+    /// where the leaf keeps no list, or where more than [`HULL_OCCLUDERS`] remain (the list
+    /// itself is then tested).
+    fn occluders_between(
+        &self,
+        tr: &Transport<'_>,
+        leaf: usize,
+        tri: u32,
+        p: Vec3,
+        e: &Triangle,
+        light: usize,
+    ) -> Option<Between> {
+        let list = self
+            .occluders
+            .of(leaf, light)
+            .filter(|_| tr.octree.leaf_holds(leaf, tri))?;
+        let tol = 1e-4 * tr.octree.leaf(leaf).side();
+        // Faces as (normal, a point on it, the sign of the inside).
+        let [a, b, c] = e.v;
+        let base = (b - a).cross(c - a);
+        let faces = [
+            (base, a, (p - a).dot(base)),
+            ((a - p).cross(b - p), p, (c - p).dot((a - p).cross(b - p))),
+            ((b - p).cross(c - p), p, (a - p).dot((b - p).cross(c - p))),
+            ((c - p).cross(a - p), p, (b - p).dot((c - p).cross(a - p))),
+        ];
+        let mut out = Between {
+            list: [0; HULL_OCCLUDERS],
+            len: 0,
+        };
+        for &o in list {
+            if o == tri {
+                continue;
+            }
+            let v = &tr.facets[o as usize].triangle.v;
+            let outside = faces.iter().any(|&(n, q, inside)| {
+                let margin = tol * n.length();
+                v.iter().all(|x| (x - q).dot(n) * inside.signum() < -margin)
+            });
+            if !outside {
+                if out.len == HULL_OCCLUDERS {
+                    return None;
+                }
+                out.list[out.len] = o;
+                out.len += 1;
+            }
+        }
+        Some(out)
     }
 
     /// Whether no triangle can lie between `light` and the points of `tri` in `leaf` (its
@@ -829,5 +918,73 @@ mod tests {
             polygon_irradiance(&below, Vec3::ZERO, Vec3::Y, Vec3::Y),
             0.0
         );
+    }
+}
+
+#[cfg(test)]
+mod between_tests {
+    use super::*;
+    use crate::{scenes, SolveOptions, Solver};
+
+    /// Every triangle that hides a point of the Cornell box's lamp from a surface point is
+    /// among the point's occluders between them ([`DirectLight::occluders_between`]): tested
+    /// by every triangle of the scene on random segments, and the segments the list calls
+    /// clear are clear.
+    #[test]
+    fn the_occluders_between_a_point_and_an_emitter_hold_every_blocker() {
+        let scene = scenes::cornell_box();
+        let solver =
+            Solver::new(&scene, SolveOptions::default().with_max_balances(Some(0))).unwrap();
+        let tr = solver.transport();
+        let direct = DirectLight::new(&tr, &[]);
+        let mut z = 17u64;
+        let mut next = || {
+            z = mix(z);
+            unit(z)
+        };
+        let (mut checked, mut narrowed) = (0, 0);
+        for (light, &e) in direct.emitters.iter().enumerate() {
+            let et = tr.facets[e as usize].triangle;
+            for tri in 0..tr.facets.len() as u32 {
+                let t = tr.facets[tri as usize].triangle;
+                for _ in 0..20 {
+                    let p = triangle_point(&t.v, next(), next());
+                    let leaf = tr.octree.locate(p, t.normal());
+                    if !tr.octree.leaf_holds(leaf, tri) {
+                        continue;
+                    }
+                    let Some(between) = direct.occluders_between(&tr, leaf, tri, p, &et, light)
+                    else {
+                        continue;
+                    };
+                    let full = direct.occluders.of(leaf, light).map_or(0, <[u32]>::len);
+                    narrowed += usize::from(between.len < full);
+                    for _ in 0..8 {
+                        let q = triangle_point(&et.v, next(), next());
+                        let (d, r) = ((q - p).normalize(), (q - p).length());
+                        let eps = 1e-5 * tr.octree.leaf(leaf).side();
+                        let ray = Ray::new(p, d);
+                        let blocker = (0..tr.facets.len() as u32).find(|&c| {
+                            c != tri
+                                && c != e
+                                && tr.facets[c as usize]
+                                    .triangle
+                                    .intersect(&ray, eps, r - eps)
+                                    .is_some()
+                        });
+                        if let Some(b) = blocker {
+                            assert!(
+                                between.list[..between.len].contains(&b),
+                                "triangle {b} hides the lamp from {p} on {tri} but is not kept"
+                            );
+                        }
+                        assert_eq!(between.clear(&tr, leaf, tri, p, d, r), blocker.is_none());
+                        checked += 1;
+                    }
+                }
+            }
+        }
+        assert!(checked > 1000, "{checked} segments");
+        assert!(narrowed > 0, "the tetrahedron never narrowed a list");
     }
 }
