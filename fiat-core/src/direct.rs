@@ -748,27 +748,10 @@ fn flat_side(tr: &Transport<'_>, tri: u32, m: Vec3) -> Vec3 {
     }
 }
 
-/// The corners of a polygon, at most 5: a triangle clipped by two planes.
-type Clipped = ([DVec3; 5], usize);
-
-/// Polygon `poly` (its first `len` corners) clipped to the half-space `x . m >= 0`
-/// (Sutherland-Hodgman, one plane; corners relative to the plane's point).
-fn clip(poly: &[DVec3], m: DVec3) -> Clipped {
-    let mut out = [DVec3::ZERO; 5];
-    let mut len = 0;
-    for k in 0..poly.len() {
-        let (a, b) = (poly[k], poly[(k + 1) % poly.len()]);
-        let (da, db) = (a.dot(m), b.dot(m));
-        if da >= 0.0 && len < 5 {
-            out[len] = a;
-            len += 1;
-        }
-        if (da >= 0.0) != (db >= 0.0) && len < 5 {
-            out[len] = a + (b - a) * (da / (da - db));
-            len += 1;
-        }
-    }
-    (out, len)
+/// Polygon `poly` clipped to the half-space `x . m >= 0` (corners relative to the plane's
+/// point): at most 5 corners, a triangle clipped by two planes.
+fn clip(poly: &[DVec3], m: DVec3) -> ([DVec3; 5], usize) {
+    crate::geometry::clip_convex(poly, |x| x.dot(m), |a, b, t| a + (b - a) * t)
 }
 
 /// The irradiance at `p` (unit normal `m`) from a polygon of unit radiance, unoccluded:

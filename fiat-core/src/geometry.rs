@@ -328,6 +328,32 @@ impl Triangle {
     }
 }
 
+/// The convex polygon `poly` clipped to the half-space where `side(corner) >= 0`
+/// (Sutherland-Hodgman, one plane): its corners, at most `N` (more are dropped), and their
+/// count. `towards(a, b, t)` is the point `a + (b - a) t`. Lambert's formula and the eye rays'
+/// footprints clip with it, in their own precision.
+pub(crate) fn clip_convex<V: Copy + Default, const N: usize>(
+    poly: &[V],
+    side: impl Fn(V) -> f64,
+    towards: impl Fn(V, V, f64) -> V,
+) -> ([V; N], usize) {
+    let mut out = [V::default(); N];
+    let mut len = 0;
+    for k in 0..poly.len() {
+        let (a, b) = (poly[k], poly[(k + 1) % poly.len()]);
+        let (da, db) = (side(a), side(b));
+        if da >= 0.0 && len < N {
+            out[len] = a;
+            len += 1;
+        }
+        if (da >= 0.0) != (db >= 0.0) && len < N {
+            out[len] = towards(a, b, da / (da - db));
+            len += 1;
+        }
+    }
+    (out, len)
+}
+
 /// A ray prepared for the watertight test ([`Triangle::intersect`]): its dominant axis and
 /// shear, computed once for the many triangles one ray is tested against.
 #[derive(Clone, Copy, Debug)]

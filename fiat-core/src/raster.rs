@@ -13,23 +13,15 @@ use crate::geometry::{Ray, Triangle, WatertightRay};
 use glam::Vec3;
 
 /// Clips the convex polygon of the first `len` corners of `poly` to the half-space
-/// `n . x >= d` (Sutherland-Hodgman, one plane), in place: the new count (at most 8).
+/// `n . x >= d`, in place: the new count (at most 8).
 fn clip(poly: &mut [Vec3; 8], len: usize, n: Vec3, d: f32) -> usize {
-    let src = *poly;
-    let mut out = 0;
-    for k in 0..len {
-        let (a, b) = (src[k], src[(k + 1) % len]);
-        let (da, db) = (n.dot(a) - d, n.dot(b) - d);
-        if da >= 0.0 && out < 8 {
-            poly[out] = a;
-            out += 1;
-        }
-        if (da >= 0.0) != (db >= 0.0) && out < 8 {
-            poly[out] = a + (b - a) * (da / (da - db));
-            out += 1;
-        }
-    }
-    out
+    let (out, len) = crate::geometry::clip_convex::<Vec3, 8>(
+        &poly[..len],
+        |x| f64::from(n.dot(x) - d),
+        |a, b, t| a + (b - a) * t as f32,
+    );
+    *poly = out;
+    len
 }
 
 /// The footprints of a scene's triangles on a camera's image: what [`Self::nearest`] tests.
