@@ -368,32 +368,31 @@ impl DirectLight {
             }
             let f = &tr.facets[e as usize];
             let ke = tr.reflectance.surface(f.material).ke;
-            let c = (f.triangle.v[0] + f.triangle.v[1] + f.triangle.v[2]) / 3.0;
+            let c = centroid(&f.triangle);
             let area = f.triangle.area();
-            // Strata by the emitter's size seen from p (its side over the distance).
-            if (p - c).dot(f.normal) <= 0.0 {
+            if !in_front(f, p) {
                 continue; // behind the emitting side
             }
-            if !s.is_glossy() && self.unblocked(tr, leaf, tri, light) {
-                // Nothing can hide the emitter and no lobe needs its directions: the samples
-                // would all be seen, and the polygon formula is the answer alone.
-                if !share.unoccluded {
-                    continue; // the pixel takes it once ([`Self::unoccluded`])
-                }
-                let e = ke * polygon_irradiance(&f.triangle.v, p, m, g);
+            // Nothing in the leaf can hide the emitter and no lobe needs its directions: the
+            // samples would all be seen, and the polygon formula is the answer alone.
+            let leaf_clear = !s.is_glossy() && self.unblocked(tr, leaf, tri, light);
+            if leaf_clear && !share.unoccluded {
+                continue; // the pixel takes it once ([`Self::unoccluded`])
+            }
+            // Else the leaf's occluders of this emitter that can meet a segment from p to it;
+            // none, on a diffuse point: the polygon formula alone too.
+            let hull = if leaf_clear {
+                None
+            } else {
+                self.occluders_between(tr, leaf, tri, p, &f.triangle, light)
+            };
+            if leaf_clear || (!s.is_glossy() && hull.as_ref().is_some_and(|h| h.len == 0)) {
+                let e = unoccluded_irradiance(tr, f, p, m, g);
                 l += s.kd / PI * e;
                 irradiance += e;
                 continue;
             }
-            // The leaf's occluders of this emitter that can meet a segment from p to it;
-            // none, on a diffuse point: the polygon formula alone, as where the leaf has none.
-            let hull = self.occluders_between(tr, leaf, tri, p, &f.triangle, light);
-            if !s.is_glossy() && hull.as_ref().is_some_and(|h| h.len == 0) {
-                let e = ke * polygon_irradiance(&f.triangle.v, p, m, g);
-                l += s.kd / PI * e;
-                irradiance += e;
-                continue;
-            }
+            // Strata by the emitter's size seen from p (its side over the distance).
             let dist = (c - p).length().max(1e-9) as f64;
             let strata = ((STRATA_AT_UNIT_DISTANCE * area.sqrt() / dist).ceil() as usize)
                 .clamp(MIN_STRATA, MAX_STRATA);
@@ -538,13 +537,8 @@ impl DirectLight {
         }
         for (light, &e) in self.emitters.iter().enumerate() {
             let f = &tr.facets[e as usize];
-            let c = (f.triangle.v[0] + f.triangle.v[1] + f.triangle.v[2]) / 3.0;
-            if e == tri || (p - c).dot(f.normal) <= 0.0 {
-                continue; // itself, or behind the emitting side (as `reflected_share`)
-            }
-            if self.unblocked(tr, leaf, tri, light) {
-                let ke = tr.reflectance.surface(f.material).ke;
-                irradiance += ke * polygon_irradiance(&f.triangle.v, p, m, g);
+            if e != tri && in_front(f, p) && self.unblocked(tr, leaf, tri, light) {
+                irradiance += unoccluded_irradiance(tr, f, p, m, g);
             }
         }
         (s.kd / PI * irradiance, irradiance)
@@ -746,6 +740,28 @@ fn flat_side(tr: &Transport<'_>, tri: u32, m: Vec3) -> Vec3 {
     } else {
         -n
     }
+}
+
+/// The centroid of `t`.
+fn centroid(t: &Triangle) -> Vec3 {
+    (t.v[0] + t.v[1] + t.v[2]) / 3.0
+}
+
+/// Whether `p` lies on the emitting side of emitter `f` (tested at its centroid).
+fn in_front(f: &crate::balance::Facet, p: Vec3) -> bool {
+    (p - centroid(&f.triangle)).dot(f.normal) > 0.0
+}
+
+/// The irradiance at `p` (shading normal `m`, flat normal `g` on its side) from emitter `f`
+/// wholly seen: its radiance times Lambert's formula.
+fn unoccluded_irradiance(
+    tr: &Transport<'_>,
+    f: &crate::balance::Facet,
+    p: Vec3,
+    m: Vec3,
+    g: Vec3,
+) -> DVec3 {
+    tr.reflectance.surface(f.material).ke * polygon_irradiance(&f.triangle.v, p, m, g)
 }
 
 /// Polygon `poly` clipped to the half-space `x . m >= 0` (corners relative to the plane's
