@@ -37,6 +37,9 @@ pub struct Facet {
     pub lobe: [u32; 2],
     /// The axis the normal is most nearly along: patches are squares across the other two.
     pub dominant: usize,
+    /// The triangle's area projected along `dominant`: how many patches it can fill
+    /// ([`Transport::patch_split`]).
+    pub projected_area: f32,
 }
 
 /// The axis `n` is most nearly along (the first of equals).
@@ -76,6 +79,9 @@ impl Facet {
                     ],
                     plane_offset: normal.dot(t.triangle.v[0]),
                     dominant: dominant_axis(normal),
+                    projected_area: (t.triangle.area()
+                        * f64::from(normal[dominant_axis(normal)].abs()))
+                        as f32,
                     lobe: [
                         reflectance.side_lobe(dirs, t.material, normal),
                         reflectance.side_lobe(dirs, t.material, -normal),
@@ -1268,18 +1274,31 @@ impl Transport<'_> {
     }
 
     /// The patch of triangle `tri` in `leaf` that holds `p`: the square of a grid across the
-    /// triangle's dominant axis ([`Facet::dominant`]), [`PATCH_SPLIT`] squares to a sexel's
-    /// side, numbered `i + n j`.
+    /// triangle's dominant axis ([`Facet::dominant`]), [`Self::patch_split`] squares to a
+    /// sexel's side, numbered `i + n j`.
     #[inline]
     #[must_use]
     pub fn patch_of(&self, leaf: usize, tri: u32, p: Vec3) -> u32 {
         let a = self.facets[tri as usize].dominant;
         let (u, v) = ((a + 1) % 3, (a + 2) % 3);
         let l = self.octree.leaf(leaf);
-        let n = self.layout.sexels() * PATCH_SPLIT;
+        let n = self.layout.sexels() * self.patch_split(leaf, tri);
         let step = l.side() / n as f32;
         let cell = |x: usize| (((p[x] - l.bounds.min[x]) / step) as usize).min(n - 1);
         (cell(u) + n * cell(v)) as u32
+    }
+
+    /// Patches to a sexel's side for triangle `tri` in `leaf`: one where the triangle can fill
+    /// [`LARGE_TRIANGLE`] sexels of the leaf's grid, [`PATCH_SPLIT`] where it is smaller.
+    #[inline]
+    #[must_use]
+    pub fn patch_split(&self, leaf: usize, tri: u32) -> usize {
+        let step = self.octree.leaf(leaf).side() / self.layout.sexels() as f32;
+        if self.facets[tri as usize].projected_area >= LARGE_TRIANGLE * step * step {
+            1
+        } else {
+            PATCH_SPLIT
+        }
     }
 
     /// The box of `patch` of triangle `tri` in `leaf` (the leaf's bounds, narrowed to the
@@ -1289,7 +1308,7 @@ impl Transport<'_> {
         let a = self.facets[tri as usize].dominant;
         let (u, v) = ((a + 1) % 3, (a + 2) % 3);
         let l = self.octree.leaf(leaf);
-        let n = self.layout.sexels() * PATCH_SPLIT;
+        let n = self.layout.sexels() * self.patch_split(leaf, tri);
         let step = l.side() / n as f32;
         let (i, j) = (patch as usize % n, patch as usize / n);
         let mut b = l.bounds;
@@ -1464,12 +1483,18 @@ impl Transport<'_> {
     }
 }
 
-/// Patches to a sexel's side ([`Transport::patch_of`]). With one, scene 3a's ceiling read 0.4
-/// points darker than with the paper's distribution of every hit under the surface gather;
-/// with two, 0.1 (docs/speed.md). Under the final gather one reads as two on every built-in
-/// scene and halves scene 2's balancing, but makes scene 1 (a curved surface of small
-/// triangles, shiny) 1.5 times slower: kept at two.
+/// Patches to a sexel's side of a small triangle ([`Transport::patch_split`]). With one
+/// everywhere, scene 3a's ceiling read 0.4 points darker than with the paper's distribution of
+/// every hit under the surface gather; with two, 0.1 (docs/speed.md). Under the final gather
+/// one reads as two on every built-in scene and halves scene 2's balancing, but made scene 1
+/// (a curved surface of small triangles, shiny) 1.5 times slower: a triangle that fills one
+/// patch either way merges nothing more, and the wider tube spreads its light over more sexels.
 pub const PATCH_SPLIT: usize = 2;
+
+/// The projected area, in sexels of a leaf's face, from which a triangle's patches are whole
+/// sexels ([`Transport::patch_split`]): a wall that spans many sexels merges four times as many
+/// hits a patch, a small triangle keeps [`PATCH_SPLIT`].
+pub const LARGE_TRIANGLE: f32 = 4.0;
 
 /// Intra-cell inter-reflection stops when a generation carries less than this fraction of the
 /// power that entered the cell (the rest is booked as truncation loss, and reported).
