@@ -111,6 +111,9 @@ pub struct Hit {
     /// light it sends into a direction leaves as that square's tube, split over the sexels
     /// its footprint covers ([`Transport::propagate_beam`]). `None`: a point.
     pub footprint: Option<(usize, f32)>,
+    /// Whether distributing the hit books its arrival ([`Transport::book_hit`]): false for the
+    /// diffuse part of a glossy arrival, whose specular part books it ([`HitBins`]).
+    pub books_arrival: bool,
 }
 
 impl Hit {
@@ -143,12 +146,26 @@ impl Arrival {
     pub const INTRA: u32 = u32::MAX;
 }
 
+/// Which part of its surface's reflectance a bin sends on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Part {
+    /// All of it.
+    Whole,
+    /// The diffuse part of a glossy surface: it does not depend on the incoming direction, so
+    /// the arrivals of every direction share the bin.
+    Diffuse,
+    /// The specular part of a glossy surface, per incoming direction; it holds the arrival's
+    /// power for the books.
+    Specular,
+}
+
 #[derive(Clone, Copy, Debug)]
 struct Bin {
     triangle: u32,
     dir: u32,
     patch: u32,
     key: IntraKey,
+    part: Part,
     power: DVec3,
     /// Sum of the beams' hit points weighted by their power (channel sum), and that weight:
     /// a patch's light leaves from where it arrived (on a floor beside a block, the patch's
@@ -170,6 +187,12 @@ fn bin_key(key: &IntraKey, patch: u32) -> BinKey {
 /// The arrivals of one generation of intra-cell inter-reflection, merged per triangle side (and
 /// per incoming direction on glossy materials, whose lobe depends on it), each bin sent on from
 /// the centroid of the part of its triangle inside the cell.
+///
+/// A glossy arrival is split in two bins: its diffuse part, which does not depend on where the
+/// light came from, shares the side's bin with every other direction's, and its specular part
+/// keeps a bin per incoming direction, sent only into the directions where its lobe is above
+/// [`LOBE_FLOOR`]. Scene 1 (600 small shiny triangles) solved 2.9 times faster, its image the
+/// same to 0.01 points (docs/speed.md).
 ///
 /// The first generation of a balance is the beams' own hits ([`Transport::trace_beam`]),
 /// merged the same way but per patch too: a square of the leaf's sexel grid across the
@@ -199,23 +222,37 @@ pub struct HitBins {
 }
 
 impl HitBins {
-    /// Adds an arrival. Arrivals on a glossy material are kept apart by incoming direction.
+    /// Adds an arrival. Arrivals on a glossy material are kept apart by incoming direction for
+    /// their specular part; their diffuse part (when the material has one) goes to the bin of
+    /// the triangle's side that every direction shares, as on a diffuse material. The two parts
+    /// leave from their own bins' points, and together send what the whole arrival would.
     #[inline]
     pub fn add(&mut self, a: Arrival, tr: &Transport<'_>) {
         let f = &tr.facets[a.triangle as usize];
         let back = tr.dirs.get(a.dir as usize).dot(f.normal) > 0.0;
-        let glossy = tr.reflectance.surface(f.material).is_glossy();
-        // A diffuse bin keeps the first arrival's direction: only its side matters.
-        let dir_key = if glossy || tr.config.intra_by_direction {
-            a.dir
-        } else {
-            u32::MAX
-        };
-        let key = IntraKey {
+        let surface = tr.reflectance.surface(f.material);
+        let glossy = surface.is_glossy();
+        let key = |dir| IntraKey {
             triangle: a.triangle,
             back,
-            dir: dir_key,
+            dir,
         };
+        if tr.config.intra_by_direction {
+            self.put(key(a.dir), Part::Whole, &a);
+        } else if glossy {
+            if surface.kd != DVec3::ZERO {
+                self.put(key(u32::MAX), Part::Diffuse, &a);
+            }
+            self.put(key(a.dir), Part::Specular, &a);
+        } else {
+            // A diffuse bin keeps the first arrival's direction: only its side matters.
+            self.put(key(u32::MAX), Part::Whole, &a);
+        }
+    }
+
+    /// Adds arrival `a` to the bin of `key` and `a`'s patch, which sends `part`.
+    #[inline]
+    fn put(&mut self, key: IntraKey, part: Part, a: &Arrival) {
         let next = self.bins.len() as u32;
         let i = *self.index.entry(bin_key(&key, a.patch)).or_insert(next) as usize;
         if i == self.bins.len() {
@@ -224,6 +261,7 @@ impl HitBins {
                 dir: a.dir,
                 patch: a.patch,
                 key,
+                part,
                 power: DVec3::ZERO,
                 moment: DVec3::ZERO,
                 weight: 0.0,
@@ -252,10 +290,15 @@ impl HitBins {
         self.bins.is_empty()
     }
 
-    /// Total power of the arrivals.
+    /// Total power of the arrivals (each once: the diffuse part of a glossy arrival shares it).
     #[must_use]
     pub fn power(&self) -> DVec3 {
-        self.bins.iter().map(|b| b.power).sum()
+        self.booked().map(|b| b.power).sum()
+    }
+
+    /// The bins that hold their arrivals for the books: all but the diffuse parts.
+    fn booked(&self) -> impl Iterator<Item = &Bin> {
+        self.bins.iter().filter(|b| b.part != Part::Diffuse)
     }
 
     /// Adds the bins of `other` (merging equal keys; new keys in `other`'s order).
@@ -289,8 +332,7 @@ impl HitBins {
     /// [`Tally::intra`]). Beams' hits are not booked: shading reads them from the beams.
     pub fn record(&self, tally: &mut Tally) {
         tally.intra.extend(
-            self.bins
-                .iter()
+            self.booked()
                 .filter(|b| b.patch == Arrival::INTRA)
                 .map(|b| (b.key, b.power)),
         );
@@ -300,9 +342,7 @@ impl HitBins {
     /// that no beam holds (the shot first flight, [`Transport::shoot`]), so that what the
     /// field holds still sums to what arrived.
     pub fn record_all(&self, tally: &mut Tally) {
-        tally
-            .intra
-            .extend(self.bins.iter().map(|b| (b.key, b.power)));
+        tally.intra.extend(self.booked().map(|b| (b.key, b.power)));
     }
 
     /// Whether the bins hold beams' hits (a balance's first generation), not intra-cell light.
@@ -335,43 +375,59 @@ impl HitBins {
         range: Range<usize>,
         hits: &mut Vec<Hit>,
     ) {
-        let bounds = tr.octree.leaf(leaf).bounds;
         for b in &self.bins[range] {
-            let tri = &tr.facets[b.triangle as usize].triangle;
-            let travel = tr.dirs.get(b.dir as usize);
-            if b.patch != Arrival::INTRA {
-                let (patch, axis, width) = tr.patch_box(leaf, b.triangle, b.patch);
-                let point = if b.weight > 0.0 {
-                    (b.moment / b.weight).as_vec3()
-                } else {
-                    tri.clipped_centroid(&patch)
-                        .or_else(|| tri.clipped_centroid(&bounds))
-                        .unwrap_or_else(|| bounds.center())
-                };
-                let mut hit = tr.make_hit(b.triangle, point, travel, b.power);
-                hit.footprint = Some((axis, width));
-                hits.push(hit);
-                continue;
-            }
-            // The triangle overlaps the leaf (it is in the leaf's list); the fallback covers a
-            // clip that float rounding left empty.
-            let m = tr.config.surface_samples;
-            if m > 1 {
-                // The sub-triangle centroids inside the leaf, each with an equal share.
-                let inside = tri.sub_centroids(m).filter(|&p| bounds.contains(p)).count();
-                if inside > 0 {
-                    let share = b.power / inside as f64;
-                    for p in tri.sub_centroids(m).filter(|&p| bounds.contains(p)) {
-                        hits.push(tr.make_hit(b.triangle, p, travel, share));
+            let first = hits.len();
+            Self::bin_hits(b, tr, leaf, hits);
+            for h in &mut hits[first..] {
+                match b.part {
+                    Part::Whole => {}
+                    Part::Diffuse => {
+                        h.scales.specular = DVec3::ZERO;
+                        h.books_arrival = false;
                     }
-                    continue;
+                    Part::Specular => h.scales.diffuse = DVec3::ZERO,
                 }
             }
-            let point = tri
-                .clipped_centroid(&bounds)
-                .unwrap_or_else(|| bounds.center());
-            hits.push(tr.make_hit(b.triangle, point, travel, b.power));
         }
+    }
+
+    /// Appends the hits of bin `b` of `leaf` to `hits`, each sending the whole reflectance.
+    fn bin_hits(b: &Bin, tr: &Transport<'_>, leaf: usize, hits: &mut Vec<Hit>) {
+        let bounds = tr.octree.leaf(leaf).bounds;
+        let tri = &tr.facets[b.triangle as usize].triangle;
+        let travel = tr.dirs.get(b.dir as usize);
+        if b.patch != Arrival::INTRA {
+            let (patch, axis, width) = tr.patch_box(leaf, b.triangle, b.patch);
+            let point = if b.weight > 0.0 {
+                (b.moment / b.weight).as_vec3()
+            } else {
+                tri.clipped_centroid(&patch)
+                    .or_else(|| tri.clipped_centroid(&bounds))
+                    .unwrap_or_else(|| bounds.center())
+            };
+            let mut hit = tr.make_hit(b.triangle, point, travel, b.power);
+            hit.footprint = Some((axis, width));
+            hits.push(hit);
+            return;
+        }
+        // The triangle overlaps the leaf (it is in the leaf's list); the fallback covers a
+        // clip that float rounding left empty.
+        let m = tr.config.surface_samples;
+        if m > 1 {
+            // The sub-triangle centroids inside the leaf, each with an equal share.
+            let inside = tri.sub_centroids(m).filter(|&p| bounds.contains(p)).count();
+            if inside > 0 {
+                let share = b.power / inside as f64;
+                for p in tri.sub_centroids(m).filter(|&p| bounds.contains(p)) {
+                    hits.push(tr.make_hit(b.triangle, p, travel, share));
+                }
+                return;
+            }
+        }
+        let point = tri
+            .clipped_centroid(&bounds)
+            .unwrap_or_else(|| bounds.center());
+        hits.push(tr.make_hit(b.triangle, point, travel, b.power));
     }
 }
 
@@ -531,6 +587,9 @@ struct HitLobe<'a> {
     glossy: bool,
     factors: Option<&'a [f32]>,
     eps: f32,
+    /// Directions whose lobe weight is below this are not traced ([`LOBE_FLOOR`] for a
+    /// specular part alone, zero where a diffuse part goes to every direction anyway).
+    floor: f32,
 }
 
 /// Kernel settings that come from `SolveOptions`.
@@ -648,6 +707,7 @@ impl Transport<'_> {
             scales,
             triangle: tri,
             footprint: None,
+            books_arrival: true,
         }
     }
 
@@ -668,6 +728,7 @@ impl Transport<'_> {
             scales,
             triangle: tri,
             footprint: None,
+            books_arrival: true,
         }
     }
 
@@ -675,12 +736,15 @@ impl Transport<'_> {
     /// Exact model would send out (for the normalisation loss). Called once per hit.
     #[inline]
     pub fn book_hit(&self, hit: &Hit, tally: &mut Tally) {
+        tally.hits += 1;
+        if !hit.books_arrival {
+            return;
+        }
         let s = self
             .reflectance
             .surface(self.facets[hit.triangle as usize].material);
         tally.incident += hit.power;
         tally.expected += hit.power * (s.kd + s.ks);
-        tally.hits += 1;
     }
 
     /// `DistribLight` (Figure 3a) over directions `dirs`: `PowerCalc` for each, then the power
@@ -724,6 +788,11 @@ impl Transport<'_> {
         HitLobe {
             ns: self.reflectance.surface(f.material).ns,
             glossy: hit.scales.specular != DVec3::ZERO,
+            floor: if hit.scales.diffuse == DVec3::ZERO {
+                LOBE_FLOOR
+            } else {
+                0.0
+            },
             factors: self.reflectance.lobe_factors(f.lobe[back as usize]),
             eps: 1e-5 * self.octree.leaf(leaf).side(),
         }
@@ -743,6 +812,18 @@ impl Transport<'_> {
         let w = self.dirs.as_slice()[i];
         let (wd, ws) = if lobe.glossy {
             let (wd, ws) = lobe_weights(w, hit.m, hit.r, lobe.ns);
+            if ws < lobe.floor {
+                // A specular part's direction in the lobe's far tail: not traced, its power
+                // booked with the lobe below the horizon.
+                let ws = match lobe.factors {
+                    Some(t) => ws * wd * t[i],
+                    None => ws,
+                };
+                if ws > 0.0 {
+                    out.tally().clipped += hit.scales.specular * ws as f64;
+                }
+                return;
+            }
             match lobe.factors {
                 Some(t) => (wd, ws * wd * t[i]),
                 None => (wd, ws),
@@ -1495,6 +1576,12 @@ pub const PATCH_SPLIT: usize = 2;
 /// sexels ([`Transport::patch_split`]): a wall that spans many sexels merges four times as many
 /// hits a patch, a small triangle keeps [`PATCH_SPLIT`].
 pub const LARGE_TRIANGLE: f32 = 4.0;
+
+/// The specular lobe weight (`cos^Ns` of the angle to the mirror direction, at most 1) below
+/// which a glossy arrival's specular part sends nothing into a direction: the power is booked
+/// with the lobe clipped by the horizon ([`Tally::clipped`], absorbed). At Ns = 50 the floor
+/// lies 40 degrees from the mirror direction, and the far tail holds under 1e-5 of the lobe.
+pub const LOBE_FLOOR: f32 = 1e-6;
 
 /// Intra-cell inter-reflection stops when a generation carries less than this fraction of the
 /// power that entered the cell (the rest is booked as truncation loss, and reported).

@@ -108,7 +108,8 @@ pub struct Tally {
     pub incident: DVec3,
     /// Power sent out of hits into directions (written, escaped or hitting again).
     pub reflected: DVec3,
-    /// Specular lobe power that fell below the horizon (absorbed, physically).
+    /// Specular lobe power that fell below the horizon (absorbed, physically), or in the lobe's
+    /// far tail, below [`crate::balance::LOBE_FLOOR`].
     pub clipped: DVec3,
     /// Power that left the root cube.
     pub escaped: DVec3,

@@ -109,6 +109,7 @@ mod tests {
             scales: Default::default(),
             triangle: 0,
             footprint: None,
+            books_arrival: true,
         }
     }
 

@@ -1,0 +1,191 @@
+//! Identities of the balance's kernels that the budget alone cannot show: a glossy arrival's
+//! diffuse and specular parts send what the whole arrival would (issue 15), and a patch holds
+//! the points it is named for, at either patch size.
+
+use fiat::glam::DVec3;
+use fiat::kernel::{Arrival, Hit, HitBins, Outlet, Tally, Transport};
+use fiat::{scenes, SolveOptions, Solver};
+use std::collections::HashMap;
+
+/// An outlet that sums what it is given per beam, and what escapes or meets a triangle.
+#[derive(Default)]
+struct Sums {
+    tally: Tally,
+    beams: HashMap<usize, DVec3>,
+    escaped: DVec3,
+    arrived: DVec3,
+}
+
+impl Outlet for Sums {
+    fn tally(&mut self) -> &mut Tally {
+        &mut self.tally
+    }
+    fn deposit(&mut self, _slot: usize, index: usize, power: DVec3) {
+        *self.beams.entry(index).or_default() += power;
+    }
+    fn hit(&mut self, arrival: Arrival) {
+        self.arrived += arrival.power;
+    }
+    fn escape(&mut self, power: DVec3) {
+        self.escaped += power;
+    }
+}
+
+fn solver(scene: &fiat::Scene) -> Solver {
+    let options = SolveOptions::default()
+        .with_directions(192)
+        .with_sexels(4)
+        .with_max_depth(2);
+    Solver::new(scene, options).unwrap()
+}
+
+/// Distributes `hits` of `leaf` into every direction, booking each, into one outlet.
+fn send(tr: &Transport<'_>, leaf: usize, hits: &[Hit]) -> Sums {
+    let mut out = Sums::default();
+    for h in hits {
+        tr.book_hit(h, &mut out.tally);
+        tr.distrib_light(leaf, h, 0..tr.dirs.len(), &mut out);
+    }
+    out
+}
+
+#[test]
+fn a_glossy_arrival_sends_in_two_parts_what_it_sends_whole() {
+    let scene = scenes::cornell_glossy();
+    let glossy = scene
+        .materials
+        .iter()
+        .position(|m| m.ks.max_element() > 0.0)
+        .unwrap() as u32;
+    let solver = solver(&scene);
+    let tr = solver.transport();
+    let power = DVec3::new(0.7, 1.1, 1.9);
+    let mut checked = 0;
+    for (ti, t) in scene.triangles.iter().enumerate() {
+        if t.material != glossy {
+            continue;
+        }
+        let tri = ti as u32;
+        let point = (t.triangle.v[0] + t.triangle.v[1] + t.triangle.v[2]) / 3.0;
+        let normal = tr.facets[ti].normal;
+        let leaf = tr.octree.locate(point, normal);
+        // Light travelling onto the front side, from several directions.
+        for d in (0..tr.dirs.len()).step_by(7) {
+            let travel = tr.dirs.get(d);
+            if travel.dot(normal) > -0.2 {
+                continue;
+            }
+            let arrival = Arrival {
+                triangle: tri,
+                dir: d as u32,
+                point,
+                power,
+                patch: tr.patch_of(leaf, tri, point),
+            };
+            let mut bins = HitBins::default();
+            bins.add(arrival, &tr);
+            // The arrival's power, once, however many bins share it.
+            assert!((bins.power() - power).abs().max_element() < 1e-15);
+            let mut parts = Vec::new();
+            bins.drain_into(&tr, leaf, &mut parts);
+            assert_eq!(parts.len(), 2, "a diffuse part and a specular part");
+            let mut whole = tr.make_hit(tri, parts[0].point, travel, power);
+            whole.footprint = parts[0].footprint;
+            let (a, b) = (send(&tr, leaf, &[whole]), send(&tr, leaf, &parts));
+            // Booked once: the same incident and expected power, one hit more.
+            assert_eq!(a.tally.incident, b.tally.incident);
+            assert_eq!(a.tally.expected, b.tally.expected);
+            assert_eq!(a.tally.hits + 1, b.tally.hits);
+            // What is sent or clipped is the same; the lobe's far tail moves from sent to
+            // clipped, a part in 1e-5 of the specular power at most.
+            let total = |s: &Sums| s.tally.reflected + s.tally.clipped;
+            assert!((total(&a) - total(&b)).abs().max_element() < 1e-12 * power.z);
+            let tail = b.tally.clipped - a.tally.clipped;
+            assert!(tail.min_element() >= -1e-15 && tail.max_element() < 1e-5 * power.z);
+            // And it goes to the same beams, escapes and triangles, to the tail.
+            let mut diff = (a.escaped - b.escaped).abs() + (a.arrived - b.arrived).abs();
+            for (k, p) in &a.beams {
+                diff += (*p - b.beams.get(k).copied().unwrap_or_default()).abs();
+            }
+            for (k, p) in &b.beams {
+                if !a.beams.contains_key(k) {
+                    diff += p.abs();
+                }
+            }
+            assert!(diff.max_element() <= 2e-5 * power.z, "{diff}");
+            checked += 1;
+        }
+    }
+    assert!(checked > 10, "{checked}");
+}
+
+#[test]
+fn a_diffuse_arrival_is_one_bin_and_is_booked_once() {
+    let scene = scenes::cornell_box();
+    let solver = solver(&scene);
+    let tr = solver.transport();
+    let t = &scene.triangles[0];
+    let point = (t.triangle.v[0] + t.triangle.v[1] + t.triangle.v[2]) / 3.0;
+    let normal = tr.facets[0].normal;
+    let leaf = tr.octree.locate(point, normal);
+    let d = (0..tr.dirs.len())
+        .find(|&d| tr.dirs.get(d).dot(normal) < -0.5)
+        .unwrap();
+    let mut bins = HitBins::default();
+    for k in 0..3 {
+        bins.add(
+            Arrival {
+                triangle: 0,
+                dir: d as u32,
+                point,
+                power: DVec3::splat(1.0 + k as f64),
+                patch: tr.patch_of(leaf, 0, point),
+            },
+            &tr,
+        );
+    }
+    assert_eq!(bins.len(), 1);
+    assert_eq!(bins.power(), DVec3::splat(6.0));
+    let mut hits = Vec::new();
+    bins.drain_into(&tr, leaf, &mut hits);
+    let out = send(&tr, leaf, &hits);
+    assert_eq!(out.tally.incident, DVec3::splat(6.0));
+}
+
+#[test]
+fn a_patch_holds_the_points_it_is_named_for() {
+    // The Cornell box's walls are whole-sexel patches, scene 1's small triangles half-sexel.
+    let mut splits = [0usize; 3];
+    for scene in [scenes::cornell_box(), scenes::scene1()] {
+        let solver = solver(&scene);
+        let tr = solver.transport();
+        for (ti, t) in scene.triangles.iter().enumerate().step_by(3) {
+            let tri = ti as u32;
+            let v = t.triangle.v;
+            for leaf in 0..tr.octree.leaves().len() {
+                if !tr.octree.leaf_triangles(leaf).contains(&tri) {
+                    continue;
+                }
+                splits[tr.patch_split(leaf, tri)] += 1;
+                let bounds = tr.octree.leaf(leaf).bounds;
+                for i in 0..=8 {
+                    for j in 0..=8 - i {
+                        let (a, b) = (i as f32 / 8.0, j as f32 / 8.0);
+                        let p = v[0] + (v[1] - v[0]) * a + (v[2] - v[0]) * b;
+                        if !bounds.contains(p) {
+                            continue;
+                        }
+                        let patch = tr.patch_of(leaf, tri, p);
+                        let (square, axis, width) = tr.patch_box(leaf, tri, patch);
+                        assert_eq!(axis, tr.facets[ti].dominant);
+                        assert!(square.contains(p), "{p} outside {square:?}");
+                        let side = tr.octree.leaf(leaf).side() / tr.layout.sexels() as f32;
+                        let n = tr.patch_split(leaf, tri) as f32;
+                        assert!((width - side / n).abs() <= 1e-6 * side);
+                    }
+                }
+            }
+        }
+    }
+    assert!(splits[1] > 0 && splits[2] > 0, "{splits:?}");
+}
