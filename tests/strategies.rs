@@ -320,6 +320,34 @@ fn a_panicking_worker_is_an_error_not_a_hang() {
 }
 
 #[test]
+fn the_setup_on_a_strategys_threads_is_the_serial_setup() {
+    // The area emitters' shot rays cast on the pool, booked in the samples' order: the
+    // setup's budget and field bit for bit those of one thread, which casts them in turn, at
+    // settings whose batches are cast in several parts (more rays than one cast takes) and in
+    // one. (Direction ownership's sums run in its own order, so one thread is the reference.)
+    for name in ["scene2a", "cornell"] {
+        let scene = scenes::by_name(name).unwrap();
+        for rays in [64, 1 << 16] {
+            let options = options(name, Normalisation::Exact).with_emission_rays(rays);
+            let mut one = DirectionOwnership::new(1).unwrap();
+            let serial = parallel::solver(&scene, options, &mut one).unwrap();
+            for threads in [2, 3] {
+                let mut strategy = DirectionOwnership::new(threads).unwrap();
+                let other = parallel::solver(&scene, options, &mut strategy).unwrap();
+                assert!(
+                    serial.budget() == other.budget(),
+                    "{name} x{threads}, {rays} rays: budget"
+                );
+                assert!(
+                    serial.field().pending() == other.field().pending(),
+                    "{name} x{threads}, {rays} rays: field"
+                );
+            }
+        }
+    }
+}
+
+#[test]
 fn direction_ownership_is_bit_identical_for_every_thread_count() {
     for normalisation in [Normalisation::Exact, Normalisation::UpperBound] {
         for name in scenes::NAMES {

@@ -339,7 +339,7 @@ impl HitBins {
     }
 
     /// Records every bin's power as intra-cell light, the beams' hits' bins too: for arrivals
-    /// that no beam holds (the shot first flight, [`Transport::shoot`]), so that what the
+    /// that no beam holds (the shot first flight, [`Transport::cast_sample`]), so that what the
     /// field holds still sums to what arrived.
     pub fn record_all(&self, tally: &mut Tally) {
         tally.intra.extend(self.booked().map(|b| (b.key, b.power)));
@@ -608,7 +608,7 @@ pub struct KernelConfig {
     /// ones: the first-flight solve ([`crate::Solver::first_flight`]), whose surfaces are all
     /// black, bins so that shading can subtract it from any material's bins.
     pub intra_by_direction: bool,
-    /// The area emitters' first flight was shot ([`Transport::shoot`]): the field holds none
+    /// The area emitters' first flight was shot ([`Transport::cast_sample`]): the field holds none
     /// of their direct light, so every way of shading adds it.
     pub shot_emission: bool,
 }

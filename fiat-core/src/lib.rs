@@ -60,6 +60,7 @@ pub mod reflectance;
 pub(crate) mod sampling;
 pub mod scene;
 pub mod scenes;
+pub mod setup;
 pub mod shade;
 pub mod shoot;
 pub mod solve;

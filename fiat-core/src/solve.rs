@@ -19,6 +19,8 @@ use crate::paths::BeamPaths;
 use crate::progress::Progress;
 use crate::reflectance::{Normalisation, Reflectance};
 use crate::scene::Scene;
+use crate::setup::{Serial, Setup};
+use crate::shoot::{Sample, Shot};
 use glam::{DVec3, Vec3};
 use std::f64::consts::PI;
 use std::ops::ControlFlow;
@@ -74,7 +76,7 @@ pub struct SolveOptions {
     /// solve of scene 2a costs 1.8 times the instructions, a render of scene 2 1.36 times.
     pub beam_footprints: bool,
     /// Rays an area emitter's sample point shoots its first flight as, in continuous
-    /// cosine-distributed directions, each to its first hit ([`crate::kernel::Transport::shoot`]);
+    /// cosine-distributed directions, each to its first hit ([`crate::kernel::Transport::cast_sample`]);
     /// 0..=2^20, 0 for the paper's `DistribLight` of the emission over the D directions. A
     /// triangle with more than 64 samples spreads 64 x this over them (at least 16 each).
     /// Default 1024: along the D directions a small emitter's light arrives as shifted spots
@@ -330,6 +332,9 @@ type SharedLight = (
 /// Emitter samples of one triangle that each shoot the full `emission_rays`.
 const FULL_SAMPLES: usize = 64;
 
+/// Shot rays cast at a time in the setup (their ends are held until booked: 64 bytes each).
+const CAST_RAYS: usize = 1 << 16;
+
 /// The fewest rays an emitter sample shoots when its triangle's budget is spread (scene 2a's
 /// emitter, 4,096 samples: block L1 2.84% at 16 rays a sample as at 256).
 const MIN_SAMPLE_RAYS: usize = 16;
@@ -337,22 +342,20 @@ const MIN_SAMPLE_RAYS: usize = 16;
 /// The generations of intra-cell light that a leaf's first-flight arrivals start (the bins of
 /// `light`, with its tally and hit storage): each generation's hits booked, then sent on by
 /// `distribute`; `source` sets the cut-off ([`Transport::generations`]).
-fn arrivals_generations<D>(
+fn arrivals_generations(
     tr: &Transport<'_>,
     leaf: usize,
     light: (&mut Tally, &mut HitBins, &mut Vec<Hit>),
     source: DVec3,
     pending: &mut [Vec3],
-    distribute: &mut D,
-) where
-    D: FnMut(&Transport<'_>, usize, &[Hit], &mut [Vec3], &mut Tally, &mut HitBins),
-{
+    setup: &mut impl Setup,
+) {
     let (tally, bins, store) = light;
     tr.generations(leaf, tally, bins, store, source, |hits, tally, bins| {
         for h in hits {
             tr.book_hit(h, tally);
         }
-        distribute(tr, leaf, hits, pending, tally, bins);
+        setup.distribute(tr, leaf, hits, pending, tally, bins);
     });
 }
 
@@ -386,21 +389,16 @@ impl Solver {
     /// Validates scene and options, builds the octree and light field, and puts the power of
     /// every source into the field.
     pub fn new(scene: &Scene, options: SolveOptions) -> Result<Solver> {
-        Self::new_with(scene, options, |tr, leaf, hits, pending, tally, bins| {
-            tr.distribute(leaf, hits, pending, tally, bins)
-        })
+        Self::new_with(scene, options, Serial)
     }
 
-    /// [`Solver::new`] with `distribute` doing the `DistribLight` of the area emitters (and of
-    /// their light's intra-cell generations), a batch of hits per leaf: the hook through which
-    /// a parallel strategy shares the setup's light transport. It must do what
-    /// [`Transport::distribute`] does.
-    pub fn new_with(
-        scene: &Scene,
-        options: SolveOptions,
-        distribute: impl FnMut(&Transport<'_>, usize, &[Hit], &mut [Vec3], &mut Tally, &mut HitBins),
-    ) -> Result<Solver> {
-        Self::construct(scene, options, distribute, false, None)
+    /// [`Solver::new`] with `setup` scheduling the first flight of the area emitters: the
+    /// `DistribLight` of their light (and of its intra-cell generations), a batch of hits per
+    /// leaf, and the casting of their shot rays ([`Setup`]). The hook through which a parallel
+    /// strategy shares the setup's light transport; it must do what the kernels do, and the
+    /// solver is then the same whatever it is ([`Serial`] runs it on the calling thread).
+    pub fn new_with(scene: &Scene, options: SolveOptions, setup: impl Setup) -> Result<Solver> {
+        Self::construct(scene, options, setup, false, None)
     }
 
     /// [`Solver::new_with`]; `first_flight` builds the black solve of
@@ -409,12 +407,12 @@ impl Solver {
     fn construct(
         scene: &Scene,
         options: SolveOptions,
-        distribute: impl FnMut(&Transport<'_>, usize, &[Hit], &mut [Vec3], &mut Tally, &mut HitBins),
+        setup: impl Setup,
         first_flight: bool,
         shared_paths: Option<Option<std::sync::Arc<BeamPaths>>>,
     ) -> Result<Solver> {
         let mut solver = Self::prepare(scene, options, first_flight, shared_paths)?;
-        solver.emit_area_lights(scene, distribute);
+        solver.emit_area_lights(scene, setup);
         for l in &scene.directional_lights {
             solver.inject_directional(l.direction, l.irradiance.as_dvec3());
         }
@@ -565,16 +563,8 @@ impl Solver {
                 let options = self.first_flight_options();
                 // The same geometry and options as this solver, which validated them; a
                 // failure here leaves shading without the split (the field's light as it is).
-                let distribute = |tr: &Transport<'_>,
-                                  leaf,
-                                  hits: &[Hit],
-                                  pending: &mut [Vec3],
-                                  tally: &mut Tally,
-                                  bins: &mut HitBins| {
-                    tr.distribute(leaf, hits, pending, tally, bins)
-                };
                 let paths = Some(self.paths.clone());
-                let mut first = Solver::construct(black, options, distribute, true, paths).ok()?;
+                let mut first = Solver::construct(black, options, Serial, true, paths).ok()?;
                 first.solve();
                 Some(Box::new(first))
             })
@@ -608,12 +598,9 @@ impl Solver {
 
     /// Each area emitter sends `pi Ke A` from its sample points (docs/design.md section 3). The
     /// samples are batched per leaf (in leaf order, triangle order within a leaf) and each batch
-    /// is distributed by `distribute`, then inter-reflected within the leaf.
-    fn emit_area_lights(
-        &mut self,
-        scene: &Scene,
-        mut distribute: impl FnMut(&Transport<'_>, usize, &[Hit], &mut [Vec3], &mut Tally, &mut HitBins),
-    ) {
+    /// is shot ([`Setup::cast`]) or distributed ([`Setup::distribute`]) by `setup`, then
+    /// inter-reflected within the leaf.
+    fn emit_area_lights(&mut self, scene: &Scene, mut setup: impl Setup) {
         let n = self.options.sexels;
         let rays = self.options.emission_rays;
         let spacing = self
@@ -648,6 +635,8 @@ impl Solver {
         }
         batches.sort_by_key(|&(leaf, _)| leaf);
         let mut hits: Vec<Hit> = Vec::new();
+        let mut samples: Vec<Sample> = Vec::new();
+        let mut shots: Vec<Vec<Shot>> = Vec::new();
         let mut start = 0;
         while start < batches.len() {
             let leaf = batches[start].0;
@@ -668,24 +657,39 @@ impl Solver {
                     transport: &tr,
                 };
                 let mut hand_over = |at: usize, a: Arrival| remote.push((at, a));
-                for h in &hits {
-                    let seed = (u64::from(h.triangle) << 32)
+                samples.clear();
+                samples.extend(hits.iter().map(|h| Sample {
+                    leaf,
+                    triangle: h.triangle,
+                    point: h.point,
+                    power: h.power,
+                    rays: per_sample[h.triangle as usize],
+                    seed: (u64::from(h.triangle) << 32)
                         ^ u64::from(h.point.x.to_bits())
                         ^ u64::from(h.point.y.to_bits()).rotate_left(21)
-                        ^ u64::from(h.point.z.to_bits()).rotate_left(42);
-                    tr.shoot(
-                        leaf,
-                        h.triangle,
-                        h.point,
-                        h.power,
-                        per_sample[h.triangle as usize],
-                        seed,
-                        &mut out,
-                        &mut hand_over,
-                    );
+                        ^ u64::from(h.point.z.to_bits()).rotate_left(42),
+                }));
+                // Cast a bounded number of rays at a time (their shots are held until booked),
+                // then book them in the samples' order: the same light however they were cast.
+                let mut first = 0;
+                while first < samples.len() {
+                    let (mut last, mut count) = (first, 0);
+                    while last < samples.len()
+                        && (last == first || count + samples[last].rays <= CAST_RAYS)
+                    {
+                        count += samples[last].rays;
+                        last += 1;
+                    }
+                    shots.iter_mut().for_each(Vec::clear);
+                    shots.resize_with(last - first, Vec::new);
+                    setup.cast(&tr, &samples[first..last], &mut shots);
+                    for (s, shot) in samples[first..last].iter().zip(&shots) {
+                        tr.book_shots(shot, s.share(), &mut out, &mut hand_over);
+                    }
+                    first = last;
                 }
             } else {
-                distribute(&tr, leaf, &hits, pending, tally, &mut bins);
+                setup.distribute(&tr, leaf, &hits, pending, tally, &mut bins);
             }
             // The shot rays' arrivals are held by no beam: kept as the cell's intra light.
             if rays > 0 {
@@ -695,7 +699,7 @@ impl Solver {
             let emitted = std::mem::take(&mut tally.reflected);
             let mut store = std::mem::take(&mut scratch.hits);
             let light = (&mut *tally, &mut bins, &mut store);
-            arrivals_generations(&tr, leaf, light, emitted, pending, &mut distribute);
+            arrivals_generations(&tr, leaf, light, emitted, pending, &mut setup);
             scratch.hits = store;
             scratch.bins = bins;
             self.cells[leaf].emitted += emitted;
@@ -723,7 +727,7 @@ impl Solver {
             tally.processed += source;
             let mut store = std::mem::take(&mut scratch.hits);
             let light = (&mut *tally, &mut bins, &mut store);
-            arrivals_generations(&tr, leaf, light, source, pending, &mut distribute);
+            arrivals_generations(&tr, leaf, light, source, pending, &mut setup);
             scratch.hits = store;
             scratch.bins = bins;
             self.merge(leaf, source);

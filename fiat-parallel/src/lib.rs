@@ -44,6 +44,8 @@ pub use threads::{available_cores, max_threads, pool, worker_count};
 
 use fiat_core::glam::Vec3;
 use fiat_core::kernel::{Hit, HitBins, Scratch, Tally, Transport};
+use fiat_core::setup::Setup;
+use fiat_core::shoot::{Sample, Shot};
 use fiat_core::{Budget, FiatError, Lub, Scene, Shader, SolveOptions, SolveReport, Solver};
 use std::ops::ControlFlow;
 
@@ -82,6 +84,19 @@ pub trait Strategy: Send {
         bins: &mut HitBins,
     ) {
         tr.distribute(leaf, hits, pending, tally, bins);
+    }
+    /// Casts the setup's shot rays ([`Setup::cast`]): each sample's with
+    /// [`Transport::cast_sample`], on the strategy's pool when it has one (the samples shared
+    /// among its threads), in turn otherwise. The shots are the same either way.
+    fn cast(&mut self, tr: &Transport<'_>, samples: &[Sample], shots: &mut [Vec<Shot>]) {
+        use rayon::prelude::*;
+        let each = |(s, out): (&Sample, &mut Vec<Shot>)| tr.cast_sample(s, out);
+        match self.pool() {
+            Some(pool) if pool.current_num_threads() > 1 => {
+                pool.install(|| samples.par_iter().zip(shots.par_iter_mut()).for_each(each));
+            }
+            _ => samples.iter().zip(shots.iter_mut()).for_each(each),
+        }
     }
     /// What the strategy counted so far, per thread.
     fn stats(&self) -> RunStats;
@@ -125,6 +140,10 @@ impl<S: Strategy + ?Sized> Strategy for Box<S> {
         bins: &mut HitBins,
     ) {
         (**self).distribute(tr, leaf, hits, pending, tally, bins);
+    }
+
+    fn cast(&mut self, tr: &Transport<'_>, samples: &[Sample], shots: &mut [Vec<Shot>]) {
+        (**self).cast(tr, samples, shots);
     }
 
     fn stats(&self) -> RunStats {
@@ -175,8 +194,29 @@ pub enum ParallelError {
     },
 }
 
-/// [`Solver::new`] with `strategy` distributing the area emitters' light, so that the setup's
-/// light transport runs on the strategy's threads too.
+/// A strategy scheduling a solver's setup ([`Setup`]).
+struct StrategySetup<'s>(&'s mut dyn Strategy);
+
+impl Setup for StrategySetup<'_> {
+    fn distribute(
+        &mut self,
+        tr: &Transport<'_>,
+        leaf: usize,
+        hits: &[Hit],
+        pending: &mut [Vec3],
+        tally: &mut Tally,
+        bins: &mut HitBins,
+    ) {
+        self.0.distribute(tr, leaf, hits, pending, tally, bins);
+    }
+
+    fn cast(&mut self, tr: &Transport<'_>, samples: &[Sample], shots: &mut [Vec<Shot>]) {
+        self.0.cast(tr, samples, shots);
+    }
+}
+
+/// [`Solver::new`] with `strategy` distributing the area emitters' light and casting their shot
+/// rays, so that the setup's light transport runs on the strategy's threads too.
 pub fn solver(
     scene: &Scene,
     options: SolveOptions,
@@ -184,9 +224,7 @@ pub fn solver(
 ) -> Result<Solver, ParallelError> {
     let name = strategy.name();
     guard(name, || {
-        Solver::new_with(scene, options, |tr, leaf, hits, pending, tally, bins| {
-            strategy.distribute(tr, leaf, hits, pending, tally, bins)
-        })
+        Solver::new_with(scene, options, StrategySetup(strategy))
     })?
     .map_err(ParallelError::from)
 }

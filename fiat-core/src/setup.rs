@@ -1,0 +1,51 @@
+//! How a solver's setup schedules the first flight of its area emitters (paper section 2;
+//! docs/design.md section 3): the hook through which a parallel strategy runs the setup's
+//! kernels on its threads. Owns the [`Setup`] trait only; the kernels it schedules are
+//! [`Transport::distribute`] and [`Transport::cast_sample`], and it must not touch the budget.
+
+use crate::balance::{Hit, HitBins, Transport};
+use crate::budget::Tally;
+use crate::shoot::{Sample, Shot};
+use glam::Vec3;
+
+/// The setup's light transport, scheduled by its implementor ([`crate::Solver::new_with`]);
+/// [`Serial`] runs it on the calling thread.
+pub trait Setup {
+    /// `DistribLight` of a batch of `hits` of `leaf` into every direction: what
+    /// [`Transport::distribute`] does.
+    fn distribute(
+        &mut self,
+        tr: &Transport<'_>,
+        leaf: usize,
+        hits: &[Hit],
+        pending: &mut [Vec3],
+        tally: &mut Tally,
+        bins: &mut HitBins,
+    );
+
+    /// Casts the rays of every sample: `shots[i]` (empty on entry) gets what
+    /// [`Transport::cast_sample`] appends for `samples[i]`. The default casts them in turn.
+    fn cast(&mut self, tr: &Transport<'_>, samples: &[Sample], shots: &mut [Vec<Shot>]) {
+        for (s, out) in samples.iter().zip(shots) {
+            tr.cast_sample(s, out);
+        }
+    }
+}
+
+/// The setup of [`crate::Solver::new`]: every kernel in turn, on the calling thread.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Serial;
+
+impl Setup for Serial {
+    fn distribute(
+        &mut self,
+        tr: &Transport<'_>,
+        leaf: usize,
+        hits: &[Hit],
+        pending: &mut [Vec3],
+        tally: &mut Tally,
+        bins: &mut HitBins,
+    ) {
+        tr.distribute(leaf, hits, pending, tally, bins);
+    }
+}
