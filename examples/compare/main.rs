@@ -115,7 +115,8 @@ pub struct Record {
     buffer_bytes: u64,
 }
 
-/// Times the strategy's balance_cell calls, so the serial remainder can be measured.
+/// Times the strategy's calls (balance_cell, and the setup's distribute and cast), so the
+/// serial remainder can be measured.
 struct Timed<'a> {
     inner: &'a mut dyn Strategy,
     inside: Duration,
@@ -155,8 +156,21 @@ impl Strategy for Timed<'_> {
         self.inner.distribute(tr, leaf, hits, pending, tally, bins);
         self.inside += t.elapsed();
     }
+    fn cast(
+        &mut self,
+        tr: &Transport<'_>,
+        samples: &[fiat::shoot::Sample],
+        shots: &mut [Vec<fiat::shoot::Shot>],
+    ) {
+        let t = Instant::now();
+        self.inner.cast(tr, samples, shots);
+        self.inside += t.elapsed();
+    }
     fn stats(&self) -> RunStats {
         self.inner.stats()
+    }
+    fn pool(&self) -> Option<&std::sync::Arc<parallel::rayon::ThreadPool>> {
+        self.inner.pool()
     }
 }
 
