@@ -306,6 +306,12 @@ fn run(args: Args, interrupt: Interrupt) -> Result<bool, Box<dyn std::error::Err
     if let Some(path) = &args.checkpoint {
         saves.write(&solver, path, false, &mut failures);
     }
+    // The first flight (which a solution file and the image need; a checkpoint holds it only
+    // if it was made before), its rays cast on the strategy's threads; after an interrupt the
+    // saves come first.
+    if let (Some(pool), false) = (strategy.pool(), interrupted) {
+        fiat::parallel::shading::first_flight_on(pool, &solver);
+    }
     if let Some(path) = &args.solution {
         saves.write(&solver, path, true, &mut failures);
     }

@@ -211,7 +211,11 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     let mut solver: Solver = fiat::parallel::solver(&scene, options, strategy.as_mut())?;
     let report = fiat::parallel::solve(&mut solver, strategy.as_mut())?;
     // What every view shares and no view changes, built once: the direct light's lists and the
-    // surface light (the first view would pay for them otherwise).
+    // surface light, and the first flight, its rays cast on the strategy's threads (the first
+    // view would pay for them otherwise).
+    if let Some(pool) = strategy.pool() {
+        fiat::parallel::shading::first_flight_on(pool, &solver);
+    }
     let _ = solver.light_view();
     let solve_s = solve_start.elapsed().as_secs_f64();
     eprintln!(

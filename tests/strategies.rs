@@ -348,6 +348,22 @@ fn the_setup_on_a_strategys_threads_is_the_serial_setup() {
 }
 
 #[test]
+fn the_first_flight_cast_on_a_pool_is_the_serial_first_flight() {
+    let scene = scenes::cornell_box();
+    let options = options("cornell", Normalisation::Exact);
+    let pool = parallel::pool(3, "test").unwrap();
+    let serial = Solver::new(&scene, options).unwrap();
+    let pooled = Solver::new(&scene, options).unwrap();
+    let a = serial.first_flight().unwrap();
+    let b = parallel::shading::first_flight_on(&pool, &pooled).unwrap();
+    assert!(a.budget() == b.budget(), "budget");
+    assert!(a.field().pending() == b.field().pending(), "pending");
+    assert!(a.field().gathered() == b.field().gathered(), "gathered");
+    // Made once: the solver's own first flight is the one made on the pool.
+    assert!(std::ptr::eq(pooled.first_flight().unwrap(), b));
+}
+
+#[test]
 fn direction_ownership_is_bit_identical_for_every_thread_count() {
     for normalisation in [Normalisation::Exact, Normalisation::UpperBound] {
         for name in scenes::NAMES {

@@ -12,7 +12,7 @@ use glam::Vec3;
 /// [`Serial`] runs it on the calling thread.
 pub trait Setup {
     /// `DistribLight` of a batch of `hits` of `leaf` into every direction: what
-    /// [`Transport::distribute`] does.
+    /// [`Transport::distribute`] does (the default calls it).
     fn distribute(
         &mut self,
         tr: &Transport<'_>,
@@ -21,7 +21,9 @@ pub trait Setup {
         pending: &mut [Vec3],
         tally: &mut Tally,
         bins: &mut HitBins,
-    );
+    ) {
+        tr.distribute(leaf, hits, pending, tally, bins);
+    }
 
     /// Casts the rays of every sample: `shots[i]` (empty on entry) gets what
     /// [`Transport::cast_sample`] appends for `samples[i]`. The default casts them in turn.
@@ -36,16 +38,4 @@ pub trait Setup {
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Serial;
 
-impl Setup for Serial {
-    fn distribute(
-        &mut self,
-        tr: &Transport<'_>,
-        leaf: usize,
-        hits: &[Hit],
-        pending: &mut [Vec3],
-        tally: &mut Tally,
-        bins: &mut HitBins,
-    ) {
-        tr.distribute(leaf, hits, pending, tally, bins);
-    }
-}
+impl Setup for Serial {}

@@ -557,6 +557,12 @@ impl Solver {
     /// Shading subtracts it from the field and adds direct light exactly instead
     /// ([`crate::direct`]). `None` in a first-flight solver itself.
     pub fn first_flight(&self) -> Option<&Solver> {
+        self.first_flight_with(Serial)
+    }
+
+    /// [`Self::first_flight`], its setup scheduled by `setup` if it is made now (a parallel
+    /// caller's pool casting its shot rays): the same solve either way.
+    pub fn first_flight_with(&self, setup: impl Setup) -> Option<&Solver> {
         let black = self.black.as_ref()?;
         self.first_flight
             .get_or_init(|| {
@@ -564,7 +570,7 @@ impl Solver {
                 // The same geometry and options as this solver, which validated them; a
                 // failure here leaves shading without the split (the field's light as it is).
                 let paths = Some(self.paths.clone());
-                let mut first = Solver::construct(black, options, Serial, true, paths).ok()?;
+                let mut first = Solver::construct(black, options, setup, true, paths).ok()?;
                 first.solve();
                 Some(Box::new(first))
             })

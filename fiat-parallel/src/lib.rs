@@ -89,14 +89,7 @@ pub trait Strategy: Send {
     /// [`Transport::cast_sample`], on the strategy's pool when it has one (the samples shared
     /// among its threads), in turn otherwise. The shots are the same either way.
     fn cast(&mut self, tr: &Transport<'_>, samples: &[Sample], shots: &mut [Vec<Shot>]) {
-        use rayon::prelude::*;
-        let each = |(s, out): (&Sample, &mut Vec<Shot>)| tr.cast_sample(s, out);
-        match self.pool() {
-            Some(pool) if pool.current_num_threads() > 1 => {
-                pool.install(|| samples.par_iter().zip(shots.par_iter_mut()).for_each(each));
-            }
-            _ => samples.iter().zip(shots.iter_mut()).for_each(each),
-        }
+        shading::cast_on(self.pool().map(|p| &**p), tr, samples, shots);
     }
     /// What the strategy counted so far, per thread.
     fn stats(&self) -> RunStats;

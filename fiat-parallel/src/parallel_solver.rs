@@ -78,6 +78,7 @@ impl<S: Strategy> ParallelSolver<S> {
     pub fn shade_with(&self, camera: Camera, options: ShadeOptions) -> Result<Lub, ParallelError> {
         Ok(match self.strategy.pool() {
             Some(pool) => {
+                crate::shading::first_flight_on(pool, &self.solver);
                 let shader =
                     crate::shading::shader_on(pool, &self.solver.transport(), camera, options)?;
                 let mut lub = shader.new_lub();

@@ -1,9 +1,12 @@
 //! Parallel shading (paper section 7): every pixel is independent, so threads need no locks.
+//! Also the first flight that shading needs, its shot rays cast on the shading pool.
 
 use fiat_core::glam::Vec3;
 use fiat_core::kernel::Transport;
+use fiat_core::setup::Setup;
 use fiat_core::shade::LightView;
-use fiat_core::{Camera, Lub, ShadeOptions, Shader};
+use fiat_core::shoot::{Sample, Shot};
+use fiat_core::{Camera, Lub, ShadeOptions, Shader, Solver};
 use rayon::prelude::*;
 use std::sync::Arc;
 
@@ -91,6 +94,39 @@ pub fn shader_on(
             })
     })?;
     Shader::from_eye_rays(tr, camera, options, visible)
+}
+
+/// Casts the setup's shot rays of `samples` ([`fiat_core::setup::Setup::cast`]) on `pool`
+/// when it has several threads, in turn otherwise: the same shots either way.
+pub fn cast_on(
+    pool: Option<&rayon::ThreadPool>,
+    tr: &Transport<'_>,
+    samples: &[Sample],
+    shots: &mut [Vec<Shot>],
+) {
+    let each = |(s, out): (&Sample, &mut Vec<Shot>)| tr.cast_sample(s, out);
+    match pool {
+        Some(pool) if pool.current_num_threads() > 1 => {
+            pool.install(|| samples.par_iter().zip(shots.par_iter_mut()).for_each(each));
+        }
+        _ => samples.iter().zip(shots.iter_mut()).for_each(each),
+    }
+}
+
+/// The setup of a solve on `pool`'s threads: its shot rays cast there, the rest serial.
+struct OnPool<'p>(&'p rayon::ThreadPool);
+
+impl Setup for OnPool<'_> {
+    fn cast(&mut self, tr: &Transport<'_>, samples: &[Sample], shots: &mut [Vec<Shot>]) {
+        cast_on(Some(self.0), tr, samples, shots);
+    }
+}
+
+/// `solver`'s first flight (the black solve whose light shading replaces by direct light,
+/// [`Solver::first_flight`]), its shot rays cast on `pool` if it is made now: call it before
+/// the first view so that the view does not make it on one thread. The same solve either way.
+pub fn first_flight_on<'s>(pool: &rayon::ThreadPool, solver: &'s Solver) -> Option<&'s Solver> {
+    solver.first_flight_with(OnPool(pool))
 }
 
 /// What a parallel shading pass did.
