@@ -191,7 +191,7 @@ fn bin_key(key: &IntraKey, patch: u32) -> BinKey {
 /// A glossy arrival is split in two bins: its diffuse part, which does not depend on where the
 /// light came from, shares the side's bin with every other direction's, and its specular part
 /// keeps a bin per incoming direction, sent only into the directions where its lobe is above
-/// [`LOBE_FLOOR`]. Scene 1 (600 small shiny triangles) solved 2.9 times faster, its image the
+/// [`LOBE_FLOOR`]. Scene 1 (600 small shiny triangles) solved 2.2-2.9 times faster, its image the
 /// same to 0.01 points (docs/speed.md).
 ///
 /// The first generation of a balance is the beams' own hits ([`Transport::trace_beam`]),
