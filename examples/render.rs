@@ -266,6 +266,15 @@ fn run(args: Args, interrupt: Interrupt) -> Result<bool, Box<dyn std::error::Err
     }
 
     let mut strategy = fiat::parallel::by_name(&args.solve.strategy, threads)?;
+    // A large scene's setup takes seconds (the octree, every beam's path, the emitters' first
+    // flight, the shading's tables): a spinner with the time says it is under way.
+    let spinner = Spinner::start(ProgressStyle::with_template(
+        "{elapsed_precise} {spinner} {msg}",
+    )?);
+    spinner.set_message(format!(
+        "setting up {} triangles: octree, beam paths, the emitters' first flight",
+        scene.triangles.len()
+    ));
     let built = match from_file {
         Some(path) => Solver::resume_with(&scene, options, path).map_err(Into::into),
         None => fiat::parallel::solver(&scene, options, strategy.as_mut()),
@@ -279,14 +288,18 @@ fn run(args: Args, interrupt: Interrupt) -> Result<bool, Box<dyn std::error::Err
         e => Box::<dyn std::error::Error>::from(e),
     })?;
     if let Some(path) = from_file {
-        eprintln!(
-            "loaded {} ({} balances so far)",
-            path.display(),
-            solver.balances()
-        );
+        spinner.suspend(|| {
+            eprintln!(
+                "loaded {} ({} balances so far)",
+                path.display(),
+                solver.balances()
+            )
+        });
     }
     solver.set_interrupt(interrupt.clone());
+    spinner.set_message("setting up the shading: the leaves the eye rays see, shadow lists");
     let shader = Shader::new(&solver.transport(), camera, shade)?;
+    drop(spinner);
     let setup = start.elapsed().as_secs_f64();
     let mut failures: Vec<String> = Vec::new();
     let mut saves = Saves::default();
@@ -538,6 +551,32 @@ impl Saves {
                 self.bytes = bytes;
             }
         }
+    }
+}
+
+/// A spinner on stderr while the setup runs, cleared when dropped (on an error too, so that
+/// the error is the last line).
+struct Spinner(ProgressBar);
+
+impl Spinner {
+    fn start(style: ProgressStyle) -> Self {
+        let bar = ProgressBar::new_spinner();
+        bar.set_style(style);
+        bar.enable_steady_tick(std::time::Duration::from_millis(200));
+        Spinner(bar)
+    }
+}
+
+impl std::ops::Deref for Spinner {
+    type Target = ProgressBar;
+    fn deref(&self) -> &ProgressBar {
+        &self.0
+    }
+}
+
+impl Drop for Spinner {
+    fn drop(&mut self) {
+        self.0.finish_and_clear();
     }
 }
 

@@ -189,3 +189,125 @@ fn a_patch_holds_the_points_it_is_named_for() {
     }
     assert!(splits[1] > 0 && splits[2] > 0, "{splits:?}");
 }
+
+/// The floor leaf of a terrain room under `(x, z)`, its grouped facets there, and a direction
+/// of travel onto the floor.
+fn floor_leaf(tr: &Transport<'_>, scene: &fiat::Scene, x: f32, z: f32) -> (usize, Vec<u32>, u32) {
+    let below = fiat::glam::Vec3::new(x, 0.06, z);
+    let leaf = tr.octree.locate(below, fiat::glam::Vec3::Y);
+    let grouped: Vec<u32> = tr
+        .octree
+        .leaf_triangles(leaf)
+        .iter()
+        .copied()
+        .filter(|&t| tr.facets[t as usize].group.is_some())
+        .filter(|&t| {
+            let v = scene.triangles[t as usize].triangle.v;
+            tr.octree
+                .leaf(leaf)
+                .bounds
+                .contains((v[0] + v[1] + v[2]) / 3.0)
+        })
+        .collect();
+    let d = (0..tr.dirs.len())
+        .find(|&d| tr.dirs.get(d).y < -0.9)
+        .unwrap() as u32;
+    (leaf, grouped, d)
+}
+
+#[test]
+fn small_parallel_facets_merge_their_hits_and_keep_their_own_records() {
+    // A floor of 4,500 small triangles: a leaf holds dozens, and those of one bucket of
+    // normals (facet_groups) are one bin per patch, however many of them a patch holds.
+    let scene = scenes::terrain_room("t", 48);
+    let solver = solver(&scene);
+    let tr = solver.transport();
+    let (leaf, grouped, d) = floor_leaf(&tr, &scene, 0.3, 0.6);
+    assert!(grouped.len() > 20, "{} grouped facets", grouped.len());
+    let travel = tr.dirs.get(d as usize);
+    for intra in [false, true] {
+        let mut bins = HitBins::default();
+        // Each bin's key and the points merged into it, in first-arrival order.
+        let mut keys: Vec<((u32, u32), Vec<fiat::glam::Vec3>)> = Vec::new();
+        let mut arrivals = Vec::new();
+        for (k, &tri) in grouped.iter().enumerate() {
+            let v = scene.triangles[tri as usize].triangle.v;
+            let point = (v[0] + v[1] + v[2]) / 3.0;
+            let patch = if intra {
+                Arrival::GROUPED_INTRA | tr.square_of(leaf, tri, point, fiat::kernel::GROUP_SQUARES)
+            } else {
+                tr.patch_of(leaf, tri, point)
+            };
+            let power = DVec3::splat(1.0 + k as f64 % 3.0);
+            let rep = tr.facets[tri as usize].group.unwrap();
+            let same_side = travel.dot(tr.facets[rep as usize].normal) < 0.0;
+            let key = (if same_side { rep } else { tri }, patch);
+            match keys.iter_mut().find(|k| k.0 == key) {
+                Some(k) => k.1.push(point),
+                None => keys.push((key, vec![point])),
+            }
+            arrivals.push((tri, point, power));
+            bins.add(
+                Arrival {
+                    triangle: tri,
+                    dir: d,
+                    point,
+                    power,
+                    patch,
+                },
+                &tr,
+            );
+        }
+        let total: DVec3 = arrivals.iter().map(|a| a.2).sum();
+        assert_eq!(bins.len(), keys.len(), "one bin a group and patch");
+        assert!(bins.len() * 2 < grouped.len(), "{} bins", bins.len());
+        assert!((bins.power() - total).abs().max_element() < 1e-12);
+        // Shading's records keep every facet's own light.
+        let mut tally = Tally::default();
+        if intra {
+            bins.record(&mut tally);
+        } else {
+            bins.record_all(&mut tally);
+        }
+        assert_eq!(tally.intra.len(), arrivals.len());
+        for (key, power) in &tally.intra {
+            let own = arrivals.iter().find(|a| a.0 == key.triangle).unwrap();
+            assert_eq!(*power, own.2, "the record of facet {}", key.triangle);
+        }
+        // The hits carry the power, each from above every arrival merged into it (along its
+        // normal, on the lit side), inside the leaf.
+        let mut hits = Vec::new();
+        bins.drain_into(&tr, leaf, &mut hits);
+        let sent: DVec3 = hits.iter().map(|h| h.power).sum();
+        assert!((sent - total).abs().max_element() < 1e-12);
+        let bounds = tr.octree.leaf(leaf).bounds;
+        assert_eq!(hits.len(), keys.len());
+        for (h, (key, points)) in hits.iter().zip(&keys) {
+            assert_eq!(h.triangle, key.0);
+            assert!(bounds.contains(h.point));
+            assert_eq!(h.footprint.is_some(), !intra);
+            let n = tr.facets[h.triangle as usize].normal;
+            for p in points {
+                assert!(n.dot(h.point) >= n.dot(*p) - 1e-6, "under an arrival");
+            }
+        }
+        // Distributed, they send out what they received times the floor's reflectance.
+        let out = send(&tr, leaf, &hits);
+        assert!((out.tally.incident - total).abs().max_element() < 1e-12);
+        let kd = scene.materials[scene.triangles[grouped[0] as usize].material as usize].kd;
+        let expect = total * kd.as_dvec3();
+        assert!((out.tally.reflected - expect).abs().max_element() < 1e-9 * total.x);
+    }
+}
+
+#[test]
+fn a_room_of_grouped_facets_keeps_its_books() {
+    // The budget of a solve whose floor merges its facets' hits balances as any other.
+    let scene = scenes::terrain_room("t", 32);
+    let mut solver = solver(&scene);
+    let grouped = fiat::core::facet_groups::grouped(solver.transport().facets);
+    assert!(grouped > 1000, "{grouped} grouped facets");
+    solver.solve();
+    let b = solver.report().budget;
+    assert!(b.relative_imbalance() < 1e-9, "{}", b.relative_imbalance());
+}

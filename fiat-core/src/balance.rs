@@ -40,6 +40,9 @@ pub struct Facet {
     /// The triangle's area projected along `dominant`: how many patches it can fill
     /// ([`Transport::patch_split`]).
     pub projected_area: f32,
+    /// The representative of the group of small, nearly parallel facets whose hits merge with
+    /// this one's, patch by patch ([`crate::facet_groups`]); `None`: merged on its own.
+    pub group: Option<u32>,
 }
 
 /// The axis `n` is most nearly along (the first of equals).
@@ -86,6 +89,7 @@ impl Facet {
                         reflectance.side_lobe(dirs, t.material, normal),
                         reflectance.side_lobe(dirs, t.material, -normal),
                     ],
+                    group: None,
                 }
             })
             .collect()
@@ -144,6 +148,18 @@ pub struct Arrival {
 impl Arrival {
     /// The `patch` of intra-cell light: no patch, the whole part of the triangle in the cell.
     pub const INTRA: u32 = u32::MAX;
+    /// The bit that marks the `patch` of intra-cell light on a grouped facet
+    /// ([`Facet::group`]): the rest is the square of a [`GROUP_SQUARES`] grid across the leaf
+    /// that holds the point ([`Transport::square_of`]), so that the group's light stays near
+    /// where it arrived.
+    pub const GROUPED_INTRA: u32 = 1 << 31;
+
+    /// Whether a `patch` is a beam's hit's (the balance's first generation).
+    #[inline]
+    #[must_use]
+    pub fn is_beams(patch: u32) -> bool {
+        patch & Self::GROUPED_INTRA == 0
+    }
 }
 
 /// Which part of its surface's reflectance a bin sends on.
@@ -172,6 +188,12 @@ struct Bin {
     /// centroid can lie under the block).
     moment: DVec3,
     weight: f64,
+    /// The bin merges arrivals of a group of facets ([`Facet::group`]) and leaves from above
+    /// their mean point; `low` and `high` are the arrivals' lowest and highest heights along
+    /// the bin's triangle's normal.
+    grouped: bool,
+    low: f32,
+    high: f32,
 }
 
 /// The index key of a bin: triangle and side, incoming direction (or `u32::MAX`), patch.
@@ -215,10 +237,21 @@ fn bin_key(key: &IntraKey, patch: u32) -> BinKey {
 /// leaves from a fixed point, so its light is linear in its arrivals. The merge moves light
 /// within one triangle of one cell, an error of the order of the cell size; power is conserved
 /// exactly.
+///
+/// Arrivals on a grouped facet ([`Facet::group`]: small, diffuse, nearly parallel to others of
+/// its material) merge with the whole group's, per patch (a beam's hit) or per square of
+/// [`GROUP_SQUARES`] to the leaf's side (intra-cell light), and leave by the representative's normal from
+/// the power-weighted mean point lifted to the highest arrival on the lit side, so that no
+/// ray starts under a neighbour of the group. Shading still reads the intra-cell light of each
+/// facet: those arrivals are recorded by their own facet as well.
 #[derive(Clone, Debug, Default)]
 pub struct HitBins {
     index: std::collections::HashMap<BinKey, u32>,
     bins: Vec<Bin>,
+    /// The arrivals on grouped facets by their own key, and whether they are beams' hits, for
+    /// the books of intra-cell light ([`Self::record`]), in first-arrival order.
+    records: Vec<(IntraKey, bool, DVec3)>,
+    record_index: std::collections::HashMap<(BinKey, bool), u32>,
 }
 
 impl HitBins {
@@ -229,7 +262,37 @@ impl HitBins {
     #[inline]
     pub fn add(&mut self, a: Arrival, tr: &Transport<'_>) {
         let f = &tr.facets[a.triangle as usize];
-        let back = tr.dirs.get(a.dir as usize).dot(f.normal) > 0.0;
+        let travel = tr.dirs.get(a.dir as usize);
+        let back = travel.dot(f.normal) > 0.0;
+        if let Some(rep) = f.group {
+            // A grouped facet is diffuse: one bin a side (per direction only for the first
+            // flight's black copy). An arrival that the representative would see from its
+            // other side (grazing, between two buckets' worth of tilt) keeps its own facet.
+            let dir = if tr.config.intra_by_direction {
+                a.dir
+            } else {
+                u32::MAX
+            };
+            let r = &tr.facets[rep as usize];
+            let triangle = if (travel.dot(r.normal) > 0.0) == back {
+                rep
+            } else {
+                a.triangle
+            };
+            let height = tr.facets[triangle as usize].normal.dot(a.point);
+            let key = IntraKey {
+                triangle,
+                back,
+                dir,
+            };
+            self.put(key, Part::Whole, &a, Some(height));
+            let own = IntraKey {
+                triangle: a.triangle,
+                ..key
+            };
+            self.note(own, Arrival::is_beams(a.patch), a.power);
+            return;
+        }
         let surface = tr.reflectance.surface(f.material);
         let glossy = surface.is_glossy();
         let key = |dir| IntraKey {
@@ -238,26 +301,42 @@ impl HitBins {
             dir,
         };
         if tr.config.intra_by_direction {
-            self.put(key(a.dir), Part::Whole, &a);
+            self.put(key(a.dir), Part::Whole, &a, None);
         } else if glossy {
             if surface.kd != DVec3::ZERO {
-                self.put(key(u32::MAX), Part::Diffuse, &a);
+                self.put(key(u32::MAX), Part::Diffuse, &a, None);
             }
-            self.put(key(a.dir), Part::Specular, &a);
+            self.put(key(a.dir), Part::Specular, &a, None);
         } else {
             // A diffuse bin keeps the first arrival's direction: only its side matters.
-            self.put(key(u32::MAX), Part::Whole, &a);
+            self.put(key(u32::MAX), Part::Whole, &a, None);
         }
     }
 
-    /// Adds arrival `a` to the bin of `key` and `a`'s patch, which sends `part`.
+    /// Books arrival power `power` on the grouped facet of `key` (a beam's hit if `beams`) for
+    /// the records of intra-cell light.
     #[inline]
-    fn put(&mut self, key: IntraKey, part: Part, a: &Arrival) {
+    fn note(&mut self, key: IntraKey, beams: bool, power: DVec3) {
+        let next = self.records.len() as u32;
+        let i = *self
+            .record_index
+            .entry((bin_key(&key, 0), beams))
+            .or_insert(next) as usize;
+        if i == self.records.len() {
+            self.records.push((key, beams, DVec3::ZERO));
+        }
+        self.records[i].2 += power;
+    }
+
+    /// Adds arrival `a` to the bin of `key` and `a`'s patch, which sends `part`; `height`: the
+    /// bin is a group's, and this is the arrival's height along its triangle's normal.
+    #[inline]
+    fn put(&mut self, key: IntraKey, part: Part, a: &Arrival, height: Option<f32>) {
         let next = self.bins.len() as u32;
         let i = *self.index.entry(bin_key(&key, a.patch)).or_insert(next) as usize;
         if i == self.bins.len() {
             self.bins.push(Bin {
-                triangle: a.triangle,
+                triangle: key.triangle,
                 dir: a.dir,
                 patch: a.patch,
                 key,
@@ -265,6 +344,9 @@ impl HitBins {
                 power: DVec3::ZERO,
                 moment: DVec3::ZERO,
                 weight: 0.0,
+                grouped: height.is_some(),
+                low: f32::INFINITY,
+                high: f32::NEG_INFINITY,
             });
         }
         let b = &mut self.bins[i];
@@ -274,6 +356,10 @@ impl HitBins {
             b.moment += a.point.as_dvec3() * w;
             b.weight += w;
         }
+        if let Some(h) = height {
+            b.low = b.low.min(h);
+            b.high = b.high.max(h);
+        }
     }
 
     /// Bytes the bins hold (their storage and index), for the strategies' buffer counters.
@@ -281,7 +367,12 @@ impl HitBins {
     pub fn bytes(&self) -> u64 {
         let bin = std::mem::size_of::<Bin>();
         let entry = std::mem::size_of::<(BinKey, u32)>() + 1;
-        (self.bins.capacity() * bin + self.index.capacity() * entry) as u64
+        let record = std::mem::size_of::<(IntraKey, bool, DVec3)>();
+        let record_entry = std::mem::size_of::<((BinKey, bool), u32)>() + 1;
+        (self.bins.capacity() * bin
+            + self.index.capacity() * entry
+            + self.records.capacity() * record
+            + self.record_index.capacity() * record_entry) as u64
     }
 
     /// Whether there is no arrival.
@@ -319,6 +410,11 @@ impl HitBins {
             into.power += b.power;
             into.moment += b.moment;
             into.weight += b.weight;
+            into.low = into.low.min(b.low);
+            into.high = into.high.max(b.high);
+        }
+        for &(key, beams, power) in &other.records {
+            self.note(key, beams, power);
         }
     }
 
@@ -326,6 +422,8 @@ impl HitBins {
     pub fn clear(&mut self) {
         self.bins.clear();
         self.index.clear();
+        self.records.clear();
+        self.record_index.clear();
     }
 
     /// Books every bin of intra-cell light as light that arrived (for shading, see
@@ -333,8 +431,14 @@ impl HitBins {
     pub fn record(&self, tally: &mut Tally) {
         tally.intra.extend(
             self.booked()
-                .filter(|b| b.patch == Arrival::INTRA)
+                .filter(|b| b.patch == Arrival::INTRA && !b.grouped)
                 .map(|b| (b.key, b.power)),
+        );
+        tally.intra.extend(
+            self.records
+                .iter()
+                .filter(|r| !r.1)
+                .map(|&(key, _, power)| (key, power)),
         );
     }
 
@@ -342,13 +446,20 @@ impl HitBins {
     /// that no beam holds (the shot first flight, [`Transport::cast_sample`]), so that what the
     /// field holds still sums to what arrived.
     pub fn record_all(&self, tally: &mut Tally) {
-        tally.intra.extend(self.booked().map(|b| (b.key, b.power)));
+        tally.intra.extend(
+            self.booked()
+                .filter(|b| !b.grouped)
+                .map(|b| (b.key, b.power)),
+        );
+        tally
+            .intra
+            .extend(self.records.iter().map(|&(key, _, power)| (key, power)));
     }
 
     /// Whether the bins hold beams' hits (a balance's first generation), not intra-cell light.
     #[must_use]
     pub fn is_primary(&self) -> bool {
-        self.bins.iter().any(|b| b.patch != Arrival::INTRA)
+        self.bins.iter().any(|b| Arrival::is_beams(b.patch))
     }
 
     /// Number of bins (at most one per triangle side, or per side and incoming direction on
@@ -396,7 +507,23 @@ impl HitBins {
         let bounds = tr.octree.leaf(leaf).bounds;
         let tri = &tr.facets[b.triangle as usize].triangle;
         let travel = tr.dirs.get(b.dir as usize);
-        if b.patch != Arrival::INTRA {
+        if b.grouped && b.weight > 0.0 {
+            // A group's bin: from its mean point, lifted along the normal to its highest
+            // arrival on the lit side (the mean of a bumpy patch lies under its crests), by
+            // the representative's normal; a patch of beams' hits leaves as a tube.
+            let n = tr.facets[b.triangle as usize].normal;
+            let mean = (b.moment / b.weight).as_vec3();
+            let h = if travel.dot(n) < 0.0 { b.high } else { b.low };
+            let point = (mean + n * (h - n.dot(mean))).clamp(bounds.min, bounds.max);
+            let mut hit = tr.make_hit(b.triangle, point, travel, b.power);
+            if Arrival::is_beams(b.patch) {
+                let (_, axis, width) = tr.patch_box(leaf, b.triangle, b.patch);
+                hit.footprint = Some((axis, width));
+            }
+            hits.push(hit);
+            return;
+        }
+        if Arrival::is_beams(b.patch) {
             let (patch, axis, width) = tr.patch_box(leaf, b.triangle, b.patch);
             let point = if b.weight > 0.0 {
                 (b.moment / b.weight).as_vec3()
@@ -844,12 +971,18 @@ impl Transport<'_> {
         match self.beam_intersect(leaf, &ray, lobe.eps, Some(hit.triangle)) {
             Some((t, tri)) => {
                 out.tally().directions_written += 1;
+                let point = ray.at(t);
+                let patch = if self.facets[tri as usize].group.is_some() {
+                    Arrival::GROUPED_INTRA | self.square_of(leaf, tri, point, GROUP_SQUARES)
+                } else {
+                    Arrival::INTRA
+                };
                 out.hit(Arrival {
                     triangle: tri,
                     dir: i as u32,
-                    point: ray.at(t),
+                    point,
                     power: p,
-                    patch: Arrival::INTRA,
+                    patch,
                 });
             }
             None => match hit.footprint {
@@ -1360,10 +1493,22 @@ impl Transport<'_> {
     #[inline]
     #[must_use]
     pub fn patch_of(&self, leaf: usize, tri: u32, p: Vec3) -> u32 {
+        self.square_of(
+            leaf,
+            tri,
+            p,
+            self.layout.sexels() * self.patch_split(leaf, tri),
+        )
+    }
+
+    /// The square of an `n x n` grid across triangle `tri`'s dominant axis in `leaf` that
+    /// holds `p`, numbered `i + n j` ([`Self::patch_of`]).
+    #[inline]
+    #[must_use]
+    pub fn square_of(&self, leaf: usize, tri: u32, p: Vec3, n: usize) -> u32 {
         let a = self.facets[tri as usize].dominant;
         let (u, v) = ((a + 1) % 3, (a + 2) % 3);
         let l = self.octree.leaf(leaf);
-        let n = self.layout.sexels() * self.patch_split(leaf, tri);
         let step = l.side() / n as f32;
         let cell = |x: usize| (((p[x] - l.bounds.min[x]) / step) as usize).min(n - 1);
         (cell(u) + n * cell(v)) as u32
@@ -1576,6 +1721,12 @@ pub const PATCH_SPLIT: usize = 2;
 /// sexels ([`Transport::patch_split`]): a wall that spans many sexels merges four times as many
 /// hits a patch, a small triangle keeps [`PATCH_SPLIT`].
 pub const LARGE_TRIANGLE: f32 = 4.0;
+
+/// Squares to a leaf's side in which the intra-cell light of a group of facets is merged
+/// ([`HitBins`], [`crate::facet_groups`]). A sexel's size made the 1k-triangle room's bins of
+/// intra-cell light 2.3 times as many as one per triangle (its triangles span two sexels);
+/// half the leaf's side keeps them fewer at every size of triangle.
+pub const GROUP_SQUARES: usize = 2;
 
 /// The specular lobe weight (`cos^Ns` of the angle to the mirror direction, at most 1) below
 /// which a glossy arrival's specular part sends nothing into a direction: the power is booked

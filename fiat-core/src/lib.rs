@@ -39,6 +39,7 @@ pub mod crossing;
 pub mod direct;
 pub mod directions;
 pub mod error;
+pub mod facet_groups;
 pub mod field;
 pub mod gather_cache;
 pub mod geometry;
@@ -89,7 +90,7 @@ pub use solve::{SolveOptions, SolveReport, Solver, StopReason};
 pub mod kernel {
     pub use crate::balance::{
         Arrival, BeamAt, Destination, DirectOutlet, Entry, Facet, Hit, HitBins, KernelConfig,
-        Outlet, Scratch, SegmentEnd, Transport,
+        Outlet, Scratch, SegmentEnd, Transport, GROUP_SQUARES,
     };
     pub use crate::budget::{CellBudget, Tally};
     pub use crate::crossing::FaceCrossings;

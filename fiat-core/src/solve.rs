@@ -474,7 +474,20 @@ impl Solver {
         }
         let field = LightField::new(layout);
         let mut reflectance = Reflectance::new(&scene.materials, &dirs, options.normalisation);
-        let facets = Facet::prepare(scene, &dirs, &mut reflectance);
+        let mut facets = Facet::prepare(scene, &dirs, &mut reflectance);
+        // Facets small enough to be cut into half-sexel patches in every leaf may share their
+        // hits with nearly parallel neighbours ([`crate::facet_groups`]).
+        let finest = octree
+            .leaves()
+            .iter()
+            .map(|l| l.side())
+            .fold(f32::INFINITY, f32::min)
+            / options.sexels as f32;
+        crate::facet_groups::assign(
+            &mut facets,
+            &reflectance,
+            crate::balance::LARGE_TRIANGLE * finest * finest,
+        );
         let crossings = FaceCrossings::build(&octree, &triangles, options.sexels);
         let paths = match shared_paths {
             Some(p) => p,
