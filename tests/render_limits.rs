@@ -64,6 +64,7 @@ fn every_numeric_flag_is_checked_when_parsed() {
         (&["--gather", "all"], &["--shading", "all", "beams"]),
         (&["--pixel-samples", "0"], &["--pixel-samples", "1..=16"]),
         (&["--pixel-samples", "17"], &["--pixel-samples", "1..=16"]),
+        (&["--edge-samples", "65"], &["--edge-samples", "0..=64"]),
         (
             &["--smooth-normals", "0"],
             &["--smooth-normals", "(0, 180)"],

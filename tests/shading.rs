@@ -1014,3 +1014,77 @@ fn smooth_normals_take_the_facets_off_a_tube_and_agree_with_the_reference() {
     println!("mean relative difference to the reference: {signed:.5}");
     assert!(signed.abs() < 2e-3, "mean relative difference {signed}");
 }
+
+/// An emitter of radiance 1 filling the half-plane x >= `edge` of z = 0, facing a camera at
+/// (0, 0, 5); nothing else.
+fn emitter_edge(edge: f32) -> Scene {
+    let mut s = Scene::new("edge");
+    let lamp = s.add_material(Material::diffuse("lamp", Vec3::ZERO).with_emission(Vec3::ONE));
+    let v = Vec3::new;
+    s.add_quad(
+        v(edge, -3.0, 0.0),
+        v(3.0, -3.0, 0.0),
+        v(3.0, 3.0, 0.0),
+        v(edge, 3.0, 0.0),
+        lamp,
+    );
+    s.camera = Some(Camera {
+        position: v(0.0, 0.0, 5.0),
+        target: Vec3::ZERO,
+        up: Vec3::Y,
+        vfov_deg: 40.0,
+        width: 32,
+        height: 32,
+    });
+    s
+}
+
+#[test]
+fn a_pixel_an_emitters_edge_crosses_reads_the_share_it_covers() {
+    // The edge's column on the image, worked out by the camera's projection: the emitter
+    // covers `c + 1 - u` of each pixel of column `c = floor(u)`. With the counting rays the
+    // pixel reads that share to 1/16 (an 8 x 8 grid of centres); the 2 x 2 jittered eye
+    // rays alone count it in quarters, a quarter off on average.
+    let scene = emitter_edge(0.3);
+    let camera = scene.camera.unwrap();
+    let (u, _) = camera.image_plane().pixel(0.3, 0.0, 5.0);
+    let c = u.floor() as usize;
+    let share = (c as f32 + 1.0 - u) as f64;
+    assert!(
+        share > 0.2 && share < 0.8,
+        "the edge crosses the middle of its pixel: {share}"
+    );
+    let mut solver = Solver::new(&scene, SolveOptions::default().with_max_depth(1)).unwrap();
+    solver.solve();
+    let mut errors = Vec::new();
+    for edge_samples in [8, 0] {
+        let options = ShadeOptions::default().with_edge_samples(edge_samples);
+        let shader = Shader::new(&solver.transport(), camera, options).unwrap();
+        let image = solver.render(&shader);
+        let (mut worst, mut sum) = (0.0f64, 0.0f64);
+        for y in 0..32 {
+            let at = |x: usize| image.pixels()[y * 32 + x].x as f64;
+            // The columns beside the edge's are wholly dark and wholly lit.
+            assert!(at(c - 1).abs() < 1e-6 && (at(c + 1) - 1.0).abs() < 1e-5);
+            let err = (at(c) - share).abs();
+            worst = worst.max(err);
+            sum += err / 32.0;
+        }
+        println!(
+            "edge samples {edge_samples}: worst {worst:.4}, mean {sum:.4} of the share {share:.3}"
+        );
+        errors.push((worst, sum));
+    }
+    assert!(errors[0].0 <= 1.0 / 16.0 + 1e-4, "{errors:?}");
+    assert!(errors[1].1 > 0.1, "the eye rays alone: {errors:?}");
+}
+
+#[test]
+fn edge_samples_above_the_bound_are_refused() {
+    let scene = emitter_edge(0.3);
+    let solver = Solver::new(&scene, SolveOptions::default().with_max_depth(1)).unwrap();
+    let options =
+        ShadeOptions::default().with_edge_samples(fiat::core::shade::MAX_EDGE_SAMPLES + 1);
+    let err = Shader::new(&solver.transport(), scene.camera.unwrap(), options).unwrap_err();
+    assert!(err.to_string().contains("edge_samples"), "{err}");
+}

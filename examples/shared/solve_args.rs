@@ -181,6 +181,10 @@ pub struct SolveArgs {
     /// filter; 1 is one ray through the centre, which aliases edges).
     #[arg(long, value_parser = pixel_samples)]
     pub pixel_samples: Option<u32>,
+    /// Rays per side of a pixel that count how much of it an emitter covers where a light's
+    /// edge crosses it (0..=64; default 8; 0 or 1: the eye rays alone decide).
+    #[arg(long, value_parser = edge_samples)]
+    pub edge_samples: Option<u32>,
     /// Shade every triangle flat, ignoring the file's vertex normals (OBJ `vn`, glTF
     /// `NORMAL`), which shading otherwise interpolates (the light's transport is always flat).
     #[arg(long, conflicts_with = "smooth_normals")]
@@ -231,6 +235,10 @@ fn pixel_samples(s: &str) -> Result<u32, String> {
     in_range(s, 1, 16)
 }
 
+fn edge_samples(s: &str) -> Result<u32, String> {
+    in_range(s, 0, fiat::shade::MAX_EDGE_SAMPLES)
+}
+
 fn beam_rays(s: &str) -> Result<usize, String> {
     in_range(s, 1, 16)
 }
@@ -273,6 +281,7 @@ impl SolveArgs {
             .with_gather_rays(self.gather_rays.unwrap_or(d.gather_rays))
             .with_pixel_samples(self.pixel_samples.unwrap_or(d.pixel_samples))
             .with_cache_rays(self.cache_rays.unwrap_or(d.cache_rays))
+            .with_edge_samples(self.edge_samples.unwrap_or(d.edge_samples))
     }
 
     /// [`Self::solve_options`] within what `plan` (the run's other allocations, sized by the

@@ -38,6 +38,7 @@ pub mod checkpoint;
 pub mod crossing;
 pub mod direct;
 pub mod directions;
+pub mod edge_coverage;
 pub mod error;
 pub mod facet_groups;
 pub mod field;

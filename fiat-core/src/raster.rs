@@ -210,20 +210,70 @@ impl EyeRaster {
                 };
                 let base = (y - first_row) as usize * row;
                 let span = base + x0 as usize * per_pixel..base + (x1 as usize + 1) * per_pixel;
-                for (w, b) in prepared[span.clone()].iter().zip(&mut best[span]) {
-                    if let Some(hit) = w.intersect(t, 0.0, b.0) {
-                        // The first of two at the same distance keeps it.
-                        if hit < b.0 {
-                            *b = (hit, f.tri);
-                        }
+                keep_nearest(&prepared[span.clone()], &mut best[span], t, f.tri);
+            }
+        }
+        found(best)
+    }
+
+    /// [`Self::nearest`] for rays through a few pixels only: `rays` holds `per_pixel` rays for
+    /// each of `pixels` (`(x, y)`, in that order), each of which must pass through its pixel.
+    ///
+    /// # Panics
+    /// If `rays` is not `per_pixel` rays for each pixel.
+    #[must_use]
+    pub fn nearest_at<'a>(
+        &self,
+        tri: impl Fn(u32) -> &'a Triangle,
+        pixels: &[(u32, u32)],
+        per_pixel: usize,
+        rays: &[Ray],
+    ) -> Vec<Option<(f32, u32)>> {
+        assert_eq!(rays.len(), pixels.len() * per_pixel, "rays for each pixel");
+        // The listed pixels of each row, as (x, position in `pixels`).
+        let mut rows: std::collections::BTreeMap<u32, Vec<(u32, usize)>> = Default::default();
+        for (n, &(x, y)) in pixels.iter().enumerate() {
+            rows.entry(y).or_default().push((x, n));
+        }
+        let prepared: Vec<WatertightRay> = rays.iter().map(WatertightRay::new).collect();
+        let mut best = vec![(f32::INFINITY, u32::MAX); rays.len()];
+        for f in &self.footprints {
+            let t = tri(f.tri);
+            for (&y, listed) in rows.range(f.y.0..=f.y.1) {
+                let Some((x0, x1)) = f.span(y) else {
+                    continue;
+                };
+                for &(x, n) in listed {
+                    if x < x0 || x > x1 {
+                        continue;
                     }
+                    let span = n * per_pixel..(n + 1) * per_pixel;
+                    keep_nearest(&prepared[span.clone()], &mut best[span], t, f.tri);
                 }
             }
         }
-        best.into_iter()
-            .map(|(t, i)| (i != u32::MAX).then_some((t, i)))
-            .collect()
+        found(best)
     }
+}
+
+/// Tests triangle `t` (index `tri`) against each ray of `rays`, keeping in `best` the nearer
+/// hit `(t, triangle)`; the first of two at the same distance keeps it.
+#[inline]
+fn keep_nearest(rays: &[WatertightRay], best: &mut [(f32, u32)], t: &Triangle, tri: u32) {
+    for (w, b) in rays.iter().zip(best) {
+        if let Some(hit) = w.intersect(t, 0.0, b.0) {
+            if hit < b.0 {
+                *b = (hit, tri);
+            }
+        }
+    }
+}
+
+/// The hits of [`keep_nearest`]'s table, `None` where a ray met nothing.
+fn found(best: Vec<(f32, u32)>) -> Vec<Option<(f32, u32)>> {
+    best.into_iter()
+        .map(|(t, i)| (i != u32::MAX).then_some((t, i)))
+        .collect()
 }
 
 #[cfg(test)]

@@ -1001,7 +1001,14 @@ pub struct ShadeOptions {
     /// Rays each lattice point of [`Gather::Cached`] gathers along (default 256, in
     /// `1..=`[`MAX_GATHER_RAYS`]), rounded up to a square.
     pub cache_rays: u32,
+    /// Rays per side of a pixel that count how much of it an emitter covers, where an
+    /// emitter's edge may cross it ([`crate::edge_coverage`]; default 8, at most
+    /// [`MAX_EDGE_SAMPLES`]; 0 or 1: not counted, the eye rays alone decide).
+    pub edge_samples: u32,
 }
+
+/// The most counting rays per side of a pixel ([`ShadeOptions::edge_samples`]).
+pub const MAX_EDGE_SAMPLES: u32 = 64;
 
 /// The most final-gather rays a pixel may ask for ([`ShadeOptions::gather_rays`]).
 pub const MAX_GATHER_RAYS: u32 = 1 << 16;
@@ -1015,7 +1022,8 @@ const EYE_RAY_SEED: u64 = 0x0e1e_5eed;
 impl ShadeOptions {
     /// Refuses options no shading can honour: `gather_rays` or `cache_rays` outside
     /// `1..=MAX_GATHER_RAYS`,
-    /// `pixel_samples` outside `1..=MAX_PIXEL_SAMPLES`.
+    /// `pixel_samples` outside `1..=MAX_PIXEL_SAMPLES`, `edge_samples` above
+    /// `MAX_EDGE_SAMPLES`.
     pub fn validate(&self) -> Result<()> {
         if !(1..=MAX_GATHER_RAYS).contains(&self.gather_rays) {
             return Err(FiatError::InvalidOption {
@@ -1038,6 +1046,13 @@ impl ShadeOptions {
                 bound: format!("must be in 1..={MAX_PIXEL_SAMPLES}"),
             });
         }
+        if self.edge_samples > MAX_EDGE_SAMPLES {
+            return Err(FiatError::InvalidOption {
+                field: "edge_samples",
+                value: self.edge_samples.to_string(),
+                bound: format!("must be in 0..={MAX_EDGE_SAMPLES}"),
+            });
+        }
         Ok(())
     }
 
@@ -1054,6 +1069,7 @@ with_setters!(ShadeOptions {
     with_gather_rays => gather_rays: u32,
     with_pixel_samples => pixel_samples: u32,
     with_cache_rays => cache_rays: u32,
+    with_edge_samples => edge_samples: u32,
 });
 
 impl Default for ShadeOptions {
@@ -1064,6 +1080,7 @@ impl Default for ShadeOptions {
             gather_rays: 64,
             pixel_samples: 2,
             cache_rays: 256,
+            edge_samples: 8,
         }
     }
 }
@@ -1081,6 +1098,8 @@ pub struct Shader {
     rays: usize,
     visible: Vec<Option<Visible>>,
     pixels_of_leaf: Vec<Vec<u32>>,
+    /// The pixels an emitter's edge crosses, with its coverage, by pixel.
+    edges: Vec<(u32, crate::edge_coverage::Coverage)>,
 }
 
 impl Shader {
@@ -1088,8 +1107,10 @@ impl Shader {
     /// squared a pixel) and sorts the pixels by the leaves their rays meet.
     pub fn new(tr: &Transport<'_>, camera: Camera, options: ShadeOptions) -> Result<Self> {
         let mut visible = Self::blank_eye_rays(&camera, &options)?;
-        Self::eye_rays(tr, &camera, &options, 0, &mut visible)?;
-        Self::from_eye_rays(tr, camera, options, visible)
+        camera.validate()?;
+        let raster = Self::eye_raster(tr, &camera);
+        Self::eye_rays_in(&raster, tr, &options, 0, &mut visible)?;
+        Self::from_eye_rays_on(&raster, tr, options, visible)
     }
 
     /// One empty visible point per eye ray of `camera`, row by row and pixel by pixel, in one
@@ -1231,6 +1252,30 @@ impl Shader {
         visible: Vec<Option<Visible>>,
     ) -> Result<Self> {
         camera.validate()?;
+        Self::from_eye_rays_with(tr, camera, options, visible, None)
+    }
+
+    /// [`Self::from_eye_rays`] with the footprints the eye rays were found on
+    /// ([`Self::eye_raster`]), which the counting of emitter edges reuses
+    /// ([`ShadeOptions::edge_samples`]).
+    pub fn from_eye_rays_on(
+        raster: &EyeRaster,
+        tr: &Transport<'_>,
+        options: ShadeOptions,
+        visible: Vec<Option<Visible>>,
+    ) -> Result<Self> {
+        let camera = *raster.camera();
+        camera.validate()?;
+        Self::from_eye_rays_with(tr, camera, options, visible, Some(raster))
+    }
+
+    fn from_eye_rays_with(
+        tr: &Transport<'_>,
+        camera: Camera,
+        options: ShadeOptions,
+        visible: Vec<Option<Visible>>,
+        raster: Option<&EyeRaster>,
+    ) -> Result<Self> {
         options.validate()?;
         let rays = options.rays_per_pixel() as usize;
         let expected = camera.width as usize * camera.height as usize * rays;
@@ -1256,6 +1301,24 @@ impl Shader {
                 }
             }
         }
+        let edges = if options.edge_samples > 1
+            && tr
+                .facets
+                .iter()
+                .any(|f| tr.reflectance.surface(f.material).ke.max_element() > 0.0)
+        {
+            let own;
+            let raster = match raster {
+                Some(r) => r,
+                None => {
+                    own = Self::eye_raster(tr, &camera);
+                    &own
+                }
+            };
+            crate::edge_coverage::measure(tr, raster, &camera, rays, &visible, options.edge_samples)
+        } else {
+            Vec::new()
+        };
         Ok(Shader {
             octree: tr.octree.fingerprint(),
             camera,
@@ -1263,6 +1326,7 @@ impl Shader {
             rays,
             visible,
             pixels_of_leaf,
+            edges,
         })
     }
 
@@ -1343,6 +1407,9 @@ impl Shader {
     #[must_use]
     pub fn shade_pixel(&self, view: &LightView<'_>, i: usize) -> Vec3 {
         self.check(view);
+        if let Some(l) = self.shade_pixel_on_edge(view, i) {
+            return l.as_vec3();
+        }
         if let Some(l) = self.shade_pixel_shared(view, i) {
             return l.as_vec3();
         }
@@ -1441,6 +1508,47 @@ impl Shader {
             .normals
             .facing(tri, &facet.triangle, facet.normal, p, first.to_eye);
         Some(l + view.direct.unoccluded(tr, leaf, tri, p, ms).0)
+    }
+
+    /// [`Self::shade_pixel`] where an emitter's edge crosses pixel `i` ([`crate::edge_coverage`]):
+    /// the mean radiance of its eye rays that see the emitter (or the emitter's own, where
+    /// none does) and of those that do not, weighed by the share of the pixel the emitter
+    /// covers. `None` where the pixel is not on an edge, or where every eye ray sees the
+    /// emitter (the other side's light is unknown there: the rays' mean stands).
+    fn shade_pixel_on_edge(&self, view: &LightView<'_>, i: usize) -> Option<DVec3> {
+        let k = self.edges.binary_search_by_key(&(i as u32), |e| e.0).ok()?;
+        let cover = self.edges[k].1;
+        let tr = &view.transport;
+        let s = self.options.pixel_samples as usize;
+        let (mut lit, mut dark) = ((DVec3::ZERO, 0usize), (DVec3::ZERO, 0usize));
+        for (n, v) in self.samples(i).iter().enumerate() {
+            let grid = if self.rays == 1 {
+                GatherGrid::whole(self.options.gather_rays)
+            } else {
+                GatherGrid::of_eye_ray(self.options.gather_rays, s, n)
+            };
+            match v {
+                Some(v) if crate::edge_coverage::sees_emitter(tr, v) => {
+                    lit.0 += gather(view, v, self.options, grid).0;
+                    lit.1 += 1;
+                }
+                Some(v) => {
+                    dark.0 += gather(view, v, self.options, grid).0;
+                    dark.1 += 1;
+                }
+                None => dark.1 += 1,
+            }
+        }
+        if dark.1 == 0 {
+            return None;
+        }
+        let lit = if lit.1 > 0 {
+            lit.0 / lit.1 as f64
+        } else {
+            cover.radiance
+        };
+        let dark = dark.0 / dark.1 as f64;
+        Some(lit * cover.fraction + dark * (1.0 - cover.fraction))
     }
 
     /// The mean of `f` over pixel `i`'s eye rays, each with its cells of the pixel's gather

@@ -93,7 +93,7 @@ pub fn shader_on(
                 Shader::eye_rays_in(&raster, tr, &options, b as u32 * BAND, part)
             })
     })?;
-    Shader::from_eye_rays(tr, camera, options, visible)
+    Shader::from_eye_rays_on(&raster, tr, options, visible)
 }
 
 /// Casts the setup's shot rays of `samples` ([`fiat_core::setup::Setup::cast`]) on `pool`
