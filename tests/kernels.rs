@@ -311,3 +311,26 @@ fn a_room_of_grouped_facets_keeps_its_books() {
     let b = solver.report().budget;
     assert!(b.relative_imbalance() < 1e-9, "{}", b.relative_imbalance());
 }
+
+#[test]
+fn the_tables_of_a_solve_stay_within_the_light_fields_size() {
+    // Issue 15: the light field and the tables made for speed (every beam's path, the faces'
+    // crossings) within twice the field. Scene 1 at these settings took 2.017 times before the
+    // paths were capped; runs beyond the cap are traced each time, the same light.
+    let scene = scenes::scene1();
+    let options = SolveOptions::default()
+        .with_directions(48)
+        .with_sexels(2)
+        .with_max_depth(3)
+        .with_max_objects(16);
+    let mut solver = Solver::new(&scene, options).unwrap();
+    solver.solve();
+    let field = solver.field().bytes();
+    let paths = solver.beam_paths().map_or(0, |p| p.bytes());
+    let crossings = solver.transport().crossings.bytes();
+    assert!(paths > field / 2, "the paths are kept: {paths} of {field}");
+    assert!(
+        field + paths + crossings <= 2 * field,
+        "field {field}, paths {paths}, crossings {crossings}"
+    );
+}

@@ -110,17 +110,19 @@ impl BeamPaths {
     /// Most beams a field may have for its paths to be kept: a step names its beam in 32 bits.
     pub const MAX_BEAMS: usize = HIT as usize;
 
-    /// An empty table for `tr`'s field, whose runs may take up to `limit_bytes`; `None` for a
-    /// field of more than [`Self::MAX_BEAMS`] beams (its beams are traced each time).
+    /// An empty table for `tr`'s field, which may take up to `limit_bytes` ([`Self::bytes`]:
+    /// its runs and the slots of all of them); `None` for a field of more than
+    /// [`Self::MAX_BEAMS`] beams (its beams are traced each time).
     #[must_use]
     pub fn new(tr: &Transport<'_>, limit_bytes: u64) -> Option<BeamPaths> {
         if tr.layout.len() > Self::MAX_BEAMS {
             return None;
         }
         let runs = tr.layout.directions() * tr.layout.cells();
+        let slots = (runs * std::mem::size_of::<OnceLock<Run>>()) as u64;
         Some(BeamPaths {
             runs: (0..runs).map(|_| OnceLock::new()).collect(),
-            limit_bytes,
+            limit_bytes: limit_bytes.saturating_sub(slots),
             bytes: AtomicU64::new(0),
             full: AtomicBool::new(false),
         })

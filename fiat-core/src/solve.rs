@@ -507,8 +507,12 @@ impl Solver {
                     paths: None,
                     config: Self::kernel_config_of(&options, false, false),
                 };
-                BeamPaths::new(&tr, options.memory_limit_bytes.saturating_sub(rest))
-                    .map(std::sync::Arc::new)
+                // Within the light field's own size, with the crossings (issue 15: the field
+                // and its tables within twice the field; scene 1 at default settings took
+                // 2.004 times): runs beyond it are traced each time they are balanced.
+                let cap = field.bytes().saturating_sub(crossings.bytes());
+                let limit = options.memory_limit_bytes.saturating_sub(rest).min(cap);
+                BeamPaths::new(&tr, limit).map(std::sync::Arc::new)
             }
         };
         let cells = vec![CellBudget::default(); octree.leaves().len()];
