@@ -92,6 +92,11 @@ impl Run {
     }
 }
 
+thread_local! {
+    /// Each thread's buffer for the path of a beam whose run the limit left unstored.
+    static SPARE_STEPS: std::cell::RefCell<Vec<Step>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
 /// Every beam's path through its cell, traced on first use (see the module docs).
 #[derive(Debug)]
 pub struct BeamPaths {
@@ -249,11 +254,21 @@ impl BeamPaths {
                 let k = tr.layout.beams_per_cell_direction() / 3;
                 f(run.path(beam.axis * k + beam.sexel))
             }
-            None => {
-                let mut steps = Vec::new();
-                Self::trace_path(tr, leaf, beam, &mut steps);
-                f(&steps)
-            }
+            None => SPARE_STEPS.with(|spare| match spare.try_borrow_mut() {
+                // The thread's reused buffer: a run beyond the limit costs its tracing, not an
+                // allocation per beam (tests/no_alloc.rs).
+                Ok(mut steps) => {
+                    steps.clear();
+                    Self::trace_path(tr, leaf, beam, &mut steps);
+                    f(&steps)
+                }
+                // Called again from inside `f`: a buffer of its own.
+                Err(_) => {
+                    let mut steps = Vec::new();
+                    Self::trace_path(tr, leaf, beam, &mut steps);
+                    f(&steps)
+                }
+            }),
         }
     }
 
