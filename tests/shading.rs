@@ -1088,3 +1088,141 @@ fn edge_samples_above_the_bound_are_refused() {
     let err = Shader::new(&solver.transport(), scene.camera.unwrap(), options).unwrap_err();
     assert!(err.to_string().contains("edge_samples"), "{err}");
 }
+
+#[test]
+fn glossy_light_next_to_a_concave_corner_is_read_where_it_arrives() {
+    // Issue 13's glossy furnace (every wall emits Le 1; Kd 0.2, Ks 0.3, n 10; the default exact
+    // normalisation), one level of octree. A floor point 1 cm from the corner (1, 0, 0) sees
+    // the walls beside it along its glossy lobe: the light those hits reflect towards it (read
+    // with the surface gather, as the final gather's hits read it) against the reference path
+    // tracer along the same rays. The walls' intra-cell light of a lobe's direction arrives
+    // only where the direction meets another wall of the cell; spread over the whole part of
+    // the triangle, these hits read 18-24% dark; now 1-6%.
+    let scene = furnace(0.2, 0.3, 10.0, 1.0);
+    let options = SolveOptions::default()
+        .with_max_depth(1)
+        .with_threshold(1e-2);
+    let mut solver = Solver::new(&scene, options).unwrap();
+    solver.solve();
+    let view = solver.light_view();
+    let tr = &view.transport;
+    let tracer = fiat::reference::PathTracer::new(&scene).unwrap();
+    let p = Vec3::new(0.989, 0.0, 0.052);
+    let to_eye = (Vec3::new(0.3, 0.4, 0.7) - p).normalize();
+    let mirror = Vec3::new(-to_eye.x, to_eye.y, -to_eye.z);
+    let surface = ShadeOptions::default().with_gather(Gather::Surface);
+    let mut worst = 0.0f64;
+    for (a, b) in [
+        (0.0f32, 0.0f32),
+        (0.3, 0.0),
+        (-0.3, 0.0),
+        (0.0, 0.3),
+        (0.0, -0.3),
+    ] {
+        let w = (mirror + Vec3::new(a, b.abs(), b)).normalize();
+        let ray = fiat::Ray::new(p + Vec3::Y * 1e-6, w);
+        let (t, leaf, tri) = fiat::shade::ray_intersect(tr, &ray).unwrap();
+        assert!(t < 0.05, "the ray meets a wall beside the corner");
+        let hit = fiat::shade::Visible {
+            leaf: leaf as u32,
+            triangle: tri,
+            point: ray.at(t),
+            to_eye: -w,
+        };
+        // Reflected light only: both sides' emission is Le = 1.
+        let fiat = fiat::shade::shade_point(&view, &hit, surface).x - 1.0;
+        let k = 20_000;
+        let reference = (0..k)
+            .map(|s| {
+                let mut rng = fiat::reference::sampling::Rng::new(&[13, s]);
+                f64::from(tracer.radiance(ray, 256, &mut rng).x)
+            })
+            .sum::<f64>()
+            / k as f64
+            - 1.0;
+        let err = fiat / reference - 1.0;
+        println!(
+            "towards {w:.3}: FIAT {fiat:.4}, reference {reference:.4} ({:+.1}%)",
+            err * 100.0
+        );
+        worst = worst.max(err.abs());
+    }
+    assert!(worst < 0.08, "worst hit off by {:.1}%", worst * 100.0);
+}
+
+#[test]
+fn the_share_of_a_floor_that_sees_a_wall_along_a_direction_is_its_area_fraction() {
+    // A floor [0,1] x [0,1] at y = 0 and an emitting wall at x = 1 (y and z in [0,1]), in one
+    // cell. Light travelling along d reaches floor point (x, 0, z) from the wall when the ray
+    // back along -d = (a, b, c) (a, b > 0) meets the wall's square: y = b (1 - x) / a <= 1 and
+    // z + c (1 - x) / a in [0, 1]. The table's share of the floor for each such direction
+    // against that fraction of the floor, counted on a 400 x 400 grid.
+    let mut s = Scene::new("corner");
+    let floor = s.add_material(Material::diffuse("floor", Vec3::splat(0.5)));
+    let wall = s.add_material(Material::diffuse("wall", Vec3::splat(0.5)).with_emission(Vec3::ONE));
+    s.add_quad(
+        Vec3::ZERO,
+        Vec3::Z,
+        Vec3::new(1.0, 0.0, 1.0),
+        Vec3::X,
+        floor,
+    );
+    s.add_quad(
+        Vec3::X,
+        Vec3::new(1.0, 0.0, 1.0),
+        Vec3::new(1.0, 1.0, 1.0),
+        Vec3::new(1.0, 1.0, 0.0),
+        wall,
+    );
+    let solver = Solver::new(&s, SolveOptions::default().with_max_depth(0)).unwrap();
+    let tr = solver.transport();
+    assert_eq!(tr.octree.leaves().len(), 1);
+    let leaf = 0u32;
+    let mut intra = fiat::kernel::IntraLight::new();
+    let mut wanted = Vec::new();
+    for d in 0..tr.dirs.len() {
+        let back = -tr.dirs.get(d);
+        if back.x <= 0.05 || back.y <= 0.05 {
+            continue;
+        }
+        for tri in 0..2u32 {
+            let key = fiat::kernel::IntraKey {
+                triangle: tri,
+                back: tr.dirs.get(d).dot(tr.facets[tri as usize].normal) > 0.0,
+                dir: d as u32,
+            };
+            intra.insert((leaf, key), DVec3::ONE);
+            wanted.push((key, back));
+        }
+    }
+    assert!(wanted.len() > 20);
+    let reach = fiat::intra_reach::IntraReach::build(&tr, &intra);
+    let (mut worst, mut sum) = (0.0f64, 0.0f64);
+    for &(key, back) in &wanted {
+        // The floor's two triangles: (0,0,0) (0,0,1) (1,0,1), where x <= z, and the rest.
+        let n = 400;
+        let (mut seen, mut all) = (0usize, 0usize);
+        for i in 0..n {
+            for j in 0..n {
+                let (x, z) = ((i as f32 + 0.5) / n as f32, (j as f32 + 0.5) / n as f32);
+                if (x <= z) != (key.triangle == 0) {
+                    continue;
+                }
+                all += 1;
+                let t = (1.0 - x) / back.x;
+                let (y, zw) = (back.y * t, z + back.z * t);
+                seen += usize::from(y <= 1.0 && (0.0..=1.0).contains(&zw));
+            }
+        }
+        let exact = seen as f64 / all as f64;
+        let share = f64::from(reach.share(leaf, key).unwrap());
+        worst = worst.max((share - exact).abs());
+        sum += (share - exact).abs();
+    }
+    let mean = sum / wanted.len() as f64;
+    println!(
+        "{} bins: share off by {mean:.4} on average, {worst:.4} at worst",
+        wanted.len()
+    );
+    assert!(mean < 0.03 && worst < 0.1, "mean {mean}, worst {worst}");
+}

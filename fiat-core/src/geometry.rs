@@ -216,6 +216,29 @@ impl Triangle {
     /// of it is inside.
     #[must_use]
     pub fn clipped(&self, b: &Aabb) -> Option<(Vec3, f64)> {
+        let (poly, len) = self.clip_polygon(b)?;
+        let poly = &poly[..len];
+        let (mut area, mut moment) = (0.0f64, glam::DVec3::ZERO);
+        let o = poly[0].as_dvec3();
+        for i in 1..poly.len().saturating_sub(1) {
+            let (p, q) = (poly[i].as_dvec3(), poly[i + 1].as_dvec3());
+            let a = (p - o).cross(q - o).length();
+            area += a;
+            moment += (o + p + q) * (a / 3.0);
+        }
+        let mean = poly.iter().map(|p| p.as_dvec3()).sum::<glam::DVec3>() / poly.len() as f64;
+        let c = if area > 1e-14 * (b.size().max_element() as f64).powi(2) {
+            moment / area
+        } else {
+            mean
+        };
+        Some((c.as_vec3().clamp(b.min, b.max), 0.5 * area))
+    }
+
+    /// The part of the triangle inside `b` (Sutherland-Hodgman clipping) as a convex polygon:
+    /// its corners (the first `len` of the array, in order), or `None` when nothing is inside.
+    #[must_use]
+    pub fn clip_polygon(&self, b: &Aabb) -> Option<([Vec3; 12], usize)> {
         // A triangle clipped by six planes has at most 9 vertices; fixed arrays, no allocation.
         let mut poly = [Vec3::ZERO; 12];
         let mut next = [Vec3::ZERO; 12];
@@ -253,22 +276,7 @@ impl Triangle {
                 }
             }
         }
-        let poly = &poly[..len];
-        let (mut area, mut moment) = (0.0f64, glam::DVec3::ZERO);
-        let o = poly[0].as_dvec3();
-        for i in 1..poly.len().saturating_sub(1) {
-            let (p, q) = (poly[i].as_dvec3(), poly[i + 1].as_dvec3());
-            let a = (p - o).cross(q - o).length();
-            area += a;
-            moment += (o + p + q) * (a / 3.0);
-        }
-        let mean = poly.iter().map(|p| p.as_dvec3()).sum::<glam::DVec3>() / poly.len() as f64;
-        let c = if area > 1e-14 * (b.size().max_element() as f64).powi(2) {
-            moment / area
-        } else {
-            mean
-        };
-        Some((c.as_vec3().clamp(b.min, b.max), 0.5 * area))
+        Some((poly, len))
     }
 
     /// Watertight ray-triangle intersection (Woop, Benthin, Wald 2013), both sides.

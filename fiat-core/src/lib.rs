@@ -46,6 +46,7 @@ pub mod gather_cache;
 pub mod geometry;
 pub mod interrupt;
 pub mod intra;
+pub mod intra_reach;
 pub mod io;
 pub mod leaf_bvh;
 pub mod lights;

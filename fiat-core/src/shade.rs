@@ -14,6 +14,7 @@ use crate::field::sexel;
 use crate::gather_cache::GatherCache;
 use crate::geometry::Ray;
 use crate::intra::{IntraKey, IntraLight};
+use crate::intra_reach::IntraReach;
 use crate::normals::VertexNormals;
 use crate::octree::Exit;
 use crate::raster::EyeRaster;
@@ -234,6 +235,10 @@ pub struct FieldView<'a> {
     pub intra: &'a IntraLight,
 }
 
+/// The table of [`IntraReach`] that the views of one light share, built by the first that
+/// needs it.
+pub type SharedReach = Arc<std::sync::OnceLock<IntraReach>>;
+
 /// What shading reads: the kernels' scene data, the solve's light, its first flight (the same
 /// scene solved black, [`crate::Solver::first_flight`]), the light sources, and the surface
 /// light replayed from the beams that have bounced at least once.
@@ -254,6 +259,10 @@ pub struct LightView<'a> {
     /// The bounced intra-cell irradiance per (leaf, triangle, back side), for the final
     /// gather's hits.
     intra_irradiance: Arc<HashMap<(u32, u32, bool), DVec3>>,
+    /// Where each directional bin of intra-cell light can arrive on its part: glossy
+    /// reflections read a bin only there ([`IntraReach`]). Built on first use, shared between
+    /// views of the same light.
+    reach: SharedReach,
     /// The lattices of [`Gather::Cached`], shared between views of the same light.
     cache: Arc<GatherCache>,
     /// The scene's vertex normals: direct light and the gathers shade with them
@@ -292,6 +301,7 @@ impl<'a> LightView<'a> {
             direct,
             surface: Arc::new(SurfaceLight::default()),
             intra_irradiance: Arc::default(),
+            reach: Arc::default(),
             cache: Arc::default(),
             normals: Arc::default(),
         };
@@ -312,6 +322,28 @@ impl<'a> LightView<'a> {
     pub fn with_normals(mut self, normals: Arc<VertexNormals>) -> Self {
         self.normals = normals;
         self
+    }
+
+    /// This view with the table of intra-cell light's reach of an earlier view of the same
+    /// light.
+    #[must_use]
+    pub(crate) fn with_reach(mut self, reach: SharedReach) -> Self {
+        self.reach = reach;
+        self
+    }
+
+    /// The table of where the intra-cell light arrives, shared or still to build.
+    #[must_use]
+    pub(crate) fn shared_reach(&self) -> &SharedReach {
+        &self.reach
+    }
+
+    /// Where each directional bin of intra-cell light arrives ([`IntraReach`]), built on
+    /// first use.
+    #[must_use]
+    pub fn reach(&self) -> &IntraReach {
+        self.reach
+            .get_or_init(|| IntraReach::build(&self.transport, self.field.intra))
     }
 
     /// This view with the lattices `cache` of an earlier view of the same light.
@@ -430,12 +462,11 @@ pub fn find_hit_sexel(
     p: Vec3,
     d: usize,
 ) -> Option<(usize, f32, f32)> {
-    let back = Ray::new(p, -tr.dirs.get(d));
-    let l = tr.octree.leaf(leaf);
-    let eps = 1e-5 * l.side();
-    if tr.beam_intersect(leaf, &back, eps, Some(tri)).is_some() {
+    if crate::intra_reach::blocked(tr, leaf, tri, p, d) {
         return None;
     }
+    let back = Ray::new(p, -tr.dirs.get(d));
+    let l = tr.octree.leaf(leaf);
     let (t, axis) = l.bounds.exit(&back);
     let x = back.at(t);
     let (u, v) = ((axis + 1) % 3, (axis + 2) % 3);
@@ -585,6 +616,13 @@ impl GatherGrid {
 }
 
 /// (radiance to the eye, irradiance) of a visible point.
+/// The most directions a set holds ([`crate::directions::SUPPORTED_DIRECTIONS`]): the size of
+/// [`gather`]'s bit set of blocked directions.
+const MAX_DIRECTIONS: usize = {
+    let s = crate::directions::SUPPORTED_DIRECTIONS;
+    s[s.len() - 1]
+};
+
 fn gather(
     view: &LightView<'_>,
     v: &Visible,
@@ -654,6 +692,9 @@ fn gather(
     let mut irradiance = DVec3::ZERO;
     let mut specular = DVec3::ZERO;
     let mut lobe_norm = 0.0;
+    // The directions that reach the point from another triangle of the leaf: intra-cell light
+    // of those directions arrives here, of the others through a sexel.
+    let mut blocked = [0u64; MAX_DIRECTIONS / 64];
     // Diffuse surfaces read the surface light alone; glossy ones need the beams' directions.
     let directions = if glossy || !surface { tr.dirs.len() } else { 0 };
     for d in 0..directions {
@@ -663,13 +704,16 @@ fn gather(
         }
         let w = lobe(d);
         lobe_norm += w * (-travel.dot(m)) as f64;
-        if let Some((axis, pu, pv)) = find_hit_sexel(tr, leaf, v.triangle, v.point, d) {
-            let power = beam_power(view, slot, d, (axis, pu, pv), recon, split);
-            if power != DVec3::ZERO {
-                let e = shine_beam(travel, m, axis, area, power);
-                irradiance += e;
-                specular += e * w;
+        match find_hit_sexel(tr, leaf, v.triangle, v.point, d) {
+            Some((axis, pu, pv)) => {
+                let power = beam_power(view, slot, d, (axis, pu, pv), recon, split);
+                if power != DVec3::ZERO {
+                    let e = shine_beam(travel, m, axis, area, power);
+                    irradiance += e;
+                    specular += e * w;
+                }
             }
+            None => blocked[d / 64] |= 1 << (d % 64),
         }
     }
     if surface {
@@ -685,10 +729,30 @@ fn gather(
     }
     // Intra-cell light on this side of the triangle, spread over its part inside the leaf (as
     // the balancer's bins spread it).
+    // The lobe reads a directional bin where its direction truly arrives: spread over that
+    // share of the part, not the whole (the part's total is the same).
+    let shares = if glossy {
+        view.reach().side(v.leaf, v.triangle, !front)
+    } else {
+        None
+    };
     intra_bins(view, v.leaf, v.triangle, !front, split, |dir, e| {
         irradiance += e;
         if dir != u32::MAX {
-            specular += e * lobe(dir as usize);
+            let d = dir as usize;
+            let share = shares.and_then(|s| s.get(d)).copied().unwrap_or(f32::NAN);
+            // Where the loop above did not trace `d` (light from the other side), or no point
+            // of the part is reached from inside, the bin is read evenly.
+            let here = if share > 0.0 && d < directions && tr.dirs.get(d).dot(m) < 0.0 {
+                if blocked[d / 64] & (1 << (d % 64)) != 0 {
+                    e / f64::from(share)
+                } else {
+                    DVec3::ZERO
+                }
+            } else {
+                e
+            };
+            specular += here * lobe(d);
         }
     });
     radiance += s.kd / PI * irradiance;

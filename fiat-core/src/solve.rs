@@ -322,11 +322,13 @@ pub struct Solver {
 }
 
 /// What the views of one light share: the balance count, the surface light replayed from the
-/// beams, and the lattices of [`crate::shade::Gather::Cached`].
+/// beams, the lattices of [`crate::shade::Gather::Cached`], and where the intra-cell light
+/// arrives ([`crate::intra_reach::IntraReach`], built on first use).
 type SharedLight = (
     usize,
     std::sync::Arc<crate::surface::SurfaceLight>,
     std::sync::Arc<crate::gather_cache::GatherCache>,
+    crate::shade::SharedReach,
 );
 
 /// Emitter samples of one triangle that each shoot the full `emission_rays`.
@@ -1130,8 +1132,8 @@ impl Solver {
         let reuse = cache
             .as_ref()
             .filter(|(balances, ..)| *balances == self.balances)
-            .map(|(_, s, g)| (s.clone(), g.clone()));
-        let (surface, lattices) = reuse.unzip();
+            .map(|(_, s, g, r)| (s.clone(), (g.clone(), r.clone())));
+        let (surface, shared) = reuse.unzip();
         let view = crate::shade::LightView::with_direct(
             transport,
             crate::shade::FieldView {
@@ -1144,14 +1146,15 @@ impl Solver {
             surface,
         );
         let view = view.with_normals(self.normals.clone());
-        let view = match lattices {
-            Some(l) => view.with_cache(l),
+        let view = match shared {
+            Some((l, r)) => view.with_cache(l).with_reach(r),
             None => view,
         };
         *cache = Some((
             self.balances,
             view.surface.clone(),
             view.gather_cache().clone(),
+            view.shared_reach().clone(),
         ));
         view
     }
