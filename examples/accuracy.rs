@@ -219,6 +219,15 @@ fn false_colour(e: f64) -> Vec3 {
 }
 
 fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
+    if args.solve.normalisation == fiat::Normalisation::Conserving {
+        // Conserving changes the BRDF itself (a lobe scaled to send Ks at every angle): the
+        // reference renders the exact one, so the two images would differ by design.
+        return Err(
+            "--normalisation conserving: the reference renders the exact BRDF \
+                    (docs/design.md section 6); compare exact or upper-bound"
+                .into(),
+        );
+    }
     let shade = args.solve.shade_options();
     std::fs::create_dir_all(&args.out).map_err(|e| format!("{}: {e}", args.out.display()))?;
     if let Some(path) = &args.json {

@@ -78,3 +78,63 @@ proptest! {
         prop_assert!((out - expect).abs() < 1e-6, "sent {} expected {}", out, expect);
     }
 }
+
+/// `integral of f(wi, wo) (wi . m) dwi` over the hemisphere above `m = +z`, by a fine grid in
+/// spherical coordinates (independent of the lobe tables): the albedo a uniform sky is read with
+/// from `wo`.
+fn read_albedo(refl: &Reflectance, wo: Vec3) -> f64 {
+    let m = Vec3::Z;
+    let (nt, np) = (1200, 2400);
+    let mut sum = 0.0;
+    for i in 0..nt {
+        let th = (i as f64 + 0.5) / nt as f64 * std::f64::consts::FRAC_PI_2;
+        for j in 0..np {
+            let ph = (j as f64 + 0.5) / np as f64 * std::f64::consts::TAU;
+            let wi = Vec3::new(
+                (th.sin() * ph.cos()) as f32,
+                (th.sin() * ph.sin()) as f32,
+                th.cos() as f32,
+            );
+            sum += refl.brdf(0, wo, wi, m).x * th.cos() * th.sin();
+        }
+    }
+    sum * (std::f64::consts::FRAC_PI_2 / nt as f64) * (std::f64::consts::TAU / np as f64)
+}
+
+#[test]
+fn under_conserving_shading_reads_a_uniform_sky_as_kd_plus_ks_from_every_direction() {
+    // The balancer's conserving, reciprocal lobe maps a uniform radiance to itself times
+    // Kd + Ks; the continuous BRDF shading weighs direct and gathered light with must read it
+    // so too, face on and at grazing. The exact normalisation's BRDF (the reference
+    // renderer's, not reciprocal) reads Ks (n+1)/(n+2) face on.
+    let dirs = DirectionSet::new(48).unwrap();
+    for (kd, ks, n) in [(0.2f32, 0.4f32, 20.0f32), (0.0, 0.5, 10.0), (0.3, 0.3, 3.0)] {
+        let material = Material::glossy("m", Vec3::splat(kd), Vec3::splat(ks), n);
+        let conserving = Reflectance::new(
+            std::slice::from_ref(&material),
+            &dirs,
+            Normalisation::Conserving,
+        );
+        let exact = Reflectance::new(&[material], &dirs, Normalisation::Exact);
+        for theta_deg in [0.0f32, 30.0, 60.0, 80.0, 88.0] {
+            let t = theta_deg.to_radians();
+            let wo = Vec3::new(t.sin(), 0.0, t.cos());
+            let want = f64::from(kd + ks);
+            let got = read_albedo(&conserving, wo);
+            assert!(
+                (got / want - 1.0).abs() < 2e-3,
+                "Kd {kd} Ks {ks} n {n} at {theta_deg} deg: conserving reads {got}, not {want}"
+            );
+            if theta_deg == 0.0 {
+                // Face on, the exact BRDF reads Ks (n+1)/(n+2): the grid tells them apart.
+                let face_on =
+                    f64::from(kd) + f64::from(ks) * (f64::from(n) + 1.0) / (f64::from(n) + 2.0);
+                let got = read_albedo(&exact, wo);
+                assert!(
+                    (got / face_on - 1.0).abs() < 2e-3,
+                    "Kd {kd} Ks {ks} n {n}: exact reads {got} face on, not {face_on}"
+                );
+            }
+        }
+    }
+}

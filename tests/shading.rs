@@ -251,8 +251,8 @@ fn glossy_furnace_every_pixel_sees_le_over_one_minus_rho() {
         (48, 12, 0.2, 0.4, 20.0),
         (192, 8, 0.2, 0.4, 20.0),
     ] {
-        // The conserving model's own furnace: read the field as it is (direct light by shadow
-        // rays uses the continuous BRDF, whose albedo is not Kd + Ks at every angle).
+        // The conserving model's own furnace, the field read as it is (the picture's gathers
+        // are tested at depth 3 below).
         let err = furnace_error(
             &furnace(kd, ks, ns, 1.0),
             glossy_options(directions, m),
@@ -611,27 +611,83 @@ fn the_final_gathers_one_point_direct_light_is_unbiased() {
 }
 
 #[test]
-#[ignore = "not met yet: split over a depth-3 octree the glossy furnace reads 30-83% off"]
-fn glossy_furnace_split_over_an_octree_sees_le_over_one_minus_rho() {
-    // Issue 13's target for glossy walls: the furnace above at depth 3 (and with it the
-    // glossy light that crosses cells). Measured on 2 cores (6 minutes): the worst pixel
-    // 82.7% (sexels) and 62.2% (surface gather) off at D 48, m 12; 29.9% and 60.0% at D 192,
-    // m 8. Already at depth 1 (8 leaves, D 48, m 4, Kd 0.2, Ks 0.4, n 20) every reading is
-    // 65-160% off (sexels 160%, surface 68%, final 77%), while the same settings with Kd 0.6,
-    // Ks 0 read 24%, 16% and 4.5%: glossy light crossing a cell face is what goes wrong. Run
-    // with `--ignored` when working on it.
-    for (directions, m, kd, ks, ns) in [(48, 12, 0.2, 0.4, 20.0), (192, 8, 0.2, 0.4, 20.0)] {
-        let options = (glossy_options(directions, m)).with_max_depth(3);
-        let err = furnace_error(&furnace(kd, ks, ns, 1.0), options, Gather::Beams);
+fn glossy_furnace_split_over_an_octree_is_shaded_le_over_one_minus_rho() {
+    // Issue 13's target for glossy walls: the furnace at depth 3 under the conserving
+    // normalisation, at the issue's camera, read as the picture is (the final gather and the
+    // cached gather, direct light by shadow rays with the conserving continuous BRDF). With the
+    // exact lobe's BRDF in shading the mean read 2.2% dark at every depth, and grazing pixels
+    // 10%: it reads a uniform sky as Ks (n+1)/(n+2), and less at grazing. Measured (session
+    // 21): final gather mean -0.02%, worst pixel 4.11%; cached -0.03%, 4.03% (at the issue's
+    // 64 x 64: 4.24% and 4.09%). Three minutes on one core, most of it the solve and the
+    // cached gather's lattice.
+    let mut scene = furnace(0.2, 0.4, 20.0, 1.0);
+    let camera = Camera {
+        position: Vec3::new(0.3, 0.4, 0.7),
+        target: Vec3::new(0.8, 0.6, 0.1),
+        up: Vec3::Y,
+        vfov_deg: 90.0,
+        width: 32,
+        height: 32,
+    };
+    scene.camera = Some(camera);
+    let options = glossy_options(192, 4)
+        .with_max_depth(3)
+        .with_threshold(1e-4);
+    let mut solver = Solver::new(&scene, options).unwrap();
+    solver.solve();
+    let expect = 1.0 / (1.0 - 0.6);
+    for gather in [Gather::Final, Gather::Cached] {
+        let shade = ShadeOptions::default().with_gather(gather);
+        let shader = Shader::new(&solver.transport(), camera, shade).unwrap();
+        let pixels = seen(&solver, &shader, |_| true);
+        assert_eq!(pixels.len(), 32 * 32, "every eye ray meets a wall");
+        let errs: Vec<f64> = pixels
+            .iter()
+            .map(|(_, l)| (l.x - expect) / expect)
+            .collect();
+        let mean = errs.iter().sum::<f64>() / errs.len() as f64;
+        let worst = errs.iter().fold(0.0f64, |w, e| w.max(e.abs()));
         println!(
-            "D {directions}, m {m}: worst pixel off by {:.2}%",
-            err * 100.0
+            "{gather:?}: mean {:+.2}%, worst pixel {:.2}%",
+            mean * 100.0,
+            worst * 100.0
         );
         assert!(
-            err < 0.05,
-            "D {directions}, m {m}: worst pixel off by {:.2}%",
-            err * 100.0
+            mean.abs() < 0.005,
+            "{gather:?}: mean off by {:+.2}%",
+            mean * 100.0
         );
+        assert!(
+            worst < 0.05,
+            "{gather:?}: worst pixel off by {:.2}%",
+            worst * 100.0
+        );
+    }
+}
+
+#[test]
+#[ignore = "not met yet: read raw at depth 3, the glossy furnace's field is 13-24% off"]
+fn glossy_furnace_split_over_an_octree_reads_raw_as_le_over_one_minus_rho() {
+    // The glossy field itself, read raw (sexels and the surface gather; the picture's gathers
+    // are tested above), at depth 3. Measured on 2 cores: at D 192, m 4 the surface gather's
+    // worst pixel read -13.0% and +23.8% at two cameras (session 21; 60.0% before the intra
+    // reach and the edge fixes); the sexels 82.7% at D 48, m 12 and 29.9% at D 192, m 8
+    // (session 16). Diffuse walls at the same settings read far better: glossy light crossing
+    // a cell face is lumped by sexel. Run with `--ignored` when working on it.
+    for (directions, m, kd, ks, ns) in [(48, 12, 0.2, 0.4, 20.0), (192, 8, 0.2, 0.4, 20.0)] {
+        let options = (glossy_options(directions, m)).with_max_depth(3);
+        for gather in [Gather::Beams, Gather::Surface] {
+            let err = furnace_error(&furnace(kd, ks, ns, 1.0), options, gather);
+            println!(
+                "D {directions}, m {m}, {gather:?}: worst pixel off by {:.2}%",
+                err * 100.0
+            );
+            assert!(
+                err < 0.05,
+                "D {directions}, m {m}, {gather:?}: worst pixel off by {:.2}%",
+                err * 100.0
+            );
+        }
     }
 }
 

@@ -19,7 +19,6 @@
 
 use crate::balance::{SegmentEnd, Transport};
 use crate::geometry::{Ray, Triangle};
-use crate::reflectance::{mirror, Surface};
 use crate::sampling::{mix, triangle_point, unit, SphericalTriangle};
 use glam::{DVec3, Vec3};
 use std::f64::consts::PI;
@@ -359,7 +358,8 @@ impl DirectLight {
         to_eye: Vec3,
         share: StrataShare,
     ) -> (DVec3, DVec3) {
-        let s = tr.reflectance.surface(tr.facets[tri as usize].material);
+        let material = tr.facets[tri as usize].material;
+        let s = tr.reflectance.surface(material);
         let g = flat_side(tr, tri, m);
         let (mut l, mut irradiance) = (DVec3::ZERO, DVec3::ZERO);
         for (light, &e) in self.emitters.iter().enumerate() {
@@ -418,7 +418,7 @@ impl DirectLight {
                 };
                 if seen_here {
                     seen += w;
-                    glossy += (brdf(s, to_eye, wi, m) - s.kd / PI) * ke * w;
+                    glossy += tr.reflectance.glossy_brdf(material, to_eye, wi, m) * ke * w;
                 }
             };
             let near = SphericalTriangle::new(p, &f.triangle.v)
@@ -474,7 +474,7 @@ impl DirectLight {
             }
         }
         self.each_directional_seen(tr, leaf, tri, p, m, |wi, e| {
-            l += brdf(s, to_eye, wi, m) * e;
+            l += tr.reflectance.brdf(material, to_eye, wi, m) * e;
             irradiance += e;
         });
         (l, irradiance)
@@ -800,21 +800,6 @@ fn polygon_irradiance(v: &[Vec3; 3], p: Vec3, m: Vec3, g: Vec3) -> f64 {
         sum += s.atan2(a.dot(b)) * (c.dot(m) / s);
     }
     0.5 * sum.abs()
-}
-
-/// The continuous BRDF `Kd / pi + Ks (n+1)/(2 pi) (wo . r)+^n / (wo . m)`, `r` the mirror of the
-/// light's travel direction `-wi` about `m`.
-pub(crate) fn brdf(s: &Surface, wo: Vec3, wi: Vec3, m: Vec3) -> DVec3 {
-    let mut f = s.kd / PI;
-    if s.is_glossy() {
-        let co = wo.dot(m) as f64;
-        if co > 0.0 {
-            let n = s.ns.value() as f64;
-            let lobe = s.ns.lobe(wo.dot(mirror(-wi, m))) as f64;
-            f += s.ks * ((n + 1.0) / (2.0 * PI) * lobe / co);
-        }
-    }
-    f
 }
 
 #[cfg(test)]

@@ -52,6 +52,7 @@ pub mod leaf_bvh;
 pub mod lights;
 pub mod limits;
 pub mod lobe;
+pub mod lobe_albedo;
 pub mod normals;
 pub mod octree;
 pub mod output;

@@ -6,6 +6,7 @@
 
 use crate::directions::{DirectionSet, SUPPORTED_DIRECTIONS};
 pub use crate::lobe::{mirror, Exponent};
+use crate::lobe_albedo::LobeAlbedo;
 use crate::scene::Material;
 use glam::{DVec3, Vec3};
 
@@ -194,6 +195,9 @@ pub struct Reflectance {
     lobe_of: std::collections::HashMap<([u32; 3], u32), u32>,
     /// D, the length of one block of `lobes`.
     directions: usize,
+    /// Per material, the divisor of its continuous glossy lobe as shading reads it
+    /// (`Conserving` and glossy only; see [`crate::lobe_albedo`]).
+    reading: Vec<Option<LobeAlbedo>>,
 }
 
 /// The lobe id of a side that needs no reciprocal factors.
@@ -226,6 +230,22 @@ impl Reflectance {
                 },
                 ke: m.ke.as_dvec3(),
             })
+            .collect::<Vec<Surface>>();
+        let mut tables: Vec<(f32, LobeAlbedo)> = Vec::new();
+        let reading = surfaces
+            .iter()
+            .map(|s| {
+                if mode != Normalisation::Conserving || !s.is_glossy() {
+                    return None;
+                }
+                let n = s.ns.value();
+                if let Some((_, t)) = tables.iter().find(|(m, _)| *m == n) {
+                    return Some(t.clone());
+                }
+                let t = LobeAlbedo::new(s.ns);
+                tables.push((n, t.clone()));
+                Some(t)
+            })
             .collect();
         Reflectance {
             mode,
@@ -234,6 +254,7 @@ impl Reflectance {
             lobes: Vec::new(),
             lobe_of: std::collections::HashMap::new(),
             directions: dirs.len(),
+            reading,
         }
     }
 
@@ -268,6 +289,39 @@ impl Reflectance {
         }
         let start = id as usize * self.directions;
         self.lobes.get(start..start + self.directions)
+    }
+
+    /// The continuous BRDF of `material` that shading evaluates (docs/design.md section 6),
+    /// for light arriving from direction `wi` and leaving towards `wo` on the side of unit
+    /// normal `m`: `Kd / pi + Ks (n+1)/(2 pi) (wo . r)+^n / (wo . m)`, `r` the mirror of the
+    /// light's travel direction `-wi` about `m`. Under `Conserving` the glossy lobe is divided
+    /// instead by its integral against the cosine seen from `wo` ([`crate::lobe_albedo`]):
+    /// `Ks (wo . r)+^n / N(wo . m)`, which reads a uniform radiance as `Ks` times it from every
+    /// direction, as the balancer's conserving, reciprocal lobe sends it.
+    #[inline]
+    #[must_use]
+    pub fn brdf(&self, material: u32, wo: Vec3, wi: Vec3, m: Vec3) -> DVec3 {
+        self.surfaces[material as usize].kd / std::f64::consts::PI
+            + self.glossy_brdf(material, wo, wi, m)
+    }
+
+    /// The glossy part of [`Self::brdf`] alone (the BRDF less `Kd / pi`).
+    #[inline]
+    #[must_use]
+    pub fn glossy_brdf(&self, material: u32, wo: Vec3, wi: Vec3, m: Vec3) -> DVec3 {
+        let s = &self.surfaces[material as usize];
+        let co = f64::from(wo.dot(m));
+        if !s.is_glossy() || co <= 0.0 {
+            return DVec3::ZERO;
+        }
+        let lobe = f64::from(s.ns.lobe(wo.dot(mirror(-wi, m))));
+        match &self.reading[material as usize] {
+            Some(n) => s.ks * (lobe / n.at(co)),
+            None => {
+                let n = f64::from(s.ns.value());
+                s.ks * ((n + 1.0) / (2.0 * std::f64::consts::PI) * lobe / co)
+            }
+        }
     }
 
     /// The normalisation mode.

@@ -7,7 +7,6 @@
 
 use crate::balance::Transport;
 use crate::camera::Camera;
-use crate::direct::brdf;
 use crate::direct::{DirectLight, StrataShare};
 use crate::error::{FiatError, Result};
 use crate::field::sexel;
@@ -933,7 +932,9 @@ fn final_gather(
                 continue; // a lobe ray below the surface
             }
             let l = incoming(w, count + i);
-            radiance += (brdf(s, v.to_eye, w, m) - s.kd / PI) * l * (cos / (count as f64 * p));
+            radiance += tr.reflectance.glossy_brdf(facet.material, v.to_eye, w, m)
+                * l
+                * (cos / (count as f64 * p));
         }
         return (radiance, DVec3::ZERO);
     }
@@ -969,7 +970,9 @@ fn final_gather(
         }
         let l = incoming(w, i);
         let (pc, pl) = pdf(w);
-        radiance += brdf(s, v.to_eye, w, m) * l * (cos / (count as f64 * (pc + pl)));
+        radiance += tr.reflectance.brdf(facet.material, v.to_eye, w, m)
+            * l
+            * (cos / (count as f64 * (pc + pl)));
         if i < count {
             irradiance += l;
         }

@@ -20,6 +20,12 @@ pub fn walkthrough_binary() -> PathBuf {
     BIN.get_or_init(|| example_binary("walkthrough")).clone()
 }
 
+/// The `accuracy` example, built as [`render_binary`] builds `render`.
+pub fn accuracy_binary() -> PathBuf {
+    static BIN: OnceLock<PathBuf> = OnceLock::new();
+    BIN.get_or_init(|| example_binary("accuracy")).clone()
+}
+
 /// Builds example `name` from the current sources into a target folder of the tests' own.
 fn example_binary(name: &str) -> PathBuf {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
