@@ -614,7 +614,6 @@ impl GatherGrid {
     }
 }
 
-/// (radiance to the eye, irradiance) of a visible point.
 /// The most directions a set holds ([`crate::directions::SUPPORTED_DIRECTIONS`]): the size of
 /// [`gather`]'s bit set of blocked directions.
 const MAX_DIRECTIONS: usize = {
@@ -622,6 +621,7 @@ const MAX_DIRECTIONS: usize = {
     s[s.len() - 1]
 };
 
+/// (radiance to the eye, irradiance) of a visible point.
 fn gather(
     view: &LightView<'_>,
     v: &Visible,
@@ -727,9 +727,8 @@ fn gather(
         irradiance = e;
     }
     // Intra-cell light on this side of the triangle, spread over its part inside the leaf (as
-    // the balancer's bins spread it).
-    // The lobe reads a directional bin where its direction truly arrives: spread over that
-    // share of the part, not the whole (the part's total is the same).
+    // the balancer's bins spread it); the lobe reads a directional bin only where its direction
+    // arrives from inside the leaf, over that share of the part (the part's total is the same).
     let shares = if glossy {
         view.reach().side(v.leaf, v.triangle, !front)
     } else {
