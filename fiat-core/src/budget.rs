@@ -163,6 +163,16 @@ impl Tally {
         self.directions_written += 1;
     }
 
+    /// Adds `power` to the deposit of `slot` alone (a deposit read back from another
+    /// process, whose other counters are read with it).
+    pub(crate) fn add_deposited(&mut self, slot: usize, power: DVec3) {
+        if !self.marked[slot] {
+            self.marked[slot] = true;
+            self.touched.push(slot as u32);
+        }
+        self.deposited[slot] += power;
+    }
+
     /// Clears every counter, keeping the allocation.
     pub fn clear(&mut self) {
         for &s in &self.touched {

@@ -13,6 +13,10 @@
 //!
 //! Two arrays share the layout: `pending` (power that arrived and waits to be balanced) and
 //! `gathered` (all power that ever arrived, kept for view-independent shading).
+//!
+//! A field may store only the run of a contiguous range of directions ([`LightField::slice`]):
+//! the part of the field one process of a distributed solve owns. Indices stay global; the
+//! stored arrays start at [`LightField::offset`].
 
 use crate::directions::Face;
 use crate::octree::{Leaf, Octree};
@@ -144,10 +148,12 @@ impl FieldLayout {
     }
 }
 
-/// Beam storage for the cells that hold light.
+/// Beam storage for the cells that hold light: every direction's, or one range's.
 #[derive(Clone, Debug)]
 pub struct LightField {
     layout: FieldLayout,
+    /// The directions stored.
+    owned: Range<usize>,
     pending: Vec<Vec3>,
     gathered: Vec<Vec3>,
 }
@@ -162,12 +168,61 @@ impl LightField {
     /// Zeroed storage for `layout`.
     #[must_use]
     pub fn new(layout: FieldLayout) -> Self {
-        let len = layout.len();
+        let all = 0..layout.directions();
+        Self::slice(layout, all)
+    }
+
+    /// Zeroed storage for the beams of directions `owned` of `layout` alone (clamped to the
+    /// layout's directions).
+    #[must_use]
+    pub fn slice(layout: FieldLayout, owned: Range<usize>) -> Self {
+        let d = layout.directions();
+        let owned = owned.start.min(d)..owned.end.min(d).max(owned.start.min(d));
+        let len = layout.direction_run(owned.clone()).len();
         LightField {
             layout,
+            owned,
             pending: vec![Vec3::ZERO; len],
             gathered: vec![Vec3::ZERO; len],
         }
+    }
+
+    /// Full storage for `layout` holding `pending` and `gathered` (every direction's beams, in
+    /// the layout's order); `None` if either has another length.
+    #[must_use]
+    pub fn from_beams(
+        layout: FieldLayout,
+        pending: Vec<Vec3>,
+        gathered: Vec<Vec3>,
+    ) -> Option<Self> {
+        let len = layout.len();
+        (pending.len() == len && gathered.len() == len).then(|| LightField {
+            owned: 0..layout.directions(),
+            layout,
+            pending,
+            gathered,
+        })
+    }
+
+    /// The directions whose beams are stored (all of the layout's unless a slice).
+    #[inline]
+    #[must_use]
+    pub fn owned(&self) -> Range<usize> {
+        self.owned.clone()
+    }
+
+    /// Field index of the first stored beam: `pending()[i]` is beam `offset() + i`.
+    #[inline]
+    #[must_use]
+    pub fn offset(&self) -> usize {
+        self.layout.direction_run(self.owned.clone()).start
+    }
+
+    /// Whether every direction's beams are stored.
+    #[inline]
+    #[must_use]
+    pub fn is_whole(&self) -> bool {
+        self.owned == (0..self.layout.directions())
     }
 
     /// The layout.
@@ -183,14 +238,14 @@ impl LightField {
         self.pending.len() as u64 * BYTES_PER_BEAM
     }
 
-    /// Power waiting to be balanced, per beam.
+    /// Power waiting to be balanced, per stored beam.
     #[inline]
     #[must_use]
     pub fn pending(&self) -> &[Vec3] {
         &self.pending
     }
 
-    /// Power that ever arrived and was balanced, per beam.
+    /// Power that ever arrived and was balanced, per stored beam.
     #[inline]
     #[must_use]
     pub fn gathered(&self) -> &[Vec3] {
@@ -209,11 +264,15 @@ impl LightField {
         self.pending.iter().map(|p| p.as_dvec3()).sum()
     }
 
-    /// Sum of pending power in one cell.
+    /// Sum of pending power in one cell (in the stored directions).
     #[must_use]
     pub fn pending_in(&self, slot: usize) -> glam::DVec3 {
-        (0..self.layout.directions)
-            .flat_map(|d| self.pending[self.layout.cell_direction(slot, d)].iter())
+        let offset = self.offset();
+        self.owned()
+            .flat_map(|d| {
+                let r = self.layout.cell_direction(slot, d);
+                self.pending[r.start - offset..r.end - offset].iter()
+            })
             .map(|p| p.as_dvec3())
             .sum()
     }

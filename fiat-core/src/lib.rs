@@ -67,8 +67,10 @@ pub mod scenes;
 pub mod setup;
 pub mod shade;
 pub mod shoot;
+pub mod slice;
 pub mod solve;
 pub mod surface;
+pub mod wire;
 
 pub use budget::Budget;
 pub use camera::Camera;
@@ -92,8 +94,8 @@ pub use solve::{SolveOptions, SolveReport, Solver, StopReason};
 /// shades needs none of this; `fiat-parallel`'s strategies are built on it.
 pub mod kernel {
     pub use crate::balance::{
-        Arrival, BeamAt, Destination, DirectOutlet, Entry, Facet, Hit, HitBins, KernelConfig,
-        Outlet, Scratch, SegmentEnd, Transport, GROUP_SQUARES,
+        distribute_runs, run_dirs, Arrival, BeamAt, Destination, DirectOutlet, DirectionRun, Entry,
+        Facet, Hit, HitBins, KernelConfig, Outlet, Scratch, SegmentEnd, Transport, GROUP_SQUARES,
     };
     pub use crate::budget::{CellBudget, Tally};
     pub use crate::crossing::FaceCrossings;

@@ -39,3 +39,22 @@ pub trait Setup {
 pub struct Serial;
 
 impl Setup for Serial {}
+
+/// A setup lent for one solve: the caller keeps it (and what it counted) afterwards.
+impl<S: Setup + ?Sized> Setup for &mut S {
+    fn distribute(
+        &mut self,
+        tr: &Transport<'_>,
+        leaf: usize,
+        hits: &[Hit],
+        pending: &mut [Vec3],
+        tally: &mut Tally,
+        bins: &mut HitBins,
+    ) {
+        (**self).distribute(tr, leaf, hits, pending, tally, bins);
+    }
+
+    fn cast(&mut self, tr: &Transport<'_>, samples: &[Sample], shots: &mut [Vec<Shot>]) {
+        (**self).cast(tr, samples, shots);
+    }
+}

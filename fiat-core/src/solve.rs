@@ -11,7 +11,7 @@ use crate::budget::{Budget, CellBudget, Tally};
 use crate::crossing::FaceCrossings;
 use crate::directions::{DirectionSet, Face};
 use crate::error::{FiatError, Result};
-use crate::field::{sexel, FieldLayout, LightField, BYTES_PER_BEAM};
+use crate::field::{sexel, FieldLayout, LightField};
 use crate::geometry::{Ray, Triangle};
 use crate::lights::{emitter_samples, split_direction};
 use crate::octree::{Octree, MAX_SUPPORTED_DEPTH};
@@ -201,8 +201,15 @@ impl SolveOptions {
     /// ([`FaceCrossings`]).
     #[must_use]
     pub fn bytes_per_cell(&self) -> u64 {
-        let beams = self.directions * 3 * self.sexels * self.sexels;
-        FIELDS * LightField::estimate_bytes(1, self.directions, self.sexels)
+        self.bytes_per_cell_for(self.directions)
+    }
+
+    /// [`Self::bytes_per_cell`] of a field that holds `directions` of the directions (a slice
+    /// of a distributed solve).
+    #[must_use]
+    pub fn bytes_per_cell_for(&self, directions: usize) -> u64 {
+        let beams = directions * 3 * self.sexels * self.sexels;
+        FIELDS * LightField::estimate_bytes(1, directions, self.sexels)
             + BeamPaths::estimate_bytes(beams)
             + FaceCrossings::estimate_bytes(1, self.sexels)
     }
@@ -374,6 +381,47 @@ fn black_copy(scene: &Scene) -> Scene {
 
 pub use crate::intra::IntraLight;
 
+/// Beam `index`: in `pending` (the held run from field index `offset`) if held there, else
+/// its copy in `shadow` (a beam of a direction another slice holds).
+fn held_or_shadow<'a>(
+    pending: &'a mut [Vec3],
+    offset: usize,
+    shadow: &'a mut std::collections::HashMap<usize, Vec3>,
+    index: usize,
+) -> &'a mut Vec3 {
+    match index.checked_sub(offset) {
+        Some(i) if i < pending.len() => &mut pending[i],
+        _ => shadow.entry(index).or_default(),
+    }
+}
+
+/// The outlet of a directional light's beams carried through empty leaves: the held run of
+/// the field, and shadow copies of the beams of the directions a slice does not hold.
+struct InjectOutlet<'a> {
+    pending: &'a mut [Vec3],
+    offset: usize,
+    shadow: &'a mut std::collections::HashMap<usize, Vec3>,
+    tally: &'a mut Tally,
+    bins: &'a mut HitBins,
+    transport: &'a Transport<'a>,
+}
+
+impl Outlet for InjectOutlet<'_> {
+    fn tally(&mut self) -> &mut Tally {
+        self.tally
+    }
+
+    fn deposit(&mut self, slot: usize, index: usize, power: DVec3) {
+        let beam = held_or_shadow(self.pending, self.offset, self.shadow, index);
+        let stored = crate::balance::add_to_beam(beam, power);
+        self.tally.deposit(slot, power, stored);
+    }
+
+    fn hit(&mut self, arrival: Arrival) {
+        self.bins.add(arrival, self.transport);
+    }
+}
+
 impl std::fmt::Debug for Solver {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Solver")
@@ -403,6 +451,18 @@ impl Solver {
         Self::construct(scene, options, setup, false, None)
     }
 
+    /// [`Solver::prepare`] holding the beams of directions `owned` alone
+    /// ([`crate::slice::SliceSolver`]); lit by [`Solver::light`] with a setup that
+    /// distributes into those directions only and books what every slice's distribution
+    /// booked.
+    pub(crate) fn prepare_slice(
+        scene: &Scene,
+        options: SolveOptions,
+        owned: std::ops::Range<usize>,
+    ) -> Result<Solver> {
+        Self::prepare_owned(scene, options, false, None, Some(owned))
+    }
+
     /// [`Solver::new_with`]; `first_flight` builds the black solve of
     /// [`Solver::first_flight`] (its intra-cell light binned by direction, no black copy of
     /// its own).
@@ -413,15 +473,25 @@ impl Solver {
         first_flight: bool,
         shared_paths: Option<Option<std::sync::Arc<BeamPaths>>>,
     ) -> Result<Solver> {
-        let mut solver = Self::prepare(scene, options, first_flight, shared_paths)?;
-        solver.emit_area_lights(scene, setup);
+        Self::prepare(scene, options, first_flight, shared_paths)?.light(scene, setup)
+    }
+
+    /// Puts the light of every source of `scene` (the scene this solver was prepared for)
+    /// into the dark field, the area emitters' distributed by `setup`.
+    pub(crate) fn light(mut self, scene: &Scene, setup: impl Setup) -> Result<Solver> {
+        let solver = &mut self;
+        // Directional light first, into a dark field: a slice then books the beams of other
+        // directions as their owners store them, from shadow copies of those beams alone.
+        let mut shadow = std::collections::HashMap::new();
         for l in &scene.directional_lights {
-            solver.inject_directional(l.direction, l.irradiance.as_dvec3());
+            solver.inject_directional(l.direction, l.irradiance.as_dvec3(), &mut shadow);
         }
+        drop(shadow);
+        solver.emit_area_lights(scene, setup);
         if solver.budget.emitted.max_element() <= 0.0 {
             return Err(FiatError::NoLight);
         }
-        Ok(solver)
+        Ok(self)
     }
 
     /// Validates scene and options and builds the octree, the light field (dark) and the
@@ -434,10 +504,29 @@ impl Solver {
         first_flight: bool,
         shared_paths: Option<Option<std::sync::Arc<BeamPaths>>>,
     ) -> Result<Solver> {
+        Self::prepare_owned(scene, options, first_flight, shared_paths, None)
+    }
+
+    /// [`Solver::prepare`], the field holding directions `owned` alone (all with `None`).
+    fn prepare_owned(
+        scene: &Scene,
+        options: SolveOptions,
+        first_flight: bool,
+        shared_paths: Option<Option<std::sync::Arc<BeamPaths>>>,
+        owned: Option<std::ops::Range<usize>>,
+    ) -> Result<Solver> {
         options.validate()?;
         scene.validate()?;
         let dirs = DirectionSet::new(options.directions)?;
-        let per_cell = options.bytes_per_cell();
+        let owned = owned.unwrap_or(0..options.directions);
+        if owned.start >= owned.end || owned.end > options.directions {
+            return Err(FiatError::InvalidOption {
+                field: "owned directions",
+                value: format!("{}..{}", owned.start, owned.end),
+                bound: format!("a non-empty range within 0..{}", options.directions),
+            });
+        }
+        let per_cell = options.bytes_per_cell_for(owned.len());
         let max_cells = options.memory_limit_bytes / per_cell.max(1);
         // Empty leaves hold no light when misses are carried through them, but still cost
         // octree memory; allow some of them.
@@ -474,7 +563,7 @@ impl Solver {
         if estimate > options.memory_limit_bytes {
             return Err(too_large(layout.cells() as u64));
         }
-        let field = LightField::new(layout);
+        let field = LightField::slice(layout, owned);
         let mut reflectance = Reflectance::new(&scene.materials, &dirs, options.normalisation);
         let mut facets = Facet::prepare(scene, &dirs, &mut reflectance);
         // Facets small enough to be cut into half-sexel patches in every leaf may share their
@@ -496,7 +585,7 @@ impl Solver {
             None => {
                 // The runs may take what the field and the crossings leave of the limit.
                 let layout = field.layout();
-                let rest = FIELDS * layout.len() as u64 * BYTES_PER_BEAM + crossings.bytes();
+                let rest = FIELDS * field.bytes() + crossings.bytes();
                 // The paths depend on the geometry and on the beam settings alone, not on the
                 // settings of the bins (`intra_by_direction`, `shot_emission`).
                 let tr = Transport {
@@ -637,6 +726,7 @@ impl Solver {
             / n as f32;
         let mut batches: Vec<(usize, Hit)> = Vec::new();
         let mut remote: Vec<(usize, Arrival)> = Vec::new();
+        let offset = self.field.offset();
         // Rays a sample of each triangle shoots: `rays`, for up to [`FULL_SAMPLES`] samples;
         // a triangle with more spreads that budget over them, at least [`MIN_SAMPLE_RAYS`] each.
         let mut per_sample = vec![0usize; scene.triangles.len()];
@@ -674,9 +764,11 @@ impl Solver {
             let mut bins = std::mem::take(&mut scratch.bins);
             bins.clear();
             if rays > 0 {
+                // Shots deposit into no beam (they book remote arrivals as sent): any slice
+                // books every shot alike.
                 let mut out = DirectOutlet {
                     pending: &mut *pending,
-                    offset: 0,
+                    offset,
                     tally: &mut *tally,
                     bins: &mut bins,
                     transport: &tr,
@@ -761,9 +853,17 @@ impl Solver {
 
     /// A directional light enters the root cube through the faces its (split) directions enter;
     /// a face of area A with inward normal n takes `E w_k A |d_k . n|` (docs/design.md section 3).
-    fn inject_directional(&mut self, direction: Vec3, irradiance: DVec3) {
+    /// Beams of directions the field does not hold (a slice's) are written into `shadow`
+    /// instead, so every slice books what the beams' owners store.
+    fn inject_directional(
+        &mut self,
+        direction: Vec3,
+        irradiance: DVec3,
+        shadow: &mut std::collections::HashMap<usize, Vec3>,
+    ) {
         let n = self.options.sexels;
         let k = self.options.beam_rays;
+        let offset = self.field.offset();
         for (d, weight) in split_direction(&self.dirs, direction) {
             let w = self.dirs.get(d);
             for leaf in 0..self.octree.leaves().len() {
@@ -782,7 +882,8 @@ impl Solver {
                         match tr.layout.slot(leaf) {
                             Some(slot) => {
                                 let idx = tr.layout.index(slot, d, axis, s);
-                                let stored = crate::balance::add_to_beam(&mut pending[idx], power);
+                                let beam = held_or_shadow(pending, offset, &mut *shadow, idx);
+                                let stored = crate::balance::add_to_beam(beam, power);
                                 self.cells[leaf].unprocessed += stored;
                                 self.cells[leaf].absorbed += power - stored;
                                 self.budget.unprocessed += stored;
@@ -793,9 +894,10 @@ impl Solver {
                                 // An empty boundary leaf holds no light: carry the beam on.
                                 tally.clear();
                                 let share = power / (k * k) as f64;
-                                let mut out = DirectOutlet {
+                                let mut out = InjectOutlet {
                                     pending,
-                                    offset: 0,
+                                    offset,
+                                    shadow: &mut *shadow,
                                     tally,
                                     bins: &mut scratch.bins,
                                     transport: &tr,
@@ -1389,6 +1491,26 @@ impl Solver {
     pub(crate) fn set_first_flight(&mut self, first: Solver) {
         // A solved first flight is the same light (the solve is deterministic): keep it.
         let _ = self.first_flight.set(Some(Box::new(first)));
+    }
+
+    /// The field's stored run of beams replaced by every direction's beams, `pending` and
+    /// `gathered` in the layout's order (a slice's solve assembled); `None` if they have
+    /// another length. The books are kept: they are every slice's.
+    pub(crate) fn with_whole_field(
+        mut self,
+        pending: Vec<Vec3>,
+        gathered: Vec<Vec3>,
+    ) -> Option<Solver> {
+        let layout = self.field.layout().clone();
+        self.field = LightField::from_beams(layout, pending, gathered)?;
+        self.dirty.iter_mut().for_each(|d| *d = true);
+        Some(self)
+    }
+
+    /// The kernels' view and the stored run of both beam arrays, with the field index of
+    /// the run's first beam, for a slice's balancer outside [`Solver::balance_with`].
+    pub(crate) fn field_offset(&self) -> usize {
+        self.field.offset()
     }
 
     /// Both beam arrays, pending and gathered, to fill from a file.

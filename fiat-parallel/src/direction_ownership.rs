@@ -36,7 +36,7 @@ use crate::{ParallelError, RunStats, Strategy, ThreadStats};
 use crossbeam_utils::CachePadded;
 use fiat_core::glam::{DVec3, Vec3};
 use fiat_core::kernel::{
-    BeamAt, DirectOutlet, FieldLayout, Hit, HitBins, Scratch, Tally, Transport,
+    distribute_runs, run_dirs, DirectionRun, Hit, HitBins, Scratch, Tally, Transport,
 };
 use parking_lot::{Mutex, MutexGuard};
 use std::ops::Range;
@@ -57,38 +57,14 @@ impl Clocked for Worker {
     }
 }
 
-/// A chunk of directions: its run of the field, the books of its directions, and the arrivals
-/// its beams' hits and its directions' light made (merged, [`HitBins`]).
-struct Chunk<'p> {
-    pending: &'p mut [Vec3],
-    gathered: &'p mut [Vec3],
-    offset: usize,
-    dirs: Range<usize>,
-    tally: &'p mut Tally,
-    bins: &'p mut HitBins,
-}
+/// A chunk of directions: its run of the field, its books and its arrivals.
+type Chunk<'p> = DirectionRun<'p>;
 
-impl Chunk<'_> {
-    /// (beams, hits, directions written) booked so far: what a thread adds to its counters
-    /// for the work it did on the chunk.
-    fn counters(&self) -> [u64; 3] {
-        let t = &self.tally;
-        [t.beams, t.hits, t.directions_written]
-    }
-
-    /// Beams of the cell (in slot `slot`) still holding power in the chunk's directions: phase
-    /// 1's work left, the cost by which the threads claim chunks heaviest first.
-    fn waiting(&self, layout: &FieldLayout, slot: usize) -> u64 {
-        let per_dir = layout.beams_per_cell_direction();
-        self.dirs
-            .clone()
-            .map(|d| {
-                let start = layout.index(slot, d, 0, 0) - self.offset;
-                let run = &self.pending[start..start + per_dir];
-                run.iter().filter(|p| **p != Vec3::ZERO).count() as u64
-            })
-            .sum()
-    }
+/// (beams, hits, directions written) booked so far on a chunk: what a thread adds to its
+/// counters for the work it did on it.
+fn counters(c: &Chunk<'_>) -> [u64; 3] {
+    let t = &c.tally;
+    [t.beams, t.hits, t.directions_written]
 }
 
 /// The paper's direction-ownership scheme on a pool of `threads` workers started once.
@@ -222,79 +198,16 @@ fn claim_phase<'p>(
                 }
             }
             before.clear();
-            before.extend(guards.iter().map(|c| c.counters()));
+            before.extend(guards.iter().map(|c| counters(c)));
             f(&mut guards);
             for (c, b) in guards.iter().zip(&before) {
-                let a = c.counters();
+                let a = counters(c);
                 w.stats.beams += a[0] - b[0];
                 w.stats.hits += a[1] - b[1];
                 w.stats.directions_written += a[2] - b[2];
             }
         }
     });
-}
-
-/// Phase 1 for one chunk: trace its beams of `leaf`; their hits merge into the chunk's bins.
-fn intersect_owned(tr: &Transport<'_>, leaf: usize, slot: usize, c: &mut Chunk<'_>) {
-    let layout = tr.layout;
-    let nn = layout.sexels() * layout.sexels();
-    let per_dir = layout.beams_per_cell_direction();
-    for local in 0..c.dirs.len() {
-        let d = c.dirs.start + local;
-        let start = layout.index(slot, d, 0, 0) - c.offset;
-        for k in 0..per_dir {
-            let idx = start + k;
-            let p = c.pending[idx];
-            if p == Vec3::ZERO {
-                continue;
-            }
-            c.pending[idx] = Vec3::ZERO;
-            c.gathered[idx] += p;
-            let power = p.as_dvec3();
-            c.tally.processed += power;
-            let mut out = DirectOutlet {
-                pending: &mut *c.pending,
-                offset: c.offset,
-                tally: &mut *c.tally,
-                bins: &mut *c.bins,
-                transport: tr,
-            };
-            tr.trace_beam(
-                leaf,
-                BeamAt {
-                    dir: d,
-                    axis: k / nn,
-                    sexel: k % nn,
-                },
-                power,
-                &mut out,
-            );
-        }
-    }
-}
-
-/// Phase 2 for a claim of chunks: `hits` (in their global order) distributed into the chunks'
-/// directions, hit by hit as the serial balancer does (the hit's data stays in cache), each
-/// hit over all the claim's chunks in one pass ([`Transport::distrib_light_parts`]): the same
-/// writes, in the same order, as chunk by chunk.
-fn distribute_owned(tr: &Transport<'_>, leaf: usize, claimed: &mut Claimed<'_, '_>, hits: &[Hit]) {
-    let mut parts: Vec<_> = claimed
-        .iter_mut()
-        .map(|c| {
-            let c = &mut **c;
-            let out = DirectOutlet {
-                pending: &mut *c.pending,
-                offset: c.offset,
-                tally: &mut *c.tally,
-                bins: &mut *c.bins,
-                transport: tr,
-            };
-            (c.dirs.clone(), out)
-        })
-        .collect();
-    for h in hits {
-        tr.distrib_light_parts(leaf, h, &mut parts);
-    }
 }
 
 /// Merges the per-direction arrivals into `into`, in direction order.
@@ -325,17 +238,12 @@ fn spread(
     } else {
         let count = chunks.len();
         let dirs = tr.dirs.len();
-        let ranges = (0..count).map(|i| chunk_dirs(i, count, dirs));
+        let ranges = (0..count).map(|i| run_dirs(i, count, dirs));
         Claims::Each(order.for_hits(tr.dirs.as_slice(), ranges, hits))
     };
     claim_phase(pool, chunks, workers, claims, &|claimed| {
-        distribute_owned(tr, leaf, claimed, hits)
+        distribute_runs(tr, leaf, claimed.iter_mut().map(|c| &mut **c), hits)
     });
-}
-
-/// The directions of chunk `i` of `count` over `dirs` directions.
-fn chunk_dirs(i: usize, count: usize, dirs: usize) -> Range<usize> {
-    i * dirs / count..(i + 1) * dirs / count
 }
 
 /// Clears the per-direction books (sized for `tr`) and cuts the field and the books into
@@ -368,7 +276,7 @@ fn split<'p>(
     let mut consumed = 0;
     let books = tallies.iter_mut().zip(bins.iter_mut());
     for (i, (tally, bins)) in books.enumerate().take(count) {
-        let range = chunk_dirs(i, count, dirs);
+        let range = run_dirs(i, count, dirs);
         let run = tr.layout.direction_run(range.clone());
         debug_assert_eq!(run.start, consumed);
         let (p, pt) = std::mem::take(&mut p_rest).split_at_mut(run.end - consumed);
@@ -493,13 +401,12 @@ impl DirectionOwnership {
         let claims = if workers.len() == 1 {
             Claims::Runs(1)
         } else {
-            let layout = tr.layout;
-            let waiting = chunks.iter_mut().map(|c| c.get_mut().waiting(layout, slot));
+            let waiting = chunks.iter_mut().map(|c| c.get_mut().waiting(tr, slot));
             Claims::Each(order.by_cost(waiting))
         };
         claim_phase(pool, &chunks, workers, claims, &|claimed| {
             for c in claimed.iter_mut() {
-                intersect_owned(tr, leaf, slot, c);
+                c.intersect(tr, leaf, slot);
             }
         });
         self.barriers += 1;

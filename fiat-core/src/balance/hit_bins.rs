@@ -302,6 +302,91 @@ impl HitBins {
         }
     }
 
+    /// Writes the bins, every field to the bit, in their order ([`crate::wire`]).
+    pub fn write(&self, w: &mut crate::wire::Writer) {
+        w.len(self.bins.len());
+        for b in &self.bins {
+            w.u32(b.triangle);
+            w.u32(b.dir);
+            w.u32(b.patch);
+            w.intra_key(&b.key);
+            w.u8(match b.part {
+                Part::Whole => 0,
+                Part::Diffuse => 1,
+                Part::Specular => 2,
+            });
+            w.dvec3(b.power);
+            w.dvec3(b.moment);
+            w.f64(b.weight);
+            w.u8(u8::from(b.grouped));
+            w.f32(b.low);
+            w.f32(b.high);
+        }
+        w.len(self.records.len());
+        for (key, beams, power) in &self.records {
+            w.intra_key(key);
+            w.u8(u8::from(*beams));
+            w.dvec3(*power);
+        }
+    }
+
+    /// Reads bins written by [`Self::write`]: the same bins, in the same order, so that
+    /// absorbing them merges as absorbing the originals would.
+    pub fn read(r: &mut crate::wire::Reader<'_>) -> Result<HitBins, crate::wire::WireError> {
+        let mut out = HitBins::default();
+        let count = r.len("bins", 82)?;
+        for _ in 0..count {
+            let triangle = r.u32("bin.triangle")?;
+            let dir = r.u32("bin.dir")?;
+            let patch = r.u32("bin.patch")?;
+            let key = r.intra_key("bin.key")?;
+            let part = match r.u8("bin.part")? {
+                0 => Part::Whole,
+                1 => Part::Diffuse,
+                2 => Part::Specular,
+                v => {
+                    return Err(crate::wire::WireError::Invalid {
+                        what: "bin.part",
+                        value: u64::from(v),
+                    })
+                }
+            };
+            let bin = Bin {
+                triangle,
+                dir,
+                patch,
+                key,
+                part,
+                power: r.dvec3("bin.power")?,
+                moment: r.dvec3("bin.moment")?,
+                weight: r.f64("bin.weight")?,
+                grouped: r.bool("bin.grouped")?,
+                low: r.f32("bin.low")?,
+                high: r.f32("bin.high")?,
+            };
+            let next = out.bins.len() as u32;
+            if out
+                .index
+                .insert(bin_key(&bin.key, bin.patch), next)
+                .is_some()
+            {
+                return Err(crate::wire::WireError::Invalid {
+                    what: "bin key (twice)",
+                    value: u64::from(bin.key.triangle),
+                });
+            }
+            out.bins.push(bin);
+        }
+        let count = r.len("bin records", 34)?;
+        for _ in 0..count {
+            let key = r.intra_key("record.key")?;
+            let beams = r.bool("record.beams")?;
+            let power = r.dvec3("record.power")?;
+            out.note(key, beams, power);
+        }
+        Ok(out)
+    }
+
     /// Empties the bins, keeping their storage.
     pub fn clear(&mut self) {
         self.bins.clear();

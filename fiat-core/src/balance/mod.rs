@@ -8,7 +8,9 @@
 //!
 //! Here: the scene data ([`Transport`], [`Facet`]), `BeamIntersect`, `DistribLight` and the
 //! generations of `BalanceCell`; in [`hit_bins`], the merging of one generation's arrivals;
-//! in `propagate`, `PropagateLight` and `FindDestinationSexel` (methods of [`Transport`]).
+//! in `propagate`, `PropagateLight` and `FindDestinationSexel` (methods of [`Transport`]); in
+//! [`direction_run`], the two phases over the run of a range of directions that direction
+//! ownership schedules.
 
 use crate::budget::Tally;
 use crate::crossing::FaceCrossings;
@@ -23,8 +25,10 @@ use crate::scene::Scene;
 use glam::{DVec3, Vec3};
 use std::ops::Range;
 
+pub mod direction_run;
 pub mod hit_bins;
 mod propagate;
+pub use direction_run::{distribute_runs, run_dirs, DirectionRun};
 pub use hit_bins::{Arrival, HitBins};
 
 /// A triangle prepared for the kernels: geometry, unit normal, material and the cosine-lobe sum
