@@ -1,0 +1,253 @@
+//! `render` across processes: every rank of `mpirun -np N` holds its directions' slice of the
+//! light field and balances it with the others (direction ownership, fiat-mpi); rank 0
+//! gathers the field, shades and writes the PNG, the EXR and the stats, as `render` does.
+//!
+//! ```sh
+//! cargo build --release -p fiat-mpi --features mpi --example mpi_render
+//! mpirun -np 2 target/release/examples/mpi_render --scene scene2a --out fiat.png
+//! ```
+//!
+//! The solver and shading flags are `render`'s (one definition, `examples/shared`); the
+//! strategy is direction ownership across the ranks, so `--strategy` takes no other value.
+//! Not here yet: checkpoints, snapshots, baking and glTF output (use `render`). An error on
+//! any rank (a scene file it cannot read, more ranks than chunks, a slice over the memory
+//! limit) ends every rank with the same message and exit status 1.
+
+use clap::Parser;
+use fiat::output::{write_exr, write_png};
+use fiat_core::wire::{Reader, Writer};
+use fiat_mpi::{agree, solve_ranks, Comm, MpiComm, RankOptions, RankStats};
+use std::io::Write;
+use std::path::PathBuf;
+use std::time::Instant;
+
+// `render`'s own flag and output modules (each example uses a part of them).
+#[allow(dead_code, unreachable_pub)]
+#[path = "../../examples/shared/outputs.rs"]
+mod outputs;
+#[allow(dead_code, unreachable_pub)]
+#[path = "../../examples/shared/solve_args.rs"]
+mod solve_args;
+use solve_args::{image_side, SolveArgs};
+
+#[derive(Parser, Debug)]
+#[command(about = "Render a scene with FIAT on MPI ranks (each holds a slice of the field)")]
+struct Args {
+    /// Built-in scene (scene1, scene2, scene3, scene2a, scene3a, cornell, cornell-glossy, ...)
+    /// or a scene file: .json (with its OBJ), .gltf or .glb. Every rank reads it.
+    #[arg(long, default_value = "scene2")]
+    scene: String,
+    /// Output PNG (written by rank 0); the linear image goes beside it as .exr.
+    #[arg(long, default_value = "fiat.png")]
+    out: PathBuf,
+    /// Write run statistics as one JSON object to this file (rank 0).
+    #[arg(long)]
+    stats: Option<PathBuf>,
+    /// Image width, 1..=32768 (default: the scene camera's).
+    #[arg(long, value_parser = image_side)]
+    width: Option<u32>,
+    /// Image height, 1..=32768 (default: the scene camera's).
+    #[arg(long, value_parser = image_side)]
+    height: Option<u32>,
+    /// Radiance that maps to white is 1 / exposure (finite, > 0).
+    #[arg(long, default_value_t = 1.0, value_parser = positive_finite)]
+    exposure: f32,
+    /// Chunks the directions are cut into and dealt to the ranks (1..=3072; at least the
+    /// number of ranks). The default is `render`'s direction ownership's, whose answer the
+    /// ranks give to the bit.
+    #[arg(long, default_value_t = fiat::parallel::DirectionOwnership::DEFAULT_CHUNKS as u32,
+          value_parser = clap::value_parser!(u32).range(1..=3072))]
+    chunks: u32,
+    #[command(flatten)]
+    solve: SolveArgs,
+}
+
+/// A finite number > 0 (the exposure).
+fn positive_finite(s: &str) -> Result<f32, String> {
+    match s.trim().parse::<f32>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
+        _ => Err(format!("`{s}` is not a finite number > 0")),
+    }
+}
+
+/// What `--stats` writes.
+#[derive(serde::Serialize)]
+struct Stats<'a> {
+    scene: &'a str,
+    strategy: &'static str,
+    ranks: usize,
+    chunks: usize,
+    stop: fiat::StopReason,
+    #[serde(flatten)]
+    budget: fiat::Budget,
+    relative_imbalance: f64,
+    balances: usize,
+    leaves: usize,
+    seconds_total: f64,
+    seconds_setup: f64,
+    seconds_solve: f64,
+    seconds_shade: f64,
+    light_field_bytes: u64,
+    field_bytes_per_rank: Vec<u64>,
+    /// Bytes every rank sent in the setup's and the balances' collectives, summed.
+    bytes_exchanged: u64,
+    /// Collectives each rank took part in during the setup and the solve.
+    collectives: u64,
+    seconds_in_collectives: Vec<f64>,
+    /// Bytes the ranks sent to gather the field onto rank 0.
+    bytes_assembled: u64,
+    options: &'a fiat::SolveOptions,
+}
+
+/// A rank's figures for rank 0's stats.
+fn write_rank(s: &RankStats) -> Vec<u8> {
+    let mut w = Writer::default();
+    w.u64(s.field_bytes);
+    w.u64(s.solve_exchange.bytes_sent);
+    w.u64(s.solve_exchange.collectives);
+    w.f64(s.solve_exchange.seconds);
+    w.u64(s.assemble_exchange.bytes_sent);
+    w.bytes
+}
+
+/// Runs this rank's part; rank 0's outputs.
+fn run(comm: &MpiComm, args: &Args) -> Result<(), Box<dyn std::error::Error>> {
+    let start = Instant::now();
+    let rank = comm.rank();
+    let checked = (|| -> Result<_, Box<dyn std::error::Error>> {
+        if args.solve.strategy != "direction-ownership" {
+            return Err(format!(
+                "--strategy {}: the ranks run direction ownership; other strategies are `render`'s",
+                args.solve.strategy
+            )
+            .into());
+        }
+        if rank == 0 {
+            outputs::check_file(&args.out, "--out")?;
+            if let Some(path) = &args.stats {
+                outputs::check_file(path, "--stats")?;
+            }
+        }
+        let mut scene = fiat::io::scene_by_name_or_file(&args.scene)?;
+        args.solve.apply_normals(&mut scene);
+        let mut camera = scene.camera.ok_or("the scene has no camera")?;
+        camera.width = args.width.unwrap_or(camera.width);
+        camera.height = args.height.unwrap_or(camera.height);
+        camera.validate()?;
+        let threads = fiat::parallel::worker_count(args.solve.threads)?;
+        Ok((scene, camera, threads))
+    })();
+    let (scene, camera, threads) = agree(comm, checked)?;
+    let options = args.solve.solve_options();
+    let chunks = args.chunks as usize;
+    let ranks = RankOptions { chunks };
+    let outcome = solve_ranks(comm, &scene, options, ranks, None)?;
+    let all = comm.gather(&write_rank(&outcome.stats));
+    let Some(whole) = outcome.whole else {
+        return Ok(());
+    };
+    let all = all.ok_or("rank 0 got no figures")?;
+    let mut per_rank = Vec::new();
+    for m in &all {
+        let mut r = Reader::new(m);
+        per_rank.push((
+            r.u64("field bytes")?,
+            r.u64("bytes sent")?,
+            r.u64("collectives")?,
+            r.f64("seconds")?,
+            r.u64("assembled")?,
+        ));
+    }
+    let shade_start = Instant::now();
+    let strategy = fiat::parallel::DirectionOwnership::new(threads)?;
+    let solver = fiat::parallel::ParallelSolver::from_parts(whole, strategy);
+    let lub = solver.shade_with(camera, args.solve.shade_options())?;
+    let seconds_shade = shade_start.elapsed().as_secs_f64();
+    let exr = args.out.with_extension("exr");
+    let mut failures: Vec<String> = [
+        outputs::write_or_fallback(&args.out, |p| write_png(&lub, p, args.exposure)),
+        outputs::write_or_fallback(&exr, |p| write_exr(&lub, p)),
+    ]
+    .into_iter()
+    .filter_map(Result::err)
+    .collect();
+    let report = outcome.report;
+    let b = report.budget;
+    let total = start.elapsed().as_secs_f64();
+    println!(
+        "{}: {} balances ({:?}) on {} ranks, {} leaves, light field {:.1} MB ({:.1} MB on rank 0), {:.2} s",
+        scene.name,
+        report.balances,
+        report.stop,
+        comm.size(),
+        solver.octree().leaves().len(),
+        outcome.stats.whole_field_bytes as f64 / 1e6,
+        outcome.stats.field_bytes as f64 / 1e6,
+        total
+    );
+    println!("  emitted            {:.6?}", b.emitted.to_array());
+    println!("  absorbed           {:.6?}", b.absorbed.to_array());
+    println!("  escaped            {:.6?}", b.escaped.to_array());
+    println!("  unprocessed        {:.6?}", b.unprocessed.to_array());
+    println!("  wrote {} and {}", args.out.display(), exr.display());
+    if let Some(path) = &args.stats {
+        let stats = Stats {
+            scene: &scene.name,
+            strategy: "mpi-direction-ownership",
+            ranks: comm.size(),
+            chunks: fiat_mpi::Ownership::new(options.directions, chunks, comm.size()).chunks,
+            stop: report.stop,
+            budget: b,
+            relative_imbalance: b.relative_imbalance(),
+            balances: report.balances,
+            leaves: solver.octree().leaves().len(),
+            seconds_total: total,
+            seconds_setup: outcome.stats.setup_seconds,
+            seconds_solve: outcome.stats.solve_seconds,
+            seconds_shade,
+            light_field_bytes: outcome.stats.whole_field_bytes,
+            field_bytes_per_rank: per_rank.iter().map(|r| r.0).collect(),
+            bytes_exchanged: per_rank.iter().map(|r| r.1).sum(),
+            collectives: per_rank[0].2,
+            seconds_in_collectives: per_rank.iter().map(|r| r.3).collect(),
+            bytes_assembled: per_rank.iter().map(|r| r.4).sum(),
+            options: solver.options(),
+        };
+        let text = serde_json::to_string_pretty(&stats)?;
+        if let Err(e) = outputs::write_or_fallback(path, |p| std::fs::write(p, &text)) {
+            failures.push(e);
+        }
+    }
+    match failures.pop() {
+        None => Ok(()),
+        Some(last) => {
+            for f in &failures {
+                let line = format!("error: {f}\n");
+                std::io::stderr().write_all(line.as_bytes()).ok();
+            }
+            Err(last.into())
+        }
+    }
+}
+
+fn main() {
+    let args: Args = solve_args::parse_or_exit();
+    let Some(universe) = mpi::initialize() else {
+        eprintln!("error: MPI could not be initialised (already initialised?)");
+        std::process::exit(1);
+    };
+    let comm = MpiComm::new(universe.world());
+    let code = match run(&comm, &args) {
+        Ok(()) => 0,
+        Err(e) => {
+            // One write a line: the ranks' lines reach mpirun's stderr whole.
+            let line = format!("error: {e}\n");
+            std::io::stderr().write_all(line.as_bytes()).ok();
+            1
+        }
+    };
+    // MPI is finalised when the universe is dropped, before the process exits.
+    drop(comm);
+    drop(universe);
+    std::process::exit(code);
+}

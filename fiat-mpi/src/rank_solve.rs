@@ -1,0 +1,465 @@
+//! The solve of one rank (paper section 6, direction ownership across processes): every rank
+//! builds the same octree, holds the beams of its own chunks of directions alone, and runs
+//! the phases of `BalanceCell` over them as `DirectionOwnership` runs them over a thread's
+//! chunks; where the threads meet at a barrier, the ranks exchange what the phase made.
+//!
+//! Per balance: phase 1 (the rank's beams of the cell intersected, misses propagated into its
+//! own directions), then one all-gather of every chunk's merged hits and read-out power; for
+//! each generation of intra-cell light, phase 2 (every hit distributed into the rank's
+//! directions) and one all-gather of the arrivals; at the end one all-gather of the chunks'
+//! books. Every rank merges the chunks' messages in chunk order, as `DirectionOwnership`
+//! merges its chunks, so the books, the choice of the next cell and every beam are the same,
+//! bit for bit, as `DirectionOwnership` at the same chunk count (a test checks it). The setup
+//! distributes the area emitters' light the same way; their shot rays are cast by every rank
+//! (they write no beam, and every rank books them alike).
+//!
+//! Owns the scheduling across ranks and the messages; the kernels are fiat-core's
+//! ([`DirectionRun`], [`distribute_runs`]), the encoding [`fiat_core::wire`]'s.
+
+use crate::comm::{agree, Comm, Exchange, ExchangeStats, RankError};
+use crate::ownership::Ownership;
+use fiat_core::glam::{DVec3, Vec3};
+use fiat_core::kernel::{distribute_runs, DirectionRun, Hit, HitBins, Scratch, Tally, Transport};
+use fiat_core::setup::Setup;
+use fiat_core::slice::SliceSolver;
+use fiat_core::wire::{read_tally, write_tally, Reader, Writer};
+use fiat_core::{Scene, SolveOptions, SolveReport, Solver};
+use std::cell::RefCell;
+use std::ops::{ControlFlow, Range};
+use std::time::Instant;
+
+/// How the ranks share the solve.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct RankOptions {
+    /// Chunks the directions are cut into and dealt to the ranks ([`Ownership`]); the
+    /// default is `DirectionOwnership`'s, whose answer the ranks then give to the bit.
+    pub chunks: usize,
+}
+
+impl Default for RankOptions {
+    fn default() -> Self {
+        RankOptions {
+            chunks: fiat_parallel::DirectionOwnership::DEFAULT_CHUNKS,
+        }
+    }
+}
+
+/// What one rank measured.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct RankStats {
+    /// This rank.
+    pub rank: usize,
+    /// Ranks in the solve.
+    pub ranks: usize,
+    /// The directions this rank owned.
+    pub directions: (usize, usize),
+    /// Bytes of this rank's slice of the light field (pending and gathered beams).
+    pub field_bytes: u64,
+    /// Bytes of the whole light field, for comparison.
+    pub whole_field_bytes: u64,
+    /// The setup's and the balances' exchanges.
+    pub solve_exchange: ExchangeStats,
+    /// The gathering of the field onto rank 0 after the solve.
+    pub assemble_exchange: ExchangeStats,
+    /// Balances made.
+    pub balances: usize,
+    /// Seconds building the octree and putting the sources' light in.
+    pub setup_seconds: f64,
+    /// Seconds balancing.
+    pub solve_seconds: f64,
+}
+
+/// What a rank's solve ends with.
+#[derive(Debug)]
+pub struct RankOutcome {
+    /// The solve's report (the same on every rank).
+    pub report: SolveReport,
+    /// On rank 0, the solver of the whole field, to shade or save; `None` elsewhere.
+    pub whole: Option<Solver>,
+    /// What this rank measured.
+    pub stats: RankStats,
+}
+
+/// Whether a rank asks the solve to stop at the next balance (Ctrl-C, a time limit). The
+/// ranks agree after every balance: any rank's request stops all of them.
+pub type StopRequest<'a> = &'a (dyn Fn() -> bool + Sync);
+
+/// Solves `scene` under `options` on every rank of `comm` (each calls it, with the same
+/// arguments): each holds its directions' slice of the field; rank 0 ends with the whole
+/// field. An error on any rank (a slice over the memory limit, more ranks than chunks) is
+/// returned on every rank. `options.time_limit` is kept by rank 0's clock.
+pub fn solve_ranks<C: Comm + ?Sized>(
+    comm: &C,
+    scene: &Scene,
+    options: SolveOptions,
+    ranks: RankOptions,
+    stop: Option<StopRequest<'_>>,
+) -> Result<RankOutcome, RankError> {
+    let start = Instant::now();
+    let (rank, size) = (comm.rank(), comm.size());
+    let own = Ownership::new(options.directions, ranks.chunks, size);
+    let mine = agree(comm, own.chunks_of(rank))?;
+    let dirs = own.dirs_of_chunk(mine.start).start..own.dirs_of_chunk(mine.end - 1).end;
+    let time_limit = options.time_limit;
+    let local = SliceSolver::prepare(scene, options.with_time_limit(None), dirs.clone());
+    let solver = agree(comm, local)?;
+    let mut owner = Owner {
+        x: Exchange::new(comm),
+        own,
+        mine,
+        all: own.all_chunks(),
+        offset: solver.offset(),
+        tallies: Vec::new(),
+        bins: Vec::new(),
+        msg: Writer::default(),
+    };
+    // Every rank books the same light, so the outcome is the same on every rank.
+    let mut solver = solver.light(scene, &mut owner).map_err(|e| RankError {
+        rank: 0,
+        message: e.to_string(),
+    })?;
+    let setup_seconds = start.elapsed().as_secs_f64();
+    let clock = Instant::now();
+    let owner = RefCell::new(owner);
+    let report = solver.solve_observed_with(
+        |_| {
+            let late = rank == 0 && time_limit.is_some_and(|t| clock.elapsed() >= t);
+            let want = late || stop.is_some_and(|s| s());
+            let all = owner.borrow_mut().x.all_gather(&[u8::from(want)]);
+            if all.iter().any(|m| m.first() == Some(&1)) {
+                ControlFlow::Break(())
+            } else {
+                ControlFlow::Continue(())
+            }
+        },
+        |tr: &Transport<'_>,
+         leaf: usize,
+         pending: &mut [Vec3],
+         gathered: &mut [Vec3],
+         tally: &mut Tally,
+         scratch: &mut Scratch| {
+            owner
+                .borrow_mut()
+                .balance(tr, leaf, pending, gathered, tally, scratch)
+        },
+    );
+    let solve_seconds = clock.elapsed().as_secs_f64();
+    let owner = owner.into_inner();
+    let solve_exchange = owner.x.stats();
+    let layout = solver.field().layout().clone();
+    let field_bytes = solver.field().bytes();
+    let whole_field_bytes = layout.len() as u64 * fiat_core::field::BYTES_PER_BEAM;
+    let balances = solver.balances();
+    let mut x = Exchange::new(comm);
+    let (pending, gathered) = assemble(&mut x, &own, &layout, &solver);
+    let whole = match (pending, gathered) {
+        (Some(p), Some(g)) => Some(solver.into_whole(p, g).map_err(|e| RankError {
+            rank,
+            message: e.to_string(),
+        })?),
+        _ => None,
+    };
+    Ok(RankOutcome {
+        report,
+        whole,
+        stats: RankStats {
+            rank,
+            ranks: size,
+            directions: (dirs.start, dirs.end),
+            field_bytes,
+            whole_field_bytes,
+            solve_exchange,
+            assemble_exchange: x.stats(),
+            balances,
+            setup_seconds,
+            solve_seconds,
+        },
+    })
+}
+
+/// Bytes a rank sends per collective when the field is gathered (so no message nears the
+/// 2 GiB that MPI's counts can address).
+const ASSEMBLE_ROUND_BYTES: usize = 1 << 28;
+
+/// Both beam arrays of every rank, on rank 0 (in rank order, which is the layout's), in
+/// rounds of at most [`ASSEMBLE_ROUND_BYTES`] a rank.
+fn assemble<C: Comm + ?Sized>(
+    x: &mut Exchange<'_, C>,
+    own: &Ownership,
+    layout: &fiat_core::kernel::FieldLayout,
+    solver: &SliceSolver,
+) -> (Option<Vec<Vec3>>, Option<Vec<Vec3>>) {
+    let largest = (0..own.ranks)
+        .filter_map(|r| own.dirs_of(r).ok())
+        .map(|d| layout.direction_run(d).len() * std::mem::size_of::<Vec3>())
+        .max()
+        .unwrap_or(0);
+    let rounds = largest.div_ceil(ASSEMBLE_ROUND_BYTES).max(1);
+    let mut gather = |beams: &[Vec3]| -> Option<Vec<Vec3>> {
+        let bytes: &[u8] = bytemuck::cast_slice(beams);
+        let mut parts: Vec<Vec<u8>> = vec![Vec::new(); own.ranks];
+        let mut root = false;
+        for k in 0..rounds {
+            let from = (k * ASSEMBLE_ROUND_BYTES).min(bytes.len());
+            let to = ((k + 1) * ASSEMBLE_ROUND_BYTES).min(bytes.len());
+            if let Some(all) = x.gather(&bytes[from..to]) {
+                root = true;
+                for (p, m) in parts.iter_mut().zip(all) {
+                    p.extend_from_slice(&m);
+                }
+            }
+        }
+        root.then(|| {
+            let whole: Vec<u8> = parts.concat();
+            bytemuck::pod_collect_to_vec(&whole)
+        })
+    };
+    let pending = gather(solver.field().pending());
+    let gathered = gather(solver.field().gathered());
+    (pending, gathered)
+}
+
+/// A rank's share of the scheduling: its chunks' books and the exchange.
+struct Owner<'c, C: Comm + ?Sized> {
+    x: Exchange<'c, C>,
+    own: Ownership,
+    /// This rank's chunks.
+    mine: Range<usize>,
+    /// Every rank's chunks, in rank order.
+    all: Vec<Range<usize>>,
+    /// Field index of this rank's slice.
+    offset: usize,
+    tallies: Vec<Tally>,
+    bins: Vec<HitBins>,
+    msg: Writer,
+}
+
+/// The chunks' books, cleared (sized for `cells` slots).
+fn fresh_books(tallies: &mut Vec<Tally>, bins: &mut Vec<HitBins>, count: usize, cells: usize) {
+    if tallies.len() != count || tallies[0].deposited.len() != cells {
+        *tallies = (0..count).map(|_| Tally::new(cells)).collect();
+        *bins = (0..count).map(|_| HitBins::default()).collect();
+    }
+    tallies.iter_mut().for_each(Tally::clear);
+    bins.iter_mut().for_each(HitBins::clear);
+}
+
+/// Cuts this rank's slice (`pending` and `gathered`, the latter possibly empty) and books
+/// into the runs of its chunks.
+#[allow(clippy::too_many_arguments)]
+fn cut<'p>(
+    tr: &Transport<'_>,
+    own: &Ownership,
+    mine: Range<usize>,
+    offset: usize,
+    pending: &'p mut [Vec3],
+    gathered: &'p mut [Vec3],
+    tallies: &'p mut [Tally],
+    bins: &'p mut [HitBins],
+) -> Vec<DirectionRun<'p>> {
+    let with_gathered = !gathered.is_empty();
+    let mut runs = Vec::with_capacity(mine.len());
+    let (mut p_rest, mut g_rest) = (pending, gathered);
+    let mut consumed = offset;
+    for ((c, tally), bins) in mine.zip(tallies.iter_mut()).zip(bins.iter_mut()) {
+        let dirs = own.dirs_of_chunk(c);
+        let run = tr.layout.direction_run(dirs.clone());
+        debug_assert_eq!(run.start, consumed);
+        let (p, pt) = std::mem::take(&mut p_rest).split_at_mut(run.end - consumed);
+        let (g, gt) = if with_gathered {
+            std::mem::take(&mut g_rest).split_at_mut(run.end - consumed)
+        } else {
+            (&mut [][..], &mut [][..])
+        };
+        runs.push(DirectionRun {
+            pending: p,
+            gathered: g,
+            offset: run.start,
+            dirs,
+            tally,
+            bins,
+        });
+        (p_rest, g_rest) = (pt, gt);
+        consumed = run.end;
+    }
+    runs
+}
+
+/// What each chunk's message holds.
+#[derive(Clone, Copy)]
+struct Parts {
+    /// The power its beams read out (phase 1).
+    processed: bool,
+    /// Its arrivals.
+    bins: bool,
+    /// Its books.
+    tally: bool,
+}
+
+/// The exchange of a balance's messages: this rank's side of the collectives.
+struct Swapper<'s, 'c, C: Comm + ?Sized> {
+    x: &'s mut Exchange<'c, C>,
+    msg: &'s mut Writer,
+    /// Every rank's chunks, in rank order.
+    all: &'s [Range<usize>],
+}
+
+impl<C: Comm + ?Sized> Swapper<'_, '_, C> {
+    /// Sends this rank's chunks' `parts` and merges every chunk's, in chunk order: the
+    /// arrivals into `into_bins`, the books into `into_tally`; returns the read-out power,
+    /// summed in chunk order. This rank's bins are emptied.
+    fn swap(
+        &mut self,
+        runs: &mut [DirectionRun<'_>],
+        parts: Parts,
+        mut into_bins: Option<&mut HitBins>,
+        mut into_tally: Option<&mut Tally>,
+    ) -> DVec3 {
+        let msg = &mut *self.msg;
+        msg.bytes.clear();
+        for r in runs.iter_mut() {
+            if parts.processed {
+                msg.dvec3(r.tally.processed);
+            }
+            if parts.bins {
+                r.bins.write(msg);
+                r.bins.clear();
+            }
+            if parts.tally {
+                write_tally(r.tally, msg);
+            }
+        }
+        let got = self.x.all_gather(&msg.bytes);
+        let cells = runs.first().map_or(0, |r| r.tally.deposited.len());
+        let mut source = DVec3::ZERO;
+        for (chunks, m) in self.all.iter().zip(&got) {
+            let mut rd = Reader::new(m);
+            for _ in chunks.clone() {
+                // The messages are this program's own, the same on every rank: one that does
+                // not read back is a defect, not bad input.
+                if parts.processed {
+                    source += rd.dvec3("processed").expect("a chunk's read-out power");
+                }
+                if parts.bins {
+                    let b = HitBins::read(&mut rd).expect("a chunk's arrivals");
+                    if let Some(into) = into_bins.as_deref_mut() {
+                        into.absorb(&b);
+                    }
+                }
+                if parts.tally {
+                    let t = read_tally(&mut rd, cells).expect("a chunk's books");
+                    if let Some(into) = into_tally.as_deref_mut() {
+                        into.absorb(&t);
+                    }
+                }
+            }
+            assert!(rd.is_done(), "a rank's message holds more than its chunks");
+        }
+        source
+    }
+}
+
+impl<'c, C: Comm + ?Sized> Owner<'c, C> {
+    /// The runs of this rank's chunks over its slice (`pending`, and `gathered` or nothing),
+    /// their books cleared, and the exchange to swap their messages with.
+    fn split<'s>(
+        &'s mut self,
+        tr: &Transport<'_>,
+        pending: &'s mut [Vec3],
+        gathered: &'s mut [Vec3],
+    ) -> (Vec<DirectionRun<'s>>, Swapper<'s, 'c, C>) {
+        let count = self.mine.len();
+        fresh_books(&mut self.tallies, &mut self.bins, count, tr.layout.cells());
+        let runs = cut(
+            tr,
+            &self.own,
+            self.mine.clone(),
+            self.offset,
+            pending,
+            gathered,
+            &mut self.tallies,
+            &mut self.bins,
+        );
+        let swapper = Swapper {
+            x: &mut self.x,
+            msg: &mut self.msg,
+            all: &self.all,
+        };
+        (runs, swapper)
+    }
+
+    /// `BalanceCell` of `leaf` over this rank's chunks, exchanging after each phase.
+    fn balance(
+        &mut self,
+        tr: &Transport<'_>,
+        leaf: usize,
+        pending: &mut [Vec3],
+        gathered: &mut [Vec3],
+        tally: &mut Tally,
+        scratch: &mut Scratch,
+    ) {
+        let Some(slot) = tr.layout.slot(leaf) else {
+            return;
+        };
+        let owns_first = self.mine.start == 0;
+        let (mut runs, mut x) = self.split(tr, pending, gathered);
+        for r in runs.iter_mut() {
+            r.intersect(tr, leaf, slot);
+        }
+        let mut bins = std::mem::take(&mut scratch.bins);
+        bins.clear();
+        let first = Parts {
+            processed: true,
+            bins: true,
+            tally: false,
+        };
+        let source = x.swap(&mut runs, first, Some(&mut bins), None);
+        let mut shared: Vec<Hit> = std::mem::take(&mut scratch.hits);
+        shared.clear();
+        let arrivals = Parts {
+            processed: false,
+            bins: true,
+            tally: false,
+        };
+        tr.generations_with(tally, &mut bins, &mut shared, source, |bins, hits, _| {
+            bins.drain_into(tr, leaf, hits);
+            // Each hit booked once, in chunk 0's books (as `DirectionOwnership` books it).
+            if owns_first {
+                for h in hits.iter() {
+                    tr.book_hit(h, runs[0].tally);
+                }
+            }
+            distribute_runs(tr, leaf, runs.iter_mut(), hits);
+            x.swap(&mut runs, arrivals, Some(bins), None);
+        });
+        let books_only = Parts {
+            processed: false,
+            bins: false,
+            tally: true,
+        };
+        x.swap(&mut runs, books_only, None, Some(tally));
+        scratch.bins = bins;
+        scratch.hits = shared;
+    }
+}
+
+impl<C: Comm + ?Sized> Setup for Owner<'_, C> {
+    fn distribute(
+        &mut self,
+        tr: &Transport<'_>,
+        leaf: usize,
+        hits: &[Hit],
+        pending: &mut [Vec3],
+        tally: &mut Tally,
+        bins: &mut HitBins,
+    ) {
+        let (mut runs, mut x) = self.split(tr, pending, &mut []);
+        distribute_runs(tr, leaf, runs.iter_mut(), hits);
+        let both = Parts {
+            processed: false,
+            bins: true,
+            tally: true,
+        };
+        x.swap(&mut runs, both, Some(bins), Some(tally));
+    }
+}
