@@ -6,9 +6,11 @@
 //! decide what is sent to whom. Nothing here trusts its input: a short or malformed message
 //! is a [`WireError`], never a panic.
 
+use crate::balance::Hit;
 use crate::budget::Tally;
 use crate::intra::IntraKey;
-use glam::DVec3;
+use crate::reflectance::Scales;
+use glam::{DVec3, Vec3};
 
 /// A message that cannot be read back.
 #[derive(Debug, thiserror::Error, Clone, PartialEq, Eq)]
@@ -76,6 +78,13 @@ impl Writer {
         self.u32(k.triangle);
         self.u8(u8::from(k.back));
         self.u32(k.dir);
+    }
+
+    /// A `Vec3`, to the bit.
+    pub fn vec3(&mut self, v: Vec3) {
+        self.f32(v.x);
+        self.f32(v.y);
+        self.f32(v.z);
     }
 
     /// A length, as a `u64`.
@@ -159,6 +168,11 @@ impl<'a> Reader<'a> {
             self.f64(what)?,
             self.f64(what)?,
         ))
+    }
+
+    /// A `Vec3`.
+    pub fn vec3(&mut self, what: &'static str) -> Result<Vec3, WireError> {
+        Ok(Vec3::new(self.f32(what)?, self.f32(what)?, self.f32(what)?))
     }
 
     /// An intra-cell key.
@@ -249,6 +263,76 @@ pub fn read_tally(r: &mut Reader<'_>, cells: usize) -> Result<Tally, WireError> 
     Ok(t)
 }
 
+/// Writes `hits` (each field to the bit).
+pub fn write_hits(hits: &[Hit], w: &mut Writer) {
+    w.len(hits.len());
+    for h in hits {
+        w.vec3(h.point);
+        w.vec3(h.m);
+        w.vec3(h.r);
+        w.dvec3(h.power);
+        w.dvec3(h.scales.diffuse);
+        w.dvec3(h.scales.specular);
+        w.u32(h.triangle);
+        match h.footprint {
+            None => w.u8(0),
+            Some((axis, side)) => {
+                w.u8(1);
+                w.u8(axis as u8);
+                w.f32(side);
+            }
+        }
+        w.u8(u8::from(h.books_arrival));
+    }
+}
+
+/// Reads hits written by [`write_hits`], appending them to `into`.
+pub fn read_hits(r: &mut Reader<'_>, into: &mut Vec<Hit>) -> Result<(), WireError> {
+    let count = r.len("hits", 114)?;
+    into.reserve(count);
+    for _ in 0..count {
+        let point = r.vec3("hit.point")?;
+        let m = r.vec3("hit.m")?;
+        let reflected = r.vec3("hit.r")?;
+        let power = r.dvec3("hit.power")?;
+        let scales = Scales {
+            diffuse: r.dvec3("hit.scales")?,
+            specular: r.dvec3("hit.scales")?,
+        };
+        let triangle = r.u32("hit.triangle")?;
+        let footprint = match r.u8("hit.footprint")? {
+            0 => None,
+            1 => {
+                let axis = r.u8("hit.footprint axis")?;
+                if axis > 2 {
+                    return Err(WireError::Invalid {
+                        what: "hit.footprint axis",
+                        value: u64::from(axis),
+                    });
+                }
+                Some((usize::from(axis), r.f32("hit.footprint side")?))
+            }
+            v => {
+                return Err(WireError::Invalid {
+                    what: "hit.footprint",
+                    value: u64::from(v),
+                })
+            }
+        };
+        into.push(Hit {
+            point,
+            m,
+            r: reflected,
+            power,
+            scales,
+            triangle,
+            footprint,
+            books_arrival: r.bool("hit.books_arrival")?,
+        });
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -294,6 +378,34 @@ mod tests {
         // A slot beyond the field is refused.
         let err = read_tally(&mut Reader::new(&w.bytes), 2).unwrap_err();
         assert!(matches!(err, WireError::Invalid { .. }), "{err}");
+    }
+
+    #[test]
+    fn hits_read_back_to_the_bit() {
+        let hit = |k: f32, footprint| Hit {
+            point: Vec3::new(k, -k, 1.0 / 3.0),
+            m: Vec3::Z,
+            r: Vec3::new(0.6, 0.0, 0.8),
+            power: DVec3::new(0.1, 0.2, 0.3) * f64::from(k),
+            scales: Scales {
+                diffuse: DVec3::splat(1.0 / 7.0),
+                specular: DVec3::new(0.0, 1e-300, -0.0),
+            },
+            triangle: 41,
+            footprint,
+            books_arrival: k > 1.0,
+        };
+        let hits = vec![hit(0.5, None), hit(2.0, Some((2, 0.125)))];
+        let mut w = Writer::default();
+        write_hits(&hits, &mut w);
+        let mut back = Vec::new();
+        let mut r = Reader::new(&w.bytes);
+        read_hits(&mut r, &mut back).unwrap();
+        assert!(r.is_done());
+        assert_eq!(back, hits);
+        assert_eq!(back[1].scales.specular.z.to_bits(), (-0.0f64).to_bits());
+        let short = &w.bytes[..w.bytes.len() - 1];
+        assert!(read_hits(&mut Reader::new(short), &mut Vec::new()).is_err());
     }
 
     #[test]

@@ -19,10 +19,11 @@
 use crate::comm::{agree, Comm, Exchange, ExchangeStats, RankError};
 use crate::ownership::Ownership;
 use fiat_core::glam::{DVec3, Vec3};
+use fiat_core::kernel::run_dirs;
 use fiat_core::kernel::{distribute_runs, DirectionRun, Hit, HitBins, Scratch, Tally, Transport};
 use fiat_core::setup::Setup;
 use fiat_core::slice::SliceSolver;
-use fiat_core::wire::{read_tally, write_tally, Reader, Writer};
+use fiat_core::wire::{read_hits, read_tally, write_hits, write_tally, Reader, Writer};
 use fiat_core::{Scene, SolveOptions, SolveReport, Solver};
 use std::cell::RefCell;
 use std::ops::{ControlFlow, Range};
@@ -304,7 +305,40 @@ struct Swapper<'s, 'c, C: Comm + ?Sized> {
     all: &'s [Range<usize>],
 }
 
+/// Fewest bins of a generation whose hits the ranks make together, each a block of them, then
+/// exchanged; fewer are made by every rank alone (the choice depends on the count only, so
+/// every rank makes it alike). Making a glossy bin's hit sums its lobe over every direction:
+/// left to each rank, it was work every rank repeated.
+const SHARED_DRAIN_FROM: usize = 16;
+
 impl<C: Comm + ?Sized> Swapper<'_, '_, C> {
+    /// Empties `bins` into `hits` as [`HitBins::drain_into`] does (the same hits, in the same
+    /// order): with many bins on several ranks, each rank makes the hits of its block of the
+    /// bins and the blocks are exchanged.
+    fn drain(&mut self, tr: &Transport<'_>, leaf: usize, bins: &mut HitBins, hits: &mut Vec<Hit>) {
+        let comm = self.x.comm();
+        let (rank, ranks) = (comm.rank(), comm.size());
+        if ranks == 1 || bins.len() < SHARED_DRAIN_FROM {
+            bins.drain_into(tr, leaf, hits);
+            return;
+        }
+        let mut mine = Vec::new();
+        bins.make_hits(tr, leaf, run_dirs(rank, ranks, bins.len()), &mut mine);
+        bins.clear();
+        self.msg.bytes.clear();
+        write_hits(&mine, self.msg);
+        let got = self.x.all_gather(&self.msg.bytes);
+        for m in &got {
+            let mut rd = Reader::new(m);
+            // As in `swap`: the program's own messages, the same on every rank.
+            read_hits(&mut rd, hits).expect("a rank's block of hits");
+            assert!(
+                rd.is_done(),
+                "a rank's hits message holds more than its hits"
+            );
+        }
+    }
+
     /// Sends this rank's chunks' `parts` and merges every chunk's, in chunk order: the
     /// arrivals into `into_bins`, the books into `into_tally`; returns the read-out power,
     /// summed in chunk order. This rank's bins are emptied.
@@ -422,7 +456,7 @@ impl<'c, C: Comm + ?Sized> Owner<'c, C> {
             tally: false,
         };
         tr.generations_with(tally, &mut bins, &mut shared, source, |bins, hits, _| {
-            bins.drain_into(tr, leaf, hits);
+            x.drain(tr, leaf, bins, hits);
             // Each hit booked once, in chunk 0's books (as `DirectionOwnership` books it).
             if owns_first {
                 for h in hits.iter() {
