@@ -17,15 +17,16 @@
 
 use clap::Parser;
 
+#[path = "shared/camera_args.rs"]
+mod camera_args;
 #[path = "shared/outputs.rs"]
 mod outputs;
 #[path = "shared/solve_args.rs"]
 mod solve_args;
-use fiat::glam::Vec3;
 use fiat::output::{write_exr, write_png};
 use fiat::{Interrupt, MemoryPlan, Shader, Solver, StopReason};
 use indicatif::{ProgressBar, ProgressStyle};
-use solve_args::{count, image_side, SolveArgs};
+use solve_args::{count, SolveArgs};
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -56,12 +57,6 @@ struct Args {
     /// Balances between snapshots (1..=2^30).
     #[arg(long, default_value_t = 100, value_parser = count)]
     snapshot_every: u32,
-    /// Image width, 1..=32768 (default: the scene camera's).
-    #[arg(long, value_parser = image_side)]
-    width: Option<u32>,
-    /// Image height, 1..=32768 (default: the scene camera's).
-    #[arg(long, value_parser = image_side)]
-    height: Option<u32>,
     /// Leave out zero-area triangles of a scene file (counted in a warning) instead of
     /// refusing the file.
     #[arg(long)]
@@ -98,43 +93,10 @@ struct Args {
     /// split to the solve's sexel size: a .glb, or a .gltf with a .bin.
     #[arg(long)]
     bake: Option<PathBuf>,
-    /// Camera position x,y,z (default: the scene camera's).
-    #[arg(long, value_parser = point, allow_hyphen_values = true)]
-    eye: Option<Vec3>,
-    /// Point the camera looks at, x,y,z (default: the scene camera's).
-    #[arg(long, value_parser = point, allow_hyphen_values = true)]
-    look_at: Option<Vec3>,
-    /// Vertical field of view in degrees, in (0, 180) (default: the scene camera's).
-    #[arg(long, value_parser = fov)]
-    fov: Option<f32>,
+    #[command(flatten)]
+    camera: camera_args::CameraArgs,
     #[command(flatten)]
     solve: SolveArgs,
-}
-
-/// A point `x,y,z` of finite numbers.
-fn point(s: &str) -> Result<Vec3, String> {
-    let parts: Vec<&str> = s.split(',').collect();
-    let values: Vec<f32> = parts
-        .iter()
-        .filter_map(|p| p.trim().parse::<f32>().ok())
-        .filter(|v| v.is_finite())
-        .collect();
-    match values[..] {
-        [x, y, z] if parts.len() == 3 => Ok(Vec3::new(x, y, z)),
-        _ => Err(format!("`{s}` is not three finite numbers x,y,z")),
-    }
-}
-
-/// A field of view in degrees, in (0, 180).
-fn fov(s: &str) -> Result<f32, String> {
-    let v: f32 = s
-        .trim()
-        .parse()
-        .map_err(|_| format!("`{s}` is not a number in (0, 180)"))?;
-    if !(v > 0.0 && v < 180.0) {
-        return Err(format!("{v} is outside (0, 180)"));
-    }
-    Ok(v)
 }
 
 /// A finite number > 0 (the exposure).
@@ -208,13 +170,9 @@ fn run(args: Args, interrupt: Interrupt) -> Result<bool, Box<dyn std::error::Err
     let mut scene = loaded.scene;
     args.solve.apply_normals(&mut scene);
     let shade = args.solve.shade_options();
-    let mut camera = scene.camera.ok_or("the scene has no camera")?;
-    camera.width = args.width.unwrap_or(camera.width);
-    camera.height = args.height.unwrap_or(camera.height);
-    camera.position = args.eye.unwrap_or(camera.position);
-    camera.target = args.look_at.unwrap_or(camera.target);
-    camera.vfov_deg = args.fov.unwrap_or(camera.vfov_deg);
-    camera.validate()?;
+    let camera = args
+        .camera
+        .apply(scene.camera.ok_or("the scene has no camera")?)?;
     if let Some(path) = &args.write_gltf {
         let mut out = scene.clone();
         out.camera = Some(camera);

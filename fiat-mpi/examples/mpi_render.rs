@@ -7,9 +7,10 @@
 //! mpirun -np 2 target/release/examples/mpi_render --scene scene2a --out fiat.png
 //! ```
 //!
-//! The solver and shading flags are `render`'s (one definition, `examples/shared`); the
-//! strategy is direction ownership across the ranks, so `--strategy` takes no other value.
-//! Not here yet: checkpoints, snapshots, baking and glTF output (use `render`). An error on
+//! The solver, shading and camera flags are `render`'s (one definition, `examples/shared`),
+//! and `--skip-degenerate`; the strategy is direction ownership across the ranks, so
+//! `--strategy` takes no other value. Not here yet: checkpoints, snapshots, baking and glTF
+//! output (use `render`). An error on
 //! any rank (a scene file it cannot read, more ranks than chunks, a slice over the memory
 //! limit) ends every rank with the same message and exit status 1.
 
@@ -23,12 +24,15 @@ use std::time::Instant;
 
 // `render`'s own flag and output modules (each example uses a part of them).
 #[allow(dead_code, unreachable_pub)]
+#[path = "../../examples/shared/camera_args.rs"]
+mod camera_args;
+#[allow(dead_code, unreachable_pub)]
 #[path = "../../examples/shared/outputs.rs"]
 mod outputs;
 #[allow(dead_code, unreachable_pub)]
 #[path = "../../examples/shared/solve_args.rs"]
 mod solve_args;
-use solve_args::{image_side, SolveArgs};
+use solve_args::SolveArgs;
 
 #[derive(Parser, Debug)]
 #[command(about = "Render a scene with FIAT on MPI ranks (each holds a slice of the field)")]
@@ -43,12 +47,10 @@ struct Args {
     /// Write run statistics as one JSON object to this file (rank 0).
     #[arg(long)]
     stats: Option<PathBuf>,
-    /// Image width, 1..=32768 (default: the scene camera's).
-    #[arg(long, value_parser = image_side)]
-    width: Option<u32>,
-    /// Image height, 1..=32768 (default: the scene camera's).
-    #[arg(long, value_parser = image_side)]
-    height: Option<u32>,
+    /// Leave out zero-area triangles of a scene file (counted in a warning) instead of
+    /// refusing the file.
+    #[arg(long)]
+    skip_degenerate: bool,
     /// Radiance that maps to white is 1 / exposure (finite, > 0).
     #[arg(long, default_value_t = 1.0, value_parser = positive_finite)]
     exposure: f32,
@@ -58,6 +60,8 @@ struct Args {
     #[arg(long, default_value_t = fiat::parallel::DirectionOwnership::DEFAULT_CHUNKS as u32,
           value_parser = clap::value_parser!(u32).range(1..=3072))]
     chunks: u32,
+    #[command(flatten)]
+    camera: camera_args::CameraArgs,
     #[command(flatten)]
     solve: SolveArgs,
 }
@@ -128,12 +132,32 @@ fn run(comm: &MpiComm, args: &Args) -> Result<(), Box<dyn std::error::Error>> {
                 outputs::check_file(path, "--stats")?;
             }
         }
-        let mut scene = fiat::io::scene_by_name_or_file(&args.scene)?;
+        let load = fiat::io::LoadOptions::default().with_degenerate(if args.skip_degenerate {
+            fiat::io::Degenerate::Skip
+        } else {
+            fiat::io::Degenerate::Reject
+        });
+        let loaded = fiat::io::scene_by_name_or_file_with(&args.scene, load)?;
+        if rank == 0 {
+            let skipped = loaded.skipped_triangles();
+            if skipped > 0 {
+                eprintln!("warning: {skipped} zero-area triangles skipped");
+            }
+            for w in &loaded.warnings {
+                if !matches!(
+                    w,
+                    fiat::io::Warning::SkippedDegenerate { .. }
+                        | fiat::io::Warning::SkippedDegenerateGltf { .. }
+                ) {
+                    eprintln!("warning: {w}");
+                }
+            }
+        }
+        let mut scene = loaded.scene;
         args.solve.apply_normals(&mut scene);
-        let mut camera = scene.camera.ok_or("the scene has no camera")?;
-        camera.width = args.width.unwrap_or(camera.width);
-        camera.height = args.height.unwrap_or(camera.height);
-        camera.validate()?;
+        let camera = args
+            .camera
+            .apply(scene.camera.ok_or("the scene has no camera")?)?;
         let threads = fiat::parallel::worker_count(args.solve.threads)?;
         Ok((scene, camera, threads))
     })();

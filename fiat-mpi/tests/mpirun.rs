@@ -183,3 +183,16 @@ fn a_scene_file_that_cannot_be_read_ends_every_rank() {
     let out = mpirun(2, &args, Duration::from_secs(120));
     assert_every_rank_fails(&out, 2, &["missing.json"]);
 }
+
+#[test]
+fn render_s_camera_flags_are_checked_alike_on_every_rank() {
+    let dir = temp_dir("camera");
+    let png = dir.join("x.png");
+    let mut args: Vec<&str> = FLAGS.to_vec();
+    // The eye on the point it looks at: no view direction.
+    args.extend(["--eye", "0.5,0.5,0.5", "--look-at", "0.5,0.5,0.5"]);
+    args.extend(["--out", png.to_str().unwrap()]);
+    let out = mpirun(2, &args, Duration::from_secs(120));
+    assert_every_rank_fails(&out, 2, &["camera"]);
+    assert!(!png.exists());
+}
