@@ -102,6 +102,13 @@ pub fn solve_ranks<C: Comm + ?Sized>(
     let mine = agree(comm, own.chunks_of(rank))?;
     let dirs = own.dirs_of_chunk(mine.start).start..own.dirs_of_chunk(mine.end - 1).end;
     let time_limit = options.time_limit;
+    let clock = std::cell::Cell::new(None::<Instant>);
+    // Rank 0's clock keeps the time limit; any rank may ask to stop.
+    let wants_stop = || {
+        let late = |t| clock.get().is_some_and(|c: Instant| c.elapsed() >= t);
+        let late = rank == 0 && time_limit.is_some_and(late);
+        late || stop.is_some_and(|s| s())
+    };
     let local = SliceSolver::prepare(scene, options.with_time_limit(None), dirs.clone());
     let solver = agree(comm, local)?;
     let mut owner = Owner {
@@ -113,6 +120,8 @@ pub fn solve_ranks<C: Comm + ?Sized>(
         tallies: Vec::new(),
         bins: Vec::new(),
         msg: Writer::default(),
+        wants_stop: &wants_stop,
+        agreed_stop: None,
     };
     // Every rank books the same light, so the outcome is the same on every rank.
     let mut solver = solver.light(scene, &mut owner).map_err(|e| RankError {
@@ -120,14 +129,22 @@ pub fn solve_ranks<C: Comm + ?Sized>(
         message: e.to_string(),
     })?;
     let setup_seconds = start.elapsed().as_secs_f64();
-    let clock = Instant::now();
+    let solving = Instant::now();
+    clock.set(Some(solving));
     let owner = RefCell::new(owner);
     let report = solver.solve_observed_with(
         |_| {
-            let late = rank == 0 && time_limit.is_some_and(|t| clock.elapsed() >= t);
-            let want = late || stop.is_some_and(|s| s());
-            let all = owner.borrow_mut().x.all_gather(&[u8::from(want)]);
-            if all.iter().any(|m| m.first() == Some(&1)) {
+            let mut owner = owner.borrow_mut();
+            let any = match owner.agreed_stop.take() {
+                Some(any) => any,
+                // A balance that exchanged nothing: agree here.
+                None => {
+                    let want = (owner.wants_stop)();
+                    let all = owner.x.all_gather(&[u8::from(want)]);
+                    all.iter().any(|m| m.first() == Some(&1))
+                }
+            };
+            if any {
                 ControlFlow::Break(())
             } else {
                 ControlFlow::Continue(())
@@ -144,7 +161,7 @@ pub fn solve_ranks<C: Comm + ?Sized>(
                 .balance(tr, leaf, pending, gathered, tally, scratch)
         },
     );
-    let solve_seconds = clock.elapsed().as_secs_f64();
+    let solve_seconds = solving.elapsed().as_secs_f64();
     let owner = owner.into_inner();
     let solve_exchange = owner.x.stats();
     let layout = solver.field().layout().clone();
@@ -233,6 +250,12 @@ struct Owner<'c, C: Comm + ?Sized> {
     tallies: Vec<Tally>,
     bins: Vec<HitBins>,
     msg: Writer,
+    /// Whether this rank asks to stop, asked at the end of each balance and sent with its
+    /// books (one collective a balance fewer than an agreement of its own).
+    wants_stop: &'c dyn Fn() -> bool,
+    /// Whether any rank asked to stop, as the last balance's exchange of books said; `None`
+    /// until a balance exchanged them.
+    agreed_stop: Option<bool>,
 }
 
 /// The chunks' books, cleared (sized for `cells` slots).
@@ -295,6 +318,8 @@ struct Parts {
     bins: bool,
     /// Its books.
     tally: bool,
+    /// This rank's wish to stop, sent after its chunks' parts (`None`: not sent).
+    stop: Option<bool>,
 }
 
 /// The exchange of a balance's messages: this rank's side of the collectives.
@@ -341,14 +366,15 @@ impl<C: Comm + ?Sized> Swapper<'_, '_, C> {
 
     /// Sends this rank's chunks' `parts` and merges every chunk's, in chunk order: the
     /// arrivals into `into_bins`, the books into `into_tally`; returns the read-out power,
-    /// summed in chunk order. This rank's bins are emptied.
+    /// summed in chunk order, and whether any rank asked to stop (if `parts.stop` was sent).
+    /// This rank's bins are emptied.
     fn swap(
         &mut self,
         runs: &mut [DirectionRun<'_>],
         parts: Parts,
         mut into_bins: Option<&mut HitBins>,
         mut into_tally: Option<&mut Tally>,
-    ) -> DVec3 {
+    ) -> (DVec3, bool) {
         let msg = &mut *self.msg;
         msg.bytes.clear();
         for r in runs.iter_mut() {
@@ -363,7 +389,11 @@ impl<C: Comm + ?Sized> Swapper<'_, '_, C> {
                 write_tally(r.tally, msg);
             }
         }
+        if let Some(stop) = parts.stop {
+            msg.u8(u8::from(stop));
+        }
         let got = self.x.all_gather(&msg.bytes);
+        let mut any_stop = false;
         let cells = runs.first().map_or(0, |r| r.tally.deposited.len());
         let mut source = DVec3::ZERO;
         for (chunks, m) in self.all.iter().zip(&got) {
@@ -387,9 +417,12 @@ impl<C: Comm + ?Sized> Swapper<'_, '_, C> {
                     }
                 }
             }
+            if parts.stop.is_some() {
+                any_stop |= rd.bool("stop").expect("a rank's wish to stop");
+            }
             assert!(rd.is_done(), "a rank's message holds more than its chunks");
         }
-        source
+        (source, any_stop)
     }
 }
 
@@ -436,6 +469,7 @@ impl<'c, C: Comm + ?Sized> Owner<'c, C> {
             return;
         };
         let owns_first = self.mine.start == 0;
+        let wants_stop = self.wants_stop;
         let (mut runs, mut x) = self.split(tr, pending, gathered);
         for r in runs.iter_mut() {
             r.intersect(tr, leaf, slot);
@@ -446,14 +480,16 @@ impl<'c, C: Comm + ?Sized> Owner<'c, C> {
             processed: true,
             bins: true,
             tally: false,
+            stop: None,
         };
-        let source = x.swap(&mut runs, first, Some(&mut bins), None);
+        let (source, _) = x.swap(&mut runs, first, Some(&mut bins), None);
         let mut shared: Vec<Hit> = std::mem::take(&mut scratch.hits);
         shared.clear();
         let arrivals = Parts {
             processed: false,
             bins: true,
             tally: false,
+            stop: None,
         };
         tr.generations_with(tally, &mut bins, &mut shared, source, |bins, hits, _| {
             x.drain(tr, leaf, bins, hits);
@@ -470,8 +506,10 @@ impl<'c, C: Comm + ?Sized> Owner<'c, C> {
             processed: false,
             bins: false,
             tally: true,
+            stop: Some(wants_stop()),
         };
-        x.swap(&mut runs, books_only, None, Some(tally));
+        let (_, any_stop) = x.swap(&mut runs, books_only, None, Some(tally));
+        self.agreed_stop = Some(any_stop);
         scratch.bins = bins;
         scratch.hits = shared;
     }
@@ -493,6 +531,7 @@ impl<C: Comm + ?Sized> Setup for Owner<'_, C> {
             processed: false,
             bins: true,
             tally: true,
+            stop: None,
         };
         x.swap(&mut runs, both, Some(bins), Some(tally));
     }
