@@ -6,10 +6,11 @@
 //! decide what is sent to whom. Nothing here trusts its input: a short or malformed message
 //! is a [`WireError`], never a panic.
 
-use crate::balance::Hit;
+use crate::balance::{Arrival, Hit};
 use crate::budget::Tally;
 use crate::intra::IntraKey;
 use crate::reflectance::Scales;
+use crate::shoot::Shot;
 use glam::{DVec3, Vec3};
 
 /// A message that cannot be read back.
@@ -333,6 +334,76 @@ pub fn read_hits(r: &mut Reader<'_>, into: &mut Vec<Hit>) -> Result<(), WireErro
     Ok(())
 }
 
+fn write_arrival(a: &Arrival, w: &mut Writer) {
+    w.u32(a.triangle);
+    w.u32(a.dir);
+    w.vec3(a.point);
+    w.dvec3(a.power);
+    w.u32(a.patch);
+}
+
+fn read_arrival(r: &mut Reader<'_>) -> Result<Arrival, WireError> {
+    Ok(Arrival {
+        triangle: r.u32("arrival.triangle")?,
+        dir: r.u32("arrival.dir")?,
+        point: r.vec3("arrival.point")?,
+        power: r.dvec3("arrival.power")?,
+        patch: r.u32("arrival.patch")?,
+    })
+}
+
+/// Writes the shots of one emitter sample, in their order (each field to the bit).
+pub fn write_shots(shots: &[Shot], w: &mut Writer) {
+    w.len(shots.len());
+    for shot in shots {
+        match shot {
+            Shot::Local(a) => {
+                w.u8(0);
+                write_arrival(a, w);
+            }
+            Shot::Remote {
+                leaf,
+                slot,
+                arrival,
+            } => {
+                w.u8(1);
+                w.u64(*leaf as u64);
+                w.u64(*slot as u64);
+                write_arrival(arrival, w);
+            }
+            Shot::Escaped => w.u8(2),
+        }
+    }
+}
+
+/// Reads the shots written by [`write_shots`], appending them to `into`.
+pub fn read_shots(r: &mut Reader<'_>, into: &mut Vec<Shot>) -> Result<(), WireError> {
+    let count = r.len("shots", 1)?;
+    into.reserve(count);
+    for _ in 0..count {
+        into.push(match r.u8("shot")? {
+            0 => Shot::Local(read_arrival(r)?),
+            1 => {
+                let leaf = r.u64("shot.leaf")? as usize;
+                let slot = r.u64("shot.slot")? as usize;
+                Shot::Remote {
+                    leaf,
+                    slot,
+                    arrival: read_arrival(r)?,
+                }
+            }
+            2 => Shot::Escaped,
+            v => {
+                return Err(WireError::Invalid {
+                    what: "shot",
+                    value: u64::from(v),
+                })
+            }
+        });
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -406,6 +477,38 @@ mod tests {
         assert_eq!(back[1].scales.specular.z.to_bits(), (-0.0f64).to_bits());
         let short = &w.bytes[..w.bytes.len() - 1];
         assert!(read_hits(&mut Reader::new(short), &mut Vec::new()).is_err());
+    }
+
+    #[test]
+    fn shots_read_back_to_the_bit() {
+        let arrival = Arrival {
+            triangle: 3,
+            dir: 17,
+            point: Vec3::new(0.25, -1.5, 1.0 / 3.0),
+            power: DVec3::new(1e-9, 0.5, 2.0 / 3.0),
+            patch: Arrival::INTRA,
+        };
+        let shots = vec![
+            Shot::Escaped,
+            Shot::Local(arrival),
+            Shot::Remote {
+                leaf: 12,
+                slot: 9,
+                arrival,
+            },
+        ];
+        let mut w = Writer::default();
+        write_shots(&shots, &mut w);
+        let mut back = Vec::new();
+        let mut r = Reader::new(&w.bytes);
+        read_shots(&mut r, &mut back).unwrap();
+        assert!(r.is_done());
+        assert_eq!(back, shots);
+        let mut bad = w.bytes.clone();
+        bad[8] = 7;
+        assert!(read_shots(&mut Reader::new(&bad), &mut Vec::new()).is_err());
+        let short = &w.bytes[..w.bytes.len() - 2];
+        assert!(read_shots(&mut Reader::new(short), &mut Vec::new()).is_err());
     }
 
     #[test]

@@ -10,8 +10,8 @@
 //! books. Every rank merges the chunks' messages in chunk order, as `DirectionOwnership`
 //! merges its chunks, so the books, the choice of the next cell and every beam are the same,
 //! bit for bit, as `DirectionOwnership` at the same chunk count (a test checks it). The setup
-//! distributes the area emitters' light the same way; their shot rays are cast by every rank
-//! (they write no beam, and every rank books them alike).
+//! distributes the area emitters' light the same way; their shot rays (which write no beam)
+//! are cast a block of samples a rank and all-gathered, so every rank books every shot.
 //!
 //! Owns the scheduling across ranks and the messages; the kernels are fiat-core's
 //! ([`DirectionRun`], [`distribute_runs`]), the encoding [`fiat_core::wire`]'s.
@@ -22,8 +22,11 @@ use fiat_core::glam::{DVec3, Vec3};
 use fiat_core::kernel::run_dirs;
 use fiat_core::kernel::{distribute_runs, DirectionRun, Hit, HitBins, Scratch, Tally, Transport};
 use fiat_core::setup::Setup;
+use fiat_core::shoot::{Sample, Shot};
 use fiat_core::slice::SliceSolver;
-use fiat_core::wire::{read_hits, read_tally, write_hits, write_tally, Reader, Writer};
+use fiat_core::wire::{
+    read_hits, read_shots, read_tally, write_hits, write_shots, write_tally, Reader, Writer,
+};
 use fiat_core::{Scene, SolveOptions, SolveReport, Solver};
 use std::cell::RefCell;
 use std::ops::{ControlFlow, Range};
@@ -534,5 +537,39 @@ impl<C: Comm + ?Sized> Setup for Owner<'_, C> {
             stop: None,
         };
         x.swap(&mut runs, both, Some(bins), Some(tally));
+    }
+
+    /// Each rank casts the rays of its block of the samples; the blocks' shots are
+    /// all-gathered, so every rank books every shot, in the samples' order, as one rank
+    /// casting them all would (casting reads the geometry alone).
+    fn cast(&mut self, tr: &Transport<'_>, samples: &[Sample], shots: &mut [Vec<Shot>]) {
+        let comm = self.x.comm();
+        let (rank, ranks) = (comm.rank(), comm.size());
+        let mine = run_dirs(rank, ranks, samples.len());
+        for i in mine.clone() {
+            tr.cast_sample(&samples[i], &mut shots[i]);
+        }
+        if ranks == 1 {
+            return;
+        }
+        self.msg.bytes.clear();
+        for shot in &shots[mine] {
+            write_shots(shot, &mut self.msg);
+        }
+        let got = self.x.all_gather(&self.msg.bytes);
+        for (r, m) in got.iter().enumerate() {
+            if r == rank {
+                continue;
+            }
+            let mut rd = Reader::new(m);
+            for i in run_dirs(r, ranks, samples.len()) {
+                // As in `swap`: the program's own messages, the same on every rank.
+                read_shots(&mut rd, &mut shots[i]).expect("a rank's block of shots");
+            }
+            assert!(
+                rd.is_done(),
+                "a rank's shots message holds more than its samples"
+            );
+        }
     }
 }
