@@ -12,7 +12,11 @@
 //! `--strategy` takes no other value. Not here yet: checkpoints, snapshots, baking and glTF
 //! output (use `render`). An error on
 //! any rank (a scene file it cannot read, more ranks than chunks, a slice over the memory
-//! limit) ends every rank with the same message and exit status 1.
+//! limit) ends every rank with the same message and exit status 1. Ctrl-C (or the SIGTERM that
+//! an interrupted mpirun sends the ranks) stops every rank after the same balance, and rank 0
+//! writes the light so far (exit status 130), if mpirun gives it the time: it sends SIGKILL
+//! `odls_base_sigkill_timeout` seconds after SIGTERM (OpenMPI 4.1: 1 s by default; `mpirun
+//! --mca odls_base_sigkill_timeout 60` leaves a minute).
 
 use clap::Parser;
 use fiat::output::{write_exr, write_png};
@@ -114,8 +118,29 @@ fn write_rank(s: &RankStats) -> Vec<u8> {
     w.bytes
 }
 
-/// Runs this rank's part; rank 0's outputs.
-fn run(comm: &MpiComm, args: &Args) -> Result<(), Box<dyn std::error::Error>> {
+/// Exit status of a run stopped by Ctrl-C or SIGTERM (128 + SIGINT, as `render`'s).
+const INTERRUPTED: i32 = 130;
+
+/// Ctrl-C and SIGTERM (which mpirun sends every rank when it is interrupted) raise
+/// `interrupt`: the ranks agree to stop after the balance under way, and rank 0 writes the
+/// light so far. A second one exits at once.
+fn on_interrupt(interrupt: &fiat::Interrupt) -> Result<(), ctrlc::Error> {
+    let flag = interrupt.clone();
+    ctrlc::set_handler(move || {
+        if flag.is_raised() {
+            std::process::exit(INTERRUPTED);
+        }
+        flag.raise();
+    })
+}
+
+/// Runs this rank's part; rank 0's outputs. `Ok(true)`: stopped by an interrupt (everything
+/// still written).
+fn run(
+    comm: &MpiComm,
+    args: &Args,
+    interrupt: &fiat::Interrupt,
+) -> Result<bool, Box<dyn std::error::Error>> {
     let start = Instant::now();
     let rank = comm.rank();
     let checked = (|| -> Result<_, Box<dyn std::error::Error>> {
@@ -165,11 +190,19 @@ fn run(comm: &MpiComm, args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let options = args.solve.solve_options();
     let chunks = args.chunks as usize;
     let ranks = RankOptions { chunks };
-    let outcome = solve_ranks(comm, &scene, options, ranks, None)?;
+    let stop = || interrupt.is_raised();
+    let outcome = solve_ranks(comm, &scene, options, ranks, Some(&stop))?;
+    let interrupted = outcome.report.stop == fiat::StopReason::Cancelled;
     let all = comm.gather(&write_rank(&outcome.stats));
     let Some(whole) = outcome.whole else {
-        return Ok(());
+        return Ok(interrupted);
     };
+    if interrupted {
+        eprintln!(
+            "interrupted after {} balances: writing the light so far",
+            outcome.report.balances
+        );
+    }
     let all = all.ok_or("rank 0 got no figures")?;
     let mut per_rank = Vec::new();
     for m in &all {
@@ -243,7 +276,7 @@ fn run(comm: &MpiComm, args: &Args) -> Result<(), Box<dyn std::error::Error>> {
         }
     }
     match failures.pop() {
-        None => Ok(()),
+        None => Ok(interrupted),
         Some(last) => {
             for f in &failures {
                 let line = format!("error: {f}\n");
@@ -261,8 +294,13 @@ fn main() {
         std::process::exit(1);
     };
     let comm = MpiComm::new(universe.world());
-    let code = match run(&comm, &args) {
-        Ok(()) => 0,
+    let interrupt = fiat::Interrupt::new();
+    if let Err(e) = on_interrupt(&interrupt) {
+        eprintln!("warning: Ctrl-C will not stop gracefully: {e}");
+    }
+    let code = match run(&comm, &args, &interrupt) {
+        Ok(false) => 0,
+        Ok(true) => INTERRUPTED,
         Err(e) => {
             // One write a line: the ranks' lines reach mpirun's stderr whole.
             let line = format!("error: {e}\n");
