@@ -74,9 +74,35 @@ proptest! {
         let ns = Exponent::new(n);
         let all: f64 = dirs.as_slice().iter().map(|&w| ns.lobe(w.dot(r)) as f64).sum();
         let above: f64 = dirs.as_slice().iter().filter(|w| w.dot(m) > 0.0).map(|&w| ns.lobe(w.dot(r)) as f64).sum();
-        let expect = kd as f64 + ks as f64 * above / all;
+        // A lobe that no direction receives (every weight underflows) sends nothing.
+        let lobe = if all > 0.0 { above / all } else { 0.0 };
+        let expect = kd as f64 + ks as f64 * lobe;
+        prop_assert!(out.is_finite(), "sent {} (n = {}, D = {})", out, n, dirs.len());
         prop_assert!((out - expect).abs() < 1e-6, "sent {} expected {}", out, expect);
     }
+}
+
+/// The case proptest found (2026-12-21): 12 directions, Ns 287, no direction inside the lobe's
+/// f32 range: the exact normalisation divided by a zero sum and sent NaN light.
+#[test]
+fn a_lobe_no_direction_receives_sends_nothing_rather_than_nan() {
+    let dirs = &sets()[0];
+    let m = Vec3::new(-0.660_601_9, 0.197_417_77, -0.724_314_33).normalize();
+    let r = (m + Vec3::new(0.3, -0.2, 0.1)).normalize();
+    let ns = Exponent::new(287.196_78);
+    let all: f64 = dirs
+        .as_slice()
+        .iter()
+        .map(|&w| ns.lobe(w.dot(r)) as f64)
+        .sum();
+    assert_eq!(
+        all, 0.0,
+        "the case needs a lobe that every direction misses"
+    );
+    let material = Material::glossy("m", Vec3::ZERO, Vec3::splat(0.5), 287.196_78);
+    let refl = Reflectance::new(&[material], dirs, Normalisation::Exact);
+    let out = sent(dirs, &refl, m, r, DVec3::ONE);
+    assert_eq!(out, DVec3::ZERO);
 }
 
 /// `integral of f(wi, wo) (wi . m) dwi` over the hemisphere above `m = +z`, by a fine grid in

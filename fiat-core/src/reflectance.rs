@@ -363,11 +363,16 @@ impl Reflectance {
         let s = &self.surfaces[material as usize];
         let (sd, ss) = match self.mode {
             Normalisation::Exact => {
-                let ss = if s.is_glossy() {
-                    1.0 / lobe_sum(dirs, r, s.ns)
+                // A lobe so narrow that no direction of the set receives any of it (its f32
+                // weights all underflow: 12 directions and Ns near 300) sends nothing: the
+                // specular power is booked as normalisation loss, not made infinite (inf x 0
+                // was NaN light).
+                let sum = if s.is_glossy() {
+                    lobe_sum(dirs, r, s.ns)
                 } else {
                     0.0
                 };
+                let ss = if sum > 0.0 { 1.0 / sum } else { 0.0 };
                 (1.0 / diffuse_sum, ss)
             }
             Normalisation::Conserving => {
