@@ -1507,8 +1507,8 @@ impl Solver {
         Some(self)
     }
 
-    /// The kernels' view and the stored run of both beam arrays, with the field index of
-    /// the run's first beam, for a slice's balancer outside [`Solver::balance_with`].
+    /// Field index of the first beam the field stores (0 unless it holds a slice): where
+    /// the arrays a balancer gets begin ([`crate::slice::SliceSolver::offset`]).
     pub(crate) fn field_offset(&self) -> usize {
         self.field.offset()
     }
