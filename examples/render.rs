@@ -26,7 +26,7 @@ mod solve_args;
 use fiat::output::{write_exr, write_png};
 use fiat::{Interrupt, MemoryPlan, Shader, Solver, StopReason};
 use indicatif::{ProgressBar, ProgressStyle};
-use solve_args::{count, SolveArgs};
+use solve_args::{count, positive_finite, SolveArgs};
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -97,18 +97,6 @@ struct Args {
     camera: camera_args::CameraArgs,
     #[command(flatten)]
     solve: SolveArgs,
-}
-
-/// A finite number > 0 (the exposure).
-fn positive_finite(s: &str) -> Result<f32, String> {
-    let v: f32 = s
-        .trim()
-        .parse()
-        .map_err(|_| format!("`{s}` is not a number"))?;
-    if !(v.is_finite() && v > 0.0) {
-        return Err(format!("{v} must be finite and > 0"));
-    }
-    Ok(v)
 }
 
 /// Ctrl-C and SIGTERM raise `interrupt`; a second one exits at once.

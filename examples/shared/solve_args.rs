@@ -49,6 +49,19 @@ pub fn image_side(s: &str) -> Result<u32, String> {
     in_range(s, 1, fiat::camera::MAX_IMAGE_SIDE)
 }
 
+/// A finite number > 0 (the exposure).
+#[allow(dead_code)]
+pub fn positive_finite(s: &str) -> Result<f32, String> {
+    let v: f32 = s
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{s}` is not a number"))?;
+    if !(v.is_finite() && v > 0.0) {
+        return Err(format!("{v} must be finite and > 0"));
+    }
+    Ok(v)
+}
+
 /// A count of 1..=2^30 (intervals, samples).
 pub fn count(s: &str) -> Result<u32, String> {
     in_range(s, 1, 1 << 30)

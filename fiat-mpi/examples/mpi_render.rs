@@ -36,7 +36,7 @@ mod outputs;
 #[allow(dead_code, unreachable_pub)]
 #[path = "../../examples/shared/solve_args.rs"]
 mod solve_args;
-use solve_args::SolveArgs;
+use solve_args::{positive_finite, SolveArgs};
 
 #[derive(Parser, Debug)]
 #[command(about = "Render a scene with FIAT on MPI ranks (each holds a slice of the field)")]
@@ -68,14 +68,6 @@ struct Args {
     camera: camera_args::CameraArgs,
     #[command(flatten)]
     solve: SolveArgs,
-}
-
-/// A finite number > 0 (the exposure).
-fn positive_finite(s: &str) -> Result<f32, String> {
-    match s.trim().parse::<f32>() {
-        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
-        _ => Err(format!("`{s}` is not a finite number > 0")),
-    }
 }
 
 /// What `--stats` writes.
