@@ -218,13 +218,6 @@ impl LightField {
         self.layout.direction_run(self.owned.clone()).start
     }
 
-    /// Whether every direction's beams are stored.
-    #[inline]
-    #[must_use]
-    pub fn is_whole(&self) -> bool {
-        self.owned == (0..self.layout.directions())
-    }
-
     /// The layout.
     #[inline]
     #[must_use]
