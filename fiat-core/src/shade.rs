@@ -12,6 +12,7 @@ use crate::error::{FiatError, Result};
 use crate::field::sexel;
 use crate::gather_cache::GatherCache;
 use crate::geometry::Ray;
+use crate::held::HeldCells;
 use crate::intra::{IntraKey, IntraLight};
 use crate::intra_reach::IntraReach;
 use crate::normals::VertexNormals;
@@ -232,6 +233,23 @@ pub struct FieldView<'a> {
     pub gathered: &'a [Vec3],
     /// Intra-cell light per (leaf, bin).
     pub intra: &'a IntraLight,
+    /// Which cells the arrays hold, packed ([`HeldCells`]); `None`: every beam, in the
+    /// layout's order. A beam of a cell not held reads as dark.
+    pub held: Option<&'a HeldCells>,
+}
+
+impl FieldView<'_> {
+    /// The (balanced, pending) power of beam `k` (a field index).
+    #[inline]
+    #[must_use]
+    pub fn beam(&self, k: usize) -> (Vec3, Vec3) {
+        match self.held {
+            None => (self.gathered[k], self.pending[k]),
+            Some(h) => h.index(k).map_or((Vec3::ZERO, Vec3::ZERO), |i| {
+                (self.gathered[i], self.pending[i])
+            }),
+        }
+    }
 }
 
 /// The table of [`IntraReach`] that the views of one light share, built by the first that
@@ -363,9 +381,13 @@ impl<'a> LightView<'a> {
     #[inline]
     #[must_use]
     pub fn beam(&self, k: usize, bounced: bool) -> Vec3 {
-        let all = self.field.gathered[k] + self.field.pending[k];
+        let (g, p) = self.field.beam(k);
+        let all = g + p;
         match (&self.first, bounced) {
-            (Some(f), true) => all - f.gathered[k] - f.pending[k],
+            (Some(f), true) => {
+                let (fg, fp) = f.beam(k);
+                all - fg - fp
+            }
             _ => all,
         }
     }
@@ -377,6 +399,25 @@ impl<'a> LightView<'a> {
     pub fn splits_direct(&self, mode: Gather) -> bool {
         self.first.is_some() && (mode != Gather::Beams || self.transport.config.shot_emission)
     }
+}
+
+/// The slots of the cells whose beams shading under `mode` reads one beam at a time: under
+/// [`Gather::Beams`] every cell's, under the other gathers those of the cells that hold a
+/// glossy triangle (its lobe reads the beams' directions). Every other read of the field is
+/// the surface light, a sum over beams ([`SurfaceLight::build`]). What a process of a
+/// distributed solve gathers to shade ([`HeldCells`]).
+#[must_use]
+pub fn beams_read(tr: &Transport<'_>, mode: Gather) -> Vec<usize> {
+    (0..tr.octree.leaves().len())
+        .filter(|&leaf| {
+            mode == Gather::Beams
+                || tr.octree.leaf_triangles(leaf).iter().any(|&t| {
+                    let material = tr.facets[t as usize].material;
+                    tr.reflectance.surface(material).is_glossy()
+                })
+        })
+        .filter_map(|leaf| tr.layout.slot(leaf))
+        .collect()
 }
 
 /// The eye ray through the centre of pixel (x, y), unit direction.

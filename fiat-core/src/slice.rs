@@ -6,17 +6,22 @@
 //! Owns the sliced solver's surface: what may be asked of a solver that holds part of the
 //! field (balance, books, its slice) and the assembling of the whole field once solved. Must
 //! not exchange anything itself: the caller's [`Setup`] and balancer do, so that every
-//! process books what all of them stored (`fiat-mpi` schedules them). Shading needs the whole
-//! field: [`SliceSolver::into_whole`].
+//! process books what all of them stored (`fiat-mpi` schedules them). To shade, each slice
+//! gives its part of the surface light and of the beams shading reads one by one
+//! ([`SliceSolver::surface_part`], [`SliceSolver::held_beams`]), assembled by
+//! [`crate::slice_light::ShadingLight`]; or the whole field is assembled
+//! ([`SliceSolver::into_whole`]).
 
 use crate::balance::Transport;
 use crate::budget::{Budget, CellBudget};
 use crate::error::{FiatError, Result};
 use crate::field::LightField;
+use crate::held::HeldCells;
 use crate::progress::Progress;
 use crate::scene::Scene;
 use crate::setup::Setup;
 use crate::solve::{BalanceCell, SolveOptions, SolveReport, Solver};
+use crate::surface::SurfaceLight;
 use glam::Vec3;
 use std::ops::{ControlFlow, Range};
 
@@ -123,6 +128,57 @@ impl SliceSolver {
         self.solver.balances()
     }
 
+    /// The first flight of this slice ([`Solver::first_flight`]: the same scene solved black,
+    /// the same directions held), prepared and lit by `setup` (which exchanges as this
+    /// solver's did), to balance as this one was; `None` in a first flight itself.
+    pub fn first_flight(&self, setup: impl Setup) -> Option<Result<SliceSolver>> {
+        let first = self.solver.first_flight_slice(setup)?;
+        Some(first.map(|solver| SliceSolver { solver }))
+    }
+
+    /// This slice's part of the surface light that shading reads ([`SurfaceLight`]): its
+    /// beams replayed, less their first flight `first` where given (the solved
+    /// [`SliceSolver::first_flight`] of this slice), as [`crate::shade::LightView`] replays
+    /// the whole field's. The parts of every slice, added, are the whole field's.
+    #[must_use]
+    pub fn surface_part(&self, first: Option<&SliceSolver>) -> SurfaceLight {
+        let tr = self.transport();
+        let offset = self.offset();
+        let (p, g) = (self.field().pending(), self.field().gathered());
+        let fl = first.map(|f| (f.field().pending(), f.field().gathered()));
+        let beam = |k: usize| {
+            let i = k - offset;
+            let all = g[i] + p[i];
+            match fl {
+                Some((fp, fg)) => all - fg[i] - fp[i],
+                None => all,
+            }
+        };
+        SurfaceLight::build_directions(&tr, beam, tr.layout.sexels(), self.owned())
+    }
+
+    /// This slice's beams (pending, gathered) of the cells `held`, packed
+    /// ([`HeldCells::pack`]): its part of what shading reads beam by beam.
+    #[must_use]
+    pub fn held_beams(&self, held: &HeldCells) -> (Vec<Vec3>, Vec<Vec3>) {
+        let (layout, offset, owned) = (self.field().layout(), self.offset(), self.owned());
+        (
+            held.pack(layout, owned.clone(), self.field().pending(), offset),
+            held.pack(layout, owned, self.field().gathered(), offset),
+        )
+    }
+
+    /// The intra-cell light of every slice (part of the books every process holds).
+    #[must_use]
+    pub fn intra_light(&self) -> &crate::intra::IntraLight {
+        self.solver.intra_light()
+    }
+
+    /// The solver, for the view of [`crate::slice_light::ShadingLight`].
+    pub(crate) fn solver(&self) -> &Solver {
+        &self.solver
+    }
+
     /// The solver of the whole field: this one's books with every direction's beams,
     /// `pending` and `gathered` in the layout's order (the slices' runs one after another),
     /// to shade, save or continue. The lengths must be the whole field's.
@@ -136,5 +192,82 @@ impl SliceSolver {
                 value: format!("{} pending and {} gathered beams", got.0, got.1),
                 bound: format!("{len} beams each"),
             })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::setup::Serial;
+    use crate::wire::{Reader, WireError, Writer};
+
+    /// `s` holding `from`'s beams of its directions.
+    fn holding(mut s: SliceSolver, from: &Solver) -> SliceSolver {
+        let run = s.field().layout().direction_run(s.owned());
+        let (p, g) = s.solver.beams_mut();
+        p.copy_from_slice(&from.field().pending()[run.clone()]);
+        g.copy_from_slice(&from.field().gathered()[run]);
+        s
+    }
+
+    #[test]
+    fn the_slices_parts_of_the_surface_light_add_up_to_the_whole_fields() {
+        let scene = crate::scenes::scene2a();
+        let options = SolveOptions::default()
+            .with_directions(48)
+            .with_sexels(2)
+            .with_max_depth(2)
+            .with_threshold(0.05);
+        let mut whole = Solver::new(&scene, options).unwrap();
+        whole.solve();
+        let want = whole.light_view().surface.clone();
+        let first = whole.first_flight().unwrap();
+        let mut merged = None;
+        let mut msg = Writer::default();
+        for dirs in [0..20, 20..48] {
+            let slice = SliceSolver::prepare(&scene, options, dirs).unwrap();
+            let first_slice = holding(slice.first_flight(Serial).unwrap().unwrap(), first);
+            let slice = holding(slice, &whole);
+            let part = slice.surface_part(Some(&first_slice));
+            match merged.as_mut() {
+                None => merged = Some(part),
+                Some(m) => {
+                    msg.bytes.clear();
+                    part.write(&mut msg);
+                    let tr = slice.transport();
+                    let mut r = Reader::new(&msg.bytes);
+                    m.add_message(&tr, &mut r, tr.layout.sexels()).unwrap();
+                    assert!(r.is_done());
+                    // A message cut short is refused, not read as less light.
+                    let cut = &msg.bytes[..msg.bytes.len() - 3];
+                    let mut copy = m.clone();
+                    let got = copy.add_message(&tr, &mut Reader::new(cut), tr.layout.sexels());
+                    assert!(
+                        matches!(
+                            got,
+                            Err(WireError::Truncated { .. } | WireError::Invalid { .. })
+                        ),
+                        "{got:?}"
+                    );
+                }
+            }
+        }
+        let merged = merged.unwrap();
+        let (a, b) = (merged.power(), want.power());
+        assert!(b.max_element() > 0.0);
+        assert!(
+            (a - b).abs().max_element() <= 1e-12 * b.max_element(),
+            "{a} vs {b}"
+        );
+        let mut want_planes: Vec<_> = want.planes().collect();
+        let mut got_planes: Vec<_> = merged.planes().collect();
+        let key = |p: &(u32, u32, bool, glam::DVec3)| (p.0, p.1, p.2);
+        want_planes.sort_by_key(key);
+        got_planes.sort_by_key(key);
+        assert_eq!(got_planes.len(), want_planes.len());
+        for (g, w) in got_planes.iter().zip(&want_planes) {
+            assert_eq!(key(g), key(w));
+            assert!((g.3 - w.3).abs().max_element() <= 1e-12 * b.max_element());
+        }
     }
 }

@@ -1207,6 +1207,35 @@ impl Solver {
         }
     }
 
+    /// The light sources' visibility for direct light, made on first use and shared by
+    /// every view.
+    pub(crate) fn direct_light(&self) -> std::sync::Arc<crate::direct::DirectLight> {
+        self.direct
+            .get_or_init(|| {
+                std::sync::Arc::new(crate::direct::DirectLight::new(
+                    &self.transport(),
+                    &self.directional,
+                ))
+            })
+            .clone()
+    }
+
+    /// The scene's vertex normals, which shading reads.
+    pub(crate) fn vertex_normals(&self) -> std::sync::Arc<crate::normals::VertexNormals> {
+        self.normals.clone()
+    }
+
+    /// The first flight of this solver's slice of the field ([`Solver::first_flight`], the
+    /// same directions held), prepared and lit by `setup`, not yet balanced; `None` in a
+    /// first-flight solver itself.
+    pub(crate) fn first_flight_slice(&self, setup: impl Setup) -> Option<Result<Solver>> {
+        let black = self.black.as_ref()?;
+        let owned = Some(self.field.owned());
+        let paths = Some(self.paths.clone());
+        let prepared = Self::prepare_owned(black, self.first_flight_options(), true, paths, owned);
+        Some(prepared.and_then(|s| s.light(black, setup)))
+    }
+
     /// What shading reads: the beams (balanced and pending) and the intra-cell light.
     #[must_use]
     pub fn light_view(&self) -> crate::shade::LightView<'_> {
@@ -1214,17 +1243,10 @@ impl Solver {
             pending: f.field.pending(),
             gathered: f.field.gathered(),
             intra: &f.intra,
+            held: None,
         });
         let transport = self.transport();
-        let direct = self
-            .direct
-            .get_or_init(|| {
-                std::sync::Arc::new(crate::direct::DirectLight::new(
-                    &transport,
-                    &self.directional,
-                ))
-            })
-            .clone();
+        let direct = self.direct_light();
         // The surface light changes only with a balance (and the first flight, solved above
         // before any view): reuse the last one replayed at this balance count.
         let mut cache = self
@@ -1242,6 +1264,7 @@ impl Solver {
                 pending: self.field.pending(),
                 gathered: self.field.gathered(),
                 intra: &self.intra,
+                held: None,
             },
             first,
             direct,

@@ -17,6 +17,7 @@
 //! here: shading adds it as before.
 
 use crate::balance::{BeamAt, Transport};
+use crate::wire::{Reader, WireError, Writer};
 use glam::{DVec3, Vec3};
 use std::collections::HashMap;
 
@@ -156,6 +157,19 @@ impl SurfaceLight {
     /// leaf: `res x res` texels per triangle side and leaf.
     #[must_use]
     pub fn build(tr: &Transport<'_>, beams: impl Fn(usize) -> Vec3, res: usize) -> Self {
+        Self::build_directions(tr, beams, res, 0..tr.dirs.len())
+    }
+
+    /// [`SurfaceLight::build`] from the beams of directions `dirs` alone: one process's part
+    /// of a distributed field (issue 19). The parts of disjoint ranges, added
+    /// ([`SurfaceLight::add_message`]), are the whole field's surface light (replay is linear).
+    #[must_use]
+    pub fn build_directions(
+        tr: &Transport<'_>,
+        beams: impl Fn(usize) -> Vec3,
+        res: usize,
+        dirs: std::ops::Range<usize>,
+    ) -> Self {
         let mut out = SurfaceLight::default();
         let res = res.max(1);
         for leaf in 0..tr.octree.leaves().len() {
@@ -168,7 +182,7 @@ impl SurfaceLight {
             out.group_planes(tr, leaf);
             let nn = tr.layout.sexels() * tr.layout.sexels();
             let k = tr.config.beam_rays.max(1);
-            for d in 0..tr.dirs.len() {
+            for d in dirs.clone() {
                 for (b, index) in tr.layout.cell_direction(slot, d).enumerate() {
                     let p = beams(index);
                     if p == Vec3::ZERO {
@@ -342,6 +356,67 @@ impl SurfaceLight {
         self.patches
             .iter()
             .map(|(&(leaf, plane, back), p)| (leaf, plane, back, p.power.iter().sum()))
+    }
+
+    /// Writes every texel grid's power (not the geometry, which every process derives alike):
+    /// the count, then per grid its leaf, plane, side, texel count and powers, in key order.
+    pub fn write(&self, w: &mut Writer) {
+        let mut keys: Vec<_> = self.patches.keys().copied().collect();
+        keys.sort_unstable();
+        w.len(keys.len());
+        for key in keys {
+            let p = &self.patches[&key];
+            w.u32(key.0);
+            w.u32(key.1);
+            w.u8(u8::from(key.2));
+            w.len(p.power.len());
+            for &v in &p.power {
+                w.dvec3(v);
+            }
+        }
+    }
+
+    /// Adds the powers of a message of [`SurfaceLight::write`] from a light replayed over the
+    /// same leaves at texel resolution `res`, making the grids this light lacks. A grid of a
+    /// leaf or plane this light does not know, or of another size, is a [`WireError`].
+    pub fn add_message(
+        &mut self,
+        tr: &Transport<'_>,
+        r: &mut Reader<'_>,
+        res: usize,
+    ) -> Result<(), WireError> {
+        let res = res.max(1);
+        let count = r.len("surface grids", 13)?;
+        for _ in 0..count {
+            let leaf = r.u32("surface grid leaf")?;
+            let plane = r.u32("surface grid plane")?;
+            let back = r.bool("surface grid side")?;
+            if !self.members.contains_key(&(leaf, plane)) {
+                return Err(WireError::Invalid {
+                    what: "surface grid plane",
+                    value: u64::from(plane),
+                });
+            }
+            let texels = r.len("surface grid texels", 24)?;
+            if texels != res * res {
+                return Err(WireError::Invalid {
+                    what: "surface grid texels",
+                    value: texels as u64,
+                });
+            }
+            let key = (leaf, plane, back);
+            if !self.patches.contains_key(&key) {
+                let p = self.patch(tr, leaf as usize, plane, res);
+                self.patches.insert(key, p);
+            }
+            let Some(patch) = self.patches.get_mut(&key) else {
+                continue;
+            };
+            for t in 0..texels {
+                patch.power[t] += r.dvec3("surface grid power")?;
+            }
+        }
+        Ok(())
     }
 
     /// Total power held (W), for conservation checks.
