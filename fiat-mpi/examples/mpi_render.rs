@@ -1,6 +1,11 @@
 //! `render` across processes: every rank of `mpirun -np N` holds its directions' slice of the
-//! light field and balances it with the others (direction ownership, fiat-mpi); rank 0
-//! gathers the field, shades and writes the PNG, the EXR and the stats, as `render` does.
+//! light field and balances it with the others (direction ownership, fiat-mpi); then the ranks
+//! solve the first flight alike and send rank 0 their parts of the light shading reads (the
+//! surface light, added up there, and the glossy cells' beams), and rank 0 shades and writes
+//! the PNG, the EXR and the stats, as `render` does. No rank holds the whole field, unless
+//! shading reads every cell beam by beam (`--shading beams`, a scene of glossy surfaces
+//! alone, such as scene 1): then, since rank 0 would receive every beam anyway, the field is
+//! gathered whole there, which peaks lower.
 //!
 //! ```sh
 //! cargo build --release -p fiat-mpi --features mpi --example mpi_render
@@ -9,8 +14,9 @@
 //!
 //! The solver, shading and camera flags are `render`'s (one definition, `examples/shared`),
 //! and `--skip-degenerate`; the strategy is direction ownership across the ranks, so
-//! `--strategy` takes no other value. Not here yet: checkpoints, snapshots, baking and glTF
-//! output (use `render`). An error on
+//! `--strategy` takes no other value. `--solution`, `--bake` and `--write-gltf` are
+//! `render`'s; the first two gather the whole field onto rank 0 for the file (it must fit
+//! there). Not here yet: checkpoints, `--resume` and snapshots (use `render`). An error on
 //! any rank (a scene file it cannot read, more ranks than chunks, a slice over the memory
 //! limit) ends every rank with the same message and exit status 1. Ctrl-C (or the SIGTERM that
 //! an interrupted mpirun sends the ranks) stops every rank after the same balance, and rank 0
@@ -21,7 +27,7 @@
 use clap::Parser;
 use fiat::output::{write_exr, write_png};
 use fiat_core::wire::{Reader, Writer};
-use fiat_mpi::{agree, solve_ranks, Comm, MpiComm, RankOptions, RankStats};
+use fiat_mpi::{agree, solve_ranks, Comm, LightStats, MpiComm, RankOptions, RankStats};
 use std::io::Write;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -64,6 +70,19 @@ struct Args {
     #[arg(long, default_value_t = fiat::parallel::DirectionOwnership::DEFAULT_CHUNKS as u32,
           value_parser = clap::value_parser!(u32).range(1..=3072))]
     chunks: u32,
+    /// Save the solved light to this file at the end, as `render --solution` does (rank 0;
+    /// `render --from-solution` shades it). The field is gathered whole onto rank 0 for it,
+    /// so it must fit there.
+    #[arg(long)]
+    solution: Option<PathBuf>,
+    /// Also write the scene, with the camera this run uses, as glTF 2.0 (rank 0; a .glb, or a
+    /// .gltf with a .bin beside it).
+    #[arg(long)]
+    write_gltf: Option<PathBuf>,
+    /// After the solve, write the scene as glTF with the solved diffuse light baked into its
+    /// vertex colours, as `render --bake` does (rank 0, from the field gathered whole there).
+    #[arg(long)]
+    bake: Option<PathBuf>,
     #[command(flatten)]
     camera: camera_args::CameraArgs,
     #[command(flatten)]
@@ -94,19 +113,32 @@ struct Stats<'a> {
     /// Collectives each rank took part in during the setup and the solve.
     collectives: u64,
     seconds_in_collectives: Vec<f64>,
-    /// Bytes the ranks sent to gather the field onto rank 0.
-    bytes_assembled: u64,
+    /// Seconds solving the first flight on the ranks (part of `seconds_shade`; 0 where the
+    /// field was gathered whole and rank 0 solved it: for `--solution`, `--bake`, or a shading
+    /// that reads every cell beam by beam).
+    seconds_first_flight: f64,
+    /// Bytes every rank sent in the first flight's collectives, summed.
+    bytes_exchanged_first_flight: u64,
+    /// Bytes the ranks sent to rank 0 to shade (parts of the surface light, held beams; or
+    /// the whole field).
+    bytes_gathered_to_shade: u64,
+    /// Cells whose beams rank 0 received to shade (glossy cells; every cell under
+    /// `--shading beams`).
+    held_cells: usize,
+    /// Bytes of those beams on rank 0 (the field's and the first flight's).
+    held_bytes: u64,
     options: &'a fiat::SolveOptions,
 }
 
 /// A rank's figures for rank 0's stats.
-fn write_rank(s: &RankStats) -> Vec<u8> {
+fn write_rank(s: &RankStats, l: &LightStats) -> Vec<u8> {
     let mut w = Writer::default();
     w.u64(s.field_bytes);
     w.u64(s.solve_exchange.bytes_sent);
     w.u64(s.solve_exchange.collectives);
     w.f64(s.solve_exchange.seconds);
-    w.u64(s.assemble_exchange.bytes_sent);
+    w.u64(l.first_flight_exchange.bytes_sent);
+    w.u64(l.gather_exchange.bytes_sent);
     w.bytes
 }
 
@@ -148,6 +180,15 @@ fn run(
             if let Some(path) = &args.stats {
                 outputs::check_file(path, "--stats")?;
             }
+            for (path, flag) in [
+                (&args.solution, "--solution"),
+                (&args.write_gltf, "--write-gltf"),
+                (&args.bake, "--bake"),
+            ] {
+                if let Some(path) = path {
+                    outputs::check_file(path, flag)?;
+                }
+            }
         }
         let load = fiat::io::LoadOptions::default().with_degenerate(if args.skip_degenerate {
             fiat::io::Degenerate::Skip
@@ -179,22 +220,74 @@ fn run(
         Ok((scene, camera, threads))
     })();
     let (scene, camera, threads) = agree(comm, checked)?;
+    if let (Some(path), 0) = (&args.write_gltf, rank) {
+        let mut out = scene.clone();
+        out.camera = Some(camera);
+        fiat::io::gltf_write::write_gltf(&out, path)?;
+        eprintln!("wrote the scene to {}", path.display());
+    }
     let options = args.solve.solve_options();
     let chunks = args.chunks as usize;
     let ranks = RankOptions { chunks };
     let stop = || interrupt.is_raised();
     let outcome = solve_ranks(comm, &scene, options, ranks, Some(&stop))?;
     let interrupted = outcome.report.stop == fiat::StopReason::Cancelled;
-    let all = comm.gather(&write_rank(&outcome.stats));
-    let Some(whole) = outcome.whole else {
-        return Ok(interrupted);
-    };
-    if interrupted {
+    if interrupted && rank == 0 {
         eprintln!(
             "interrupted after {} balances: writing the light so far",
             outcome.report.balances
         );
     }
+    let shade_options = args.solve.shade_options();
+    let shade_start = Instant::now();
+    let (report, stats, solved_options) = (outcome.report, outcome.stats, *outcome.slice.options());
+    let leaves = outcome.slice.transport().octree.leaves().len();
+    let strategy = fiat::parallel::DirectionOwnership::new(threads)?;
+    // A solution file and a bake need the whole field: gathered onto rank 0 (every rank
+    // takes part), which then shades it as `render` does. So does a shading that reads every
+    // cell beam by beam (`--shading beams`, a scene of glossy surfaces alone): rank 0 would
+    // receive every beam anyway, and one whole field peaks lower than the parts with their
+    // first flight. Otherwise rank 0 shades from the ranks' parts of the light (the surface
+    // light and the glossy cells), never holding the whole field.
+    let held = fiat::slice_light::ShadingLight::cells_for(&outcome.slice, shade_options.gather);
+    let every_cell = held.slots().len() == outcome.slice.field().layout().cells();
+    drop(held);
+    let (image, whole, light_stats) =
+        if args.solution.is_some() || args.bake.is_some() || every_cell {
+            let (whole, exchange) = outcome.into_whole(comm)?;
+            let light_stats = LightStats {
+                gather_exchange: exchange,
+                ..LightStats::default()
+            };
+            match whole {
+                Some(whole) => {
+                    let solver = fiat::parallel::ParallelSolver::from_parts(whole, strategy);
+                    let lub = solver.shade_with(camera, shade_options)?;
+                    (Some(lub), Some(solver.into_parts().0), light_stats)
+                }
+                None => (None, None, light_stats),
+            }
+        } else {
+            let light = outcome.shading_light(comm, shade_options.gather)?;
+            let image = match light.view(&outcome) {
+                Some(view) => {
+                    let pool = strategy.pool();
+                    let tr = outcome.slice.transport();
+                    let shader =
+                        fiat::parallel::shading::shader_on(pool, &tr, camera, shade_options)?;
+                    let mut lub = shader.new_lub();
+                    fiat::parallel::shading::shade_rayon(&shader, &view, &mut lub, pool);
+                    Some(lub)
+                }
+                None => None,
+            };
+            (image, None, light.stats)
+        };
+    let seconds_shade = shade_start.elapsed().as_secs_f64();
+    let all = comm.gather(&write_rank(&stats, &light_stats));
+    let Some(lub) = image else {
+        return Ok(interrupted);
+    };
     let all = all.ok_or("rank 0 got no figures")?;
     let mut per_rank = Vec::new();
     for m in &all {
@@ -204,14 +297,10 @@ fn run(
             r.u64("bytes sent")?,
             r.u64("collectives")?,
             r.f64("seconds")?,
-            r.u64("assembled")?,
+            r.u64("first flight bytes sent")?,
+            r.u64("bytes gathered to shade")?,
         ));
     }
-    let shade_start = Instant::now();
-    let strategy = fiat::parallel::DirectionOwnership::new(threads)?;
-    let solver = fiat::parallel::ParallelSolver::from_parts(whole, strategy);
-    let lub = solver.shade_with(camera, args.solve.shade_options())?;
-    let seconds_shade = shade_start.elapsed().as_secs_f64();
     let exr = args.out.with_extension("exr");
     let mut failures: Vec<String> = [
         outputs::write_or_fallback(&args.out, |p| write_png(&lub, p, args.exposure)),
@@ -220,18 +309,37 @@ fn run(
     .into_iter()
     .filter_map(Result::err)
     .collect();
-    let report = outcome.report;
+    if let (Some(path), Some(whole)) = (&args.solution, &whole) {
+        let saved = outputs::write_or_fallback(path, |p| whole.save_solution(p).map(|_| ()));
+        match saved {
+            Ok(()) => eprintln!("saved {}", path.display()),
+            Err(e) => failures.push(e),
+        }
+    }
+    if let (Some(path), Some(whole)) = (&args.bake, &whole) {
+        let mut bake = fiat::bake::BakeOptions::default();
+        bake.exposure = args.exposure;
+        bake.shade = shade_options;
+        let baked = fiat::bake::bake(whole, &scene, &bake)?;
+        fiat::io::gltf_write::write_gltf_with(&baked.scene, Some(&baked.colors), path)?;
+        eprintln!(
+            "baked {} triangles into {}",
+            baked.scene.triangles.len(),
+            path.display()
+        );
+    }
     let b = report.budget;
     let total = start.elapsed().as_secs_f64();
     println!(
-        "{}: {} balances ({:?}) on {} ranks, {} leaves, light field {:.1} MB ({:.1} MB on rank 0), {:.2} s",
+        "{}: {} balances ({:?}) on {} ranks, {} leaves, light field {:.1} MB ({:.1} MB on rank 0, {:.1} MB of shaded cells), {:.2} s",
         scene.name,
         report.balances,
         report.stop,
         comm.size(),
-        solver.octree().leaves().len(),
-        outcome.stats.whole_field_bytes as f64 / 1e6,
-        outcome.stats.field_bytes as f64 / 1e6,
+        leaves,
+        stats.whole_field_bytes as f64 / 1e6,
+        stats.field_bytes as f64 / 1e6,
+        light_stats.held_bytes as f64 / 1e6,
         total
     );
     println!("  emitted            {:.6?}", b.emitted.to_array());
@@ -249,18 +357,22 @@ fn run(
             budget: b,
             relative_imbalance: b.relative_imbalance(),
             balances: report.balances,
-            leaves: solver.octree().leaves().len(),
+            leaves,
             seconds_total: total,
-            seconds_setup: outcome.stats.setup_seconds,
-            seconds_solve: outcome.stats.solve_seconds,
+            seconds_setup: stats.setup_seconds,
+            seconds_solve: stats.solve_seconds,
             seconds_shade,
-            light_field_bytes: outcome.stats.whole_field_bytes,
+            light_field_bytes: stats.whole_field_bytes,
             field_bytes_per_rank: per_rank.iter().map(|r| r.0).collect(),
             bytes_exchanged: per_rank.iter().map(|r| r.1).sum(),
             collectives: per_rank[0].2,
             seconds_in_collectives: per_rank.iter().map(|r| r.3).collect(),
-            bytes_assembled: per_rank.iter().map(|r| r.4).sum(),
-            options: solver.options(),
+            seconds_first_flight: light_stats.first_flight_seconds,
+            bytes_exchanged_first_flight: per_rank.iter().map(|r| r.4).sum(),
+            bytes_gathered_to_shade: per_rank.iter().map(|r| r.5).sum(),
+            held_cells: light_stats.held_cells,
+            held_bytes: light_stats.held_bytes,
+            options: &solved_options,
         };
         let text = serde_json::to_string_pretty(&stats)?;
         if let Err(e) = outputs::write_or_fallback(path, |p| std::fs::write(p, &text)) {

@@ -6,8 +6,11 @@
 //! it runs the phases of `BalanceCell` over its own directions and exchanges what each phase
 //! made (a generation's merged hits, the books) with one all-gather of variable counts. The
 //! answer is bit-identical to [`fiat_parallel::DirectionOwnership`] at the same chunk count,
-//! whatever the number of ranks. After the solve the slices are gathered onto rank 0, which
-//! shades and writes as `render` does.
+//! whatever the number of ranks. To shade, the ranks solve the first flight the same way and
+//! send rank 0 their parts of the light shading reads ([`RankOutcome::shading_light`]): the
+//! surface light, which rank 0 adds up, and the beams of the glossy cells. Rank 0 never holds
+//! the whole field; it shades and writes as `render` does. [`RankOutcome::into_whole`]
+//! assembles the whole field there instead, to save it.
 //!
 //! The transport is a [`Comm`]: MPI (`MpiComm`, the `mpi` feature, on the system's OpenMPI:
 //! `mpirun -np N target/release/examples/mpi_render`), or ranks on threads of one process
@@ -22,9 +25,8 @@
 //! });
 //! let rank0 = outcomes[0].as_ref().unwrap();
 //! assert!(rank0.report.budget.relative_imbalance() < 1e-6);
-//! // Each rank held half of the field; rank 0 has it whole after the solve.
+//! // Each rank held half of the field.
 //! assert_eq!(2 * rank0.stats.field_bytes, rank0.stats.whole_field_bytes);
-//! assert!(rank0.whole.is_some() && outcomes[1].as_ref().unwrap().whole.is_none());
 //! ```
 
 mod comm;
@@ -32,6 +34,7 @@ mod local;
 #[cfg(feature = "mpi")]
 mod mpi_comm;
 mod ownership;
+mod rank_light;
 mod rank_solve;
 
 pub use comm::{agree, Comm, Exchange, ExchangeStats, RankError};
@@ -39,4 +42,5 @@ pub use local::{LocalComm, LocalRanks};
 #[cfg(feature = "mpi")]
 pub use mpi_comm::MpiComm;
 pub use ownership::{NoDirections, Ownership};
+pub use rank_light::{LightStats, RankLight};
 pub use rank_solve::{solve_ranks, RankOptions, RankOutcome, RankStats, StopRequest};

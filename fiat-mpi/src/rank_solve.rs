@@ -63,8 +63,6 @@ pub struct RankStats {
     pub whole_field_bytes: u64,
     /// The setup's and the balances' exchanges.
     pub solve_exchange: ExchangeStats,
-    /// The gathering of the field onto rank 0 after the solve.
-    pub assemble_exchange: ExchangeStats,
     /// Balances made.
     pub balances: usize,
     /// Seconds building the octree and putting the sources' light in.
@@ -78,10 +76,50 @@ pub struct RankStats {
 pub struct RankOutcome {
     /// The solve's report (the same on every rank).
     pub report: SolveReport,
-    /// On rank 0, the solver of the whole field, to shade or save; `None` elsewhere.
-    pub whole: Option<Solver>,
+    /// This rank's solver: its slice of the field and every slice's books.
+    pub slice: SliceSolver,
     /// What this rank measured.
     pub stats: RankStats,
+    /// The ranks' chunks, and this rank's.
+    pub(crate) own: Ownership,
+    pub(crate) mine: Range<usize>,
+}
+
+impl RankOutcome {
+    /// Gathers every rank's slice onto rank 0 (each rank calls it): there, the solver of the
+    /// whole field, to save or continue as one process; `None` elsewhere. With the exchange's
+    /// figures. Shading needs less ([`RankOutcome::shading_light`]).
+    pub fn into_whole<C: Comm + ?Sized>(
+        self,
+        comm: &C,
+    ) -> Result<(Option<Solver>, ExchangeStats), RankError> {
+        let mut x = Exchange::new(comm);
+        let layout = self.slice.field().layout().clone();
+        let sizes = |r: usize| {
+            self.own
+                .dirs_of(r)
+                .map_or(0, |d| layout.direction_run(d).len())
+        };
+        let field = self.slice.field();
+        let pending = gather_beams(&mut x, field.pending(), sizes);
+        let gathered = gather_beams(&mut x, field.gathered(), sizes);
+        let stats = x.stats();
+        let error = |message: String| RankError {
+            rank: comm.rank(),
+            message,
+        };
+        if comm.rank() != 0 {
+            return Ok((None, stats));
+        }
+        let (Some(p), Some(g)) = (pending, gathered) else {
+            return Err(error("a rank sent a slice of another size".to_owned()));
+        };
+        let whole = self
+            .slice
+            .into_whole(p, g)
+            .map_err(|e| error(e.to_string()))?;
+        Ok((Some(whole), stats))
+    }
 }
 
 /// Whether a rank asks the solve to stop at the next balance (Ctrl-C, a time limit). The
@@ -89,9 +127,9 @@ pub struct RankOutcome {
 pub type StopRequest<'a> = &'a (dyn Fn() -> bool + Sync);
 
 /// Solves `scene` under `options` on every rank of `comm` (each calls it, with the same
-/// arguments): each holds its directions' slice of the field; rank 0 ends with the whole
-/// field. An error on any rank (a slice over the memory limit, more ranks than chunks) is
-/// returned on every rank. `options.time_limit` is kept by rank 0's clock.
+/// arguments): each holds its directions' slice of the field. An error on any rank (a slice
+/// over the memory limit, more ranks than chunks) is returned on every rank.
+/// `options.time_limit` is kept by rank 0's clock.
 pub fn solve_ranks<C: Comm + ?Sized>(
     comm: &C,
     scene: &Scene,
@@ -114,18 +152,7 @@ pub fn solve_ranks<C: Comm + ?Sized>(
     };
     let local = SliceSolver::prepare(scene, options.with_time_limit(None), dirs.clone());
     let solver = agree(comm, local)?;
-    let mut owner = Owner {
-        x: Exchange::new(comm),
-        own,
-        mine,
-        all: own.all_chunks(),
-        offset: solver.offset(),
-        tallies: Vec::new(),
-        bins: Vec::new(),
-        msg: Writer::default(),
-        wants_stop: &wants_stop,
-        agreed_stop: None,
-    };
+    let mut owner = Owner::new(comm, own, mine.clone(), solver.offset(), &wants_stop);
     // Every rank books the same light, so the outcome is the same on every rank.
     let mut solver = solver.light(scene, &mut owner).map_err(|e| RankError {
         rank: 0,
@@ -134,6 +161,36 @@ pub fn solve_ranks<C: Comm + ?Sized>(
     let setup_seconds = start.elapsed().as_secs_f64();
     let solving = Instant::now();
     clock.set(Some(solving));
+    let (report, solve_exchange) = balance_ranks(owner, &mut solver);
+    let solve_seconds = solving.elapsed().as_secs_f64();
+    let field_bytes = solver.field().bytes();
+    let whole_field_bytes = solver.field().layout().len() as u64 * fiat_core::field::BYTES_PER_BEAM;
+    let balances = solver.balances();
+    Ok(RankOutcome {
+        report,
+        stats: RankStats {
+            rank,
+            ranks: size,
+            directions: (dirs.start, dirs.end),
+            field_bytes,
+            whole_field_bytes,
+            solve_exchange,
+            balances,
+            setup_seconds,
+            solve_seconds,
+        },
+        slice: solver,
+        own,
+        mine,
+    })
+}
+
+/// Balances `solver` to its stop, every balance scheduled by `owner` (whose exchange's
+/// figures are returned), the ranks agreeing after each whether to stop.
+pub(crate) fn balance_ranks<C: Comm + ?Sized>(
+    owner: Owner<'_, C>,
+    solver: &mut SliceSolver,
+) -> (SolveReport, ExchangeStats) {
     let owner = RefCell::new(owner);
     let report = solver.solve_observed_with(
         |_| {
@@ -164,84 +221,89 @@ pub fn solve_ranks<C: Comm + ?Sized>(
                 .balance(tr, leaf, pending, gathered, tally, scratch)
         },
     );
-    let solve_seconds = solving.elapsed().as_secs_f64();
-    let owner = owner.into_inner();
-    let solve_exchange = owner.x.stats();
-    let layout = solver.field().layout().clone();
-    let field_bytes = solver.field().bytes();
-    let whole_field_bytes = layout.len() as u64 * fiat_core::field::BYTES_PER_BEAM;
-    let balances = solver.balances();
-    let mut x = Exchange::new(comm);
-    let (pending, gathered) = assemble(&mut x, &own, &layout, &solver);
-    let whole = match (pending, gathered) {
-        (Some(p), Some(g)) => Some(solver.into_whole(p, g).map_err(|e| RankError {
-            rank,
-            message: e.to_string(),
-        })?),
-        _ => None,
+    (report, owner.into_inner().x.stats())
+}
+
+/// The first flight of `outcome`'s slice ([`SliceSolver::first_flight`]) solved on every
+/// rank, as the solve was (the same chunks, the same exchanges; it has no stop of its own,
+/// as the single-process solver's has none), with the exchange's figures; `None` where the
+/// solver has none.
+pub(crate) fn first_flight_ranks<C: Comm + ?Sized>(
+    comm: &C,
+    outcome: &RankOutcome,
+) -> Result<Option<(SliceSolver, ExchangeStats)>, RankError> {
+    let never = || false;
+    let slice = &outcome.slice;
+    let mut owner = Owner::new(
+        comm,
+        outcome.own,
+        outcome.mine.clone(),
+        slice.offset(),
+        &never,
+    );
+    let Some(first) = slice.first_flight(&mut owner) else {
+        return Ok(None);
     };
-    Ok(RankOutcome {
-        report,
-        whole,
-        stats: RankStats {
-            rank,
-            ranks: size,
-            directions: (dirs.start, dirs.end),
-            field_bytes,
-            whole_field_bytes,
-            solve_exchange,
-            assemble_exchange: x.stats(),
-            balances,
-            setup_seconds,
-            solve_seconds,
-        },
-    })
+    let mut first = agree(comm, first)?;
+    let (_, stats) = balance_ranks(owner, &mut first);
+    Ok(Some((first, stats)))
 }
 
 /// Bytes a rank sends per collective when the field is gathered (so no message nears the
 /// 2 GiB that MPI's counts can address).
 const ASSEMBLE_ROUND_BYTES: usize = 1 << 28;
 
-/// Both beam arrays of every rank, on rank 0 (in rank order, which is the layout's), in
-/// rounds of at most [`ASSEMBLE_ROUND_BYTES`] a rank.
-fn assemble<C: Comm + ?Sized>(
+/// Every rank's `beams` (rank `r` holding `len_of(r)` of them) concatenated in rank order on
+/// rank 0, in rounds of at most [`ASSEMBLE_ROUND_BYTES`] a rank, each round's messages copied
+/// into place as they come (no second copy of the whole); `None` elsewhere, and on rank 0 if
+/// a rank sent more than `len_of` said.
+pub(crate) fn gather_beams<C: Comm + ?Sized>(
     x: &mut Exchange<'_, C>,
-    own: &Ownership,
-    layout: &fiat_core::kernel::FieldLayout,
-    solver: &SliceSolver,
-) -> (Option<Vec<Vec3>>, Option<Vec<Vec3>>) {
-    let largest = (0..own.ranks)
-        .filter_map(|r| own.dirs_of(r).ok())
-        .map(|d| layout.direction_run(d).len() * std::mem::size_of::<Vec3>())
-        .max()
-        .unwrap_or(0);
+    beams: &[Vec3],
+    len_of: impl Fn(usize) -> usize,
+) -> Option<Vec<Vec3>> {
+    let ranks = x.comm().size();
+    let lens: Vec<usize> = (0..ranks).map(len_of).collect();
+    let largest = lens.iter().max().copied().unwrap_or(0) * std::mem::size_of::<Vec3>();
     let rounds = largest.div_ceil(ASSEMBLE_ROUND_BYTES).max(1);
-    let mut gather = |beams: &[Vec3]| -> Option<Vec<Vec3>> {
-        let bytes: &[u8] = bytemuck::cast_slice(beams);
-        let mut parts: Vec<Vec<u8>> = vec![Vec::new(); own.ranks];
-        let mut root = false;
-        for k in 0..rounds {
-            let from = (k * ASSEMBLE_ROUND_BYTES).min(bytes.len());
-            let to = ((k + 1) * ASSEMBLE_ROUND_BYTES).min(bytes.len());
-            if let Some(all) = x.gather(&bytes[from..to]) {
-                root = true;
-                for (p, m) in parts.iter_mut().zip(all) {
-                    p.extend_from_slice(&m);
+    let bytes: &[u8] = bytemuck::cast_slice(beams);
+    let mut whole: Option<Vec<Vec3>> = None;
+    // Where each rank's next bytes go in `whole`.
+    let mut at: Vec<usize> = lens
+        .iter()
+        .scan(0, |sum, &n| {
+            let start = *sum;
+            *sum += n * std::mem::size_of::<Vec3>();
+            Some(start)
+        })
+        .collect();
+    let ends: Vec<usize> = at
+        .iter()
+        .zip(&lens)
+        .map(|(a, n)| a + n * std::mem::size_of::<Vec3>())
+        .collect();
+    let mut fits = true;
+    for k in 0..rounds {
+        let from = (k * ASSEMBLE_ROUND_BYTES).min(bytes.len());
+        let to = ((k + 1) * ASSEMBLE_ROUND_BYTES).min(bytes.len());
+        if let Some(all) = x.gather(&bytes[from..to]) {
+            let out = whole.get_or_insert_with(|| vec![Vec3::ZERO; lens.iter().sum()]);
+            let out: &mut [u8] = bytemuck::cast_slice_mut(out);
+            for (r, m) in all.iter().enumerate() {
+                if at[r] + m.len() > ends[r] {
+                    fits = false;
+                    continue;
                 }
+                out[at[r]..at[r] + m.len()].copy_from_slice(m);
+                at[r] += m.len();
             }
         }
-        root.then(|| {
-            let whole: Vec<u8> = parts.concat();
-            bytemuck::pod_collect_to_vec(&whole)
-        })
-    };
-    let pending = gather(solver.field().pending());
-    let gathered = gather(solver.field().gathered());
-    (pending, gathered)
+    }
+    whole.filter(|_| fits && at == ends)
 }
 
 /// A rank's share of the scheduling: its chunks' books and the exchange.
-struct Owner<'c, C: Comm + ?Sized> {
+pub(crate) struct Owner<'c, C: Comm + ?Sized> {
     x: Exchange<'c, C>,
     own: Ownership,
     /// This rank's chunks.
@@ -430,6 +492,29 @@ impl<C: Comm + ?Sized> Swapper<'_, '_, C> {
 }
 
 impl<'c, C: Comm + ?Sized> Owner<'c, C> {
+    /// The scheduling of this rank's chunks `mine` of `own`, its slice at field index
+    /// `offset`; `wants_stop` is asked after every balance.
+    fn new(
+        comm: &'c C,
+        own: Ownership,
+        mine: Range<usize>,
+        offset: usize,
+        wants_stop: &'c dyn Fn() -> bool,
+    ) -> Self {
+        Owner {
+            x: Exchange::new(comm),
+            own,
+            mine,
+            all: own.all_chunks(),
+            offset,
+            tallies: Vec::new(),
+            bins: Vec::new(),
+            msg: Writer::default(),
+            wants_stop,
+            agreed_stop: None,
+        }
+    }
+
     /// The runs of this rank's chunks over its slice (`pending`, and `gathered` or nothing),
     /// their books cleared, and the exchange to swap their messages with.
     fn split<'s>(

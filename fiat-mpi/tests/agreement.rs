@@ -52,19 +52,22 @@ fn agrees(name: &str, scene: &Scene, options: SolveOptions, chunks: usize, max_r
     };
     let want_image = want.shade(camera).unwrap();
     for ranks in 1..=max_ranks {
-        let out = LocalRanks::new(ranks)
-            .run(|c| solve_ranks(c, scene, options, RankOptions { chunks }, None).unwrap());
+        let out = LocalRanks::new(ranks).run(|c| {
+            let o = solve_ranks(c, scene, options, RankOptions { chunks }, None).unwrap();
+            let (report, stats) = (o.report, o.stats);
+            (report, stats, o.into_whole(c).unwrap().0)
+        });
         let what = format!("{name} on {ranks} ranks");
-        for o in &out {
-            assert_eq!(o.report.balances, want.balances(), "{what}: balances");
-            assert_eq!(o.report.stop, want.report().stop, "{what}: stop");
-            assert_eq!(o.stats.ranks, ranks);
+        for (report, stats, _) in &out {
+            assert_eq!(report.balances, want.balances(), "{what}: balances");
+            assert_eq!(report.stop, want.report().stop, "{what}: stop");
+            assert_eq!(stats.ranks, ranks);
         }
         // Every rank held its share of the field, and the shares make the whole.
-        let held: u64 = out.iter().map(|o| o.stats.field_bytes).sum();
-        assert_eq!(held, out[0].stats.whole_field_bytes, "{what}: shares");
-        assert!(out[1..].iter().all(|o| o.whole.is_none()));
-        let got = out[0].whole.as_ref().expect("rank 0 assembles the field");
+        let held: u64 = out.iter().map(|o| o.1.field_bytes).sum();
+        assert_eq!(held, out[0].1.whole_field_bytes, "{what}: shares");
+        assert!(out[1..].iter().all(|o| o.2.is_none()));
+        let got = out[0].2.as_ref().expect("rank 0 assembles the field");
         assert_eq!(budget_bits(got), budget_bits(&want), "{what}: budget");
         assert!(
             got.budget().relative_imbalance() < 1e-9,
@@ -172,12 +175,165 @@ fn a_stop_requested_by_one_rank_stops_all_with_the_budget_balanced() {
         // Rank 2 asks to stop at its fifth check.
         let stop =
             move || rank == 2 && asked.fetch_add(1, std::sync::atomic::Ordering::Relaxed) >= 4;
-        solve_ranks(c, &scene, options, RankOptions::default(), Some(&stop)).unwrap()
+        let o = solve_ranks(c, &scene, options, RankOptions::default(), Some(&stop)).unwrap();
+        (o.report, o.into_whole(c).unwrap().0)
     });
-    for o in &out {
-        assert_eq!(o.report.stop, fiat_core::StopReason::Cancelled);
-        assert_eq!(o.report.balances, 5);
+    for (report, _) in &out {
+        assert_eq!(report.stop, fiat_core::StopReason::Cancelled);
+        assert_eq!(report.balances, 5);
     }
-    let whole = out[0].whole.as_ref().unwrap();
+    let whole = out[0].1.as_ref().unwrap();
     assert!(whole.budget().relative_imbalance() < 1e-9);
+}
+
+/// How many of a scene's cells shading reads beam by beam.
+#[derive(Clone, Copy)]
+enum Held {
+    None,
+    Some,
+    All,
+}
+
+/// Shades `scene` solved on 1..=`max_ranks` ranks from the light rank 0 assembles without the
+/// whole field ([`fiat_mpi::RankOutcome::shading_light`]) and checks it against the image of
+/// `DirectionOwnership`'s whole field: the surface light is every rank's part added (in
+/// another order than one replay adds it) and the first flight is balanced by direction
+/// chunks (the reference's serially), so the pixels agree to rounding, not to the bit.
+/// Returns the largest relative difference of a pixel's channel seen. `glossy`: which cells
+/// hold a glossy triangle (those rank 0 receives the beams of, with every cell's under the
+/// beams gather).
+fn shades_alike(
+    name: &str,
+    scene: &Scene,
+    options: SolveOptions,
+    shade: fiat_core::ShadeOptions,
+    glossy: Held,
+    chunks: usize,
+    max_ranks: usize,
+) -> f64 {
+    let want = reference(scene, options, chunks);
+    let camera = Camera {
+        width: 16,
+        height: 16,
+        ..scene.view()
+    };
+    let want_image = want.shade_with(camera, shade).unwrap();
+    let brightest = want_image
+        .pixels()
+        .iter()
+        .map(|p| p.max_element())
+        .fold(0.0f32, f32::max);
+    assert!(brightest > 0.0, "{name}: a black reference");
+    let mut worst = 0.0f64;
+    for ranks in 1..=max_ranks {
+        let what = format!("{name} on {ranks} ranks");
+        let out = LocalRanks::new(ranks).run(|c| {
+            let o = solve_ranks(c, scene, options, RankOptions { chunks }, None).unwrap();
+            let light = o.shading_light(c, shade.gather).unwrap();
+            let image = light.view(&o).map(|view| {
+                let shader = fiat_core::Shader::new(&o.slice.transport(), camera, shade).unwrap();
+                let mut lub = shader.new_lub();
+                shader.shade_all(&view, &mut lub);
+                lub
+            });
+            let cells = o.slice.field().layout().cells();
+            (image, light.stats, o.stats, cells)
+        });
+        assert!(
+            out[1..].iter().all(|o| o.0.is_none()),
+            "{what}: rank 0 shades"
+        );
+        let (image, light, stats, _) = &out[0];
+        let image = image.as_ref().expect("rank 0's image");
+        // Rank 0 held the beams of the cells read one by one alone: every cell under the
+        // beams gather, the glossy ones under the others.
+        let cells = out[0].3;
+        let want_held = if shade.gather == fiat_core::shade::Gather::Beams {
+            Held::All
+        } else {
+            glossy
+        };
+        match want_held {
+            Held::None => assert_eq!(light.held_cells, 0, "{what}: cells held"),
+            Held::Some => assert!(
+                light.held_cells > 0 && light.held_cells < cells,
+                "{what}: {} cells held",
+                light.held_cells
+            ),
+            Held::All => assert_eq!(light.held_cells, cells, "{what}: cells held"),
+        }
+        let per_cell = stats.whole_field_bytes / cells as u64;
+        assert_eq!(light.held_bytes, 2 * light.held_cells as u64 * per_cell);
+        eprintln!("{what}: {} of {cells} cells held", light.held_cells);
+        for (i, (a, b)) in image.pixels().iter().zip(want_image.pixels()).enumerate() {
+            for c in 0..3 {
+                let (a, b) = (f64::from(a[c]), f64::from(b[c]));
+                // Relative to the pixel, with a floor of the image's brightest channel
+                // (a pixel in shadow reads 1e-9 of it).
+                let scale = b.abs().max(1e-3 * f64::from(brightest));
+                let rel = (a - b).abs() / scale;
+                worst = worst.max(rel);
+                assert!(
+                    rel <= 1e-6,
+                    "{what}: pixel {i} channel {c}: {a} against {b}"
+                );
+            }
+        }
+    }
+    worst
+}
+
+#[test]
+fn scene2a_shaded_from_the_ranks_parts_is_the_whole_fields_image() {
+    let options = SolveOptions::default()
+        .with_directions(48)
+        .with_max_depth(2)
+        .with_threshold(1e-2);
+    let worst = shades_alike(
+        "scene2a",
+        &fiat_core::scenes::scene2a(),
+        options,
+        fiat_core::ShadeOptions::default(),
+        Held::None,
+        32,
+        4,
+    );
+    eprintln!("scene2a: largest relative difference {worst:e}");
+}
+
+#[test]
+fn glossy_cells_shaded_from_their_gathered_beams_agree_too() {
+    // A glossy Cornell box: its glossy block's cells are read beam by beam (held on rank 0),
+    // the rest through the surface light; under every gather mode.
+    let options = SolveOptions::default()
+        .with_directions(48)
+        .with_max_depth(2)
+        .with_threshold(1e-2);
+    let scene = fiat_core::scenes::cornell_glossy();
+    for gather in [
+        fiat_core::shade::Gather::Cached,
+        fiat_core::shade::Gather::Surface,
+        fiat_core::shade::Gather::Beams,
+    ] {
+        let shade = fiat_core::ShadeOptions::default()
+            .with_gather(gather)
+            .with_cache_rays(64);
+        let worst = shades_alike("cornell-glossy", &scene, options, shade, Held::Some, 8, 3);
+        eprintln!("cornell-glossy {gather}: largest relative difference {worst:e}");
+    }
+}
+
+#[test]
+fn a_directional_light_on_a_glossy_ashtray_shades_alike_from_three_ranks() {
+    // Scene 1: direct light of a directional source, the first flight's beams of
+    // directions other ranks hold, and the ashtray's glossy cells.
+    let options = SolveOptions::default()
+        .with_directions(48)
+        .with_max_depth(3)
+        .with_threshold(2e-2);
+    let shade = fiat_core::ShadeOptions::default().with_cache_rays(64);
+    // Every triangle is the ashtray's: rank 0 receives every cell's beams.
+    let scene = fiat_core::scenes::scene1();
+    let worst = shades_alike("scene1", &scene, options, shade, Held::All, 5, 3);
+    eprintln!("scene1: largest relative difference {worst:e}");
 }

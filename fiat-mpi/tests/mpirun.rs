@@ -80,8 +80,8 @@ const FLAGS: [&str; 10] = [
     "1",
 ];
 
-#[test]
-fn one_to_four_ranks_give_direction_ownerships_budget_and_image() {
+/// Scene 2a solved by `DirectionOwnership` on one thread at the settings of [`FLAGS`].
+fn reference() -> (fiat_core::Scene, ParallelSolver<DirectionOwnership>) {
     let options = SolveOptions::default()
         .with_directions(48)
         .with_max_depth(2)
@@ -90,6 +90,12 @@ fn one_to_four_ranks_give_direction_ownerships_budget_and_image() {
     let mut reference =
         ParallelSolver::new(&scene, options, DirectionOwnership::new(1).unwrap()).unwrap();
     reference.solve().unwrap();
+    (scene, reference)
+}
+
+#[test]
+fn one_to_four_ranks_give_direction_ownerships_budget_and_image() {
+    let (scene, reference) = reference();
     let camera = Camera {
         width: 16,
         height: 16,
@@ -131,7 +137,11 @@ fn one_to_four_ranks_give_direction_ownerships_budget_and_image() {
         );
         if ranks > 1 {
             assert!(s["bytes_exchanged"].as_u64().unwrap() > 0);
+            assert!(s["bytes_gathered_to_shade"].as_u64().unwrap() > 0);
         }
+        // A diffuse scene: rank 0 shaded from the surface light alone, no cell's beams.
+        assert_eq!(s["held_cells"], 0);
+        assert_eq!(s["held_bytes"], 0);
         let image = fiat_core::output::read_exr(&png.with_extension("exr")).unwrap();
         assert_eq!(image.pixels(), want_image.pixels(), "{ranks} ranks: image");
     }
@@ -195,4 +205,44 @@ fn render_s_camera_flags_are_checked_alike_on_every_rank() {
     let out = mpirun(2, &args, Duration::from_secs(120));
     assert_every_rank_fails(&out, 2, &["camera"]);
     assert!(!png.exists());
+}
+
+#[test]
+fn a_solution_saved_from_two_ranks_is_direction_ownerships_and_shades_alike() {
+    let (scene, reference) = reference();
+    let dir = temp_dir("solution");
+    let (png, solution) = (dir.join("s.png"), dir.join("s.fiat"));
+    let (gltf, bake) = (dir.join("scene.glb"), dir.join("baked.glb"));
+    let mut args: Vec<&str> = FLAGS.to_vec();
+    args.extend(["--width", "16", "--height", "16"]);
+    args.extend(["--out", png.to_str().unwrap()]);
+    args.extend(["--solution", solution.to_str().unwrap()]);
+    args.extend(["--write-gltf", gltf.to_str().unwrap()]);
+    args.extend(["--bake", bake.to_str().unwrap()]);
+    let out = mpirun(2, &args, Duration::from_secs(300));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // The file holds the whole field, gathered from both ranks: DirectionOwnership's beams.
+    let saved = fiat_core::Solver::resume(&scene, &solution).unwrap();
+    assert_eq!(saved.balances(), reference.balances());
+    assert_eq!(saved.budget(), reference.budget());
+    let (want, got) = (reference.field(), saved.field());
+    assert_eq!(got.pending(), want.pending(), "pending beams");
+    assert_eq!(got.gathered(), want.gathered(), "gathered beams");
+    // Shaded in one process, the saved light gives the image the ranks wrote.
+    let camera = Camera {
+        width: 16,
+        height: 16,
+        ..scene.view()
+    };
+    let image = fiat_core::output::read_exr(&png.with_extension("exr")).unwrap();
+    assert_eq!(saved.shade(camera).unwrap().pixels(), image.pixels());
+    // Both glTF files read back: the scene as it is, and one baked (split finer).
+    let written = fiat::io::scene_by_name_or_file(gltf.to_str().unwrap()).unwrap();
+    assert_eq!(written.triangles.len(), scene.triangles.len());
+    let baked = fiat::io::scene_by_name_or_file(bake.to_str().unwrap()).unwrap();
+    assert!(baked.triangles.len() > scene.triangles.len());
 }
