@@ -204,6 +204,28 @@ impl LightField {
         })
     }
 
+    /// This field's beams of directions `owned` alone (a run it stores: clamped to it), the
+    /// rest dropped.
+    #[must_use]
+    pub fn into_slice(self, owned: Range<usize>) -> Self {
+        let have = self.owned();
+        let owned = owned.start.clamp(have.start, have.end)..owned.end.clamp(have.start, have.end);
+        let owned = owned.start..owned.end.max(owned.start);
+        let (from, run) = (self.offset(), self.layout.direction_run(owned.clone()));
+        let keep = |mut v: Vec<Vec3>| {
+            v.truncate(run.end - from);
+            v.drain(..run.start - from);
+            v.shrink_to_fit();
+            v
+        };
+        LightField {
+            pending: keep(self.pending),
+            gathered: keep(self.gathered),
+            layout: self.layout,
+            owned,
+        }
+    }
+
     /// The directions whose beams are stored (all of the layout's unless a slice).
     #[inline]
     #[must_use]

@@ -47,6 +47,16 @@ impl SliceSolver {
         })
     }
 
+    /// The slice of directions `owned` of `solver` (a whole solver, loaded from a file by
+    /// [`Solver::resume_with`], say): its books, which are every slice's, and those
+    /// directions' beams; the rest of its field is dropped. An empty range, or one beyond the
+    /// directions, is [`FiatError::InvalidOption`].
+    pub fn from_solver(solver: Solver, owned: Range<usize>) -> Result<Self> {
+        Ok(SliceSolver {
+            solver: solver.into_slice(owned)?,
+        })
+    }
+
     /// Puts the light of every source of `scene` (the scene it was prepared for) into the
     /// slice, the area emitters' distributed by `setup` ([`Solver::new_with`]). Fails, on
     /// every process alike, only if the scene emits nothing.

@@ -1530,6 +1530,27 @@ impl Solver {
         Some(self)
     }
 
+    /// This solver holding the beams of directions `owned` alone (its books kept: every
+    /// slice's), its first flight and shading caches dropped; an empty range, or one beyond
+    /// the directions the field holds, is [`FiatError::InvalidOption`].
+    pub(crate) fn into_slice(mut self, owned: std::ops::Range<usize>) -> Result<Solver> {
+        let have = self.field.owned();
+        if owned.start >= owned.end || owned.start < have.start || owned.end > have.end {
+            return Err(FiatError::InvalidOption {
+                field: "owned directions",
+                value: format!("{}..{}", owned.start, owned.end),
+                bound: format!("a non-empty range within {}..{}", have.start, have.end),
+            });
+        }
+        let layout = self.field.layout().clone();
+        let field = std::mem::replace(&mut self.field, LightField::slice(layout, 0..0));
+        self.field = field.into_slice(owned);
+        self.first_flight = std::sync::OnceLock::new();
+        self.surface = std::sync::Mutex::new(None);
+        self.dirty.iter_mut().for_each(|d| *d = true);
+        Ok(self)
+    }
+
     /// Field index of the first beam the field stores (0 unless it holds a slice): where
     /// the arrays a balancer gets begin ([`crate::slice::SliceSolver::offset`]).
     pub(crate) fn field_offset(&self) -> usize {

@@ -16,7 +16,9 @@
 //! and `--skip-degenerate`; the strategy is direction ownership across the ranks, so
 //! `--strategy` takes no other value. `--solution`, `--bake` and `--write-gltf` are
 //! `render`'s; the first two gather the whole field onto rank 0 for the file (it must fit
-//! there). Not here yet: checkpoints, `--resume` and snapshots (use `render`). An error on
+//! there); `--resume FILE` continues a saved solve on the ranks (each reads the whole file,
+//! then keeps its slice). Not here yet: `--checkpoint`, `--from-solution` and snapshots (use
+//! `render`). An error on
 //! any rank (a scene file it cannot read, more ranks than chunks, a slice over the memory
 //! limit) ends every rank with the same message and exit status 1. Ctrl-C (or the SIGTERM that
 //! an interrupted mpirun sends the ranks) stops every rank after the same balance, and rank 0
@@ -27,7 +29,9 @@
 use clap::Parser;
 use fiat::output::{write_exr, write_png};
 use fiat_core::wire::{Reader, Writer};
-use fiat_mpi::{agree, solve_ranks, Comm, LightStats, MpiComm, RankOptions, RankStats};
+use fiat_mpi::{
+    agree, resume_ranks, solve_ranks, Comm, LightStats, MpiComm, RankOptions, RankStats,
+};
 use std::io::Write;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -70,6 +74,11 @@ struct Args {
     #[arg(long, default_value_t = fiat::parallel::DirectionOwnership::DEFAULT_CHUNKS as u32,
           value_parser = clap::value_parser!(u32).range(1..=3072))]
     chunks: u32,
+    /// Continue the solve saved in this file (by `--solution` here, or `render`'s
+    /// `--checkpoint` or `--solution`) on the ranks: every rank reads it and keeps its slice.
+    /// The scene and the solver flags that shape the light must be those it was saved with.
+    #[arg(long)]
+    resume: Option<PathBuf>,
     /// Save the solved light to this file at the end, as `render --solution` does (rank 0;
     /// `render --from-solution` shades it). The field is gathered whole onto rank 0 for it,
     /// so it must fit there.
@@ -230,7 +239,17 @@ fn run(
     let chunks = args.chunks as usize;
     let ranks = RankOptions { chunks };
     let stop = || interrupt.is_raised();
-    let outcome = solve_ranks(comm, &scene, options, ranks, Some(&stop))?;
+    let outcome = match &args.resume {
+        Some(path) => {
+            let loaded = fiat::Solver::resume_with(&scene, options, path);
+            let outcome = resume_ranks(comm, loaded, ranks, Some(&stop))?;
+            if rank == 0 {
+                eprintln!("resumed {} on {} ranks", path.display(), comm.size());
+            }
+            outcome
+        }
+        None => solve_ranks(comm, &scene, options, ranks, Some(&stop))?,
+    };
     let interrupted = outcome.report.stop == fiat::StopReason::Cancelled;
     if interrupted && rank == 0 {
         eprintln!(

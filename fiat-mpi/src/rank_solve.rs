@@ -138,51 +138,110 @@ pub fn solve_ranks<C: Comm + ?Sized>(
     stop: Option<StopRequest<'_>>,
 ) -> Result<RankOutcome, RankError> {
     let start = Instant::now();
-    let (rank, size) = (comm.rank(), comm.size());
-    let own = Ownership::new(options.directions, ranks.chunks, size);
-    let mine = agree(comm, own.chunks_of(rank))?;
-    let dirs = own.dirs_of_chunk(mine.start).start..own.dirs_of_chunk(mine.end - 1).end;
-    let time_limit = options.time_limit;
-    let clock = std::cell::Cell::new(None::<Instant>);
-    // Rank 0's clock keeps the time limit; any rank may ask to stop.
-    let wants_stop = || {
-        let late = |t| clock.get().is_some_and(|c: Instant| c.elapsed() >= t);
-        let late = rank == 0 && time_limit.is_some_and(late);
-        late || stop.is_some_and(|s| s())
-    };
-    let local = SliceSolver::prepare(scene, options.with_time_limit(None), dirs.clone());
+    let plan = Plan::new(comm, options.directions, ranks)?;
+    let local = SliceSolver::prepare(scene, options.with_time_limit(None), plan.dirs.clone());
     let solver = agree(comm, local)?;
-    let mut owner = Owner::new(comm, own, mine.clone(), solver.offset(), &wants_stop);
-    // Every rank books the same light, so the outcome is the same on every rank.
-    let mut solver = solver.light(scene, &mut owner).map_err(|e| RankError {
-        rank: 0,
-        message: e.to_string(),
-    })?;
-    let setup_seconds = start.elapsed().as_secs_f64();
-    let solving = Instant::now();
-    clock.set(Some(solving));
-    let (report, solve_exchange) = balance_ranks(owner, &mut solver);
-    let solve_seconds = solving.elapsed().as_secs_f64();
-    let field_bytes = solver.field().bytes();
-    let whole_field_bytes = solver.field().layout().len() as u64 * fiat_core::field::BYTES_PER_BEAM;
-    let balances = solver.balances();
-    Ok(RankOutcome {
-        report,
-        stats: RankStats {
-            rank,
-            ranks: size,
-            directions: (dirs.start, dirs.end),
-            field_bytes,
-            whole_field_bytes,
-            solve_exchange,
-            balances,
-            setup_seconds,
-            solve_seconds,
-        },
-        slice: solver,
-        own,
-        mine,
-    })
+    let offset = solver.offset();
+    let lit = |owner: &mut Owner<'_, C>| {
+        // Every rank books the same light, so the outcome is the same on every rank.
+        solver.light(scene, owner).map_err(|e| RankError {
+            rank: 0,
+            message: e.to_string(),
+        })
+    };
+    plan.run(comm, offset, options.time_limit, stop, start, lit)
+}
+
+/// Continues on every rank of `comm` the solve `solver` holds whole (each rank calls it with
+/// its own copy: a file loaded by [`Solver::resume_with`] on every rank, say): each keeps its
+/// directions' slice of the field, drops the rest, and the ranks balance on from the saved
+/// books, as [`solve_ranks`] balances. An error on any rank (its copy failed to load: pass it
+/// in, it reaches every rank) is returned on every rank. The whole field is held on every
+/// rank until it is sliced.
+pub fn resume_ranks<C: Comm + ?Sized>(
+    comm: &C,
+    solver: Result<Solver, fiat_core::FiatError>,
+    ranks: RankOptions,
+    stop: Option<StopRequest<'_>>,
+) -> Result<RankOutcome, RankError> {
+    let start = Instant::now();
+    let solver = agree(comm, solver)?;
+    let options = *solver.options();
+    let plan = Plan::new(comm, options.directions, ranks)?;
+    let slice = agree(comm, SliceSolver::from_solver(solver, plan.dirs.clone()))?;
+    let offset = slice.offset();
+    plan.run(comm, offset, options.time_limit, stop, start, |_| Ok(slice))
+}
+
+/// Which directions this rank holds.
+struct Plan {
+    own: Ownership,
+    mine: Range<usize>,
+    dirs: Range<usize>,
+}
+
+impl Plan {
+    /// The ranks' chunks of `directions`, agreed (more ranks than chunks fails everywhere).
+    fn new<C: Comm + ?Sized>(
+        comm: &C,
+        directions: usize,
+        ranks: RankOptions,
+    ) -> Result<Self, RankError> {
+        let own = Ownership::new(directions, ranks.chunks, comm.size());
+        let mine = agree(comm, own.chunks_of(comm.rank()))?;
+        let dirs = own.dirs_of_chunk(mine.start).start..own.dirs_of_chunk(mine.end - 1).end;
+        Ok(Plan { own, mine, dirs })
+    }
+
+    /// Makes this rank's slice, at field index `offset`, with `make` (its setup's exchanges
+    /// scheduled by the owner it is given) and balances it to the stop: rank 0's clock keeps
+    /// `time_limit` from the first balance, any rank's `stop` stops all.
+    fn run<C: Comm + ?Sized>(
+        self,
+        comm: &C,
+        offset: usize,
+        time_limit: Option<std::time::Duration>,
+        stop: Option<StopRequest<'_>>,
+        start: Instant,
+        make: impl FnOnce(&mut Owner<'_, C>) -> Result<SliceSolver, RankError>,
+    ) -> Result<RankOutcome, RankError> {
+        let (rank, size) = (comm.rank(), comm.size());
+        let clock = std::cell::Cell::new(None::<Instant>);
+        // Rank 0's clock keeps the time limit; any rank may ask to stop.
+        let wants_stop = || {
+            let late = |t| clock.get().is_some_and(|c: Instant| c.elapsed() >= t);
+            let late = rank == 0 && time_limit.is_some_and(late);
+            late || stop.is_some_and(|s| s())
+        };
+        let mut owner = Owner::new(comm, self.own, self.mine.clone(), offset, &wants_stop);
+        let mut solver = make(&mut owner)?;
+        let setup_seconds = start.elapsed().as_secs_f64();
+        let solving = Instant::now();
+        clock.set(Some(solving));
+        let (report, solve_exchange) = balance_ranks(owner, &mut solver);
+        let solve_seconds = solving.elapsed().as_secs_f64();
+        let field_bytes = solver.field().bytes();
+        let whole_field_bytes =
+            solver.field().layout().len() as u64 * fiat_core::field::BYTES_PER_BEAM;
+        let balances = solver.balances();
+        Ok(RankOutcome {
+            report,
+            stats: RankStats {
+                rank,
+                ranks: size,
+                directions: (self.dirs.start, self.dirs.end),
+                field_bytes,
+                whole_field_bytes,
+                solve_exchange,
+                balances,
+                setup_seconds,
+                solve_seconds,
+            },
+            slice: solver,
+            own: self.own,
+            mine: self.mine,
+        })
+    }
 }
 
 /// Balances `solver` to its stop, every balance scheduled by `owner` (whose exchange's

@@ -337,3 +337,61 @@ fn a_directional_light_on_a_glossy_ashtray_shades_alike_from_three_ranks() {
     let worst = shades_alike("scene1", &scene, options, shade, Held::All, 5, 3);
     eprintln!("scene1: largest relative difference {worst:e}");
 }
+
+#[test]
+fn a_solve_resumed_on_ranks_from_a_file_continues_as_direction_ownership_does() {
+    let scene = fiat_core::scenes::scene2a();
+    let options = SolveOptions::default()
+        .with_directions(48)
+        .with_max_depth(2)
+        .with_threshold(1e-2);
+    let chunks = 8;
+    // Stopped after 30 balances and saved.
+    let mut first = DirectionOwnership::new(1).unwrap();
+    first.chunks = chunks;
+    let mut partial =
+        ParallelSolver::new(&scene, options.with_max_balances(Some(30)), first).unwrap();
+    partial.solve().unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("partial.fiat");
+    partial.checkpoint(&path).unwrap();
+    // The reference continues it in one process.
+    let mut strategy = DirectionOwnership::new(1).unwrap();
+    strategy.chunks = chunks;
+    let loaded = Solver::resume_with(&scene, options, &path).unwrap();
+    assert_eq!(loaded.balances(), 30);
+    let mut want = ParallelSolver::from_parts(loaded, strategy);
+    want.solve().unwrap();
+    let want = want.into_parts().0;
+    assert!(want.balances() > 30, "the resumed solve balanced on");
+    for ranks in 1..=3 {
+        let what = format!("resumed on {ranks} ranks");
+        let out = LocalRanks::new(ranks).run(|c| {
+            let loaded = Solver::resume_with(&scene, options, &path);
+            let o = fiat_mpi::resume_ranks(c, loaded, RankOptions { chunks }, None).unwrap();
+            let held = o.stats.field_bytes;
+            (o.report, held, o.into_whole(c).unwrap().0)
+        });
+        let held: u64 = out.iter().map(|o| o.1).sum();
+        let got = out[0].2.as_ref().expect("rank 0 assembles the field");
+        assert_eq!(held, got.field().bytes(), "{what}: the ranks held slices");
+        assert_eq!(out[0].0.balances, want.balances(), "{what}: balances");
+        assert_eq!(budget_bits(got), budget_bits(&want), "{what}: budget");
+        assert!(
+            same_bits(got.field().pending(), want.field().pending()),
+            "{what}"
+        );
+        assert!(
+            same_bits(got.field().gathered(), want.field().gathered()),
+            "{what}"
+        );
+    }
+    // A file that cannot be read fails on every rank with the same message.
+    let missing = dir.path().join("missing.fiat");
+    let out = LocalRanks::new(2).run(|c| {
+        let loaded = Solver::resume_with(&scene, options, &missing);
+        fiat_mpi::resume_ranks(c, loaded, RankOptions { chunks }, None).map(|_| ())
+    });
+    let errors: Vec<_> = out.iter().map(|o| o.as_ref().unwrap_err()).collect();
+    assert!(errors.windows(2).all(|w| w[0] == w[1]), "{errors:?}");
+}

@@ -245,4 +245,46 @@ fn a_solution_saved_from_two_ranks_is_direction_ownerships_and_shades_alike() {
     assert_eq!(written.triangles.len(), scene.triangles.len());
     let baked = fiat::io::scene_by_name_or_file(bake.to_str().unwrap()).unwrap();
     assert!(baked.triangles.len() > scene.triangles.len());
+    // Resumed on three ranks at a lower threshold, the solve goes on as DirectionOwnership's
+    // resumed in one process.
+    let lower = SolveOptions::default()
+        .with_directions(48)
+        .with_max_depth(2)
+        .with_threshold(0.002);
+    let loaded = fiat_core::Solver::resume_with(&scene, lower, &solution).unwrap();
+    let mut want = ParallelSolver::from_parts(loaded, DirectionOwnership::new(1).unwrap());
+    want.solve().unwrap();
+    assert!(
+        want.balances() > reference.balances(),
+        "the resumed solve balanced on"
+    );
+    let stats = dir.join("resumed.json");
+    let mut args: Vec<&str> = FLAGS.to_vec();
+    let at = args.iter().position(|a| *a == "--threshold").unwrap();
+    args[at + 1] = "0.002";
+    args.extend([
+        "--width",
+        "16",
+        "--height",
+        "16",
+        "--out",
+        png.to_str().unwrap(),
+    ]);
+    args.extend(["--resume", solution.to_str().unwrap()]);
+    args.extend(["--stats", stats.to_str().unwrap()]);
+    let out = mpirun(3, &args, Duration::from_secs(300));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&stats).unwrap()).unwrap();
+    assert_eq!(s["balances"], want.balances());
+    let budget = serde_json::to_value(want.budget()).unwrap();
+    for term in ["emitted", "absorbed", "escaped", "unprocessed", "rounding"] {
+        assert_eq!(s[term], budget[term], "resumed: budget {term}, bit for bit");
+    }
+    let image = fiat_core::output::read_exr(&png.with_extension("exr")).unwrap();
+    assert_eq!(want.shade(camera).unwrap().pixels(), image.pixels());
 }
