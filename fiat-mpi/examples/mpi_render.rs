@@ -17,8 +17,8 @@
 //! `--strategy` takes no other value. `--solution`, `--bake` and `--write-gltf` are
 //! `render`'s; the first two gather the whole field onto rank 0 for the file (it must fit
 //! there); `--resume FILE` continues a saved solve on the ranks (each reads the whole file,
-//! then keeps its slice). Not here yet: `--checkpoint`, `--from-solution` and snapshots (use
-//! `render`). An error on
+//! then keeps its slice). `--from-solution FILE` shades a saved light on rank 0.
+//! Not here yet: `--checkpoint` and snapshots (use `render`). An error on
 //! any rank (a scene file it cannot read, more ranks than chunks, a slice over the memory
 //! limit) ends every rank with the same message and exit status 1. Ctrl-C (or the SIGTERM that
 //! an interrupted mpirun sends the ranks) stops every rank after the same balance, and rank 0
@@ -77,8 +77,13 @@ struct Args {
     /// Continue the solve saved in this file (by `--solution` here, or `render`'s
     /// `--checkpoint` or `--solution`) on the ranks: every rank reads it and keeps its slice.
     /// The scene and the solver flags that shape the light must be those it was saved with.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "from_solution")]
     resume: Option<PathBuf>,
+    /// Shade the light saved in this file (by --solution or render's --checkpoint) without
+    /// balancing, on rank 0 (the other ranks have nothing to do). The scene must be the one
+    /// it was solved for; the solver settings are the file's.
+    #[arg(long)]
+    from_solution: Option<PathBuf>,
     /// Save the solved light to this file at the end, as `render --solution` does (rank 0;
     /// `render --from-solution` shades it). The field is gathered whole onto rank 0 for it,
     /// so it must fit there.
@@ -234,6 +239,9 @@ fn run(
         out.camera = Some(camera);
         fiat::io::gltf_write::write_gltf(&out, path)?;
         eprintln!("wrote the scene to {}", path.display());
+    }
+    if let Some(path) = &args.from_solution {
+        return from_solution(comm, args, &scene, camera, threads, path, start);
     }
     let options = args.solve.solve_options();
     let chunks = args.chunks as usize;
@@ -400,6 +408,82 @@ fn run(
     }
     match failures.pop() {
         None => Ok(interrupted),
+        Some(last) => {
+            for f in &failures {
+                let line = format!("error: {f}\n");
+                std::io::stderr().write_all(line.as_bytes()).ok();
+            }
+            Err(last.into())
+        }
+    }
+}
+
+/// `--from-solution`: rank 0 loads the saved light and shades it, as `render --from-solution`
+/// does; a file it cannot load ends every rank with the same message.
+fn from_solution(
+    comm: &MpiComm,
+    args: &Args,
+    scene: &fiat::Scene,
+    camera: fiat::Camera,
+    threads: usize,
+    path: &std::path::Path,
+    start: Instant,
+) -> Result<bool, Box<dyn std::error::Error>> {
+    let loaded = (comm.rank() == 0).then(|| -> Result<fiat::Solver, fiat::FiatError> {
+        let saved = fiat::checkpoint::saved_options(path)?;
+        let limit = args.solve.solve_options().memory_limit_bytes;
+        fiat::Solver::resume_with(scene, saved.with_memory_limit_bytes(limit), path)
+    });
+    let status = match &loaded {
+        Some(Err(e)) => Err(e.to_string()),
+        _ => Ok(()),
+    };
+    agree(comm, status)?;
+    let Some(Ok(solver)) = loaded else {
+        return Ok(false);
+    };
+    let shading = Instant::now();
+    let strategy = fiat::parallel::DirectionOwnership::new(threads)?;
+    let solver = fiat::parallel::ParallelSolver::from_parts(solver, strategy);
+    let lub = solver.shade_with(camera, args.solve.shade_options())?;
+    let seconds_shade = shading.elapsed().as_secs_f64();
+    let exr = args.out.with_extension("exr");
+    let mut failures: Vec<String> = [
+        outputs::write_or_fallback(&args.out, |p| write_png(&lub, p, args.exposure)),
+        outputs::write_or_fallback(&exr, |p| write_exr(&lub, p)),
+    ]
+    .into_iter()
+    .filter_map(Result::err)
+    .collect();
+    let report = solver.report();
+    println!(
+        "{}: shaded {} ({} balances, {:?}) on rank 0 of {} ranks; wrote {} and {}",
+        scene.name,
+        path.display(),
+        report.balances,
+        report.stop,
+        comm.size(),
+        args.out.display(),
+        exr.display()
+    );
+    if let Some(stats) = &args.stats {
+        let text = serde_json::to_string_pretty(&serde_json::json!({
+            "scene": scene.name,
+            "strategy": "from-solution",
+            "ranks": comm.size(),
+            "stop": report.stop,
+            "budget": report.budget,
+            "balances": report.balances,
+            "seconds_total": start.elapsed().as_secs_f64(),
+            "seconds_shade": seconds_shade,
+            "options": solver.options(),
+        }))?;
+        if let Err(e) = outputs::write_or_fallback(stats, |p| std::fs::write(p, &text)) {
+            failures.push(e);
+        }
+    }
+    match failures.pop() {
+        None => Ok(false),
         Some(last) => {
             for f in &failures {
                 let line = format!("error: {f}\n");

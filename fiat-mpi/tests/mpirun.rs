@@ -245,6 +245,25 @@ fn a_solution_saved_from_two_ranks_is_direction_ownerships_and_shades_alike() {
     assert_eq!(written.triangles.len(), scene.triangles.len());
     let baked = fiat::io::scene_by_name_or_file(bake.to_str().unwrap()).unwrap();
     assert!(baked.triangles.len() > scene.triangles.len());
+    // Shaded from the file on two ranks (rank 0 alone shades), the same image.
+    let again = dir.join("again.png");
+    let mut args: Vec<&str> = vec!["--scene", "scene2a", "--width", "16", "--height", "16"];
+    args.extend(["--out", again.to_str().unwrap()]);
+    args.extend(["--from-solution", solution.to_str().unwrap()]);
+    let out = mpirun(2, &args, Duration::from_secs(120));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let shaded = fiat_core::output::read_exr(&again.with_extension("exr")).unwrap();
+    assert_eq!(shaded.pixels(), image.pixels(), "--from-solution");
+    // A file that is not there ends both ranks with one message.
+    let missing = dir.join("missing.fiat");
+    args.truncate(args.len() - 2);
+    args.extend(["--from-solution", missing.to_str().unwrap()]);
+    let out = mpirun(2, &args, Duration::from_secs(120));
+    assert_every_rank_fails(&out, 2, &["missing.fiat"]);
     // Resumed on three ranks at a lower threshold, the solve goes on as DirectionOwnership's
     // resumed in one process.
     let lower = SolveOptions::default()
