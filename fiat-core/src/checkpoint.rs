@@ -519,6 +519,32 @@ fn state<'a>(solver: &'a Solver, first: Option<&'a Solver>) -> State<'a> {
     }
 }
 
+/// [`Solver::checkpoint`] of `solver`'s books (a slice's: every slice's) with the whole
+/// field's beams `pending` and `gathered` (the slices assembled), without a first flight.
+pub(crate) fn save_with_beams(
+    solver: &Solver,
+    pending: &[Vec3],
+    gathered: &[Vec3],
+    path: &Path,
+) -> Result<u64> {
+    let len = solver.field().layout().len();
+    if pending.len() != len || gathered.len() != len {
+        return Err(FiatError::InvalidOption {
+            field: "assembled light field",
+            value: format!(
+                "{} pending and {} gathered beams",
+                pending.len(),
+                gathered.len()
+            ),
+            bound: format!("{len} beams each"),
+        });
+    }
+    let mut s = state(solver, None);
+    s.own.pending = Cow::Borrowed(pending);
+    s.own.gathered = Cow::Borrowed(gathered);
+    save(&s, path)
+}
+
 /// An owned copy of `beams`, or the allocation's refusal.
 fn copied(beams: &[Vec3]) -> Result<Vec<Vec3>> {
     let mut out = Vec::new();

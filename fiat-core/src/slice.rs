@@ -178,6 +178,19 @@ impl SliceSolver {
         )
     }
 
+    /// Saves the solve to `path` as [`Solver::checkpoint`] does, from this slice's books and
+    /// the whole field's beams `pending` and `gathered` (every slice's run, in the layout's
+    /// order); [`Solver::resume`] continues from the file. Arrays of another length than the
+    /// whole field's are [`FiatError::InvalidOption`]. Returns the bytes written.
+    pub fn checkpoint_with(
+        &self,
+        pending: &[Vec3],
+        gathered: &[Vec3],
+        path: impl AsRef<std::path::Path>,
+    ) -> Result<u64> {
+        crate::checkpoint::save_with_beams(&self.solver, pending, gathered, path.as_ref())
+    }
+
     /// The intra-cell light of every slice (part of the books every process holds).
     #[must_use]
     pub fn intra_light(&self) -> &crate::intra::IntraLight {

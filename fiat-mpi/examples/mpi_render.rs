@@ -18,7 +18,9 @@
 //! `render`'s; the first two gather the whole field onto rank 0 for the file (it must fit
 //! there); `--resume FILE` continues a saved solve on the ranks (each reads the whole file,
 //! then keeps its slice). `--from-solution FILE` shades a saved light on rank 0.
-//! Not here yet: `--checkpoint` and snapshots (use `render`). An error on
+//! `--checkpoint FILE` saves the state every `--checkpoint-every` balances and at the stop
+//! (rank 0 writes it from the slices gathered there). Not here yet: snapshots (use `render`).
+//! An error on
 //! any rank (a scene file it cannot read, more ranks than chunks, a slice over the memory
 //! limit) ends every rank with the same message and exit status 1. Ctrl-C (or the SIGTERM that
 //! an interrupted mpirun sends the ranks) stops every rank after the same balance, and rank 0
@@ -30,7 +32,8 @@ use clap::Parser;
 use fiat::output::{write_exr, write_png};
 use fiat_core::wire::{Reader, Writer};
 use fiat_mpi::{
-    agree, resume_ranks, solve_ranks, Comm, LightStats, MpiComm, RankOptions, RankStats,
+    agree, gather_field, resume_ranks, solve_ranks_with, Comm, LightStats, MpiComm, Pause,
+    RankOptions, RankStats,
 };
 use std::io::Write;
 use std::path::PathBuf;
@@ -74,6 +77,14 @@ struct Args {
     #[arg(long, default_value_t = fiat::parallel::DirectionOwnership::DEFAULT_CHUNKS as u32,
           value_parser = clap::value_parser!(u32).range(1..=3072))]
     chunks: u32,
+    /// Save the solve's state to this file every `--checkpoint-every` balances, when the
+    /// solve stops and on Ctrl-C, as `render --checkpoint` does (rank 0 writes it; the field
+    /// is gathered whole there for each write, so it must fit); `--resume` continues it.
+    #[arg(long)]
+    checkpoint: Option<PathBuf>,
+    /// Balances between checkpoints (1..=2^30).
+    #[arg(long, default_value_t = 250, value_parser = solve_args::count)]
+    checkpoint_every: u32,
     /// Continue the solve saved in this file (by `--solution` here, or `render`'s
     /// `--checkpoint` or `--solution`) on the ranks: every rank reads it and keeps its slice.
     /// The scene and the solver flags that shape the light must be those it was saved with.
@@ -195,6 +206,7 @@ fn run(
                 outputs::check_file(path, "--stats")?;
             }
             for (path, flag) in [
+                (&args.checkpoint, "--checkpoint"),
                 (&args.solution, "--solution"),
                 (&args.write_gltf, "--write-gltf"),
                 (&args.bake, "--bake"),
@@ -247,17 +259,51 @@ fn run(
     let chunks = args.chunks as usize;
     let ranks = RankOptions { chunks };
     let stop = || interrupt.is_raised();
+    // Checkpoints: the slices gathered onto rank 0, which writes the file (a failed write is
+    // reported at the end, as render's are, and the solve goes on).
+    let failed_saves = std::cell::RefCell::new(Vec::<String>::new());
+    let mut save = |slice: &fiat::slice::SliceSolver| {
+        let Some(path) = &args.checkpoint else {
+            return;
+        };
+        let written = match gather_field(comm, slice, ranks) {
+            Ok(Some((pending, gathered))) => {
+                let write = |p: &std::path::Path| slice.checkpoint_with(&pending, &gathered, p);
+                outputs::write_or_fallback(path, |p| write(p).map(|_| ())).map(|()| true)
+            }
+            Ok(None) => Ok(false),
+            Err(e) => Err(e.to_string()),
+        };
+        match written {
+            Ok(true) => eprintln!("saved {} at balance {}", path.display(), slice.balances()),
+            Ok(false) => {}
+            Err(e) => {
+                eprintln!("warning: {e}");
+                failed_saves.borrow_mut().push(e);
+            }
+        }
+    };
+    let every = args
+        .checkpoint
+        .as_ref()
+        .map_or(0, |_| args.checkpoint_every as usize);
+    let pause = Some(Pause {
+        every,
+        call: &mut save,
+    });
     let outcome = match &args.resume {
         Some(path) => {
             let loaded = fiat::Solver::resume_with(&scene, options, path);
-            let outcome = resume_ranks(comm, loaded, ranks, Some(&stop))?;
+            let outcome = resume_ranks(comm, loaded, ranks, Some(&stop), pause)?;
             if rank == 0 {
                 eprintln!("resumed {} on {} ranks", path.display(), comm.size());
             }
             outcome
         }
-        None => solve_ranks(comm, &scene, options, ranks, Some(&stop))?,
+        None => solve_ranks_with(comm, &scene, options, ranks, Some(&stop), pause)?,
     };
+    // The last state, whatever stopped the solve (Ctrl-C included).
+    save(&outcome.slice);
     let interrupted = outcome.report.stop == fiat::StopReason::Cancelled;
     if interrupted && rank == 0 {
         eprintln!(
@@ -329,13 +375,15 @@ fn run(
         ));
     }
     let exr = args.out.with_extension("exr");
-    let mut failures: Vec<String> = [
-        outputs::write_or_fallback(&args.out, |p| write_png(&lub, p, args.exposure)),
-        outputs::write_or_fallback(&exr, |p| write_exr(&lub, p)),
-    ]
-    .into_iter()
-    .filter_map(Result::err)
-    .collect();
+    let mut failures: Vec<String> = failed_saves.take();
+    failures.extend(
+        [
+            outputs::write_or_fallback(&args.out, |p| write_png(&lub, p, args.exposure)),
+            outputs::write_or_fallback(&exr, |p| write_exr(&lub, p)),
+        ]
+        .into_iter()
+        .filter_map(Result::err),
+    );
     if let (Some(path), Some(whole)) = (&args.solution, &whole) {
         let saved = outputs::write_or_fallback(path, |p| whole.save_solution(p).map(|_| ()));
         match saved {

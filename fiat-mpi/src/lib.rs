@@ -43,4 +43,7 @@ pub use local::{LocalComm, LocalRanks};
 pub use mpi_comm::MpiComm;
 pub use ownership::{NoDirections, Ownership};
 pub use rank_light::{LightStats, RankLight};
-pub use rank_solve::{resume_ranks, solve_ranks, RankOptions, RankOutcome, RankStats, StopRequest};
+pub use rank_solve::{
+    gather_field, resume_ranks, solve_ranks, solve_ranks_with, Beams, Pause, RankOptions,
+    RankOutcome, RankStats, StopRequest,
+};

@@ -137,6 +137,18 @@ pub fn solve_ranks<C: Comm + ?Sized>(
     ranks: RankOptions,
     stop: Option<StopRequest<'_>>,
 ) -> Result<RankOutcome, RankError> {
+    solve_ranks_with(comm, scene, options, ranks, stop, None)
+}
+
+/// [`solve_ranks`], calling `pause` every `pause.every` balances (a checkpoint, say).
+pub fn solve_ranks_with<C: Comm + ?Sized>(
+    comm: &C,
+    scene: &Scene,
+    options: SolveOptions,
+    ranks: RankOptions,
+    stop: Option<StopRequest<'_>>,
+    pause: Option<Pause<'_>>,
+) -> Result<RankOutcome, RankError> {
     let start = Instant::now();
     let plan = Plan::new(comm, options.directions, ranks)?;
     let local = SliceSolver::prepare(scene, options.with_time_limit(None), plan.dirs.clone());
@@ -149,7 +161,12 @@ pub fn solve_ranks<C: Comm + ?Sized>(
             message: e.to_string(),
         })
     };
-    plan.run(comm, offset, options.time_limit, stop, start, lit)
+    let between = Between {
+        time_limit: options.time_limit,
+        stop,
+        pause,
+    };
+    plan.run(comm, offset, between, start, lit)
 }
 
 /// Continues on every rank of `comm` the solve `solver` holds whole (each rank calls it with
@@ -163,6 +180,7 @@ pub fn resume_ranks<C: Comm + ?Sized>(
     solver: Result<Solver, fiat_core::FiatError>,
     ranks: RankOptions,
     stop: Option<StopRequest<'_>>,
+    pause: Option<Pause<'_>>,
 ) -> Result<RankOutcome, RankError> {
     let start = Instant::now();
     let solver = agree(comm, solver)?;
@@ -170,7 +188,20 @@ pub fn resume_ranks<C: Comm + ?Sized>(
     let plan = Plan::new(comm, options.directions, ranks)?;
     let slice = agree(comm, SliceSolver::from_solver(solver, plan.dirs.clone()))?;
     let offset = slice.offset();
-    plan.run(comm, offset, options.time_limit, stop, start, |_| Ok(slice))
+    let between = Between {
+        time_limit: options.time_limit,
+        stop,
+        pause,
+    };
+    plan.run(comm, offset, between, start, |_| Ok(slice))
+}
+
+/// What happens between balances: rank 0's clock keeps `time_limit`, any rank's `stop`
+/// stops all, `pause` is called every so many balances.
+struct Between<'s, 'p> {
+    time_limit: Option<std::time::Duration>,
+    stop: Option<StopRequest<'s>>,
+    pause: Option<Pause<'p>>,
 }
 
 /// Which directions this rank holds.
@@ -194,17 +225,21 @@ impl Plan {
     }
 
     /// Makes this rank's slice, at field index `offset`, with `make` (its setup's exchanges
-    /// scheduled by the owner it is given) and balances it to the stop: rank 0's clock keeps
-    /// `time_limit` from the first balance, any rank's `stop` stops all.
+    /// scheduled by the owner it is given) and balances it to the stop, `between` the
+    /// balances as it says (the time limit counted from the first balance).
     fn run<C: Comm + ?Sized>(
         self,
         comm: &C,
         offset: usize,
-        time_limit: Option<std::time::Duration>,
-        stop: Option<StopRequest<'_>>,
+        between: Between<'_, '_>,
         start: Instant,
         make: impl FnOnce(&mut Owner<'_, C>) -> Result<SliceSolver, RankError>,
     ) -> Result<RankOutcome, RankError> {
+        let Between {
+            time_limit,
+            stop,
+            pause,
+        } = between;
         let (rank, size) = (comm.rank(), comm.size());
         let clock = std::cell::Cell::new(None::<Instant>);
         // Rank 0's clock keeps the time limit; any rank may ask to stop.
@@ -218,7 +253,7 @@ impl Plan {
         let setup_seconds = start.elapsed().as_secs_f64();
         let solving = Instant::now();
         clock.set(Some(solving));
-        let (report, solve_exchange) = balance_ranks(owner, &mut solver);
+        let (report, solve_exchange) = balance_ranks(owner, &mut solver, pause);
         let solve_seconds = solving.elapsed().as_secs_f64();
         let field_bytes = solver.field().bytes();
         let whole_field_bytes =
@@ -245,42 +280,99 @@ impl Plan {
 }
 
 /// Balances `solver` to its stop, every balance scheduled by `owner` (whose exchange's
-/// figures are returned), the ranks agreeing after each whether to stop.
+/// figures are returned), the ranks agreeing after each whether to stop; every
+/// `pause.every` balances (the same on every rank) it calls `pause.call` between balances.
 pub(crate) fn balance_ranks<C: Comm + ?Sized>(
     owner: Owner<'_, C>,
     solver: &mut SliceSolver,
+    mut pause: Option<Pause<'_>>,
 ) -> (SolveReport, ExchangeStats) {
     let owner = RefCell::new(owner);
-    let report = solver.solve_observed_with(
-        |_| {
-            let mut owner = owner.borrow_mut();
-            let any = match owner.agreed_stop.take() {
-                Some(any) => any,
-                // A balance that exchanged nothing: agree here.
-                None => {
-                    let want = (owner.wants_stop)();
-                    let all = owner.x.all_gather(&[u8::from(want)]);
-                    all.iter().any(|m| m.first() == Some(&1))
+    let every = pause.as_ref().map_or(0, |p| p.every);
+    loop {
+        let mut paused = false;
+        let report = solver.solve_observed_with(
+            |progress| {
+                let mut owner = owner.borrow_mut();
+                let any = match owner.agreed_stop.take() {
+                    Some(any) => any,
+                    // A balance that exchanged nothing: agree here.
+                    None => {
+                        let want = (owner.wants_stop)();
+                        let all = owner.x.all_gather(&[u8::from(want)]);
+                        all.iter().any(|m| m.first() == Some(&1))
+                    }
+                };
+                // A pause ends this run of the solve; the next run goes on from the same
+                // state, so the balances are those of one run.
+                paused = !any && every > 0 && progress.balances % every == 0;
+                if any || paused {
+                    ControlFlow::Break(())
+                } else {
+                    ControlFlow::Continue(())
                 }
-            };
-            if any {
-                ControlFlow::Break(())
-            } else {
-                ControlFlow::Continue(())
-            }
-        },
-        |tr: &Transport<'_>,
-         leaf: usize,
-         pending: &mut [Vec3],
-         gathered: &mut [Vec3],
-         tally: &mut Tally,
-         scratch: &mut Scratch| {
-            owner
-                .borrow_mut()
-                .balance(tr, leaf, pending, gathered, tally, scratch)
-        },
-    );
-    (report, owner.into_inner().x.stats())
+            },
+            |tr: &Transport<'_>,
+             leaf: usize,
+             pending: &mut [Vec3],
+             gathered: &mut [Vec3],
+             tally: &mut Tally,
+             scratch: &mut Scratch| {
+                owner
+                    .borrow_mut()
+                    .balance(tr, leaf, pending, gathered, tally, scratch)
+            },
+        );
+        match pause.as_mut() {
+            Some(p) if paused => (p.call)(solver),
+            _ => return (report, owner.into_inner().x.stats()),
+        }
+    }
+}
+
+/// What the caller does every `every` balances of a solve on ranks: `call`, on every rank,
+/// between two balances (it may exchange: every rank calls it at the same balance). A
+/// checkpoint, say ([`gather_field`], [`SliceSolver::checkpoint_with`]).
+pub struct Pause<'a> {
+    /// Balances between calls (0: never).
+    pub every: usize,
+    /// The call, with this rank's slice as it is.
+    pub call: &'a mut dyn FnMut(&SliceSolver),
+}
+
+impl std::fmt::Debug for Pause<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Pause").field("every", &self.every).finish()
+    }
+}
+
+/// Both beam arrays of a field, (pending, gathered), in the layout's order.
+pub type Beams = (Vec<Vec3>, Vec<Vec3>);
+
+/// Every rank's slice of the field (each rank calls it, with its slice of a solve on ranks
+/// cut by `ranks`), assembled on rank 0: (pending, gathered) in the layout's order; `None`
+/// elsewhere. For a checkpoint; the slices stay as they are.
+pub fn gather_field<C: Comm + ?Sized>(
+    comm: &C,
+    slice: &SliceSolver,
+    ranks: RankOptions,
+) -> Result<Option<Beams>, RankError> {
+    let own = Ownership::new(slice.options().directions, ranks.chunks, comm.size());
+    let layout = slice.field().layout();
+    let sizes = |r: usize| own.dirs_of(r).map_or(0, |d| layout.direction_run(d).len());
+    let mut x = Exchange::new(comm);
+    let pending = gather_beams(&mut x, slice.field().pending(), sizes);
+    let gathered = gather_beams(&mut x, slice.field().gathered(), sizes);
+    if comm.rank() != 0 {
+        return Ok(None);
+    }
+    match pending.zip(gathered) {
+        Some(both) => Ok(Some(both)),
+        None => Err(RankError {
+            rank: 0,
+            message: "a rank sent a slice of another size".to_owned(),
+        }),
+    }
 }
 
 /// The first flight of `outcome`'s slice ([`SliceSolver::first_flight`]) solved on every
@@ -304,7 +396,7 @@ pub(crate) fn first_flight_ranks<C: Comm + ?Sized>(
         return Ok(None);
     };
     let mut first = agree(comm, first)?;
-    let (_, stats) = balance_ranks(owner, &mut first);
+    let (_, stats) = balance_ranks(owner, &mut first, None);
     Ok(Some((first, stats)))
 }
 

@@ -368,7 +368,7 @@ fn a_solve_resumed_on_ranks_from_a_file_continues_as_direction_ownership_does() 
         let what = format!("resumed on {ranks} ranks");
         let out = LocalRanks::new(ranks).run(|c| {
             let loaded = Solver::resume_with(&scene, options, &path);
-            let o = fiat_mpi::resume_ranks(c, loaded, RankOptions { chunks }, None).unwrap();
+            let o = fiat_mpi::resume_ranks(c, loaded, RankOptions { chunks }, None, None).unwrap();
             let held = o.stats.field_bytes;
             (o.report, held, o.into_whole(c).unwrap().0)
         });
@@ -390,8 +390,58 @@ fn a_solve_resumed_on_ranks_from_a_file_continues_as_direction_ownership_does() 
     let missing = dir.path().join("missing.fiat");
     let out = LocalRanks::new(2).run(|c| {
         let loaded = Solver::resume_with(&scene, options, &missing);
-        fiat_mpi::resume_ranks(c, loaded, RankOptions { chunks }, None).map(|_| ())
+        fiat_mpi::resume_ranks(c, loaded, RankOptions { chunks }, None, None).map(|_| ())
     });
     let errors: Vec<_> = out.iter().map(|o| o.as_ref().unwrap_err()).collect();
     assert!(errors.windows(2).all(|w| w[0] == w[1]), "{errors:?}");
+}
+
+#[test]
+fn pausing_for_checkpoints_leaves_the_answer_as_it_was_and_the_files_resume() {
+    let scene = fiat_core::scenes::scene2a();
+    let options = SolveOptions::default()
+        .with_directions(48)
+        .with_max_depth(2)
+        .with_threshold(1e-2);
+    let chunks = 8;
+    let want = reference(&scene, options, chunks);
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("every7.fiat");
+    let every = 7;
+    let out = LocalRanks::new(3).run(|c| {
+        let mut saved = Vec::new();
+        let mut save = |slice: &fiat_core::slice::SliceSolver| {
+            let ranks = RankOptions { chunks };
+            if let Some((p, g)) = fiat_mpi::gather_field(c, slice, ranks).unwrap() {
+                slice.checkpoint_with(&p, &g, &path).unwrap();
+                saved.push(slice.balances());
+            }
+        };
+        let pause = fiat_mpi::Pause {
+            every,
+            call: &mut save,
+        };
+        let ranks = RankOptions { chunks };
+        let o = fiat_mpi::solve_ranks_with(c, &scene, options, ranks, None, Some(pause)).unwrap();
+        let report = o.report;
+        (report, o.into_whole(c).unwrap().0, saved)
+    });
+    let (report, got, saved) = &out[0];
+    let got = got.as_ref().unwrap();
+    assert_eq!(report.stop, want.report().stop, "stopped as without pauses");
+    assert_eq!(budget_bits(got), budget_bits(&want));
+    assert!(same_bits(got.field().pending(), want.field().pending()));
+    assert!(same_bits(got.field().gathered(), want.field().gathered()));
+    let pauses: Vec<usize> = (1..=want.balances() / every).map(|k| k * every).collect();
+    assert_eq!(saved, &pauses, "a checkpoint every {every} balances");
+    assert!(out[1..].iter().all(|o| o.2.is_empty()), "rank 0 writes");
+    // The last file resumes to the state at its balance, and on to the same answer.
+    let last = *pauses.last().unwrap();
+    let loaded = Solver::resume_with(&scene, options, &path).unwrap();
+    assert_eq!(loaded.balances(), last);
+    let mut strategy = DirectionOwnership::new(1).unwrap();
+    strategy.chunks = chunks;
+    let mut resumed = ParallelSolver::from_parts(loaded, strategy);
+    resumed.solve().unwrap();
+    assert_eq!(budget_bits(&resumed), budget_bits(&want));
 }

@@ -307,3 +307,26 @@ fn a_solution_saved_from_two_ranks_is_direction_ownerships_and_shades_alike() {
     let image = fiat_core::output::read_exr(&png.with_extension("exr")).unwrap();
     assert_eq!(want.shade(camera).unwrap().pixels(), image.pixels());
 }
+
+#[test]
+fn a_checkpoint_written_from_two_ranks_holds_the_solve_at_its_stop() {
+    let (scene, reference) = reference();
+    let dir = temp_dir("checkpoint");
+    let (png, checkpoint) = (dir.join("c.png"), dir.join("c.fiat"));
+    let mut args: Vec<&str> = FLAGS.to_vec();
+    args.extend(["--width", "8", "--height", "8"]);
+    args.extend(["--out", png.to_str().unwrap()]);
+    args.extend(["--checkpoint", checkpoint.to_str().unwrap()]);
+    args.extend(["--checkpoint-every", "20"]);
+    let out = mpirun(2, &args, Duration::from_secs(300));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    // Every 20 balances and at the stop.
+    let saves = err.lines().filter(|l| l.starts_with("saved ")).count();
+    assert_eq!(saves, reference.balances() / 20 + 1, "{err}");
+    let saved = fiat_core::Solver::resume(&scene, &checkpoint).unwrap();
+    assert_eq!(saved.balances(), reference.balances());
+    assert_eq!(saved.budget(), reference.budget());
+    assert_eq!(saved.field().pending(), reference.field().pending());
+    assert_eq!(saved.field().gathered(), reference.field().gathered());
+}
