@@ -19,7 +19,8 @@
 //! there); `--resume FILE` continues a saved solve on the ranks (each reads the whole file,
 //! then keeps its slice). `--from-solution FILE` shades a saved light on rank 0.
 //! `--checkpoint FILE` saves the state every `--checkpoint-every` balances and at the stop
-//! (rank 0 writes it from the slices gathered there). Not here yet: snapshots (use `render`).
+//! (rank 0 writes it from the slices gathered there), and `--snapshots DIR` a PNG of the
+//! light so far every `--snapshot-every` balances (rank 0 shades it from the ranks' parts).
 //! An error on
 //! any rank (a scene file it cannot read, more ranks than chunks, a slice over the memory
 //! limit) ends every rank with the same message and exit status 1. Ctrl-C (or the SIGTERM that
@@ -32,8 +33,8 @@ use clap::Parser;
 use fiat::output::{write_exr, write_png};
 use fiat_core::wire::{Reader, Writer};
 use fiat_mpi::{
-    agree, gather_field, resume_ranks, solve_ranks_with, Comm, LightStats, MpiComm, Pause,
-    RankOptions, RankStats,
+    agree, gather_field, resume_ranks, shading_light_of, solve_ranks_with, Comm, LightStats,
+    MpiComm, Pause, RankOptions, RankStats,
 };
 use std::io::Write;
 use std::path::PathBuf;
@@ -77,6 +78,13 @@ struct Args {
     #[arg(long, default_value_t = fiat::parallel::DirectionOwnership::DEFAULT_CHUNKS as u32,
           value_parser = clap::value_parser!(u32).range(1..=3072))]
     chunks: u32,
+    /// Write a PNG of the light so far every `--snapshot-every` balances into this folder
+    /// (created), as `render --snapshots` does: rank 0 shades it from the ranks' parts.
+    #[arg(long)]
+    snapshots: Option<PathBuf>,
+    /// Balances between snapshots (1..=2^30).
+    #[arg(long, default_value_t = 100, value_parser = solve_args::count)]
+    snapshot_every: u32,
     /// Save the solve's state to this file every `--checkpoint-every` balances, when the
     /// solve stops and on Ctrl-C, as `render --checkpoint` does (rank 0 writes it; the field
     /// is gathered whole there for each write, so it must fit); `--resume` continues it.
@@ -167,6 +175,16 @@ fn write_rank(s: &RankStats, l: &LightStats) -> Vec<u8> {
     w.bytes
 }
 
+/// The greatest common divisor of two positive counts: how often the ranks pause for both
+/// checkpoints and snapshots.
+fn gcd(a: usize, b: usize) -> usize {
+    if b == 0 {
+        a
+    } else {
+        gcd(b, a % b)
+    }
+}
+
 /// Exit status of a run stopped by Ctrl-C or SIGTERM (128 + SIGINT, as `render`'s).
 const INTERRUPTED: i32 = 130;
 
@@ -204,6 +222,9 @@ fn run(
             outputs::check_file(&args.out, "--out")?;
             if let Some(path) = &args.stats {
                 outputs::check_file(path, "--stats")?;
+            }
+            if let Some(dir) = &args.snapshots {
+                outputs::check_folder(dir, "--snapshots")?;
             }
             for (path, flag) in [
                 (&args.checkpoint, "--checkpoint"),
@@ -262,7 +283,7 @@ fn run(
     // Checkpoints: the slices gathered onto rank 0, which writes the file (a failed write is
     // reported at the end, as render's are, and the solve goes on).
     let failed_saves = std::cell::RefCell::new(Vec::<String>::new());
-    let mut save = |slice: &fiat::slice::SliceSolver| {
+    let save = |slice: &fiat::slice::SliceSolver| {
         let Some(path) = &args.checkpoint else {
             return;
         };
@@ -283,13 +304,66 @@ fn run(
             }
         }
     };
-    let every = args
+    // Snapshots: the ranks' parts of the light gathered, rank 0 shades and writes (a failed
+    // write stops its files; the ranks go on taking part, so every rank makes the same
+    // exchanges).
+    let strategy = fiat::parallel::DirectionOwnership::new(threads)?;
+    let shade_options = args.solve.shade_options();
+    let mut shader = None;
+    let mut writing = args.snapshots.clone();
+    let mut snapshot = |slice: &fiat::slice::SliceSolver| {
+        let light = match shading_light_of(comm, slice, ranks, shade_options.gather) {
+            Ok(light) => light,
+            Err(e) => return eprintln!("warning: snapshot: {e}"),
+        };
+        let (Some(view), Some(dir)) = (light.view_of(slice), &writing) else {
+            return;
+        };
+        let pool = strategy.pool();
+        if shader.is_none() {
+            let tr = slice.transport();
+            match fiat::parallel::shading::shader_on(pool, &tr, camera, shade_options) {
+                Ok(s) => shader = Some(s),
+                Err(e) => return eprintln!("warning: snapshot: {e}"),
+            }
+        }
+        let Some(shader) = &shader else { return };
+        let mut lub = shader.new_lub();
+        fiat::parallel::shading::shade_rayon(shader, &view, &mut lub, pool);
+        let path = dir.join(format!("lub-{:06}.png", slice.balances()));
+        if let Err(e) = write_png(&lub, &path, args.exposure) {
+            eprintln!("warning: snapshots stopped: {e}");
+            let at = slice.balances();
+            failed_saves
+                .borrow_mut()
+                .push(format!("snapshots stopped at balance {at}: {e}"));
+            writing = None;
+        }
+    };
+    let checkpoint_every = args
         .checkpoint
         .as_ref()
-        .map_or(0, |_| args.checkpoint_every as usize);
+        .map(|_| args.checkpoint_every as usize);
+    let snapshot_every = args
+        .snapshots
+        .as_ref()
+        .map(|_| args.snapshot_every as usize);
+    let every = match (checkpoint_every, snapshot_every) {
+        (Some(a), Some(b)) => gcd(a, b),
+        (a, b) => a.or(b).unwrap_or(0),
+    };
+    let mut between = |slice: &fiat::slice::SliceSolver| {
+        let b = slice.balances();
+        if checkpoint_every.is_some_and(|e| b % e == 0) {
+            save(slice);
+        }
+        if snapshot_every.is_some_and(|e| b % e == 0) {
+            snapshot(slice);
+        }
+    };
     let pause = Some(Pause {
         every,
-        call: &mut save,
+        call: &mut between,
     });
     let outcome = match &args.resume {
         Some(path) => {
@@ -311,11 +385,9 @@ fn run(
             outcome.report.balances
         );
     }
-    let shade_options = args.solve.shade_options();
     let shade_start = Instant::now();
     let (report, stats, solved_options) = (outcome.report, outcome.stats, *outcome.slice.options());
     let leaves = outcome.slice.transport().octree.leaves().len();
-    let strategy = fiat::parallel::DirectionOwnership::new(threads)?;
     // A solution file and a bake need the whole field: gathered onto rank 0 (every rank
     // takes part), which then shades it as `render` does. So does a shading that reads every
     // cell beam by beam (`--shading beams`, a scene of glossy surfaces alone): rank 0 would

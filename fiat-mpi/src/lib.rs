@@ -42,7 +42,7 @@ pub use local::{LocalComm, LocalRanks};
 #[cfg(feature = "mpi")]
 pub use mpi_comm::MpiComm;
 pub use ownership::{NoDirections, Ownership};
-pub use rank_light::{LightStats, RankLight};
+pub use rank_light::{shading_light_of, LightStats, RankLight};
 pub use rank_solve::{
     gather_field, resume_ranks, solve_ranks, solve_ranks_with, Beams, Pause, RankOptions,
     RankOutcome, RankStats, StopRequest,

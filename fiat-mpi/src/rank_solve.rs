@@ -80,9 +80,8 @@ pub struct RankOutcome {
     pub slice: SliceSolver,
     /// What this rank measured.
     pub stats: RankStats,
-    /// The ranks' chunks, and this rank's.
+    /// The ranks' chunks.
     pub(crate) own: Ownership,
-    pub(crate) mine: Range<usize>,
 }
 
 impl RankOutcome {
@@ -274,7 +273,6 @@ impl Plan {
             },
             slice: solver,
             own: self.own,
-            mine: self.mine,
         })
     }
 }
@@ -375,23 +373,18 @@ pub fn gather_field<C: Comm + ?Sized>(
     }
 }
 
-/// The first flight of `outcome`'s slice ([`SliceSolver::first_flight`]) solved on every
+/// The first flight of `slice` ([`SliceSolver::first_flight`]; the ranks' chunks `own`) solved on every
 /// rank, as the solve was (the same chunks, the same exchanges; it has no stop of its own,
 /// as the single-process solver's has none), with the exchange's figures; `None` where the
 /// solver has none.
 pub(crate) fn first_flight_ranks<C: Comm + ?Sized>(
     comm: &C,
-    outcome: &RankOutcome,
+    slice: &SliceSolver,
+    own: Ownership,
 ) -> Result<Option<(SliceSolver, ExchangeStats)>, RankError> {
     let never = || false;
-    let slice = &outcome.slice;
-    let mut owner = Owner::new(
-        comm,
-        outcome.own,
-        outcome.mine.clone(),
-        slice.offset(),
-        &never,
-    );
+    let mine = agree(comm, own.chunks_of(comm.rank()))?;
+    let mut owner = Owner::new(comm, own, mine, slice.offset(), &never);
     let Some(first) = slice.first_flight(&mut owner) else {
         return Ok(None);
     };

@@ -330,3 +330,57 @@ fn a_checkpoint_written_from_two_ranks_holds_the_solve_at_its_stop() {
     assert_eq!(saved.field().pending(), reference.field().pending());
     assert_eq!(saved.field().gathered(), reference.field().gathered());
 }
+
+#[test]
+fn snapshots_from_two_ranks_show_the_light_so_far_and_the_last_is_the_solve_s() {
+    let (scene, reference) = reference();
+    let dir = temp_dir("snapshots");
+    let (png, snaps) = (dir.join("s.png"), dir.join("lub"));
+    let mut args: Vec<&str> = FLAGS.to_vec();
+    args.extend(["--width", "16", "--height", "16"]);
+    args.extend(["--out", png.to_str().unwrap()]);
+    args.extend([
+        "--snapshots",
+        snaps.to_str().unwrap(),
+        "--snapshot-every",
+        "10",
+    ]);
+    // With checkpoints every 15 balances too: the ranks pause at both.
+    let checkpoint = dir.join("c.fiat");
+    args.extend(["--checkpoint", checkpoint.to_str().unwrap()]);
+    args.extend(["--checkpoint-every", "15"]);
+    let out = mpirun(2, &args, Duration::from_secs(300));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    let mut names: Vec<String> = std::fs::read_dir(&snaps)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    let want: Vec<String> = (1..=reference.balances() / 10)
+        .map(|k| format!("lub-{:06}.png", 10 * k))
+        .collect();
+    assert_eq!(names, want, "a snapshot every 10 balances");
+    let saves = err.lines().filter(|l| l.starts_with("saved ")).count();
+    assert_eq!(saves, reference.balances() / 15 + 1, "{err}");
+    // The snapshot at balance 10 is the picture of DirectionOwnership's solve stopped there.
+    let options = SolveOptions::default()
+        .with_directions(48)
+        .with_max_depth(2)
+        .with_threshold(0.01)
+        .with_max_balances(Some(10));
+    let mut early =
+        ParallelSolver::new(&scene, options, DirectionOwnership::new(1).unwrap()).unwrap();
+    early.solve().unwrap();
+    let camera = Camera {
+        width: 16,
+        height: 16,
+        ..scene.view()
+    };
+    let want_png = dir.join("early.png");
+    fiat_core::output::write_png(&early.shade(camera).unwrap(), &want_png, 1.0).unwrap();
+    let got = image::open(snaps.join(&want[0])).unwrap().to_rgb8();
+    let wanted = image::open(&want_png).unwrap().to_rgb8();
+    assert_eq!(got.as_raw(), wanted.as_raw(), "the snapshot at balance 10");
+    assert!(got.as_raw().iter().any(|&v| v > 0), "a lit snapshot");
+}
