@@ -11,7 +11,8 @@
 //! EXR and the stats of the light so far (exit status 130); a second Ctrl-C exits at once.
 //!
 //! A long solve survives: `--checkpoint FILE` saves the solver's state every
-//! `--checkpoint-every` balances, at the end and on Ctrl-C, and `--resume FILE` continues it
+//! `--checkpoint-every` balances, at the end and on Ctrl-C (written by another thread from a
+//! copy of the light field, which the memory limit counts), and `--resume FILE` continues it
 //! exactly. `--solution FILE` saves the solved light, and `--from-solution FILE` shades it (from
 //! any `--eye`, `--look-at`, `--fov`) without balancing.
 
@@ -21,12 +22,14 @@ use clap::Parser;
 mod camera_args;
 #[path = "shared/outputs.rs"]
 mod outputs;
+#[path = "shared/save_args.rs"]
+mod save_args;
 #[path = "shared/solve_args.rs"]
 mod solve_args;
 use fiat::output::{write_exr, write_png};
 use fiat::{Interrupt, MemoryPlan, Shader, Solver, StopReason};
 use indicatif::{ProgressBar, ProgressStyle};
-use solve_args::{count, positive_finite, SolveArgs};
+use solve_args::{positive_finite, SolveArgs};
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -51,12 +54,6 @@ struct Args {
     /// Write run statistics as one JSON object to this file (its folder must exist).
     #[arg(long)]
     stats: Option<PathBuf>,
-    /// Write a PNG of the LUB every `--snapshot-every` balances into this folder (created).
-    #[arg(long)]
-    snapshots: Option<PathBuf>,
-    /// Balances between snapshots (1..=2^30).
-    #[arg(long, default_value_t = 100, value_parser = count)]
-    snapshot_every: u32,
     /// Leave out zero-area triangles of a scene file (counted in a warning) instead of
     /// refusing the file.
     #[arg(long)]
@@ -64,35 +61,8 @@ struct Args {
     /// Radiance that maps to white is 1 / exposure (finite, > 0).
     #[arg(long, default_value_t = 1.0, value_parser = positive_finite)]
     exposure: f32,
-    /// Save the solver's state to this file every `--checkpoint-every` balances (written by
-    /// another thread from a copy of the light field, which the memory limit counts), when the
-    /// solve stops and on Ctrl-C; each write replaces the last atomically.
-    #[arg(long)]
-    checkpoint: Option<PathBuf>,
-    /// Balances between checkpoints (1..=2^30).
-    #[arg(long, default_value_t = 250, value_parser = count)]
-    checkpoint_every: u32,
-    /// Continue the solve saved in this file (by --checkpoint or --solution). The scene and
-    /// the solver flags that shape the light must be those it was saved with.
-    #[arg(long, conflicts_with = "from_solution")]
-    resume: Option<PathBuf>,
-    /// Save the solved light to this file at the end: everything shading needs, so
-    /// --from-solution shades it without balancing.
-    #[arg(long)]
-    solution: Option<PathBuf>,
-    /// Shade the light saved in this file (by --solution or --checkpoint) without balancing.
-    /// The scene must be the one it was solved for; the solver settings are the file's.
-    #[arg(long)]
-    from_solution: Option<PathBuf>,
-    /// Also write the scene, with the camera this run uses, as glTF 2.0: a .glb, or a .gltf with
-    /// a .bin beside it. Its folder must exist.
-    #[arg(long)]
-    write_gltf: Option<PathBuf>,
-    /// After the solve, write the scene as glTF with the solved diffuse light baked into its
-    /// vertex colours (COLOR_0, unlit materials, linear radiance times --exposure), its triangles
-    /// split to the solve's sexel size: a .glb, or a .gltf with a .bin.
-    #[arg(long)]
-    bake: Option<PathBuf>,
+    #[command(flatten)]
+    saves: save_args::SaveArgs,
     #[command(flatten)]
     camera: camera_args::CameraArgs,
     #[command(flatten)]
@@ -120,19 +90,19 @@ fn run(args: Args, interrupt: Interrupt) -> Result<bool, Box<dyn std::error::Err
     if let Some(path) = &args.stats {
         outputs::check_file(path, "--stats")?;
     }
-    if let Some(dir) = &args.snapshots {
+    if let Some(dir) = &args.saves.snapshots {
         outputs::check_folder(dir, "--snapshots")?;
     }
-    if let Some(path) = &args.checkpoint {
+    if let Some(path) = &args.saves.checkpoint {
         outputs::check_file(path, "--checkpoint")?;
     }
-    if let Some(path) = &args.solution {
+    if let Some(path) = &args.saves.solution {
         outputs::check_file(path, "--solution")?;
     }
-    if let Some(path) = &args.write_gltf {
+    if let Some(path) = &args.saves.write_gltf {
         outputs::check_file(path, "--write-gltf")?;
     }
-    if let Some(path) = &args.bake {
+    if let Some(path) = &args.saves.bake {
         outputs::check_file(path, "--bake")?;
     }
     let load = fiat::io::LoadOptions::default().with_degenerate(if args.skip_degenerate {
@@ -161,7 +131,7 @@ fn run(args: Args, interrupt: Interrupt) -> Result<bool, Box<dyn std::error::Err
     let camera = args
         .camera
         .apply(scene.camera.ok_or("the scene has no camera")?)?;
-    if let Some(path) = &args.write_gltf {
+    if let Some(path) = &args.saves.write_gltf {
         let mut out = scene.clone();
         out.camera = Some(camera);
         fiat::io::gltf_write::write_gltf(&out, path)?;
@@ -182,6 +152,7 @@ fn run(args: Args, interrupt: Interrupt) -> Result<bool, Box<dyn std::error::Err
     // The solver settings of a saved solution are the file's, read once: they shape the light
     // shading reads (and its lattices), as the flags do otherwise.
     let saved = args
+        .saves
         .from_solution
         .as_deref()
         .map(fiat::checkpoint::saved_options)
@@ -199,13 +170,17 @@ fn run(args: Args, interrupt: Interrupt) -> Result<bool, Box<dyn std::error::Err
     let mut options = args
         .solve
         .solve_options_within(&plan, "--width, --height and --threads")?;
-    if args.checkpoint.is_some() && args.from_solution.is_none() {
+    if args.saves.checkpoint.is_some() && args.saves.from_solution.is_none() {
         // Checkpoints are written from a copy of the light field while the solve goes on: the
         // field's share of the limit holds three fields (the field, its first flight, the
         // copy) where the solver counts two.
         options.memory_limit_bytes = options.memory_limit_bytes / 3 * 2;
     }
-    let from_file = args.resume.as_ref().or(args.from_solution.as_ref());
+    let from_file = args
+        .saves
+        .resume
+        .as_ref()
+        .or(args.saves.from_solution.as_ref());
     if let Some(saved) = saved {
         // The solver settings are the file's; the memory limit is this run's.
         options = saved.with_memory_limit_bytes(options.memory_limit_bytes);
@@ -249,7 +224,7 @@ fn run(args: Args, interrupt: Interrupt) -> Result<bool, Box<dyn std::error::Err
     let setup = start.elapsed().as_secs_f64();
     let mut failures: Vec<String> = Vec::new();
     let mut saves = Saves::default();
-    let report = if args.from_solution.is_some() {
+    let report = if args.saves.from_solution.is_some() {
         solver.report()
     } else {
         balance(
@@ -262,7 +237,7 @@ fn run(args: Args, interrupt: Interrupt) -> Result<bool, Box<dyn std::error::Err
         )?
     };
     let interrupted = report.stop == StopReason::Interrupted;
-    if let Some(path) = &args.checkpoint {
+    if let Some(path) = &args.saves.checkpoint {
         saves.write(&solver, path, false, &mut failures);
     }
     // The first flight (which a solution file and the image need; a checkpoint holds it only
@@ -271,7 +246,7 @@ fn run(args: Args, interrupt: Interrupt) -> Result<bool, Box<dyn std::error::Err
     if let (Some(pool), false) = (strategy.pool(), interrupted) {
         fiat::parallel::shading::first_flight_on(pool, &solver);
     }
-    if let Some(path) = &args.solution {
+    if let Some(path) = &args.saves.solution {
         saves.write(&solver, path, true, &mut failures);
     }
     // Every pixel is independent: shade on the run's threads (the paper's interleaving); the
@@ -294,7 +269,7 @@ fn run(args: Args, interrupt: Interrupt) -> Result<bool, Box<dyn std::error::Err
         outputs::write_or_fallback(&exr, |p| write_exr(&lub, p)),
     ];
     failures.extend(written.into_iter().filter_map(Result::err));
-    if let Some(path) = &args.bake {
+    if let Some(path) = &args.saves.bake {
         let mut options = fiat::bake::BakeOptions::default();
         options.exposure = args.exposure;
         options.shade = shade;
@@ -545,13 +520,13 @@ fn balance(
         "balancing {} leaves (Ctrl-C stops at the next balance and writes the light so far)",
         solver.octree().leaves().len()
     );
-    let every = args.snapshot_every as usize;
-    let mut snapshots = args.snapshots.clone();
+    let every = args.saves.snapshot_every as usize;
+    let mut snapshots = args.saves.snapshots.clone();
     let mut lub = snapshots.as_ref().map(|_| shader.new_lub());
     while fiat::parallel::step(solver, strategy)?.is_some() {
         let balances = solver.balances();
-        if let Some(path) = &args.checkpoint {
-            if balances % args.checkpoint_every as usize == 0 {
+        if let Some(path) = &args.saves.checkpoint {
+            if balances % args.saves.checkpoint_every as usize == 0 {
                 saves.start(solver, path, &bar);
             }
         }

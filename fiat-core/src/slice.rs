@@ -8,7 +8,7 @@
 //! not exchange anything itself: the caller's [`Setup`] and balancer do, so that every
 //! process books what all of them stored (`fiat-mpi` schedules them). To shade, each slice
 //! gives its part of the surface light and of the beams shading reads one by one
-//! ([`SliceSolver::surface_part`], [`SliceSolver::held_beams`]), assembled by
+//! ([`SliceSolver::surface_part`], [`crate::held::HeldCells::pack`] of its run), assembled by
 //! [`crate::slice_light::ShadingLight`]; or the whole field is assembled
 //! ([`SliceSolver::into_whole`]).
 
@@ -16,7 +16,6 @@ use crate::balance::Transport;
 use crate::budget::{Budget, CellBudget};
 use crate::error::{FiatError, Result};
 use crate::field::LightField;
-use crate::held::HeldCells;
 use crate::progress::Progress;
 use crate::scene::Scene;
 use crate::setup::Setup;
@@ -165,17 +164,6 @@ impl SliceSolver {
             }
         };
         SurfaceLight::build_directions(&tr, beam, tr.layout.sexels(), self.owned())
-    }
-
-    /// This slice's beams (pending, gathered) of the cells `held`, packed
-    /// ([`HeldCells::pack`]): its part of what shading reads beam by beam.
-    #[must_use]
-    pub fn held_beams(&self, held: &HeldCells) -> (Vec<Vec3>, Vec<Vec3>) {
-        let (layout, offset, owned) = (self.field().layout(), self.offset(), self.owned());
-        (
-            held.pack(layout, owned.clone(), self.field().pending(), offset),
-            held.pack(layout, owned, self.field().gathered(), offset),
-        )
     }
 
     /// Saves the solve to `path` as [`Solver::checkpoint`] does, from this slice's books and

@@ -3,7 +3,7 @@
 //! over every beam that each slice makes over its own directions
 //! ([`SliceSolver::surface_part`]) and the parts add up; and beam by beam, in the cells
 //! [`beams_read`] names (glossy cells, or every cell under [`Gather::Beams`]), whose beams
-//! every slice sends ([`SliceSolver::held_beams`]). With both, and the books every process
+//! every slice sends ([`HeldCells::pack`] of its run). With both, and the books every process
 //! holds (intra-cell light, light sources), the view shades as the whole field's does.
 //!
 //! Owns the assembled parts and the view over them; must not exchange anything (the caller
@@ -40,7 +40,7 @@ pub struct ShadingLight {
 
 impl ShadingLight {
     /// The cells whose beams shading under `mode` reads one by one, in `slice`'s layout
-    /// ([`beams_read`]): what every slice sends ([`SliceSolver::held_beams`]).
+    /// ([`beams_read`]): what every slice sends ([`HeldCells::pack`] of its run).
     #[must_use]
     pub fn cells_for(slice: &SliceSolver, mode: Gather) -> HeldCells {
         let tr = slice.transport();
@@ -89,12 +89,6 @@ impl ShadingLight {
     pub fn bytes(&self) -> u64 {
         let copies = 1 + u64::from(self.first.is_some());
         copies * self.held.len() as u64 * BYTES_PER_BEAM
-    }
-
-    /// The cells held.
-    #[must_use]
-    pub fn held(&self) -> &HeldCells {
-        &self.held
     }
 
     /// The view to shade with: the kernels' data and light sources of `slice` (any slice of

@@ -48,6 +48,9 @@ mod camera_args;
 #[path = "../../examples/shared/outputs.rs"]
 mod outputs;
 #[allow(dead_code, unreachable_pub)]
+#[path = "../../examples/shared/save_args.rs"]
+mod save_args;
+#[allow(dead_code, unreachable_pub)]
 #[path = "../../examples/shared/solve_args.rs"]
 mod solve_args;
 use solve_args::{positive_finite, SolveArgs};
@@ -78,44 +81,8 @@ struct Args {
     #[arg(long, default_value_t = fiat::parallel::DirectionOwnership::DEFAULT_CHUNKS as u32,
           value_parser = clap::value_parser!(u32).range(1..=3072))]
     chunks: u32,
-    /// Write a PNG of the light so far every `--snapshot-every` balances into this folder
-    /// (created), as `render --snapshots` does: rank 0 shades it from the ranks' parts.
-    #[arg(long)]
-    snapshots: Option<PathBuf>,
-    /// Balances between snapshots (1..=2^30).
-    #[arg(long, default_value_t = 100, value_parser = solve_args::count)]
-    snapshot_every: u32,
-    /// Save the solve's state to this file every `--checkpoint-every` balances, when the
-    /// solve stops and on Ctrl-C, as `render --checkpoint` does (rank 0 writes it; the field
-    /// is gathered whole there for each write, so it must fit); `--resume` continues it.
-    #[arg(long)]
-    checkpoint: Option<PathBuf>,
-    /// Balances between checkpoints (1..=2^30).
-    #[arg(long, default_value_t = 250, value_parser = solve_args::count)]
-    checkpoint_every: u32,
-    /// Continue the solve saved in this file (by `--solution` here, or `render`'s
-    /// `--checkpoint` or `--solution`) on the ranks: every rank reads it and keeps its slice.
-    /// The scene and the solver flags that shape the light must be those it was saved with.
-    #[arg(long, conflicts_with = "from_solution")]
-    resume: Option<PathBuf>,
-    /// Shade the light saved in this file (by --solution or render's --checkpoint) without
-    /// balancing, on rank 0 (the other ranks have nothing to do). The scene must be the one
-    /// it was solved for; the solver settings are the file's.
-    #[arg(long)]
-    from_solution: Option<PathBuf>,
-    /// Save the solved light to this file at the end, as `render --solution` does (rank 0;
-    /// `render --from-solution` shades it). The field is gathered whole onto rank 0 for it,
-    /// so it must fit there.
-    #[arg(long)]
-    solution: Option<PathBuf>,
-    /// Also write the scene, with the camera this run uses, as glTF 2.0 (rank 0; a .glb, or a
-    /// .gltf with a .bin beside it).
-    #[arg(long)]
-    write_gltf: Option<PathBuf>,
-    /// After the solve, write the scene as glTF with the solved diffuse light baked into its
-    /// vertex colours, as `render --bake` does (rank 0, from the field gathered whole there).
-    #[arg(long)]
-    bake: Option<PathBuf>,
+    #[command(flatten)]
+    saves: save_args::SaveArgs,
     #[command(flatten)]
     camera: camera_args::CameraArgs,
     #[command(flatten)]
@@ -223,14 +190,14 @@ fn run(
             if let Some(path) = &args.stats {
                 outputs::check_file(path, "--stats")?;
             }
-            if let Some(dir) = &args.snapshots {
+            if let Some(dir) = &args.saves.snapshots {
                 outputs::check_folder(dir, "--snapshots")?;
             }
             for (path, flag) in [
-                (&args.checkpoint, "--checkpoint"),
-                (&args.solution, "--solution"),
-                (&args.write_gltf, "--write-gltf"),
-                (&args.bake, "--bake"),
+                (&args.saves.checkpoint, "--checkpoint"),
+                (&args.saves.solution, "--solution"),
+                (&args.saves.write_gltf, "--write-gltf"),
+                (&args.saves.bake, "--bake"),
             ] {
                 if let Some(path) = path {
                     outputs::check_file(path, flag)?;
@@ -267,13 +234,13 @@ fn run(
         Ok((scene, camera, threads))
     })();
     let (scene, camera, threads) = agree(comm, checked)?;
-    if let (Some(path), 0) = (&args.write_gltf, rank) {
+    if let (Some(path), 0) = (&args.saves.write_gltf, rank) {
         let mut out = scene.clone();
         out.camera = Some(camera);
         fiat::io::gltf_write::write_gltf(&out, path)?;
         eprintln!("wrote the scene to {}", path.display());
     }
-    if let Some(path) = &args.from_solution {
+    if let Some(path) = &args.saves.from_solution {
         return from_solution(comm, args, &scene, camera, threads, path, start);
     }
     let options = args.solve.solve_options();
@@ -284,7 +251,7 @@ fn run(
     // reported at the end, as render's are, and the solve goes on).
     let failed_saves = std::cell::RefCell::new(Vec::<String>::new());
     let save = |slice: &fiat::slice::SliceSolver| {
-        let Some(path) = &args.checkpoint else {
+        let Some(path) = &args.saves.checkpoint else {
             return;
         };
         let written = match gather_field(comm, slice, ranks) {
@@ -310,7 +277,7 @@ fn run(
     let strategy = fiat::parallel::DirectionOwnership::new(threads)?;
     let shade_options = args.solve.shade_options();
     let mut shader = None;
-    let mut writing = args.snapshots.clone();
+    let mut writing = args.saves.snapshots.clone();
     let mut snapshot = |slice: &fiat::slice::SliceSolver| {
         let light = match shading_light_of(comm, slice, ranks, shade_options.gather) {
             Ok(light) => light,
@@ -341,13 +308,15 @@ fn run(
         }
     };
     let checkpoint_every = args
+        .saves
         .checkpoint
         .as_ref()
-        .map(|_| args.checkpoint_every as usize);
+        .map(|_| args.saves.checkpoint_every as usize);
     let snapshot_every = args
+        .saves
         .snapshots
         .as_ref()
-        .map(|_| args.snapshot_every as usize);
+        .map(|_| args.saves.snapshot_every as usize);
     let every = match (checkpoint_every, snapshot_every) {
         (Some(a), Some(b)) => gcd(a, b),
         (a, b) => a.or(b).unwrap_or(0),
@@ -365,7 +334,7 @@ fn run(
         every,
         call: &mut between,
     });
-    let outcome = match &args.resume {
+    let outcome = match &args.saves.resume {
         Some(path) => {
             let loaded = fiat::Solver::resume_with(&scene, options, path);
             let outcome = resume_ranks(comm, loaded, ranks, Some(&stop), pause)?;
@@ -398,7 +367,7 @@ fn run(
     let every_cell = held.slots().len() == outcome.slice.field().layout().cells();
     drop(held);
     let (image, whole, light_stats) =
-        if args.solution.is_some() || args.bake.is_some() || every_cell {
+        if args.saves.solution.is_some() || args.saves.bake.is_some() || every_cell {
             let (whole, exchange) = outcome.into_whole(comm)?;
             let light_stats = LightStats {
                 gather_exchange: exchange,
@@ -456,14 +425,14 @@ fn run(
         .into_iter()
         .filter_map(Result::err),
     );
-    if let (Some(path), Some(whole)) = (&args.solution, &whole) {
+    if let (Some(path), Some(whole)) = (&args.saves.solution, &whole) {
         let saved = outputs::write_or_fallback(path, |p| whole.save_solution(p).map(|_| ()));
         match saved {
             Ok(()) => eprintln!("saved {}", path.display()),
             Err(e) => failures.push(e),
         }
     }
-    if let (Some(path), Some(whole)) = (&args.bake, &whole) {
+    if let (Some(path), Some(whole)) = (&args.saves.bake, &whole) {
         let mut bake = fiat::bake::BakeOptions::default();
         bake.exposure = args.exposure;
         bake.shade = shade_options;

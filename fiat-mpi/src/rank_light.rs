@@ -5,7 +5,7 @@
 //! ([`fiat_core::shade::beams_read`]: the glossy cells).
 //!
 //! Owns that assembly and its messages; the parts are fiat-core's
-//! ([`SliceSolver::surface_part`], [`SliceSolver::held_beams`], [`ShadingLight`]).
+//! ([`SliceSolver::surface_part`], [`fiat_core::held::HeldCells::pack`], [`ShadingLight`]).
 
 use crate::comm::{Comm, Exchange, ExchangeStats, RankError};
 use crate::ownership::Ownership;

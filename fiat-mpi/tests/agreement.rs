@@ -8,6 +8,14 @@ use fiat_core::{Camera, Scene, SolveOptions, Solver};
 use fiat_mpi::{solve_ranks, Comm, LocalRanks, RankOptions};
 use fiat_parallel::{DirectionOwnership, ParallelSolver};
 
+/// Settings small enough for a test: 48 directions, depth 2, threshold 1e-2.
+fn small() -> SolveOptions {
+    SolveOptions::default()
+        .with_directions(48)
+        .with_max_depth(2)
+        .with_threshold(1e-2)
+}
+
 /// `DirectionOwnership` on one thread at `chunks` chunks, solved.
 fn reference(scene: &Scene, options: SolveOptions, chunks: usize) -> Solver {
     let mut strategy = DirectionOwnership::new(1).unwrap();
@@ -91,10 +99,7 @@ fn agrees(name: &str, scene: &Scene, options: SolveOptions, chunks: usize, max_r
 
 #[test]
 fn scene2a_on_one_to_four_ranks_is_direction_ownership_to_the_bit() {
-    let options = SolveOptions::default()
-        .with_directions(48)
-        .with_max_depth(2)
-        .with_threshold(1e-2);
+    let options = small();
     agrees("scene2a", &fiat_core::scenes::scene2a(), options, 32, 4);
 }
 
@@ -285,10 +290,7 @@ fn shades_alike(
 
 #[test]
 fn scene2a_shaded_from_the_ranks_parts_is_the_whole_fields_image() {
-    let options = SolveOptions::default()
-        .with_directions(48)
-        .with_max_depth(2)
-        .with_threshold(1e-2);
+    let options = small();
     let worst = shades_alike(
         "scene2a",
         &fiat_core::scenes::scene2a(),
@@ -305,10 +307,7 @@ fn scene2a_shaded_from_the_ranks_parts_is_the_whole_fields_image() {
 fn glossy_cells_shaded_from_their_gathered_beams_agree_too() {
     // A glossy Cornell box: its glossy block's cells are read beam by beam (held on rank 0),
     // the rest through the surface light; under every gather mode.
-    let options = SolveOptions::default()
-        .with_directions(48)
-        .with_max_depth(2)
-        .with_threshold(1e-2);
+    let options = small();
     let scene = fiat_core::scenes::cornell_glossy();
     for gather in [
         fiat_core::shade::Gather::Cached,
@@ -341,10 +340,7 @@ fn a_directional_light_on_a_glossy_ashtray_shades_alike_from_three_ranks() {
 #[test]
 fn a_solve_resumed_on_ranks_from_a_file_continues_as_direction_ownership_does() {
     let scene = fiat_core::scenes::scene2a();
-    let options = SolveOptions::default()
-        .with_directions(48)
-        .with_max_depth(2)
-        .with_threshold(1e-2);
+    let options = small();
     let chunks = 8;
     // Stopped after 30 balances and saved.
     let mut first = DirectionOwnership::new(1).unwrap();
@@ -399,10 +395,7 @@ fn a_solve_resumed_on_ranks_from_a_file_continues_as_direction_ownership_does() 
 #[test]
 fn pausing_for_checkpoints_leaves_the_answer_as_it_was_and_the_files_resume() {
     let scene = fiat_core::scenes::scene2a();
-    let options = SolveOptions::default()
-        .with_directions(48)
-        .with_max_depth(2)
-        .with_threshold(1e-2);
+    let options = small();
     let chunks = 8;
     let want = reference(&scene, options, chunks);
     let dir = tempfile::tempdir().unwrap();

@@ -80,12 +80,17 @@ const FLAGS: [&str; 10] = [
     "1",
 ];
 
-/// Scene 2a solved by `DirectionOwnership` on one thread at the settings of [`FLAGS`].
-fn reference() -> (fiat_core::Scene, ParallelSolver<DirectionOwnership>) {
-    let options = SolveOptions::default()
+/// The solver settings [`FLAGS`] give.
+fn flags_options() -> SolveOptions {
+    SolveOptions::default()
         .with_directions(48)
         .with_max_depth(2)
-        .with_threshold(0.01);
+        .with_threshold(0.01)
+}
+
+/// Scene 2a solved by `DirectionOwnership` on one thread at the settings of [`FLAGS`].
+fn reference() -> (fiat_core::Scene, ParallelSolver<DirectionOwnership>) {
+    let options = flags_options();
     let scene = fiat_core::scenes::scene2a();
     let mut reference =
         ParallelSolver::new(&scene, options, DirectionOwnership::new(1).unwrap()).unwrap();
@@ -266,10 +271,7 @@ fn a_solution_saved_from_two_ranks_is_direction_ownerships_and_shades_alike() {
     assert_every_rank_fails(&out, 2, &["missing.fiat"]);
     // Resumed on three ranks at a lower threshold, the solve goes on as DirectionOwnership's
     // resumed in one process.
-    let lower = SolveOptions::default()
-        .with_directions(48)
-        .with_max_depth(2)
-        .with_threshold(0.002);
+    let lower = flags_options().with_threshold(0.002);
     let loaded = fiat_core::Solver::resume_with(&scene, lower, &solution).unwrap();
     let mut want = ParallelSolver::from_parts(loaded, DirectionOwnership::new(1).unwrap());
     want.solve().unwrap();
@@ -364,11 +366,7 @@ fn snapshots_from_two_ranks_show_the_light_so_far_and_the_last_is_the_solve_s() 
     let saves = err.lines().filter(|l| l.starts_with("saved ")).count();
     assert_eq!(saves, reference.balances() / 15 + 1, "{err}");
     // The snapshot at balance 10 is the picture of DirectionOwnership's solve stopped there.
-    let options = SolveOptions::default()
-        .with_directions(48)
-        .with_max_depth(2)
-        .with_threshold(0.01)
-        .with_max_balances(Some(10));
+    let options = flags_options().with_max_balances(Some(10));
     let mut early =
         ParallelSolver::new(&scene, options, DirectionOwnership::new(1).unwrap()).unwrap();
     early.solve().unwrap();
