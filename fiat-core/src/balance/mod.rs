@@ -9,6 +9,7 @@
 //! Here: the scene data ([`Transport`], [`Facet`]), `BeamIntersect`, `DistribLight` and the
 //! generations of `BalanceCell`; in [`hit_bins`], the merging of one generation's arrivals;
 //! in `propagate`, `PropagateLight` and `FindDestinationSexel` (methods of [`Transport`]); in
+//! `fan`, `BeamIntersect` of one hit's directions, the cell's triangles seen from the hit; in
 //! [`direction_run`], the two phases over the run of a range of directions that direction
 //! ownership schedules.
 
@@ -26,9 +27,11 @@ use glam::{DVec3, Vec3};
 use std::ops::Range;
 
 pub mod direction_run;
+mod fan;
 pub mod hit_bins;
 mod propagate;
 pub use direction_run::{distribute_runs, run_dirs, DirectionRun};
+use fan::Fan;
 pub use hit_bins::{Arrival, HitBins};
 
 /// A triangle prepared for the kernels: geometry, unit normal, material and the cosine-lobe sum
@@ -251,8 +254,9 @@ impl Outlet for DirectOutlet<'_> {
 }
 
 /// The per-hit setup of `DistribLight`: the specular exponent, whether the hit is glossy, the
-/// reciprocity factors of its lobe, and the self-intersection offset of its cell.
-#[derive(Clone, Copy, Debug)]
+/// reciprocity factors of its lobe, the self-intersection offset of its cell, and the cell's
+/// triangles as seen from the hit.
+#[derive(Clone, Debug)]
 struct HitLobe<'a> {
     ns: crate::reflectance::Exponent,
     glossy: bool,
@@ -261,6 +265,9 @@ struct HitLobe<'a> {
     /// Directions whose lobe weight is below this are not traced ([`LOBE_FLOOR`] for a
     /// specular part alone, zero where a diffuse part goes to every direction anyway).
     floor: f32,
+    /// The triangles the hit's light can meet in its cell; `None`: too many for a fan, each
+    /// direction is tested by [`Transport::beam_intersect`].
+    fan: Option<Fan>,
 }
 
 /// Kernel settings that come from `SolveOptions`.
@@ -466,6 +473,7 @@ impl Transport<'_> {
             },
             factors: self.reflectance.lobe_factors(f.lobe[back as usize]),
             eps: 1e-5 * self.octree.leaf(leaf).side(),
+            fan: Fan::build(self, leaf, hit.point, hit.m, hit.triangle),
         }
     }
 
@@ -512,7 +520,15 @@ impl Transport<'_> {
         let p = power_calc(&hit.scales, wd, ws);
         out.tally().reflected += p;
         let ray = Ray::new(hit.point, w);
-        match self.beam_intersect(leaf, &ray, lobe.eps, Some(hit.triangle)) {
+        let met = match &lobe.fan {
+            Some(fan) if fan.is_empty() => None,
+            Some(fan) => {
+                let (t_exit, _) = self.octree.leaf(leaf).bounds.exit(&ray);
+                fan.nearest(w, lobe.eps, t_exit)
+            }
+            None => self.beam_intersect(leaf, &ray, lobe.eps, Some(hit.triangle)),
+        };
+        match met {
             Some((t, tri)) => {
                 out.tally().directions_written += 1;
                 let point = ray.at(t);
