@@ -416,11 +416,51 @@ impl Reflectance {
             specular: power * s.ks * ss,
         }
     }
+
+    /// The diffuse factor of [`Self::scales`] alone (`P Kd S_d`), for the diffuse part of a
+    /// glossy arrival, which sends no specular light: the same value, without the lobe sum.
+    #[must_use]
+    pub(crate) fn diffuse_scale(&self, material: u32, power: DVec3, diffuse_sum: f64) -> DVec3 {
+        let sd = match self.mode {
+            Normalisation::UpperBound => 1.0 / self.pu_diffuse,
+            Normalisation::Exact | Normalisation::Conserving => 1.0 / diffuse_sum,
+        };
+        power * self.surfaces[material as usize].kd * sd
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_diffuse_scale_alone_is_the_diffuse_factor_of_the_scales() {
+        let dirs = DirectionSet::new(192).unwrap();
+        let glossy = crate::scene::Material::glossy(
+            "g",
+            Vec3::new(0.3, 0.5, 0.2),
+            Vec3::new(0.4, 0.2, 0.1),
+            20.0,
+        );
+        let m = Vec3::new(0.2, 0.9, -0.1).normalize();
+        let r = Vec3::new(-0.5, 0.6, 0.3).normalize();
+        let power = DVec3::new(1.5, 0.25, 3.0);
+        let diffuse_sum = lobe_sum(dirs.as_slice(), m, Exponent::new(1.0));
+        for mode in [
+            Normalisation::Exact,
+            Normalisation::Conserving,
+            Normalisation::UpperBound,
+        ] {
+            let refl = Reflectance::new(std::slice::from_ref(&glossy), &dirs, mode);
+            let whole = refl.scales(dirs.as_slice(), 0, power, m, r, diffuse_sum, None);
+            assert!(whole.specular.min_element() > 0.0, "{mode:?}");
+            assert_eq!(
+                refl.diffuse_scale(0, power, diffuse_sum),
+                whole.diffuse,
+                "{mode:?}"
+            );
+        }
+    }
 
     #[test]
     fn pu_bounds_the_sum_at_every_direction_and_between() {

@@ -476,6 +476,11 @@ impl HitBins {
         let bounds = tr.octree.leaf(leaf).bounds;
         let tri = &tr.facets[b.triangle as usize].triangle;
         let travel = tr.dirs.get(b.dir as usize);
+        // A diffuse part sends no specular light ([`Self::make_hits`]).
+        let specular = b.part != Part::Diffuse;
+        let make_hit = |point: Vec3, power: DVec3| {
+            tr.make_hit_part(b.triangle, point, travel, power, specular)
+        };
         if b.grouped && b.weight > 0.0 {
             // A group's bin: from its mean point, lifted along the normal to its highest
             // arrival on the lit side (the mean of a bumpy patch lies under its crests), by
@@ -484,7 +489,7 @@ impl HitBins {
             let mean = (b.moment / b.weight).as_vec3();
             let h = if travel.dot(n) < 0.0 { b.high } else { b.low };
             let point = (mean + n * (h - n.dot(mean))).clamp(bounds.min, bounds.max);
-            let mut hit = tr.make_hit(b.triangle, point, travel, b.power);
+            let mut hit = make_hit(point, b.power);
             if Arrival::is_beams(b.patch) {
                 let (_, axis, width) = tr.patch_box(leaf, b.triangle, b.patch);
                 hit.footprint = Some((axis, width));
@@ -501,7 +506,7 @@ impl HitBins {
                     .or_else(|| tri.clipped_centroid(&bounds))
                     .unwrap_or_else(|| bounds.center())
             };
-            let mut hit = tr.make_hit(b.triangle, point, travel, b.power);
+            let mut hit = make_hit(point, b.power);
             hit.footprint = Some((axis, width));
             hits.push(hit);
             return;
@@ -515,7 +520,7 @@ impl HitBins {
             if inside > 0 {
                 let share = b.power / inside as f64;
                 for p in tri.sub_centroids(m).filter(|&p| bounds.contains(p)) {
-                    hits.push(tr.make_hit(b.triangle, p, travel, share));
+                    hits.push(make_hit(p, share));
                 }
                 return;
             }
@@ -523,6 +528,6 @@ impl HitBins {
         let point = tri
             .clipped_centroid(&bounds)
             .unwrap_or_else(|| bounds.center());
-        hits.push(tr.make_hit(b.triangle, point, travel, b.power));
+        hits.push(make_hit(point, b.power));
     }
 }

@@ -364,19 +364,43 @@ impl Transport<'_> {
     /// `PowerCalc` factors for the current normalisation.
     #[must_use]
     pub fn make_hit(&self, tri: u32, point: Vec3, travel: Vec3, power: DVec3) -> Hit {
+        self.make_hit_part(tri, point, travel, power, true)
+    }
+
+    /// [`Self::make_hit`]; without `specular`, the hit sends its diffuse light alone (its
+    /// specular factor zero, the lobe sum of the exact normalisation not computed).
+    #[must_use]
+    pub(crate) fn make_hit_part(
+        &self,
+        tri: u32,
+        point: Vec3,
+        travel: Vec3,
+        power: DVec3,
+        specular: bool,
+    ) -> Hit {
         let f = &self.facets[tri as usize];
         let back = travel.dot(f.normal) > 0.0;
         let m = if back { -f.normal } else { f.normal };
         let r = mirror(travel, m);
-        let scales = self.reflectance.scales(
-            self.dirs.as_slice(),
-            f.material,
-            power,
-            m,
-            r,
-            f.diffuse_sum[back as usize],
-            self.reflectance.lobe_factors(f.lobe[back as usize]),
-        );
+        let diffuse_sum = f.diffuse_sum[back as usize];
+        let scales = if specular {
+            self.reflectance.scales(
+                self.dirs.as_slice(),
+                f.material,
+                power,
+                m,
+                r,
+                diffuse_sum,
+                self.reflectance.lobe_factors(f.lobe[back as usize]),
+            )
+        } else {
+            Scales {
+                diffuse: self
+                    .reflectance
+                    .diffuse_scale(f.material, power, diffuse_sum),
+                specular: DVec3::ZERO,
+            }
+        };
         Hit {
             point,
             m,
