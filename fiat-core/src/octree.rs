@@ -387,6 +387,13 @@ impl Octree {
         &self.face_tris[r[f] as usize..r[f + 1] as usize]
     }
 
+    /// The pairs of a leaf face and a triangle of the leaf that meets it, over all leaves: the
+    /// length of every [`Self::face_triangles`] list together.
+    #[must_use]
+    pub fn face_triangle_count(&self) -> usize {
+        self.face_tris.len()
+    }
+
     /// The leaf containing `p`; on a boundary, the leaf on the side `dir` points to.
     #[must_use]
     pub fn locate(&self, p: Vec3, dir: Vec3) -> usize {

@@ -559,7 +559,8 @@ impl Solver {
         // The light field (pending and gathered, and a copy of each for the first flight or a
         // checkpoint), the beam paths and the face crossings of the cells that hold light,
         // before any of them is allocated (the crossings of empty leaves are a few bytes).
-        let estimate = layout.cells() as u64 * per_cell;
+        let estimate = layout.cells() as u64 * per_cell
+            + FaceCrossings::estimate_cut_bytes(octree.face_triangle_count());
         if estimate > options.memory_limit_bytes {
             return Err(too_large(layout.cells() as u64));
         }

@@ -97,8 +97,8 @@ impl Transport<'_> {
     #[inline]
     #[must_use]
     pub fn same_side_sexel(&self, leaf: usize, face: Face, from: Vec3, s: usize) -> usize {
-        // Both points lie on the face: only a triangle that meets it can separate them.
-        if self.octree.face_triangles(leaf, face).is_empty() {
+        // Both points lie on the face: only a triangle that cuts its plane can separate them.
+        if self.crossings.uncut(leaf, face) {
             return s;
         }
         let n = self.layout.sexels();
@@ -116,8 +116,7 @@ impl Transport<'_> {
         home: (usize, usize),
         s: usize,
     ) -> usize {
-        let tris = self.octree.face_triangles(leaf, face);
-        if tris.is_empty() {
+        if self.crossings.uncut(leaf, face) {
             return s;
         }
         let l = self.octree.leaf(leaf);
@@ -130,18 +129,9 @@ impl Transport<'_> {
             {
                 return true;
             }
+            // Otherwise, exactly: whether the segment between them meets a triangle's cut.
             let c = sexel::point(l, face, n, k, 0.5, 0.5);
-            let ray = Ray::new(from, c - from);
-            !tris.iter().any(|&t| {
-                let f = &self.facets[t as usize];
-                // Only a triangle whose plane has the two points on opposite sides can
-                // separate them: two dot products rule out most.
-                let (a, b) = (
-                    f.normal.dot(from) - f.plane_offset,
-                    f.normal.dot(c) - f.plane_offset,
-                );
-                (a > 0.0) != (b > 0.0) && f.triangle.intersect(&ray, 0.0, 1.0).is_some()
-            })
+            !self.crossings.separated(leaf, face, from, c)
         };
         if clear(s) {
             return s;
