@@ -54,6 +54,7 @@ pub mod lights;
 pub mod limits;
 pub mod lobe;
 pub mod lobe_albedo;
+pub mod lobe_sums;
 pub mod normals;
 pub mod octree;
 pub mod output;

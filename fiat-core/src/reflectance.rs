@@ -7,6 +7,7 @@
 use crate::directions::{DirectionSet, SUPPORTED_DIRECTIONS};
 pub use crate::lobe::{mirror, Exponent};
 use crate::lobe_albedo::LobeAlbedo;
+use crate::lobe_sums::LobeSums;
 use crate::scene::Material;
 use glam::{DVec3, Vec3};
 
@@ -198,6 +199,8 @@ pub struct Reflectance {
     /// Per material, the divisor of its continuous glossy lobe as shading reads it
     /// (`Conserving` and glossy only; see [`crate::lobe_albedo`]).
     reading: Vec<Option<LobeAlbedo>>,
+    /// The specular lobe sums of `Exact`, per glossy side and incoming direction.
+    sums: LobeSums,
 }
 
 /// The lobe id of a side that needs no reciprocal factors.
@@ -255,7 +258,45 @@ impl Reflectance {
             lobe_of: std::collections::HashMap::new(),
             directions: dirs.len(),
             reading,
+            sums: LobeSums::new(dirs.len()),
         }
+    }
+
+    /// The id of the kept specular lobe sums of `material` on a side with unit normal `m`
+    /// (shared by every side with the same normal and exponent), or [`NO_LOBE`] where none
+    /// are kept (not `Exact`, or the material is not glossy).
+    pub fn side_sums(&mut self, material: u32, m: Vec3) -> u32 {
+        let s = &self.surfaces[material as usize];
+        if self.mode != Normalisation::Exact || !s.is_glossy() {
+            return NO_LOBE;
+        }
+        self.sums.side(m, s.ns.value().to_bits())
+    }
+
+    /// `lobe_sum(dirs, r, Ns)` of `material` for a hit on a side whose kept sums are `sums`
+    /// ([`Self::side_sums`]), arriving along direction `dir` of the set (`r` its mirror
+    /// direction): read from the table, computed there on first use.
+    #[inline]
+    pub(crate) fn specular_sum(
+        &self,
+        dirs: &[Vec3],
+        material: u32,
+        sums: u32,
+        dir: usize,
+        r: Vec3,
+    ) -> f64 {
+        let ns = self.surfaces[material as usize].ns;
+        if sums == NO_LOBE {
+            return lobe_sum(dirs, r, ns);
+        }
+        self.sums
+            .get_or_compute(sums, dir, || lobe_sum(dirs, r, ns))
+    }
+
+    /// Bytes the kept lobe sums hold ([`Self::side_sums`]).
+    #[must_use]
+    pub fn sums_bytes(&self) -> u64 {
+        self.sums.bytes()
     }
 
     /// The id of the reciprocal lobe factors of `material` on a side with unit normal `m`,
@@ -360,6 +401,26 @@ impl Reflectance {
         diffuse_sum: f64,
         lobe: Option<&[f32]>,
     ) -> Scales {
+        let ns = self.surfaces[material as usize].ns;
+        let exact_sum = || lobe_sum(dirs, r, ns);
+        self.scales_with(dirs, material, power, m, r, diffuse_sum, lobe, exact_sum)
+    }
+
+    /// [`Self::scales`], the specular lobe sum of `Exact` (`lobe_sum(dirs, r, Ns)`) given by
+    /// `exact_sum`, which is called only where it is needed.
+    #[must_use]
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn scales_with(
+        &self,
+        dirs: &[Vec3],
+        material: u32,
+        power: DVec3,
+        m: Vec3,
+        r: Vec3,
+        diffuse_sum: f64,
+        lobe: Option<&[f32]>,
+        exact_sum: impl FnOnce() -> f64,
+    ) -> Scales {
         let s = &self.surfaces[material as usize];
         let (sd, ss) = match self.mode {
             Normalisation::Exact => {
@@ -367,11 +428,7 @@ impl Reflectance {
                 // weights all underflow: 12 directions and Ns near 300) sends nothing: the
                 // specular power is booked as normalisation loss, not made infinite (inf x 0
                 // was NaN light).
-                let sum = if s.is_glossy() {
-                    lobe_sum(dirs, r, s.ns)
-                } else {
-                    0.0
-                };
+                let sum = if s.is_glossy() { exact_sum() } else { 0.0 };
                 let ss = if sum > 0.0 { 1.0 / sum } else { 0.0 };
                 (1.0 / diffuse_sum, ss)
             }

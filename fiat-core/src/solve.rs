@@ -14,6 +14,7 @@ use crate::error::{FiatError, Result};
 use crate::field::{sexel, FieldLayout, LightField};
 use crate::geometry::{Ray, Triangle};
 use crate::lights::{emitter_samples, split_direction};
+use crate::lobe_sums::LobeSums;
 use crate::octree::{Octree, MAX_SUPPORTED_DEPTH};
 use crate::paths::BeamPaths;
 use crate::progress::Progress;
@@ -559,8 +560,18 @@ impl Solver {
         // The light field (pending and gathered, and a copy of each for the first flight or a
         // checkpoint), the beam paths and the face crossings of the cells that hold light,
         // before any of them is allocated (the crossings of empty leaves are a few bytes).
+        // The exact normalisation keeps a lobe sum per glossy side and incoming direction.
+        let glossy_sides = if options.normalisation == Normalisation::Exact {
+            let glossy = |t: &&crate::scene::SceneTriangle| {
+                scene.materials[t.material as usize].ks.max_element() > 0.0
+            };
+            2 * scene.triangles.iter().filter(glossy).count()
+        } else {
+            0
+        };
         let estimate = layout.cells() as u64 * per_cell
-            + FaceCrossings::estimate_cut_bytes(octree.face_triangle_count());
+            + FaceCrossings::estimate_cut_bytes(octree.face_triangle_count())
+            + LobeSums::estimate_bytes(glossy_sides, options.directions);
         if estimate > options.memory_limit_bytes {
             return Err(too_large(layout.cells() as u64));
         }
@@ -599,10 +610,13 @@ impl Solver {
                     paths: None,
                     config: Self::kernel_config_of(&options, false, false),
                 };
-                // Within the light field's own size, with the crossings (issue 15: the field
-                // and its tables within twice the field; scene 1 at default settings took
-                // 2.004 times): runs beyond it are traced each time they are balanced.
-                let cap = field.bytes().saturating_sub(crossings.bytes());
+                // Within the light field's own size, with the crossings and the lobe sums
+                // (issue 15: the field and its tables within twice the field; scene 1 at
+                // default settings took 2.004 times): runs beyond it are traced each time
+                // they are balanced.
+                let cap = field
+                    .bytes()
+                    .saturating_sub(crossings.bytes() + reflectance.sums_bytes());
                 let limit = options.memory_limit_bytes.saturating_sub(rest).min(cap);
                 BeamPaths::new(&tr, limit).map(std::sync::Arc::new)
             }

@@ -479,7 +479,7 @@ impl HitBins {
         // A diffuse part sends no specular light ([`Self::make_hits`]).
         let specular = b.part != Part::Diffuse;
         let make_hit = |point: Vec3, power: DVec3| {
-            tr.make_hit_part(b.triangle, point, travel, power, specular)
+            tr.make_hit_part(b.triangle, point, b.dir as usize, power, specular)
         };
         if b.grouped && b.weight > 0.0 {
             // A group's bin: from its mean point, lifted along the normal to its highest

@@ -50,6 +50,8 @@ pub struct Facet {
     pub plane_offset: f32,
     /// The reciprocal lobe factors of each side ([`Reflectance::side_lobe`]).
     pub lobe: [u32; 2],
+    /// The kept specular lobe sums of each side ([`Reflectance::side_sums`]).
+    pub sums: [u32; 2],
     /// The axis the normal is most nearly along: patches are squares across the other two.
     pub dominant: usize,
     /// The triangle's area projected along `dominant`: how many patches it can fill
@@ -103,6 +105,10 @@ impl Facet {
                     lobe: [
                         reflectance.side_lobe(dirs, t.material, normal),
                         reflectance.side_lobe(dirs, t.material, -normal),
+                    ],
+                    sums: [
+                        reflectance.side_sums(t.material, normal),
+                        reflectance.side_sums(t.material, -normal),
                     ],
                     group: None,
                 }
@@ -364,17 +370,32 @@ impl Transport<'_> {
     /// `PowerCalc` factors for the current normalisation.
     #[must_use]
     pub fn make_hit(&self, tri: u32, point: Vec3, travel: Vec3, power: DVec3) -> Hit {
-        self.make_hit_part(tri, point, travel, power, true)
+        self.hit_at(tri, point, travel, None, power, true)
     }
 
-    /// [`Self::make_hit`]; without `specular`, the hit sends its diffuse light alone (its
-    /// specular factor zero, the lobe sum of the exact normalisation not computed).
+    /// [`Self::make_hit`] of light that travelled along direction `dir` of the set, its lobe
+    /// sum read from the kept ones ([`Reflectance::side_sums`]); without `specular`, the hit
+    /// sends its diffuse light alone (its specular factor zero, no lobe sum needed).
     #[must_use]
     pub(crate) fn make_hit_part(
         &self,
         tri: u32,
         point: Vec3,
+        dir: usize,
+        power: DVec3,
+        specular: bool,
+    ) -> Hit {
+        self.hit_at(tri, point, self.dirs.get(dir), Some(dir), power, specular)
+    }
+
+    /// The body of [`Self::make_hit`] and [`Self::make_hit_part`]; `dir`: the direction of the
+    /// set that `travel` is, where the kept lobe sums may be read.
+    fn hit_at(
+        &self,
+        tri: u32,
+        point: Vec3,
         travel: Vec3,
+        dir: Option<usize>,
         power: DVec3,
         specular: bool,
     ) -> Hit {
@@ -384,14 +405,23 @@ impl Transport<'_> {
         let r = mirror(travel, m);
         let diffuse_sum = f.diffuse_sum[back as usize];
         let scales = if specular {
-            self.reflectance.scales(
-                self.dirs.as_slice(),
+            let dirs = self.dirs.as_slice();
+            let exact_sum = || match dir {
+                Some(d) => {
+                    self.reflectance
+                        .specular_sum(dirs, f.material, f.sums[back as usize], d, r)
+                }
+                None => lobe_sum(dirs, r, self.reflectance.surface(f.material).ns),
+            };
+            self.reflectance.scales_with(
+                dirs,
                 f.material,
                 power,
                 m,
                 r,
                 diffuse_sum,
                 self.reflectance.lobe_factors(f.lobe[back as usize]),
+                exact_sum,
             )
         } else {
             Scales {
@@ -938,4 +968,41 @@ pub struct Scratch {
     pub hits: Vec<Hit>,
     /// Arrivals of the next generation.
     pub bins: HitBins,
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::{scenes, SolveOptions, Solver};
+
+    /// The hits made from kept lobe sums (filled on first use, read afterwards) carry the
+    /// factors of hits whose sums are computed each time, bit for bit.
+    #[test]
+    fn hits_with_kept_lobe_sums_send_what_computed_sums_send() {
+        let options = SolveOptions {
+            directions: 48,
+            sexels: 2,
+            max_depth: 2,
+            ..SolveOptions::default()
+        };
+        let solver = Solver::new(&scenes::cornell_glossy(), options).unwrap();
+        let tr = solver.transport();
+        let mut glossy = 0;
+        for _pass in 0..2 {
+            for (tri, f) in tr.facets.iter().enumerate() {
+                let p = (f.triangle.v[0] + f.triangle.v[1] + f.triangle.v[2]) / 3.0;
+                for d in 0..tr.dirs.len() {
+                    let kept = tr.make_hit_part(tri as u32, p, d, glossy_power(), true);
+                    let computed = tr.make_hit(tri as u32, p, tr.dirs.get(d), glossy_power());
+                    assert_eq!(kept, computed, "triangle {tri}, direction {d}");
+                    glossy += usize::from(kept.scales.specular != glam::DVec3::ZERO);
+                }
+            }
+        }
+        assert!(glossy > 100, "{glossy} glossy hits");
+        assert!(solver.reflectance().sums_bytes() > 0);
+    }
+
+    fn glossy_power() -> glam::DVec3 {
+        glam::DVec3::new(0.7, 1.1, 0.3)
+    }
 }
