@@ -315,8 +315,9 @@ fn a_room_of_grouped_facets_keeps_its_books() {
 #[test]
 fn the_tables_of_a_solve_stay_within_the_light_fields_size() {
     // Issue 15: the light field and the tables made for speed (every beam's path, the faces'
-    // crossings) within twice the field. Scene 1 at these settings took 2.017 times before the
-    // paths were capped; runs beyond the cap are traced each time, the same light.
+    // crossings and cuts, the kept lobe sums) within twice the field. Scene 1 at these settings
+    // took 2.017 times before the paths were capped; runs beyond the cap are traced each time,
+    // the same light.
     let scene = scenes::scene1();
     let options = SolveOptions::default()
         .with_directions(48)
@@ -328,9 +329,11 @@ fn the_tables_of_a_solve_stay_within_the_light_fields_size() {
     let field = solver.field().bytes();
     let paths = solver.beam_paths().map_or(0, |p| p.bytes());
     let crossings = solver.transport().crossings.bytes();
+    let sums = solver.reflectance().sums_bytes();
     assert!(paths > field / 2, "the paths are kept: {paths} of {field}");
+    assert!(sums > 0, "scene 1 is glossy: its lobe sums are kept");
     assert!(
-        field + paths + crossings <= 2 * field,
-        "field {field}, paths {paths}, crossings {crossings}"
+        field + paths + crossings + sums <= 2 * field,
+        "field {field}, paths {paths}, crossings {crossings}, lobe sums {sums}"
     );
 }
