@@ -12,6 +12,7 @@
 //! = 192), and a face standing on that floor carries the spots on as its bounced light. Writes
 //! only through an [`Outlet`]; must not touch the budget beyond the tally.
 
+use crate::balance::fan::Fan;
 use crate::balance::{Arrival, Outlet, Transport};
 use crate::geometry::Ray;
 use crate::sampling::{cosine_direction, jittered};
@@ -71,12 +72,15 @@ impl Transport<'_> {
         let tri = sample.triangle;
         let n = self.facets[tri as usize].normal;
         let eps = 1e-5 * self.octree.leaf(sample.leaf).side();
+        // Every ray leaves the sample's point into the emitter's front hemisphere: its cell's
+        // triangles are tested as one fan ([`crate::balance::fan`]).
+        let fan = Fan::build(self, sample.leaf, sample.point, n, tri);
         shots.reserve(side * side);
         for i in 0..side * side {
             let (u, v) = jittered(i, side, sample.seed);
             let w = cosine_direction(n, u, v);
             let ray = Ray::new(sample.point, w);
-            shots.push(self.cast_ray(sample.leaf, tri, ray, eps, share));
+            shots.push(self.cast_ray(sample.leaf, tri, fan.as_ref(), ray, eps, share));
         }
     }
 
@@ -118,9 +122,17 @@ impl Transport<'_> {
     }
 
     /// One ray of [`Self::cast_sample`]: its first hit, within `leaf` (excluding the emitter
-    /// `tri`) or in the leaves it crosses.
-    fn cast_ray(&self, leaf: usize, tri: u32, ray: Ray, eps: f32, power: DVec3) -> Shot {
-        if let Some((t, hit)) = self.beam_intersect(leaf, &ray, eps, Some(tri)) {
+    /// `tri`; from `fan` where there is one) or in the leaves it crosses.
+    fn cast_ray(
+        &self,
+        leaf: usize,
+        tri: u32,
+        fan: Option<&Fan>,
+        ray: Ray,
+        eps: f32,
+        power: DVec3,
+    ) -> Shot {
+        if let Some((t, hit)) = self.fan_intersect(leaf, fan, &ray, eps, tri) {
             let point = ray.at(t);
             return Shot::Local(Arrival {
                 triangle: hit,

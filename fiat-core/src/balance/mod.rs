@@ -27,7 +27,7 @@ use glam::{DVec3, Vec3};
 use std::ops::Range;
 
 pub mod direction_run;
-mod fan;
+pub(crate) mod fan;
 pub mod hit_bins;
 mod propagate;
 pub use direction_run::{distribute_runs, run_dirs, DirectionRun};
@@ -366,6 +366,28 @@ impl Transport<'_> {
         best.map(|(t, pos)| (t, list[pos as usize]))
     }
 
+    /// [`Self::beam_intersect`] of `ray` (from the point `fan` was built for, in the hemisphere
+    /// it was built for) with parameter above `t_min`, excluding `exclude`: read from the fan,
+    /// or tested triangle by triangle where there is none.
+    #[inline]
+    pub(crate) fn fan_intersect(
+        &self,
+        leaf: usize,
+        fan: Option<&Fan>,
+        ray: &Ray,
+        t_min: f32,
+        exclude: u32,
+    ) -> Option<(f32, u32)> {
+        match fan {
+            Some(fan) if fan.is_empty() => None,
+            Some(fan) => {
+                let (t_exit, _) = self.octree.leaf(leaf).bounds.exit(ray);
+                fan.nearest(ray.dir, t_min, t_exit)
+            }
+            None => self.beam_intersect(leaf, ray, t_min, Some(exclude)),
+        }
+    }
+
     /// A hit of `power` travelling along `travel` at `point` on triangle `tri`, with the
     /// `PowerCalc` factors for the current normalisation.
     #[must_use]
@@ -574,15 +596,7 @@ impl Transport<'_> {
         let p = power_calc(&hit.scales, wd, ws);
         out.tally().reflected += p;
         let ray = Ray::new(hit.point, w);
-        let met = match &lobe.fan {
-            Some(fan) if fan.is_empty() => None,
-            Some(fan) => {
-                let (t_exit, _) = self.octree.leaf(leaf).bounds.exit(&ray);
-                fan.nearest(w, lobe.eps, t_exit)
-            }
-            None => self.beam_intersect(leaf, &ray, lobe.eps, Some(hit.triangle)),
-        };
-        match met {
+        match self.fan_intersect(leaf, lobe.fan.as_ref(), &ray, lobe.eps, hit.triangle) {
             Some((t, tri)) => {
                 out.tally().directions_written += 1;
                 let point = ray.at(t);
