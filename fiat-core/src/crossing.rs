@@ -107,6 +107,8 @@ impl FaceCrossings {
             }
         }
         cut_start.push(cuts.len() as u32);
+        // Grown by doubling: the memory estimate counts the cuts themselves.
+        cuts.shrink_to_fit();
         for (i, l) in octree.leaves().iter().enumerate() {
             if Face::ALL
                 .iter()
@@ -338,7 +340,9 @@ mod tests {
         let (octree, tris) = floor();
         let n = 4;
         let c = FaceCrossings::build(&octree, &tris, n);
-        assert!(c.bytes() <= FaceCrossings::estimate_bytes(octree.leaves().len(), n));
+        let estimate = FaceCrossings::estimate_bytes(octree.leaves().len(), n)
+            + FaceCrossings::estimate_cut_bytes(octree.face_triangle_count());
+        assert!(c.bytes() <= estimate, "{} > {estimate}", c.bytes());
         // The floor is horizontal: it meets no face normal to y away from y = 0.3, and no
         // leaf's top or bottom face lies at 0.3 (the cells split at multiples of 1/4 of a
         // root cube wider than the room).

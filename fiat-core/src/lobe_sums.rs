@@ -65,6 +65,13 @@ impl LobeSums {
         block
     }
 
+    /// Frees the storage the blocks' growth left beyond them (the memory estimate counts the
+    /// blocks themselves): called once every side is added.
+    pub fn shrink_to_fit(&mut self) {
+        self.sums.shrink_to_fit();
+        self.block_of.shrink_to_fit();
+    }
+
     /// The sum of `block` for incoming direction `dir`: the one kept, or `compute()`'s, kept.
     #[inline]
     pub fn get_or_compute(&self, block: u32, dir: usize, compute: impl FnOnce() -> f64) -> f64 {
@@ -119,6 +126,7 @@ mod tests {
         assert_eq!(t.get_or_compute(a, 2, || f(0.0)), 0.0);
         assert_eq!(t.get_or_compute(c, 3, || f(7.0)), 7.0);
         assert_eq!(calls.get(), 3);
+        t.shrink_to_fit();
         assert!(t.bytes() <= LobeSums::estimate_bytes(3, 4));
         assert_eq!(t.clone().get_or_compute(c, 3, || f(1.0)), 7.0);
     }

@@ -299,6 +299,13 @@ impl Reflectance {
         self.sums.bytes()
     }
 
+    /// Frees the slack the tables of [`Self::side_lobe`] and [`Self::side_sums`] grew with:
+    /// called once every side is added ([`crate::kernel::Facet::prepare`]).
+    pub fn shrink_to_fit(&mut self) {
+        self.lobes.shrink_to_fit();
+        self.sums.shrink_to_fit();
+    }
+
     /// The id of the reciprocal lobe factors of `material` on a side with unit normal `m`,
     /// computed on first use and shared by every side with the same normal and exponent; or
     /// [`NO_LOBE`] where none are needed (not `Conserving`, or the material is not glossy).

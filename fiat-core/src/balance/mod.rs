@@ -84,7 +84,7 @@ impl Facet {
         reflectance: &mut Reflectance,
     ) -> Vec<Facet> {
         let one = crate::reflectance::Exponent::new(1.0);
-        scene
+        let facets = scene
             .triangles
             .iter()
             .map(|t| {
@@ -113,7 +113,9 @@ impl Facet {
                     group: None,
                 }
             })
-            .collect()
+            .collect();
+        reflectance.shrink_to_fit();
+        facets
     }
 }
 
