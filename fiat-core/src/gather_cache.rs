@@ -10,6 +10,10 @@
 //! shades that point: its value depends only on where it is and on the light, never on the
 //! view or the order, so an image is the same on any number of threads.
 //!
+//! A second set of the same lattices keeps the direct irradiance of the surfaces the gather
+//! rays meet, so that a lattice point's 256 rays interpolate it at their hits instead of each
+//! evaluating the emitters.
+//!
 //! Owns the lattices and their filling; the gather itself is handed in by the caller
 //! (`crate::shade`), so this module knows nothing of cameras, fields or rays.
 
@@ -26,10 +30,15 @@ pub const MAX_CACHE_POINTS: usize = 1 << 22;
 /// along the rays the first view asked for ([`crate::ShadeOptions::cache_rays`]); a view of the
 /// same light that asks for another count gathers its pixels itself, as
 /// [`crate::shade::Gather::Final`] does, so the memory is that of one set (what
-/// [`bytes_bound`] counts). Reading it takes no lock.
+/// [`bytes_bound`] counts, with the second set below). Reading it takes no lock.
+///
+/// A second set of the same lattices holds the direct irradiance of the surfaces the gather
+/// rays meet ([`GatherCache::direct_lattices`]): a lattice point's rays read the light their
+/// diffuse hits reflect from it, interpolated, instead of evaluating the emitters once a ray.
 #[derive(Debug, Default)]
 pub struct GatherCache {
     set: OnceLock<Lattices>,
+    direct: OnceLock<Lattices>,
 }
 
 impl GatherCache {
@@ -40,10 +49,22 @@ impl GatherCache {
         (set.rays == rays).then_some(set)
     }
 
+    /// The lattices of direct irradiance (light straight from the emitters and directional
+    /// lights, through shadow rays), made (empty) on first use; their `rays` are unused (0).
+    pub(crate) fn direct_lattices(&self, tr: &Transport<'_>) -> &Lattices {
+        self.direct.get_or_init(|| Lattices::new(tr, 0))
+    }
+
     /// Lattice points gathered so far, and the bytes the lattices hold.
     #[must_use]
     pub fn filled(&self) -> (usize, usize) {
         self.set.get().map_or((0, 0), Lattices::filled)
+    }
+
+    /// Points of the direct-light lattices evaluated so far, and the bytes they hold.
+    #[must_use]
+    pub fn direct_filled(&self) -> (usize, usize) {
+        self.direct.get().map_or((0, 0), Lattices::filled)
     }
 }
 
@@ -103,7 +124,8 @@ fn lattice_cuts<'t>(
 /// The most bytes the lattices of one light can take for `scene` solved to `max_depth` with
 /// `sexels` a side, before the octree is built (for [`crate::limits::MemoryPlan`]): the
 /// spacing of a leaf at `max_depth` of a root cube the scene's extent wide, which no octree's
-/// deepest leaf is finer than, and both sides of every triangle.
+/// deepest leaf is finer than, and both sides of every triangle, for both sets (the gathered
+/// irradiance and the direct irradiance at the gather rays' hits).
 #[must_use]
 pub fn bytes_bound(scene: &crate::Scene, max_depth: u32, sexels: usize) -> u64 {
     let triangles: Vec<Triangle> = scene.triangles.iter().map(|t| t.triangle).collect();
@@ -123,7 +145,7 @@ pub fn bytes_bound(scene: &crate::Scene, max_depth: u32, sexels: usize) -> u64 {
     let most = finest.min((MAX_CACHE_POINTS as u64).max(coarsest));
     let cell = std::mem::size_of::<OnceLock<[f32; 3]>>() as u64;
     let side = std::mem::size_of::<OnceLock<Side>>() as u64;
-    most * cell + 2 * side * triangles.len() as u64
+    2 * (most * cell + 2 * side * triangles.len() as u64)
 }
 
 impl Lattices {

@@ -96,6 +96,8 @@ pub struct Octree {
     fingerprint: u64,
     /// The hierarchies of the leaves that hold many triangles ([`Octree::bvh`]).
     bvh: LeafBvhs,
+    /// One hierarchy over every triangle, as if the root were a leaf ([`Octree::scene_bvh`]).
+    scene_bvh: LeafBvhs,
 }
 
 /// The node on the other side of a leaf's face: the leaf there when it is at least as large,
@@ -140,6 +142,7 @@ impl Octree {
             across: Vec::new(),
             fingerprint: 0,
             bvh: LeafBvhs::default(),
+            scene_bvh: LeafBvhs::default(),
         };
         let full = 1u32 << max_depth;
         let all: Vec<u32> = (0..triangles.len() as u32).collect();
@@ -194,6 +197,8 @@ impl Octree {
             (0..tree.leaves.len()).map(|i| (tree.leaves[i].bounds, tree.leaf_triangles(i))),
             triangles,
         );
+        let all: Vec<u32> = (0..triangles.len() as u32).collect();
+        tree.scene_bvh = LeafBvhs::build([(tree.root, &all[..])], triangles);
         Ok(tree)
     }
 
@@ -358,6 +363,16 @@ impl Octree {
     #[must_use]
     pub fn bvh(&self) -> &LeafBvhs {
         &self.bvh
+    }
+
+    /// One bounding volume hierarchy over all the triangles (its "leaf" 0 is the root cube,
+    /// its positions the triangles' indices), for rays that cross many leaves: shading's
+    /// gather rays. Without a hierarchy ([`LeafBvhs::has`] false) when the scene has at most
+    /// [`crate::leaf_bvh::BVH_ABOVE`] triangles: the plain loop over them is as fast.
+    #[inline]
+    #[must_use]
+    pub fn scene_bvh(&self) -> &LeafBvhs {
+        &self.scene_bvh
     }
 
     /// Indices of the triangles that overlap leaf `i`, ascending (each leaf's list is its

@@ -22,7 +22,7 @@ use crate::reflectance::mirror;
 use crate::sampling::{cosine_direction, jittered, lobe_direction, mix, JitterCell};
 use crate::surface::SurfaceLight;
 use glam::{DVec3, Vec3};
-use std::collections::HashMap;
+use rustc_hash::FxHashMap as HashMap;
 use std::f64::consts::PI;
 use std::sync::Arc;
 
@@ -165,9 +165,13 @@ pub enum Gather {
     /// spacing on every triangle ([`ShadeOptions::cache_rays`] rays a point) and interpolated
     /// between ([`crate::gather_cache`]), for the diffuse part of the reflection; a glossy
     /// surface's lobe, which depends on the eye, gathered per pixel along the lobe's rays
-    /// alone; direct light exact per eye ray as always. Every view after the first reads the
-    /// lattice back: a tenth of the final gather's cost a view or less, and no grain, at the
-    /// price of the lattice's resolution. The default.
+    /// alone; direct light exact per eye ray as always. The gather rays' diffuse hits read
+    /// the direct light they reflect from a second lattice of the same spacing, of exact
+    /// stratified direct light (one evaluation a lattice point instead of one a ray): light
+    /// that has bounced once, blurred by at most a lattice spacing where a shadow's edge
+    /// crosses the hit's triangle. Every view after the first reads the lattices back: a tenth
+    /// of the final gather's cost a view or less, and no grain, at the price of the lattice's
+    /// resolution. The default.
     #[default]
     Cached,
 }
@@ -477,6 +481,40 @@ fn march(
     }
 }
 
+/// The leaf that lists `tri` and holds `point`, where a ray travelling along `dir` meets the
+/// triangle: `hint` if it does, else the leaf behind the point (the one the ray comes from, on
+/// a leaf's side), else the one ahead. `None` where rounding puts the point in no leaf that
+/// lists the triangle.
+fn hit_leaf(
+    tr: &Transport<'_>,
+    point: Vec3,
+    dir: Vec3,
+    tri: u32,
+    hint: Option<usize>,
+) -> Option<usize> {
+    let holds = |l: usize| tr.octree.leaf_holds(l, tri);
+    hint.filter(|&l| tr.octree.leaf(l).bounds.contains(point) && holds(l))
+        .or_else(|| Some(tr.octree.locate(point, -dir)).filter(|&l| holds(l)))
+        .or_else(|| Some(tr.octree.locate(point, dir)).filter(|&l| holds(l)))
+}
+
+/// The first triangle `ray` meets from its origin in `leaf` (on triangle `skip`, which it
+/// leaves and cannot meet again): (t, leaf, triangle). The scene's hierarchy finds the
+/// triangle ([`Transport::scene_intersect`]), the leaf is located at the hit; where rounding
+/// puts the hit in no leaf that lists its triangle, the octree is marched instead.
+fn first_hit(
+    tr: &Transport<'_>,
+    leaf: usize,
+    ray: Ray,
+    skip: Option<u32>,
+) -> Option<(f32, usize, u32)> {
+    let (t, tri) = tr.scene_intersect(&ray, 0.0, skip)?;
+    match hit_leaf(tr, ray.at(t), ray.dir, tri, None) {
+        Some(at) => Some((t, at, tri)),
+        None => march(tr, leaf, ray, 0.0, 0.0, skip),
+    }
+}
+
 /// A visible point: where an eye ray first meets the scene.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Visible {
@@ -699,7 +737,7 @@ fn gather(
             );
             // A glossy surface's lobe depends on the eye: gathered here, along its rays alone.
             let specular = if s.is_glossy() {
-                final_gather(view, v, ms, grid, GatherRays::Lobe).0
+                final_gather(view, v, ms, grid, GatherRays::Lobe, HitDirect::Lattice).0
             } else {
                 DVec3::ZERO
             };
@@ -707,7 +745,12 @@ fn gather(
         }
     }
     if matches!(options.gather, Gather::Final | Gather::Cached) && split {
-        let (l, e) = final_gather(view, v, ms, grid, GatherRays::Both);
+        let hits = if options.gather == Gather::Cached {
+            HitDirect::Lattice
+        } else {
+            HitDirect::Sampled
+        };
+        let (l, e) = final_gather(view, v, ms, grid, GatherRays::Both, hits);
         let (ld, ed) =
             view.direct
                 .reflected_share(tr, leaf, v.triangle, v.point, ms, v.to_eye, grid.strata());
@@ -862,7 +905,7 @@ fn intra_bins(
 /// only ([`intra_bins`] summed): what a final gather's hits read without searching the bins.
 fn intra_irradiance(view: &LightView<'_>) -> HashMap<(u32, u32, bool), DVec3> {
     let split = view.first.is_some();
-    let mut out = HashMap::new();
+    let mut out = HashMap::default();
     let mut last = None;
     for &(leaf, k) in view.field.intra.keys() {
         if last == Some((leaf, k.triangle, k.back)) {
@@ -890,6 +933,7 @@ fn final_gather(
     m: Vec3,
     grid: GatherGrid,
     rays: GatherRays,
+    hits: HitDirect,
 ) -> (DVec3, DVec3) {
     let tr = &view.transport;
     let facet = &tr.facets[v.triangle as usize];
@@ -923,8 +967,7 @@ fn final_gather(
         // ray however near is a hit. (Skipping every triangle nearer than 1e-5 of the cell let
         // the rays of a point 2 um from a concave edge pass the adjacent wall and leave a closed
         // cube: that point read 1.81 of the furnace's 2.)
-        let Some((t, leaf, tri)) = march(tr, v.leaf as usize, ray, 0.0, 0.0, Some(v.triangle))
-        else {
+        let Some((t, leaf, tri)) = first_hit(tr, v.leaf as usize, ray, Some(v.triangle)) else {
             return DVec3::ZERO;
         };
         let hit = Visible {
@@ -946,15 +989,21 @@ fn final_gather(
         let n = view
             .normals
             .facing(tri, &facet.triangle, facet.normal, hit.point, hit.to_eye);
+        let direct = match hits {
+            HitDirect::Lattice => lattice_direct(view, tri, !front, hit.point),
+            HitDirect::Sampled => None,
+        };
+        let direct = direct.unwrap_or_else(|| {
+            view.direct
+                .irradiance_sampled(tr, leaf, tri, hit.point, n, mix(seed ^ i as u64))
+        });
         let e = view.surface.irradiance(hit.leaf, tri, !front, hit.point)
             + view
                 .intra_irradiance
                 .get(&(hit.leaf, tri, !front))
                 .copied()
                 .unwrap_or_default()
-            + view
-                .direct
-                .irradiance_sampled(tr, leaf, tri, hit.point, n, mix(seed ^ i as u64));
+            + direct;
         hs.kd / PI * e
     };
     let (mut radiance, mut irradiance) = (DVec3::ZERO, DVec3::ZERO);
@@ -1060,8 +1109,67 @@ fn cached_gather_mean(
         let mq = view
             .normals
             .facing(v.triangle, &facet.triangle, facet.normal, q, m);
-        Some(final_gather(view, &at, mq, grid, GatherRays::Cosine).1).filter(|e| !e.is_nan())
+        Some(final_gather(view, &at, mq, grid, GatherRays::Cosine, HitDirect::Lattice).1)
+            .filter(|e| !e.is_nan())
     })
+}
+
+/// The direct irradiance at `p` on side `back` of the diffuse triangle `tri`, interpolated
+/// from the direct-light lattice of that side ([`GatherCache::direct_lattices`]): each lattice
+/// point holds the exact stratified direct light there ([`DirectLight::reflected`], with its
+/// own shading normal), evaluated on first use. `None` where a lattice point lies in no leaf
+/// that lists the triangle (the caller then samples the emitters itself).
+fn lattice_direct(view: &LightView<'_>, tri: u32, back: bool, p: Vec3) -> Option<DVec3> {
+    let tr = &view.transport;
+    let facet = &tr.facets[tri as usize];
+    let m = if back { -facet.normal } else { facet.normal };
+    let lattices = view.cache.direct_lattices(tr);
+    lattices.mean_irradiance(&facet.triangle, tri, back, &[p], |q| {
+        let leaf = [-m, m]
+            .into_iter()
+            .map(|d| tr.octree.locate(q, d))
+            .find(|&l| tr.octree.leaf_holds(l, tri))?;
+        if inside_something(tr, leaf, tri, q, m) {
+            return None;
+        }
+        let mq = view
+            .normals
+            .facing(tri, &facet.triangle, facet.normal, q, m);
+        Some(view.direct.reflected(tr, leaf, tri, q, mq, m).1)
+    })
+}
+
+/// Cosine rays per side of the grid that [`inside_something`] casts: 9 rays.
+const INSIDE_RAYS_SIDE: usize = 3;
+
+/// Whether the point `p` on side `m` of `tri` (in `leaf`) seems to lie inside something (a
+/// floor's lattice point under a block standing on it): one of [`INSIDE_RAYS_SIDE`]^2 cosine
+/// rays (a fixed grid) meets the back of a surface, which no ray from a point in a room of
+/// surfaces facing in does. Its direct light would be the shadow's inside the block, and
+/// interpolated it would darken the floor's strip beside the block that the block's sides
+/// see most; such a point has no value, and the hits near it sample the emitters themselves.
+fn inside_something(tr: &Transport<'_>, leaf: usize, tri: u32, p: Vec3, m: Vec3) -> bool {
+    let n = INSIDE_RAYS_SIDE;
+    (0..n * n).any(|i| {
+        let (a, b) = (
+            ((i % n) as f32 + 0.5) / n as f32,
+            ((i / n) as f32 + 0.5) / n as f32,
+        );
+        let w = cosine_direction(m, a, b);
+        first_hit(tr, leaf, Ray::new(p, w), Some(tri))
+            .is_some_and(|(_, _, hit)| tr.facets[hit as usize].normal.dot(w) > 0.0)
+    })
+}
+
+/// How [`final_gather`]'s rays take the direct light their diffuse hits reflect.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum HitDirect {
+    /// Each ray samples one point of each emitter at its hit, with a shadow ray
+    /// ([`DirectLight::irradiance_sampled`]): unbiased ([`Gather::Final`]).
+    Sampled,
+    /// Read from the direct-light lattice of the hit's triangle ([`lattice_direct`]), where
+    /// there is one: what [`Gather::Cached`] keeps, made once per scene and light.
+    Lattice,
 }
 
 /// A lattice point more than one in this many of whose gather rays meet the back of a surface
@@ -1320,12 +1428,7 @@ impl Shader {
             }
             *slot = hit.and_then(|(t, tri)| {
                 let point = ray.at(t);
-                let holds = |l: usize| tr.octree.leaf_holds(l, tri);
-                let leaf = last
-                    .filter(|&l| tr.octree.leaf(l).bounds.contains(point) && holds(l))
-                    .or_else(|| Some(tr.octree.locate(point, -ray.dir)).filter(|&l| holds(l)))
-                    .or_else(|| Some(tr.octree.locate(point, ray.dir)).filter(|&l| holds(l)));
-                match leaf {
+                match hit_leaf(tr, point, ray.dir, tri, last) {
                     Some(leaf) => {
                         last = Some(leaf);
                         Some(Visible {
@@ -1807,6 +1910,134 @@ mod shared_pixel_tests {
                 scene.name
             );
             assert!(worst < 1e-3, "{}: worst pixel {worst}", scene.name);
+        }
+    }
+}
+
+#[cfg(test)]
+mod first_hit_tests {
+    use super::*;
+    use crate::{scenes, SolveOptions, Solver};
+
+    /// Gather rays from points of every triangle, in cosine directions about both of its
+    /// sides: the scene's hierarchy and the leaf located at its hit give the triangle, leaf
+    /// and distance the octree's march gives. Scene 2 has too few triangles for a hierarchy
+    /// (the plain loop), the Cornell box and scene 1 have one.
+    #[test]
+    fn the_scene_hierarchy_meets_what_the_march_meets() {
+        for scene in [scenes::scene2(), scenes::cornell_box(), scenes::scene1()] {
+            let options = SolveOptions::default().with_max_depth(4).with_sexels(2);
+            let solver = Solver::new(&scene, options).unwrap();
+            let tr = solver.transport();
+            let has = tr.octree.scene_bvh().has(0);
+            assert_eq!(has, tr.facets.len() > crate::leaf_bvh::BVH_ABOVE);
+            let (mut rays, mut met, mut differ) = (0usize, 0usize, Vec::new());
+            let size = tr.octree.root().size().max_element();
+            for leaf in 0..tr.octree.leaves().len() {
+                let bounds = tr.octree.leaf(leaf).bounds;
+                for &tri in tr.octree.leaf_triangles(leaf) {
+                    let f = &tr.facets[tri as usize];
+                    let v = f.triangle.v;
+                    for (i, (a, b)) in [(0.3f32, 0.2f32), (0.1, 0.7), (0.6, 0.3)]
+                        .into_iter()
+                        .enumerate()
+                    {
+                        let p = v[0] + (v[1] - v[0]) * a + (v[2] - v[0]) * b;
+                        if !bounds.contains(p) {
+                            continue;
+                        }
+                        for (side, m) in [f.normal, -f.normal].into_iter().enumerate() {
+                            for k in 0..8u64 {
+                                let seed = mix(u64::from(tri) << 12
+                                    | (i as u64) << 8
+                                    | (side as u64) << 5
+                                    | k);
+                                let (a, b) = (
+                                    crate::sampling::unit(seed),
+                                    crate::sampling::unit(mix(seed)),
+                                );
+                                let ray = Ray::new(p, cosine_direction(m, a, b));
+                                let ours = first_hit(&tr, leaf, ray, Some(tri));
+                                let theirs = march(&tr, leaf, ray, 0.0, 0.0, Some(tri));
+                                rays += 1;
+                                met += usize::from(theirs.is_some());
+                                let same = match (ours, theirs) {
+                                    (Some((t, l, a)), Some((u, j, b))) => {
+                                        a == b && l == j && (t - u).abs() <= 1e-5 * size
+                                    }
+                                    (None, None) => true,
+                                    _ => false,
+                                };
+                                if !same {
+                                    differ.push((leaf, tri, ray, ours, theirs));
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+            let name = &scene.name;
+            println!("{name}: {rays} rays, {met} met, hierarchy {has}");
+            assert!(
+                rays > 500 && met > rays / 4,
+                "{name}: {rays} rays, {met} met"
+            );
+            assert!(
+                differ.is_empty(),
+                "{name}: {} of {rays} differ: {:?}",
+                differ.len(),
+                &differ[..differ.len().min(4)]
+            );
+        }
+    }
+}
+
+#[cfg(test)]
+mod lattice_direct_tests {
+    use super::*;
+    use crate::{scenes, SolveOptions, Solver};
+
+    /// The direct light a gather ray's diffuse hit reads from its triangle's lattice is the
+    /// exact stratified direct light ([`DirectLight::reflected`]) interpolated: on scene 2
+    /// (every emitter wholly seen, the light smooth) within 0.2% of it in the mean at random
+    /// points of both sides of every diffuse triangle; on the Cornell box (the blocks'
+    /// shadows, interpolated across a lattice spacing) within 1% (measured: 0.07% and 0.3%).
+    #[test]
+    fn the_hits_direct_light_is_the_exact_one_interpolated() {
+        for (scene, mean_at_most) in [(scenes::scene2(), 0.002), (scenes::cornell_box(), 0.01)] {
+            let options = SolveOptions::default().with_max_depth(3).with_sexels(3);
+            let solver = Solver::new(&scene, options).unwrap();
+            let view = solver.light_view();
+            let tr = &view.transport;
+            let (mut n, mut sum, mut total) = (0usize, 0.0f64, 0.0f64);
+            for (tri, f) in tr.facets.iter().enumerate() {
+                let s = tr.reflectance.surface(f.material);
+                if s.is_glossy() || s.ke.max_element() > 0.0 {
+                    continue;
+                }
+                for back in [false, true] {
+                    let m = if back { -f.normal } else { f.normal };
+                    for k in 0..64u64 {
+                        let z = mix((tri as u64) << 8 | u64::from(back) << 7 | k);
+                        let (a, b) = (crate::sampling::unit(z), crate::sampling::unit(mix(z)));
+                        let p = crate::sampling::triangle_point(&f.triangle.v, a, b);
+                        let Some(leaf) = hit_leaf(tr, p, -m, tri as u32, None) else {
+                            continue;
+                        };
+                        let exact = view.direct.reflected(tr, leaf, tri as u32, p, m, m).1;
+                        let Some(read) = lattice_direct(&view, tri as u32, back, p) else {
+                            continue;
+                        };
+                        n += 1;
+                        sum += (read - exact).abs().element_sum();
+                        total += exact.element_sum();
+                    }
+                }
+            }
+            let mean = sum / total;
+            println!("{}: {n} points, mean relative error {mean:.2e}", scene.name);
+            assert!(n > 300 && total > 0.0, "{}: {n} points", scene.name);
+            assert!(mean < mean_at_most, "{}: mean error {mean}", scene.name);
         }
     }
 }

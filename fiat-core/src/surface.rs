@@ -19,7 +19,7 @@
 use crate::balance::{BeamAt, Transport};
 use crate::wire::{Reader, WireError, Writer};
 use glam::{DVec3, Vec3};
-use std::collections::HashMap;
+use rustc_hash::FxHashMap as HashMap;
 
 /// The texel grid of one side of one plane within one leaf (the coplanar triangles of the leaf
 /// together, so that a quad's diagonal is no edge): `res x res` texels over the bounding

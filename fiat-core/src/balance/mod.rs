@@ -335,22 +335,8 @@ impl Transport<'_> {
         let (t_exit, _) = self.octree.leaf(leaf).bounds.exit(ray);
         let list = self.octree.leaf_triangles(leaf);
         // The test of one triangle against the ray up to `t_max`, by its position in the list.
-        let test = |pos: u32, t_max: f32| {
-            let tri = list[pos as usize];
-            if Some(tri) == exclude {
-                return None;
-            }
-            let f = &self.facets[tri as usize];
-            // Plane pre-test: skip triangles whose plane the ray crosses clearly outside the
-            // interval (the slack covers the difference from the watertight test's t).
-            let denom = f.normal.dot(ray.dir);
-            let t_plane = (f.plane_offset - f.normal.dot(ray.origin)) / denom;
-            let slack = 1e-4 * t_max + 1e-6;
-            if !(t_plane > t_min - slack && t_plane <= t_max + slack) {
-                return None;
-            }
-            f.triangle.intersect(ray, t_min, t_max)
-        };
+        let hit = self.triangle_test(ray, t_min, exclude);
+        let test = |pos: u32, t_max: f32| hit(list[pos as usize], t_max);
         let bvh = self.octree.bvh();
         let best = if bvh.has(leaf) {
             bvh.nearest(leaf, ray, t_exit, test)
@@ -366,6 +352,60 @@ impl Transport<'_> {
             best
         };
         best.map(|(t, pos)| (t, list[pos as usize]))
+    }
+
+    /// The nearest triangle of the whole scene that `ray` meets with parameter above `t_min`
+    /// (inside the root cube), skipping `exclude`: [`Self::beam_intersect`]'s test over the
+    /// scene's hierarchy ([`Octree::scene_bvh`]) instead of leaf by leaf. The leaf is not
+    /// known: a caller that needs it locates the hit point.
+    #[must_use]
+    pub fn scene_intersect(
+        &self,
+        ray: &Ray,
+        t_min: f32,
+        exclude: Option<u32>,
+    ) -> Option<(f32, u32)> {
+        let (t_exit, _) = self.octree.root().exit(ray);
+        let hit = self.triangle_test(ray, t_min, exclude);
+        let bvh = self.octree.scene_bvh();
+        if bvh.has(0) {
+            return bvh.nearest(0, ray, t_exit, hit);
+        }
+        let mut best: Option<(f32, u32)> = None;
+        let mut t_max = t_exit;
+        for tri in 0..self.facets.len() as u32 {
+            if let Some(t) = hit(tri, t_max) {
+                best = Some((t, tri));
+                t_max = t;
+            }
+        }
+        best
+    }
+
+    /// The test of triangle `tri` against `ray` with parameter in `(t_min, t_max]`, skipping
+    /// `exclude`: a plane pre-test, then the watertight test.
+    #[inline(always)]
+    fn triangle_test<'r>(
+        &'r self,
+        ray: &'r Ray,
+        t_min: f32,
+        exclude: Option<u32>,
+    ) -> impl Fn(u32, f32) -> Option<f32> + 'r {
+        move |tri: u32, t_max: f32| {
+            if Some(tri) == exclude {
+                return None;
+            }
+            let f = &self.facets[tri as usize];
+            // Plane pre-test: skip triangles whose plane the ray crosses clearly outside the
+            // interval (the slack covers the difference from the watertight test's t).
+            let denom = f.normal.dot(ray.dir);
+            let t_plane = (f.plane_offset - f.normal.dot(ray.origin)) / denom;
+            let slack = 1e-4 * t_max + 1e-6;
+            if !(t_plane > t_min - slack && t_plane <= t_max + slack) {
+                return None;
+            }
+            f.triangle.intersect(ray, t_min, t_max)
+        }
     }
 
     /// [`Self::beam_intersect`] of `ray` (from the point `fan` was built for, in the hemisphere
