@@ -79,9 +79,10 @@ struct Args {
     #[arg(long, default_value_t = 2.0, value_parser = percent)]
     reference_error: f64,
     /// Views the reference renders, spread evenly along the path (1..=10000, at most
-    /// --views); its time for all the views is their mean times --views.
-    #[arg(long, default_value_t = 5, value_parser = views)]
-    reference_views: u32,
+    /// --views; default 5, or --views where fewer); its time for all the views is their mean
+    /// times --views.
+    #[arg(long, value_parser = views)]
+    reference_views: Option<u32>,
     #[command(flatten)]
     solve: SolveArgs,
 }
@@ -175,12 +176,11 @@ fn animation(
 fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
     let start = Instant::now();
     outputs::check_folder(&args.out, "--out")?;
-    if args.reference_views > args.views {
-        return Err(format!(
-            "--reference-views {} is more than --views {}",
-            args.reference_views, args.views
-        )
-        .into());
+    match args.reference_views {
+        Some(n) if n > args.views => {
+            return Err(format!("--reference-views {n} is more than --views {}", args.views).into())
+        }
+        _ => {}
     }
     let mut scene = fiat::io::scene_by_name_or_file(&args.scene)?;
     args.solve.apply_normals(&mut scene);
@@ -294,6 +294,13 @@ fn run(args: Args) -> Result<(), Box<dyn std::error::Error>> {
             bytes as f64 / 1e6
         );
     }
+    let (points, bytes) = view.gather_cache().direct_filled();
+    if points > 0 {
+        println!(
+            "  direct-light lattice at the gather rays' hits: {points} points, {:.2} MB held",
+            bytes as f64 / 1e6
+        );
+    }
     println!(
         "  all views {views_s:.3} s; solve and views {:.3} s",
         solve_s + views_s
@@ -339,9 +346,10 @@ fn reference(
         samples_per_half: per_half,
         ..options
     };
-    let step = cameras.len() / args.reference_views as usize;
+    let reference_views = args.reference_views.unwrap_or(5).min(args.views);
+    let step = cameras.len() / reference_views as usize;
     let mut seconds = Vec::new();
-    for k in 0..args.reference_views as usize {
+    for k in 0..reference_views as usize {
         let camera = &cameras[k * step];
         let t0 = Instant::now();
         let img = pool.install(|| tracer.render(camera, options))?;
@@ -359,7 +367,7 @@ fn reference(
     println!(
         "  reference: a view {:.4} s (median of {}), {} views {:.3} s at that rate",
         median(seconds),
-        args.reference_views,
+        reference_views,
         cameras.len(),
         mean * cameras.len() as f64
     );

@@ -68,6 +68,7 @@ fn frames_an_animation_and_the_first_view_is_the_scene_camera_s() {
         "a view: eye rays",
         "the first view",
         "gather lattice:",
+        "direct-light lattice at the gather rays' hits:",
         "reference: a view",
     ] {
         assert!(stdout.contains(line), "`{line}` missing from:\n{stdout}");
@@ -102,6 +103,21 @@ fn frames_an_animation_and_the_first_view_is_the_scene_camera_s() {
         String::from_utf8_lossy(&rendered.stderr)
     );
     assert_eq!(pixels(&png), frames[0]);
+}
+
+/// One view and no `--reference`: the reference's default count of views (5) is not held
+/// against `--views`.
+#[test]
+fn one_view_runs_without_the_reference_flags() {
+    let dir = temp_dir("walkthrough-one");
+    let out = dir.join("frames");
+    let mut args = SMALL.to_vec();
+    args.extend(["--views", "1", "--no-frames", "--out", out.to_str().unwrap()]);
+    let run = walkthrough(&args);
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(run.status.success(), "{stdout}\n{stderr}");
+    assert!(out.join("walkthrough.png").is_file(), "{stdout}");
 }
 
 #[test]
