@@ -198,7 +198,8 @@ agrees_with_serial!(rayon_reduce_agrees_with_serial, |t| {
 #[test]
 fn parallel_shading_gives_the_serial_image() {
     let scene = scenes::scene2();
-    let mut solver = Solver::new(&scene, options("scene2", Normalisation::Exact)).unwrap();
+    let solve_options = options("scene2", Normalisation::Exact);
+    let mut solver = Solver::new(&scene, solve_options).unwrap();
     solver.solve();
     let camera = Camera {
         width: 37,
@@ -260,6 +261,27 @@ fn parallel_shading_gives_the_serial_image() {
     let mut lub = shader.new_lub();
     parallel::shading::shade_rayon(&shader, &view, &mut lub, &pool);
     assert_eq!(lub, serial, "rayon");
+    // Lattices gathered ahead by the threads (a light not shaded yet: a second solve of the
+    // same scene, whose lattices are empty) give the serial image too.
+    for threads in [0, 2, 3] {
+        let mut fresh = Solver::new(&scene, solve_options).unwrap();
+        fresh.solve();
+        let view = fresh.light_view();
+        let missing = shader.missing_lattice_points(&view, 0, 1).len();
+        assert!(missing > 10, "x{threads}: {missing} lattice points missing");
+        let mut lub = shader.new_lub();
+        if threads == 0 {
+            parallel::shading::shade_rayon(&shader, &view, &mut lub, &pool);
+        } else {
+            parallel::shading::shade_interleaved(&shader, &view, &mut lub, threads);
+        }
+        assert_eq!(
+            lub, serial,
+            "lattices gathered ahead, x{threads} (0: rayon)"
+        );
+        let left = shader.missing_lattice_points(&view, 0, 1);
+        assert!(left.is_empty(), "x{threads}: {} still missing", left.len());
+    }
     use parallel::shading::ShadeStrategy;
     let mut strategies: Vec<Box<dyn ShadeStrategy>> = vec![
         Box::new(parallel::shading::Interleaved { threads: 3 }),

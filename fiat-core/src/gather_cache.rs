@@ -183,6 +183,117 @@ impl Lattices {
             })
     }
 
+    /// The points of side `back` of triangle `tri`'s lattice, allocated on first use.
+    fn side(&self, tri: u32, back: bool) -> &Side {
+        let k = self.cuts[tri as usize] as usize;
+        self.sides[2 * tri as usize + usize::from(back)]
+            .get_or_init(|| (0..points(k)).map(|_| OnceLock::new()).collect())
+    }
+
+    /// The three lattice points (index, weight) whose linear interpolation gives the value at
+    /// `p` on triangle `tri` (geometry `t`): the corners of the small triangle it lies in
+    /// (projected onto the triangle's plane, clamped into it). `None` for a degenerate
+    /// triangle.
+    fn corners(&self, t: &Triangle, tri: u32, p: Vec3) -> Option<[(usize, f32); 3]> {
+        let k = self.cuts[tri as usize] as usize;
+        let [a, b, c] = t.v;
+        let (e1, e2) = (b - a, c - a);
+        let (d00, d01, d11) = (e1.dot(e1), e1.dot(e2), e2.dot(e2));
+        let denominator = d00 * d11 - d01 * d01;
+        if denominator.is_nan() || denominator <= 0.0 {
+            return None;
+        }
+        let d = p - a;
+        let (d20, d21) = (d.dot(e1), d.dot(e2));
+        let u = ((d11 * d20 - d01 * d21) / denominator).clamp(0.0, 1.0);
+        let v = ((d00 * d21 - d01 * d20) / denominator).clamp(0.0, 1.0 - u);
+        let (x, y) = (u * k as f32, v * k as f32);
+        let j = (y.floor() as usize).min(k - 1);
+        let i = (x.floor() as usize).min(k - 1 - j);
+        let (fx, fy) = (x - i as f32, y - j as f32);
+        // The small triangle upright at (i, j), or the inverted one beside it, and the
+        // weights of its corners.
+        let corners = if fx + fy <= 1.0 || i + j + 1 >= k {
+            [(i, j, 1.0 - fx - fy), (i + 1, j, fx), (i, j + 1, fy)]
+        } else {
+            [
+                (i + 1, j, 1.0 - fy),
+                (i + 1, j + 1, fx + fy - 1.0),
+                (i, j + 1, 1.0 - fx),
+            ]
+        };
+        Some(corners.map(|(i, j, w)| (row(k, j) + i, w.max(0.0))))
+    }
+
+    /// The value of lattice point `index` of side `back` of `tri` (geometry `t`), gathered
+    /// with `gather(point)` if not yet known (`None` where it cannot); NaN where it has none.
+    fn value(
+        &self,
+        t: &Triangle,
+        tri: u32,
+        back: bool,
+        index: usize,
+        gather: impl FnOnce(Vec3) -> Option<DVec3>,
+    ) -> [f32; 3] {
+        *self.side(tri, back)[index].get_or_init(|| {
+            let k = self.cuts[tri as usize] as usize;
+            // The lattice point (i, j) of `index`, row by row.
+            let mut j = 0;
+            while j < k && row(k, j + 1) <= index {
+                j += 1;
+            }
+            let i = index - row(k, j);
+            let [a, b, c] = t.v;
+            let q = a + (b - a) * (i as f32 / k as f32) + (c - a) * (j as f32 / k as f32);
+            // A thousandth of the way to the centroid: a point of an edge inside the
+            // triangle, as the bake reads its corners.
+            let centroid = (a + b + c) / 3.0;
+            let q = q + 1e-3 * (centroid - q);
+            gather(q).map_or(NONE, |e| e.as_vec3().to_array())
+        })
+    }
+
+    /// The lattice points of side `back` of `tri` (geometry `t`) that the value at `p` is
+    /// interpolated from and that have not been gathered yet: `f(index)` for each.
+    pub(crate) fn each_missing(
+        &self,
+        t: &Triangle,
+        tri: u32,
+        back: bool,
+        p: Vec3,
+        mut f: impl FnMut(usize),
+    ) {
+        let Some(corners) = self.corners(t, tri, p) else {
+            return;
+        };
+        let side = self.side(tri, back);
+        for (index, _) in corners {
+            if side[index].get().is_none() {
+                f(index);
+            }
+        }
+    }
+
+    /// Gathers lattice point `index` of side `back` of `tri` (geometry `t`) with
+    /// `gather(point)` if it is not yet known: what [`Self::mean_irradiance`] would, ahead.
+    /// A triangle or index these lattices do not have is passed over.
+    pub(crate) fn fill(
+        &self,
+        t: &Triangle,
+        tri: u32,
+        back: bool,
+        index: usize,
+        gather: impl FnOnce(Vec3) -> Option<DVec3>,
+    ) {
+        let known = self
+            .cuts
+            .get(tri as usize)
+            .is_some_and(|&k| index < points(k as usize));
+        if known {
+            self.value(t, tri, back, index, gather);
+        }
+    }
+
     /// The mean of the interpolated irradiance at the points `ps` (at most
     /// [`MAX_MEAN_POINTS`]: a pixel's eye rays) on side `back` of triangle `tri` (geometry
     /// `t`), each lattice point they need read once, and gathered with `gather(point)` if not
@@ -196,43 +307,15 @@ impl Lattices {
         ps: &[Vec3],
         gather: impl Fn(Vec3) -> Option<DVec3>,
     ) -> Option<DVec3> {
-        let k = self.cuts[tri as usize] as usize;
-        let side = self.sides[2 * tri as usize + usize::from(back)]
-            .get_or_init(|| (0..points(k)).map(|_| OnceLock::new()).collect());
-        let [a, b, c] = t.v;
-        let (e1, e2) = (b - a, c - a);
-        let (d00, d01, d11) = (e1.dot(e1), e1.dot(e2), e2.dot(e2));
-        let denominator = d00 * d11 - d01 * d01;
-        if denominator.is_nan() || denominator <= 0.0 || ps.len() > MAX_MEAN_POINTS {
+        if ps.len() > MAX_MEAN_POINTS {
             return None;
         }
-        let row = |j: usize| j * (k + 1) - j * j.saturating_sub(1) / 2;
         // The weight of each lattice point the points need, summed over them.
         let mut weights = [(usize::MAX, 0.0f64); 3 * MAX_MEAN_POINTS];
         let mut used = 0;
         for &p in ps {
-            let d = p - a;
-            let (d20, d21) = (d.dot(e1), d.dot(e2));
-            let u = ((d11 * d20 - d01 * d21) / denominator).clamp(0.0, 1.0);
-            let v = ((d00 * d21 - d01 * d20) / denominator).clamp(0.0, 1.0 - u);
-            let (x, y) = (u * k as f32, v * k as f32);
-            let j = (y.floor() as usize).min(k - 1);
-            let i = (x.floor() as usize).min(k - 1 - j);
-            let (fx, fy) = (x - i as f32, y - j as f32);
-            // The small triangle upright at (i, j), or the inverted one beside it, and the
-            // weights of its corners.
-            let corners = if fx + fy <= 1.0 || i + j + 1 >= k {
-                [(i, j, 1.0 - fx - fy), (i + 1, j, fx), (i, j + 1, fy)]
-            } else {
-                [
-                    (i + 1, j, 1.0 - fy),
-                    (i + 1, j + 1, fx + fy - 1.0),
-                    (i, j + 1, 1.0 - fx),
-                ]
-            };
-            for (i, j, w) in corners {
-                let index = row(j) + i;
-                let w = f64::from(w.max(0.0));
+            for (index, w) in self.corners(t, tri, p)? {
+                let w = f64::from(w);
                 match weights[..used].iter_mut().find(|(at, _)| *at == index) {
                     Some(slot) => slot.1 += w,
                     None => {
@@ -242,29 +325,22 @@ impl Lattices {
                 }
             }
         }
-        let centroid = (a + b + c) / 3.0;
         let mut sum = DVec3::ZERO;
         for &(index, w) in &weights[..used] {
-            let value = side[index].get_or_init(|| {
-                // The lattice point (i, j) of `index`, row by row.
-                let mut j = 0;
-                while j < k && row(j + 1) <= index {
-                    j += 1;
-                }
-                let i = index - row(j);
-                let q = a + e1 * (i as f32 / k as f32) + e2 * (j as f32 / k as f32);
-                // A thousandth of the way to the centroid: a point of an edge inside the
-                // triangle, as the bake reads its corners.
-                let q = q + 1e-3 * (centroid - q);
-                gather(q).map_or(NONE, |e| e.as_vec3().to_array())
-            });
+            let value = self.value(t, tri, back, index, &gather);
             if value[0].is_nan() {
                 return None;
             }
-            sum += Vec3::from_array(*value).as_dvec3() * w;
+            sum += Vec3::from_array(value).as_dvec3() * w;
         }
         Some(sum / ps.len() as f64)
     }
+}
+
+/// The index of the first point of row `j` of a lattice of `k` cuts (rows of `k + 1`, `k`,
+/// ... points).
+fn row(k: usize, j: usize) -> usize {
+    j * (k + 1) - j * j.saturating_sub(1) / 2
 }
 
 /// Most points [`Lattices::mean_irradiance`] averages: the eye rays of a pixel of up to 4 x 4
@@ -273,16 +349,15 @@ pub(crate) const MAX_MEAN_POINTS: usize = 16;
 
 #[cfg(test)]
 mod tests {
-    use super::points;
+    use super::{points, row};
 
     #[test]
     fn rows_of_the_lattice_index_every_point_once() {
         for k in 1..20usize {
-            let row = |j: usize| j * (k + 1) - j * j.saturating_sub(1) / 2;
             let mut seen = vec![0; points(k)];
             for j in 0..=k {
                 for i in 0..=k - j {
-                    seen[row(j) + i] += 1;
+                    seen[row(k, j) + i] += 1;
                 }
             }
             assert!(seen.iter().all(|&n| n == 1), "{k}: {seen:?}");

@@ -1091,28 +1091,59 @@ fn cached_gather_mean(
     let facet = &tr.facets[v.triangle as usize];
     let back = facet.normal.dot(m) < 0.0;
     let lattices = view.cache.lattices(tr, rays)?;
-    let grid = GatherGrid::whole(lattices.rays());
     lattices.mean_irradiance(&facet.triangle, v.triangle, back, ps, |q| {
-        // The leaf on the side the point is read from, else the other (a point on a leaf's
-        // face belongs to both).
-        let leaf = [-m, m]
-            .into_iter()
-            .map(|d| tr.octree.locate(q, d))
-            .find(|&l| tr.octree.leaf_holds(l, v.triangle))?;
-        let at = Visible {
-            leaf: leaf as u32,
-            triangle: v.triangle,
-            point: q,
-            to_eye: m,
-        };
-        // The point's own shading normal: its value depends on where it is alone.
-        let mq = view
-            .normals
-            .facing(v.triangle, &facet.triangle, facet.normal, q, m);
-        Some(final_gather(view, &at, mq, grid, GatherRays::Cosine, HitDirect::Lattice).1)
-            .filter(|e| !e.is_nan())
+        gather_lattice_point(view, v.triangle, back, q, lattices.rays())
     })
 }
+
+/// The bounced irradiance of lattice point `q` on side `back` of `tri`: a final gather of
+/// `rays` cosine rays from the leaf that holds it, its diffuse hits reading the direct-light
+/// lattice. `None` where no leaf at `q` lists the triangle or `q` seems inside something.
+fn gather_lattice_point(
+    view: &LightView<'_>,
+    tri: u32,
+    back: bool,
+    q: Vec3,
+    rays: u32,
+) -> Option<DVec3> {
+    let tr = &view.transport;
+    let facet = &tr.facets[tri as usize];
+    let m = if back { -facet.normal } else { facet.normal };
+    // The leaf on the side the point is read from, else the other (a point on a leaf's face
+    // belongs to both).
+    let leaf = [-m, m]
+        .into_iter()
+        .map(|d| tr.octree.locate(q, d))
+        .find(|&l| tr.octree.leaf_holds(l, tri))?;
+    let at = Visible {
+        leaf: leaf as u32,
+        triangle: tri,
+        point: q,
+        to_eye: m,
+    };
+    // The point's own shading normal: its value depends on where it is alone.
+    let mq = view
+        .normals
+        .facing(tri, &facet.triangle, facet.normal, q, m);
+    let grid = GatherGrid::whole(rays);
+    Some(final_gather(view, &at, mq, grid, GatherRays::Cosine, HitDirect::Lattice).1)
+        .filter(|e| !e.is_nan())
+}
+
+/// One point of a triangle side's gather lattice ([`Gather::Cached`]) that a view reads:
+/// what [`Shader::missing_lattice_points`] lists and [`Shader::fill_lattice_points`] gathers.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub struct LatticePoint {
+    triangle: u32,
+    back: bool,
+    index: u32,
+}
+
+/// [`Shader::missing_lattice_points`] looks at one eye ray in this many, the first of every
+/// other pixel: enough to find nearly every lattice point a view reads (a lattice cell spans
+/// several pixels), for a small part of a warm view's cost. A point it misses is gathered
+/// when a pixel first reads it, as before.
+const MISSING_STRIDE: usize = 4;
 
 /// The direct irradiance at `p` on side `back` of the diffuse triangle `tri`, interpolated
 /// from the direct-light lattice of that side ([`GatherCache::direct_lattices`]): each lattice
@@ -1581,6 +1612,65 @@ impl Shader {
     #[must_use]
     pub fn samples(&self, i: usize) -> &[Option<Visible>] {
         &self.visible[i * self.rays..(i + 1) * self.rays]
+    }
+
+    /// The points of the gather lattices ([`Gather::Cached`]) that this view's eye rays read
+    /// and that `view`'s light has not gathered yet, found from a sample of the eye rays (one
+    /// in [`MISSING_STRIDE`] pixels), of the sampled pixels `part, part + parts, ...`: sorted,
+    /// without repeats. Empty under another mode. A strategy gathers them ahead, split among
+    /// its threads ([`Shader::fill_lattice_points`]), so that threads shading neighbouring
+    /// pixels do not wait on each other's gather of the same point.
+    #[must_use]
+    pub fn missing_lattice_points(
+        &self,
+        view: &LightView<'_>,
+        part: usize,
+        parts: usize,
+    ) -> Vec<LatticePoint> {
+        let tr = &view.transport;
+        if self.options.gather != Gather::Cached || !view.splits_direct(Gather::Cached) {
+            return Vec::new();
+        }
+        let Some(lattices) = view.cache.lattices(tr, self.options.cache_rays) else {
+            return Vec::new();
+        };
+        let pixels = self.visible.len() / self.rays.max(1);
+        let mut out = Vec::new();
+        let step = MISSING_STRIDE * parts.max(1);
+        for i in (part * MISSING_STRIDE..pixels).step_by(step) {
+            let Some(v) = self.visible[i * self.rays] else {
+                continue;
+            };
+            let facet = &tr.facets[v.triangle as usize];
+            let back = facet.normal.dot(v.to_eye) <= 0.0;
+            lattices.each_missing(&facet.triangle, v.triangle, back, v.point, |index| {
+                out.push(LatticePoint {
+                    triangle: v.triangle,
+                    back,
+                    index: index as u32,
+                });
+            });
+        }
+        out.sort_unstable();
+        out.dedup();
+        out
+    }
+
+    /// Gathers the lattice points `points` ([`Shader::missing_lattice_points`]) of `view`'s
+    /// light that are not known yet, as a pixel reading them would.
+    pub fn fill_lattice_points(&self, view: &LightView<'_>, points: &[LatticePoint]) {
+        let tr = &view.transport;
+        let Some(lattices) = view.cache.lattices(tr, self.options.cache_rays) else {
+            return;
+        };
+        for p in points {
+            let Some(facet) = tr.facets.get(p.triangle as usize) else {
+                continue;
+            };
+            lattices.fill(&facet.triangle, p.triangle, p.back, p.index as usize, |q| {
+                gather_lattice_point(view, p.triangle, p.back, q, lattices.rays())
+            });
+        }
     }
 
     /// The pixels whose visible point lies in `leaf`.

@@ -4,7 +4,7 @@
 use fiat_core::glam::Vec3;
 use fiat_core::kernel::Transport;
 use fiat_core::setup::Setup;
-use fiat_core::shade::LightView;
+use fiat_core::shade::{LatticePoint, LightView};
 use fiat_core::shoot::{Sample, Shot};
 use fiat_core::{Camera, Lub, ShadeOptions, Shader, Solver};
 use rayon::prelude::*;
@@ -16,26 +16,27 @@ use std::sync::Arc;
 pub fn shade_interleaved(shader: &Shader, view: &LightView<'_>, lub: &mut Lub, threads: usize) {
     let n = interleaved_threads(threads);
     let (w, h) = (lub.width() as usize, lub.height() as usize);
-    let parts: Vec<Vec<Vec3>> = std::thread::scope(|s| {
-        let handles: Vec<_> = (0..n)
-            .map(|i| {
-                s.spawn(move || {
-                    let mut out = Vec::with_capacity(w * h / n + h);
-                    for y in 0..h {
-                        let mut x = i;
-                        while x < w {
-                            out.push(shader.shade_pixel(view, y * w + x));
-                            x += n;
-                        }
-                    }
-                    out
-                })
-            })
-            .collect();
-        handles
-            .into_iter()
-            .map(|t| t.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
-            .collect()
+    // Before its pixels, each thread gathers its share of the lattice points the view reads
+    // and the light lacks ([`Shader::missing_lattice_points`]): threads shading neighbouring
+    // pixels would otherwise need the same points at once, and one would wait while the
+    // other gathers. A warm view finds none; one thread needs no share.
+    let points = if n > 1 {
+        merged(on_threads(n, |i| shader.missing_lattice_points(view, i, n)))
+    } else {
+        Vec::new()
+    };
+    let parts: Vec<Vec<Vec3>> = on_threads(n, |i| {
+        let mine: Vec<LatticePoint> = points.iter().skip(i).step_by(n).copied().collect();
+        shader.fill_lattice_points(view, &mine);
+        let mut out = Vec::with_capacity(w * h / n + h);
+        for y in 0..h {
+            let mut x = i;
+            while x < w {
+                out.push(shader.shade_pixel(view, y * w + x));
+                x += n;
+            }
+        }
+        out
     });
     let pixels = lub.pixels_mut();
     for (i, part) in parts.iter().enumerate() {
@@ -52,6 +53,45 @@ pub fn shade_interleaved(shader: &Shader, view: &LightView<'_>, lub: &mut Lub, t
     }
 }
 
+/// `f(i)` for `i` in `0..n` on `n` scoped threads, in order.
+fn on_threads<T: Send>(n: usize, f: impl Fn(usize) -> T + Sync) -> Vec<T> {
+    let f = &f;
+    std::thread::scope(|s| {
+        let handles: Vec<_> = (0..n).map(|i| s.spawn(move || f(i))).collect();
+        handles
+            .into_iter()
+            .map(|t| t.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
+            .collect()
+    })
+}
+
+/// [`prefill_interleaved`] as tasks of `pool`.
+fn prefill_rayon(shader: &Shader, view: &LightView<'_>, pool: &rayon::ThreadPool) {
+    let n = pool.current_num_threads();
+    if n <= 1 {
+        return;
+    }
+    pool.install(|| {
+        let lists: Vec<Vec<LatticePoint>> = (0..n)
+            .into_par_iter()
+            .map(|i| shader.missing_lattice_points(view, i, n))
+            .collect();
+        let points = merged(lists);
+        // Small tasks: a lattice point's gather is a few hundred rays.
+        points
+            .par_chunks(16)
+            .for_each(|chunk| shader.fill_lattice_points(view, chunk));
+    });
+}
+
+/// The threads' lists of missing lattice points as one, sorted, without repeats.
+fn merged(lists: Vec<Vec<LatticePoint>>) -> Vec<LatticePoint> {
+    let mut points: Vec<LatticePoint> = lists.into_iter().flatten().collect();
+    points.sort_unstable();
+    points.dedup();
+    points
+}
+
 /// Threads of an interleaved pass: `threads`, or one per core for 0.
 fn interleaved_threads(threads: usize) -> usize {
     if threads == 0 {
@@ -63,6 +103,7 @@ fn interleaved_threads(threads: usize) -> usize {
 
 /// Rayon's work stealing over the pixels, on `pool`.
 pub fn shade_rayon(shader: &Shader, view: &LightView<'_>, lub: &mut Lub, pool: &rayon::ThreadPool) {
+    prefill_rayon(shader, view, pool);
     pool.install(|| {
         lub.pixels_mut()
             .par_iter_mut()
@@ -204,6 +245,7 @@ impl ShadeStrategy for RayonShade {
         let counts: Vec<std::sync::atomic::AtomicU64> = (0..n)
             .map(|_| std::sync::atomic::AtomicU64::new(0))
             .collect();
+        prefill_rayon(shader, view, &self.pool);
         self.pool.install(|| {
             lub.pixels_mut()
                 .par_iter_mut()
