@@ -112,7 +112,13 @@ fn one_view_runs_without_the_reference_flags() {
     let dir = temp_dir("walkthrough-one");
     let out = dir.join("frames");
     let mut args = SMALL.to_vec();
-    args.extend(["--views", "1", "--no-frames", "--out", out.to_str().unwrap()]);
+    args.extend([
+        "--views",
+        "1",
+        "--no-frames",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     let run = walkthrough(&args);
     let stdout = String::from_utf8_lossy(&run.stdout);
     let stderr = String::from_utf8_lossy(&run.stderr);
