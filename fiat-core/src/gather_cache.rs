@@ -191,18 +191,19 @@ impl Lattices {
     }
 
     /// The three lattice points (index, weight) whose linear interpolation gives the value at
-    /// `p` on triangle `tri` (geometry `t`): the corners of the small triangle it lies in
-    /// (projected onto the triangle's plane, clamped into it). `None` for a degenerate
-    /// triangle.
-    fn corners(&self, t: &Triangle, tri: u32, p: Vec3) -> Option<[(usize, f32); 3]> {
+    /// `p` on triangle `tri` (`basis`, [`Basis::of`] its geometry): the corners of the small
+    /// triangle it lies in (projected onto the triangle's plane, clamped into it).
+    fn corners(&self, basis: &Basis, tri: u32, p: Vec3) -> [(usize, f32); 3] {
         let k = self.cuts[tri as usize] as usize;
-        let [a, b, c] = t.v;
-        let (e1, e2) = (b - a, c - a);
-        let (d00, d01, d11) = (e1.dot(e1), e1.dot(e2), e2.dot(e2));
-        let denominator = d00 * d11 - d01 * d01;
-        if denominator.is_nan() || denominator <= 0.0 {
-            return None;
-        }
+        let Basis {
+            a,
+            e1,
+            e2,
+            d00,
+            d01,
+            d11,
+            denominator,
+        } = *basis;
         let d = p - a;
         let (d20, d21) = (d.dot(e1), d.dot(e2));
         let u = ((d11 * d20 - d01 * d21) / denominator).clamp(0.0, 1.0);
@@ -222,7 +223,7 @@ impl Lattices {
                 (i, j + 1, 1.0 - fx),
             ]
         };
-        Some(corners.map(|(i, j, w)| (row(k, j) + i, w.max(0.0))))
+        corners.map(|(i, j, w)| (row(k, j) + i, w.max(0.0)))
     }
 
     /// The value of lattice point `index` of side `back` of `tri` (geometry `t`), gathered
@@ -263,11 +264,11 @@ impl Lattices {
         p: Vec3,
         mut f: impl FnMut(usize),
     ) {
-        let Some(corners) = self.corners(t, tri, p) else {
+        let Some(basis) = Basis::of(t) else {
             return;
         };
         let side = self.side(tri, back);
-        for (index, _) in corners {
+        for (index, _) in self.corners(&basis, tri, p) {
             if side[index].get().is_none() {
                 f(index);
             }
@@ -310,11 +311,12 @@ impl Lattices {
         if ps.len() > MAX_MEAN_POINTS {
             return None;
         }
+        let basis = Basis::of(t)?;
         // The weight of each lattice point the points need, summed over them.
         let mut weights = [(usize::MAX, 0.0f64); 3 * MAX_MEAN_POINTS];
         let mut used = 0;
         for &p in ps {
-            for (index, w) in self.corners(t, tri, p)? {
+            for (index, w) in self.corners(&basis, tri, p) {
                 let w = f64::from(w);
                 match weights[..used].iter_mut().find(|(at, _)| *at == index) {
                     Some(slot) => slot.1 += w,
@@ -334,6 +336,38 @@ impl Lattices {
             sum += Vec3::from_array(value).as_dvec3() * w;
         }
         Some(sum / ps.len() as f64)
+    }
+}
+
+/// A triangle's corner `a`, edges `e1 = b - a` and `e2 = c - a`, and their dot products: what
+/// the barycentric coordinates of a point need, made once for all the points of a pixel.
+#[derive(Clone, Copy)]
+struct Basis {
+    a: Vec3,
+    e1: Vec3,
+    e2: Vec3,
+    d00: f32,
+    d01: f32,
+    d11: f32,
+    denominator: f32,
+}
+
+impl Basis {
+    /// The basis of `t`; `None` for a degenerate triangle.
+    fn of(t: &Triangle) -> Option<Basis> {
+        let [a, b, c] = t.v;
+        let (e1, e2) = (b - a, c - a);
+        let (d00, d01, d11) = (e1.dot(e1), e1.dot(e2), e2.dot(e2));
+        let denominator = d00 * d11 - d01 * d01;
+        (denominator > 0.0).then_some(Basis {
+            a,
+            e1,
+            e2,
+            d00,
+            d01,
+            d11,
+            denominator,
+        })
     }
 }
 
