@@ -126,6 +126,10 @@ pub struct DirectLight {
     directional: Vec<(Vec3, DVec3)>,
     /// Per leaf and light, the triangles that may block a shadow ray.
     occluders: Occluders,
+    /// Emitter triangles that make one convex quad with the next emitter (an area light's
+    /// two halves): per light, the quad's corners where it is the first of such a pair
+    /// ([`emitter_quads`]); [`Self::unoccluded`] takes the pair's light as one polygon.
+    quads: Vec<Option<[Vec3; 4]>>,
 }
 
 /// Per leaf and light (the emitters, then the directional lights), the triangles that may lie
@@ -316,6 +320,7 @@ impl DirectLight {
         let towards: Vec<Vec3> = directional.iter().map(|&(w, _)| w).collect();
         DirectLight {
             occluders: Occluders::build(tr, &emitters, &towards),
+            quads: emitter_quads(tr, &emitters),
             emitters,
             directional,
         }
@@ -535,11 +540,27 @@ impl DirectLight {
         if s.is_glossy() {
             return (DVec3::ZERO, DVec3::ZERO);
         }
-        for (light, &e) in self.emitters.iter().enumerate() {
-            let f = &tr.facets[e as usize];
-            if e != tri && in_front(f, p) && self.unblocked(tr, leaf, tri, light) {
+        let takes = |light: usize| {
+            let e = self.emitters[light];
+            e != tri && in_front(&tr.facets[e as usize], p) && self.unblocked(tr, leaf, tri, light)
+        };
+        let mut light = 0;
+        while light < self.emitters.len() {
+            let f = &tr.facets[self.emitters[light] as usize];
+            // An emitter and the next that make one quad, both taken: Lambert's formula once
+            // over the quad (the shared edge's terms cancel), as for the two apart.
+            if let Some(quad) = self.quads.get(light).copied().flatten() {
+                if takes(light) && takes(light + 1) {
+                    let ke = tr.reflectance.surface(f.material).ke;
+                    irradiance += ke * polygon_irradiance(&quad, p, m, g);
+                    light += 2;
+                    continue;
+                }
+            }
+            if takes(light) {
                 irradiance += unoccluded_irradiance(tr, f, p, m, g);
             }
+            light += 1;
         }
         (s.kd / PI * irradiance, irradiance)
     }
@@ -765,16 +786,58 @@ fn unoccluded_irradiance(
 }
 
 /// Polygon `poly` clipped to the half-space `x . m >= 0` (corners relative to the plane's
-/// point): at most 5 corners, a triangle clipped by two planes.
-fn clip(poly: &[DVec3], m: DVec3) -> ([DVec3; 5], usize) {
+/// point): at most 6 corners, a quad clipped by two planes.
+fn clip(poly: &[DVec3], m: DVec3) -> ([DVec3; 6], usize) {
     crate::geometry::clip_convex(poly, |x| x.dot(m), |a, b, t| a + (b - a) * t)
+}
+
+/// Per emitter (index into `emitters`), the corners of the convex quad it makes with the next
+/// emitter, where the two share an edge, lie in one plane facing one way, are of one material
+/// and their union is convex: an area light's two halves, whose light [`polygon_irradiance`]
+/// then takes over four edges instead of six. `None` elsewhere.
+fn emitter_quads(tr: &Transport<'_>, emitters: &[u32]) -> Vec<Option<[Vec3; 4]>> {
+    let mut out = vec![None; emitters.len()];
+    for (i, pair) in emitters.windows(2).enumerate() {
+        let (f, h) = (&tr.facets[pair[0] as usize], &tr.facets[pair[1] as usize]);
+        let size = f.triangle.area().max(h.triangle.area()).sqrt() as f32;
+        let coplanar = f.material == h.material
+            && f.normal.dot(h.normal) > 1.0 - 1e-6
+            && h.triangle
+                .v
+                .iter()
+                .all(|&v| (v - f.triangle.v[0]).dot(f.normal).abs() <= 1e-6 * size);
+        if coplanar {
+            out[i] = quad_of(&f.triangle.v, &h.triangle.v, f.normal);
+        }
+    }
+    out
+}
+
+/// The convex quad two triangles sharing an edge make (corners in order, counter-clockwise
+/// about `n` as `a`'s are), or `None` where they share no edge or the quad is not convex.
+fn quad_of(a: &[Vec3; 3], b: &[Vec3; 3], n: Vec3) -> Option<[Vec3; 4]> {
+    // The corner of `a` not on the shared edge, and the one of `b`.
+    let shared = |v: Vec3, t: &[Vec3; 3]| t.contains(&v);
+    let lone_a = (0..3).filter(|&k| !shared(a[k], b)).collect::<Vec<_>>();
+    let lone_b = b.iter().copied().find(|&v| !shared(v, a))?;
+    let &[k] = lone_a.as_slice() else {
+        return None;
+    };
+    // a[k], a[k+1], (b's lone corner between a[k+1] and a[k+2]), a[k+2].
+    let quad = [a[k], a[(k + 1) % 3], lone_b, a[(k + 2) % 3]];
+    let orient = (a[1] - a[0]).cross(a[2] - a[0]).dot(n).signum();
+    let convex = (0..4).all(|j| {
+        let (p, q, r) = (quad[j], quad[(j + 1) % 4], quad[(j + 2) % 4]);
+        (q - p).cross(r - q).dot(n) * orient > 0.0
+    });
+    convex.then_some(quad)
 }
 
 /// The irradiance at `p` (unit normal `m`) from a polygon of unit radiance, unoccluded:
 /// Lambert's formula, `1/2 sum_k angle_k (g_k . m)` over the edges of the polygon clipped to the
 /// half-space above `p`, and, where the flat normal `g` of the receiver differs from its
 /// shading normal `m`, to the half-space above the flat surface too.
-fn polygon_irradiance(v: &[Vec3; 3], p: Vec3, m: Vec3, g: Vec3) -> f64 {
+fn polygon_irradiance<const N: usize>(v: &[Vec3; N], p: Vec3, m: Vec3, g: Vec3) -> f64 {
     let rel = v.map(|q| (q - p).as_dvec3());
     let (poly, len) = clip(&rel, m.as_dvec3());
     let (poly, len) = if g == m {
@@ -970,5 +1033,70 @@ mod between_tests {
         }
         assert!(checked > 1000, "{checked} segments");
         assert!(narrowed > 0, "the tetrahedron never narrowed a list");
+    }
+}
+
+#[cfg(test)]
+mod quad_tests {
+    use super::*;
+    use crate::{scenes, SolveOptions, Solver};
+
+    /// Scene 2's light and the Cornell box's lamp are each two triangles that make one convex
+    /// quad, and the unoccluded light read over the quad is the sum over its two triangles,
+    /// to 1e-12 of it, at random points of every diffuse triangle of both scenes (few in the
+    /// Cornell box: the blocks leave the lamp wholly seen from few leaves).
+    #[test]
+    fn an_area_light_s_two_halves_light_as_one_quad() {
+        for (scene, lit) in [(scenes::scene2(), 300), (scenes::cornell_box(), 5)] {
+            let options = SolveOptions::default().with_max_depth(3).with_sexels(2);
+            let solver = Solver::new(&scene, options).unwrap();
+            let tr = solver.transport();
+            let direct = DirectLight::new(&tr, &[]);
+            let quads = direct.quads.iter().flatten().count();
+            assert_eq!(quads, 1, "{}: {:?}", scene.name, direct.emitters);
+            let (mut points, mut worst) = (0, 0.0f64);
+            for (tri, f) in tr.facets.iter().enumerate() {
+                let tri = tri as u32;
+                if tr.reflectance.surface(f.material).ke.max_element() > 0.0 {
+                    continue;
+                }
+                for k in 0..32u64 {
+                    let z = mix(u64::from(tri) << 8 | k);
+                    let p = triangle_point(&f.triangle.v, unit(z), unit(mix(z)));
+                    let leaf = tr.octree.locate(p, f.normal);
+                    if !tr.octree.leaf_holds(leaf, tri) {
+                        continue;
+                    }
+                    let (_, merged) = direct.unoccluded(&tr, leaf, tri, p, f.normal);
+                    let apart = DirectLight {
+                        quads: vec![None; direct.emitters.len()],
+                        ..direct.clone()
+                    };
+                    let (_, each) = apart.unoccluded(&tr, leaf, tri, p, f.normal);
+                    let d = (merged - each).abs().max_element() / each.max_element().max(1e-30);
+                    worst = worst.max(d);
+                    points += usize::from(each.max_element() > 0.0);
+                }
+            }
+            assert!(points > lit, "{}: {points} lit points", scene.name);
+            assert!(worst < 1e-12, "{}: worst {worst:e}", scene.name);
+        }
+    }
+
+    #[test]
+    fn two_triangles_make_a_quad_only_when_convex_and_sharing_an_edge() {
+        let (a, b, c, d) = (Vec3::ZERO, Vec3::X, Vec3::new(1.0, 1.0, 0.0), Vec3::Y);
+        let q = quad_of(&[a, b, c], &[a, c, d], Vec3::Z).unwrap();
+        assert_eq!(q.iter().filter(|v| [a, b, c, d].contains(v)).count(), 4);
+        // A dart: the fourth corner pulled inside the triangle's side.
+        let dart = Vec3::new(0.6, 0.4, 0.0);
+        assert!(quad_of(&[a, b, c], &[a, c, dart], Vec3::Z).is_none());
+        // No shared edge.
+        assert!(quad_of(
+            &[a, b, c],
+            &[d, Vec3::splat(2.0), Vec3::new(0.0, 2.0, 0.0)],
+            Vec3::Z
+        )
+        .is_none());
     }
 }
