@@ -156,5 +156,47 @@ fn shading(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, distrib_light, balances, shading);
+/// A walkthrough's view after the first (issue 14's 30 ms on 2 threads): the eye rays cast
+/// and the pixels shaded on 2 threads, with the default shading, the lattices of the light
+/// filled by the views before (the first iteration fills them for this camera; the camera
+/// turns a little each iteration, so each view finds its few new lattice points itself).
+fn views(c: &mut Criterion) {
+    let scene = scenes::scene2();
+    let mut solver = Solver::new(&scene, SolveOptions::default()).unwrap();
+    solver.solve();
+    let camera = scene.camera.unwrap();
+    let view = solver.light_view();
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .unwrap();
+    let options = fiat::ShadeOptions::default();
+    let mut group = c.benchmark_group("views");
+    group.sample_size(20);
+    group.throughput(Throughput::Elements(u64::from(
+        camera.width * camera.height,
+    )));
+    let mut turn = 0u32;
+    group.bench_function("scene2/view-256x256-2-threads", |b| {
+        b.iter(|| {
+            // A few tenths of a degree each iteration, about the scene camera's own position.
+            turn = (turn + 1) % 64;
+            let angle = (turn as f32 - 32.0) * 0.005;
+            let (s, c) = angle.sin_cos();
+            let d = camera.target - camera.position;
+            let target =
+                camera.position + fiat::glam::Vec3::new(c * d.x - s * d.z, d.y, s * d.x + c * d.z);
+            let camera = fiat::Camera { target, ..camera };
+            let shader =
+                fiat::parallel::shading::shader_on(&pool, &solver.transport(), camera, options)
+                    .unwrap();
+            let mut lub = shader.new_lub();
+            fiat::parallel::shading::shade_interleaved(&shader, &view, &mut lub, 2);
+            black_box(lub.pixels()[0])
+        })
+    });
+    group.finish();
+}
+
+criterion_group!(benches, distrib_light, balances, shading, views);
 criterion_main!(benches);
