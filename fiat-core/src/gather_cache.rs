@@ -33,7 +33,7 @@ pub const MAX_CACHE_POINTS: usize = 1 << 22;
 /// [`bytes_bound`] counts, with the second set below). Reading it takes no lock.
 ///
 /// A second set of the same lattices holds the direct irradiance of the surfaces the gather
-/// rays meet ([`GatherCache::direct_lattices`]): a lattice point's rays read the light their
+/// rays meet (`GatherCache::direct_lattices`): a lattice point's rays read the light their
 /// diffuse hits reflect from it, interpolated, instead of evaluating the emitters once a ray.
 #[derive(Debug, Default)]
 pub struct GatherCache {

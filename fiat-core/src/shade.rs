@@ -1616,7 +1616,7 @@ impl Shader {
 
     /// The points of the gather lattices ([`Gather::Cached`]) that this view's eye rays read
     /// and that `view`'s light has not gathered yet, found from a sample of the eye rays (one
-    /// in [`MISSING_STRIDE`] pixels), of the sampled pixels `part, part + parts, ...`: sorted,
+    /// in 4 pixels), of the sampled pixels `part, part + parts, ...`: sorted,
     /// without repeats. Empty under another mode. A strategy gathers them ahead, split among
     /// its threads ([`Shader::fill_lattice_points`]), so that threads shading neighbouring
     /// pixels do not wait on each other's gather of the same point.
