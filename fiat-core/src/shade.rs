@@ -1139,9 +1139,9 @@ pub struct LatticePoint {
     index: u32,
 }
 
-/// [`Shader::missing_lattice_points`] looks at one eye ray in this many, the first of every
-/// other pixel: enough to find nearly every lattice point a view reads (a lattice cell spans
-/// several pixels), for a small part of a warm view's cost. A point it misses is gathered
+/// [`Shader::missing_lattice_points`] looks at one pixel in this many, along the rows, and at
+/// its first eye ray: enough to find nearly every lattice point a view reads (a lattice cell
+/// spans several pixels), for a small part of a warm view's cost. A point it misses is gathered
 /// when a pixel first reads it, as before.
 const MISSING_STRIDE: usize = 4;
 

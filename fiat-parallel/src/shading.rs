@@ -65,7 +65,9 @@ fn on_threads<T: Send>(n: usize, f: impl Fn(usize) -> T + Sync) -> Vec<T> {
     })
 }
 
-/// [`prefill_interleaved`] as tasks of `pool`.
+/// What [`shade_interleaved`] does before its pixels, as tasks of `pool`: the lattice points
+/// the view reads and the light lacks ([`Shader::missing_lattice_points`]), listed by `n`
+/// tasks, merged, and gathered in chunks, so that no two threads wait on one point.
 fn prefill_rayon(shader: &Shader, view: &LightView<'_>, pool: &rayon::ThreadPool) {
     let n = pool.current_num_threads();
     if n <= 1 {
