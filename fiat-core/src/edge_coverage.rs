@@ -56,30 +56,15 @@ pub fn measure(
     if samples < 2 || rays == 0 {
         return Vec::new();
     }
-    let (w, h) = (camera.width as usize, camera.height as usize);
-    let lit: Vec<(bool, bool)> = (0..w * h)
-        .map(|p| {
-            let own = &visible[p * rays..(p + 1) * rays];
-            let n = own
-                .iter()
-                .filter(|v| v.as_ref().is_some_and(|v| sees_emitter(tr, v)))
-                .count();
-            (n > 0, n == rays)
-        })
-        .collect();
-    let mut pixels = Vec::new();
-    for y in 0..h {
-        for x in 0..w {
-            if lit[y * w + x].1 {
-                continue;
-            }
-            let near = (y.saturating_sub(1)..(y + 2).min(h))
-                .any(|j| (x.saturating_sub(1)..(x + 2).min(w)).any(|i| lit[j * w + i].0));
-            if near {
-                pixels.push((x as u32, y as u32));
-            }
-        }
-    }
+    let emits = |tri: u32| {
+        let f = &tr.facets[tri as usize];
+        tr.reflectance.surface(f.material).ke.max_element() > 0.0
+    };
+    // Only pixels inside the emitters' footprints can see one.
+    let Some(bounds) = raster.bounds_where(emits) else {
+        return Vec::new();
+    };
+    let pixels = candidates(tr, camera, rays, visible, bounds);
     if pixels.is_empty() {
         return Vec::new();
     }
@@ -128,4 +113,112 @@ pub fn measure(
         }
     }
     out
+}
+
+/// The pixels an emitter's edge may cross ([`measure`]), row by row: those some of whose own
+/// eye rays or of their eight neighbours' see an emitter and not all of whose own do, looked
+/// for only in the pixels `bounds` (inclusive `(x, y)` ranges) and their neighbours; no pixel
+/// outside `bounds` may see an emitter.
+fn candidates(
+    tr: &Transport<'_>,
+    camera: &Camera,
+    rays: usize,
+    visible: &[Option<Visible>],
+    ((x0, x1), (y0, y1)): ((u32, u32), (u32, u32)),
+) -> Vec<(u32, u32)> {
+    let (w, h) = (camera.width as usize, camera.height as usize);
+    let (x0, x1, y0, y1) = (x0 as usize, x1 as usize, y0 as usize, y1 as usize);
+    let bw = x1 + 1 - x0;
+    // Per pixel of the box: (some eye ray sees an emitter, all do).
+    let lit: Vec<(bool, bool)> = (y0..=y1)
+        .flat_map(|y| (x0..=x1).map(move |x| y * w + x))
+        .map(|p| {
+            let own = &visible[p * rays..(p + 1) * rays];
+            let n = own
+                .iter()
+                .filter(|v| v.as_ref().is_some_and(|v| sees_emitter(tr, v)))
+                .count();
+            (n > 0, n == rays)
+        })
+        .collect();
+    let lit_at = |x: usize, y: usize| {
+        if (x0..=x1).contains(&x) && (y0..=y1).contains(&y) {
+            lit[(y - y0) * bw + (x - x0)]
+        } else {
+            (false, false)
+        }
+    };
+    let mut pixels = Vec::new();
+    for y in y0.saturating_sub(1)..(y1 + 2).min(h) {
+        for x in x0.saturating_sub(1)..(x1 + 2).min(w) {
+            if lit_at(x, y).1 {
+                continue;
+            }
+            let near = (y.saturating_sub(1)..(y + 2).min(h))
+                .any(|j| (x.saturating_sub(1)..(x + 2).min(w)).any(|i| lit_at(i, j).0));
+            if near {
+                pixels.push((x as u32, y as u32));
+            }
+        }
+    }
+    pixels
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{scenes, Camera, ShadeOptions, Shader, SolveOptions, Solver};
+    use glam::Vec3;
+
+    /// Looking for the pixels an edge crosses only within the emitters' footprints finds the
+    /// pixels the whole image's scan finds: the Cornell box's lamp seen from its camera and
+    /// from two cameras that see it near the image's edges, and none where no lamp is in view.
+    #[test]
+    fn the_emitters_footprints_hold_every_pixel_an_edge_crosses() {
+        let scene = scenes::cornell_box();
+        let solver = Solver::new(&scene, SolveOptions::default().with_max_depth(3)).unwrap();
+        let view = solver.light_view();
+        let tr = &view.transport;
+        let base = Camera {
+            width: 64,
+            height: 48,
+            ..scene.camera.unwrap()
+        };
+        let up = base.target + Vec3::new(0.0, 0.6, 0.0) * (base.target - base.position).length();
+        let away = base.position + (base.position - base.target);
+        let cameras = [
+            base,
+            Camera { target: up, ..base },
+            Camera {
+                target: up + Vec3::new(0.3, 0.0, 0.0),
+                ..base
+            },
+            Camera {
+                target: away,
+                ..base
+            },
+        ];
+        let options = ShadeOptions::default();
+        let rays = options.rays_per_pixel() as usize;
+        let mut found = Vec::new();
+        for camera in cameras {
+            let raster = Shader::eye_raster(tr, &camera);
+            let mut visible = Shader::blank_eye_rays(&camera, &options).unwrap();
+            Shader::eye_rays_in(&raster, tr, &options, 0, &mut visible).unwrap();
+            let whole = ((0, camera.width - 1), (0, camera.height - 1));
+            let all = candidates(tr, &camera, rays, &visible, whole);
+            let bounds = raster.bounds_where(|t| {
+                let f = &tr.facets[t as usize];
+                tr.reflectance.surface(f.material).ke.max_element() > 0.0
+            });
+            let boxed = bounds.map_or(Vec::new(), |b| candidates(tr, &camera, rays, &visible, b));
+            assert_eq!(boxed, all, "camera {camera:?}");
+            found.push(all.len());
+        }
+        assert!(
+            found[..3].iter().all(|&n| n > 10),
+            "lamp edges seen: {found:?}"
+        );
+        assert_eq!(found[3], 0, "no lamp in view: {found:?}");
+    }
 }

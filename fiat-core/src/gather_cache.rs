@@ -191,26 +191,17 @@ impl Lattices {
     }
 
     /// The three lattice points (index, weight) whose linear interpolation gives the value at
-    /// `p` on triangle `tri` (`basis`, [`Basis::of`] its geometry): the corners of the small
-    /// triangle it lies in (projected onto the triangle's plane, clamped into it).
-    fn corners(&self, basis: &Basis, tri: u32, p: Vec3) -> [(usize, f32); 3] {
-        let k = self.cuts[tri as usize] as usize;
-        let Basis {
-            a,
-            e1,
-            e2,
-            d00,
-            d01,
-            d11,
-            denominator,
-        } = *basis;
-        let d = p - a;
-        let (d20, d21) = (d.dot(e1), d.dot(e2));
-        let u = ((d11 * d20 - d01 * d21) / denominator).clamp(0.0, 1.0);
-        let v = ((d00 * d21 - d01 * d20) / denominator).clamp(0.0, 1.0 - u);
-        let (x, y) = (u * k as f32, v * k as f32);
-        let j = (y.floor() as usize).min(k - 1);
-        let i = (x.floor() as usize).min(k - 1 - j);
+    /// `p` on the triangle of `basis` ([`Basis::of`]): the corners of the small triangle it
+    /// lies in (projected onto the triangle's plane, clamped into it).
+    fn corners(basis: &Basis, p: Vec3) -> [(usize, f32); 3] {
+        let k = basis.k;
+        let d = p - basis.a;
+        // The lattice coordinates, `k` times the barycentric ones of b and c; non-negative
+        // after the clamp, so a cast is their floor (and a NaN goes to 0).
+        let x = d.dot(basis.gu).clamp(0.0, basis.kf);
+        let y = d.dot(basis.gv).clamp(0.0, basis.kf - x);
+        let j = (y as usize).min(k - 1);
+        let i = (x as usize).min(k - 1 - j);
         let (fx, fy) = (x - i as f32, y - j as f32);
         // The small triangle upright at (i, j), or the inverted one beside it, and the
         // weights of its corners.
@@ -264,11 +255,11 @@ impl Lattices {
         p: Vec3,
         mut f: impl FnMut(usize),
     ) {
-        let Some(basis) = Basis::of(t) else {
+        let Some(basis) = Basis::of(t, self.cuts[tri as usize]) else {
             return;
         };
         let side = self.side(tri, back);
-        for (index, _) in self.corners(&basis, tri, p) {
+        for (index, _) in Self::corners(&basis, p) {
             if side[index].get().is_none() {
                 f(index);
             }
@@ -311,12 +302,12 @@ impl Lattices {
         if ps.len() > MAX_MEAN_POINTS {
             return None;
         }
-        let basis = Basis::of(t)?;
+        let basis = Basis::of(t, self.cuts[tri as usize])?;
         // The weight of each lattice point the points need, summed over them.
         let mut weights = [(usize::MAX, 0.0f64); 3 * MAX_MEAN_POINTS];
         let mut used = 0;
         for &p in ps {
-            for (index, w) in self.corners(&basis, tri, p) {
+            for (index, w) in Self::corners(&basis, p) {
                 let w = f64::from(w);
                 match weights[..used].iter_mut().find(|(at, _)| *at == index) {
                     Some(slot) => slot.1 += w,
@@ -339,34 +330,36 @@ impl Lattices {
     }
 }
 
-/// A triangle's corner `a`, edges `e1 = b - a` and `e2 = c - a`, and their dot products: what
-/// the barycentric coordinates of a point need, made once for all the points of a pixel.
+/// A triangle's corner `a` and the gradients of its lattice coordinates: `(p - a) . gu` and
+/// `(p - a) . gv` are `k` times the barycentric coordinates of `p` for corners b and c (the
+/// plane's projection). Made once for all the points of a pixel.
 #[derive(Clone, Copy)]
 struct Basis {
     a: Vec3,
-    e1: Vec3,
-    e2: Vec3,
-    d00: f32,
-    d01: f32,
-    d11: f32,
-    denominator: f32,
+    gu: Vec3,
+    gv: Vec3,
+    /// The lattice's cuts a side, and as a float.
+    k: usize,
+    kf: f32,
 }
 
 impl Basis {
-    /// The basis of `t`; `None` for a degenerate triangle.
-    fn of(t: &Triangle) -> Option<Basis> {
+    /// The basis of `t` cut `k` times a side; `None` for a degenerate triangle.
+    fn of(t: &Triangle, k: u32) -> Option<Basis> {
         let [a, b, c] = t.v;
         let (e1, e2) = (b - a, c - a);
         let (d00, d01, d11) = (e1.dot(e1), e1.dot(e2), e2.dot(e2));
         let denominator = d00 * d11 - d01 * d01;
-        (denominator > 0.0).then_some(Basis {
-            a,
-            e1,
-            e2,
-            d00,
-            d01,
-            d11,
-            denominator,
+        let kf = k.max(1) as f32;
+        (denominator > 0.0).then(|| {
+            let s = kf / denominator;
+            Basis {
+                a,
+                gu: (e1 * d11 - e2 * d01) * s,
+                gv: (e2 * d00 - e1 * d01) * s,
+                k: k.max(1) as usize,
+                kf,
+            }
         })
     }
 }

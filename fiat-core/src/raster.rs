@@ -179,6 +179,23 @@ impl EyeRaster {
         &self.camera
     }
 
+    /// The inclusive ranges of pixels `(x, y)` that hold every footprint of the triangles
+    /// `keep` takes, `None` where none has one: no eye ray outside them can meet those
+    /// triangles.
+    #[must_use]
+    pub(crate) fn bounds_where(&self, keep: impl Fn(u32) -> bool) -> Option<((u32, u32), (u32, u32))> {
+        self.footprints
+            .iter()
+            .filter(|f| keep(f.tri))
+            .map(|f| (f.x, f.y))
+            .reduce(|(ax, ay), (bx, by)| {
+                (
+                    (ax.0.min(bx.0), ax.1.max(bx.1)),
+                    (ay.0.min(by.0), ay.1.max(by.1)),
+                )
+            })
+    }
+
     /// The nearest hit `(t, triangle)` with `t > 0` of each of `rays`: the eye rays of whole
     /// rows of the image from `first_row` on, `per_pixel` a pixel, row by row and pixel by
     /// pixel; `tri(i)` is triangle `i`. `None` where a ray meets nothing.

@@ -24,7 +24,7 @@ use crate::surface::SurfaceLight;
 use glam::{DVec3, Vec3};
 use rustc_hash::FxHashMap as HashMap;
 use std::f64::consts::PI;
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 
 /// How the power of beams is read at a point of a sexel (paper section 10, reconstruction).
 #[derive(
@@ -1343,7 +1343,11 @@ pub struct Shader {
     /// Eye rays per pixel; the visible points of pixel `i` are `visible[i * rays..][..rays]`.
     rays: usize,
     visible: Vec<Option<Visible>>,
-    pixels_of_leaf: Vec<Vec<u32>>,
+    /// Leaves of the octree.
+    leaves: usize,
+    /// The pixels of each leaf, sorted on first use (only `ShadeCell` asks; a walkthrough's
+    /// views never do).
+    pixels_of_leaf: OnceLock<Vec<Vec<u32>>>,
     /// The pixels an emitter's edge crosses, with its coverage, by pixel.
     edges: Vec<(u32, crate::edge_coverage::Coverage)>,
 }
@@ -1521,9 +1525,14 @@ impl Shader {
         let rays = options.rays_per_pixel() as usize;
         let expected = camera.width as usize * camera.height as usize * rays;
         let leaves = tr.octree.leaves().len();
-        let fits =
-            |v: &Visible| (v.leaf as usize) < leaves && (v.triangle as usize) < tr.facets.len();
-        if visible.len() != expected || !visible.iter().flatten().all(fits) {
+        // The largest leaf and triangle any point names, plus one (0: no point), in one pass.
+        let (leaf, triangle) = visible.iter().flatten().fold((0u64, 0u64), |(l, t), v| {
+            (
+                l.max(u64::from(v.leaf) + 1),
+                t.max(u64::from(v.triangle) + 1),
+            )
+        });
+        if visible.len() != expected || leaf > leaves as u64 || triangle > tr.facets.len() as u64 {
             return Err(FiatError::InvalidOption {
                 field: "visible",
                 value: format!("{} visible points", visible.len()),
@@ -1531,16 +1540,6 @@ impl Shader {
                     "must be the {expected} eye rays of this camera, on this octree's leaves"
                 ),
             });
-        }
-        let mut pixels_of_leaf: Vec<Vec<u32>> = vec![Vec::new(); leaves];
-        for (i, v) in visible.iter().enumerate() {
-            if let Some(v) = v {
-                let pixel = (i / rays) as u32;
-                let list = &mut pixels_of_leaf[v.leaf as usize];
-                if list.last() != Some(&pixel) {
-                    list.push(pixel);
-                }
-            }
         }
         let edges = if options.edge_samples > 1
             && tr
@@ -1566,7 +1565,8 @@ impl Shader {
             options,
             rays,
             visible,
-            pixels_of_leaf,
+            leaves,
+            pixels_of_leaf: OnceLock::new(),
             edges,
         })
     }
@@ -1676,7 +1676,25 @@ impl Shader {
     /// The pixels whose visible point lies in `leaf`.
     #[must_use]
     pub fn pixels_of(&self, leaf: usize) -> &[u32] {
-        &self.pixels_of_leaf[leaf]
+        &self.pixels_by_leaf()[leaf]
+    }
+
+    /// The pixels of every leaf, each pixel listed once in each leaf its rays meet, sorted on
+    /// first use.
+    fn pixels_by_leaf(&self) -> &[Vec<u32>] {
+        self.pixels_of_leaf.get_or_init(|| {
+            let mut pixels_of_leaf: Vec<Vec<u32>> = vec![Vec::new(); self.leaves];
+            for (i, v) in self.visible.iter().enumerate() {
+                if let Some(v) = v {
+                    let pixel = (i / self.rays) as u32;
+                    let list = &mut pixels_of_leaf[v.leaf as usize];
+                    if list.last() != Some(&pixel) {
+                        list.push(pixel);
+                    }
+                }
+            }
+            pixels_of_leaf
+        })
     }
 
     /// Whether this shader fits the octree of `tr`: built from a solver of the same scene and
@@ -1884,7 +1902,7 @@ impl Shader {
 
     /// `ShadeCell` (Figure 3b): re-shades the pixels whose visible point lies in `leaf`.
     pub fn shade_cell(&self, view: &LightView<'_>, leaf: usize, lub: &mut Lub) {
-        for &i in &self.pixels_of_leaf[leaf] {
+        for &i in &self.pixels_by_leaf()[leaf] {
             lub.pixels[i as usize] = self.shade_pixel(view, i as usize);
         }
     }
