@@ -860,15 +860,93 @@ fn polygon_irradiance<const N: usize>(v: &[Vec3; N], p: Vec3, m: Vec3, g: Vec3) 
         if s * s < 1e-30 * scale || scale < 1e-24 {
             continue;
         }
-        sum += s.atan2(a.dot(b)) * (c.dot(m) / s);
+        sum += edge_angle(s, a.dot(b)) * (c.dot(m) / s);
     }
     0.5 * sum.abs()
+}
+
+/// `atan2(s, c)` for `s >= 0` (not both zero): the angle, in `[0, pi]`, whose sine and cosine
+/// are in the ratio `s : c`. One division and a polynomial, within `3e-14` of it relatively:
+/// the edge term of Lambert's formula, four or more a pixel, where libm's `atan2` was a seventh
+/// of a view's time.
+fn edge_angle(s: f64, c: f64) -> f64 {
+    use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI};
+    // tan(pi / 8): beyond it the argument is moved by pi / 4, `atan r = pi/4 + atan z` with
+    // `z = (r - 1) / (r + 1)`, so that `|z| <= tan(pi / 8)`.
+    const TAN_PI_8: f64 = 0.414_213_562_373_095_03;
+    // atan(z) / z as a polynomial in z^2 on [0, tan^2(pi / 8)], fitted at Chebyshev nodes
+    // (largest relative error 2.7e-14).
+    const P: [f64; 9] = [
+        0.999_999_999_999_973_8,
+        -0.333_333_333_309_078_3,
+        0.199_999_996_174_003_1,
+        -0.142_856_909_896_088_26,
+        0.111_103_976_788_093_61,
+        -0.090_785_460_767_686_87,
+        0.075_647_481_470_399_4,
+        -0.058_782_075_448_358_16,
+        0.030_715_879_739_714_493,
+    ];
+    let b = c.abs();
+    // The smaller over the larger: r in [0, 1], and whether the angle is measured from pi/2.
+    let (num, den, from_half) = if s <= b { (s, b, false) } else { (b, s, true) };
+    let (z, base) = if num <= TAN_PI_8 * den {
+        (num / den, 0.0)
+    } else {
+        ((num - den) / (num + den), FRAC_PI_4)
+    };
+    let w = z * z;
+    let poly = P.iter().rev().fold(0.0, |acc, &p| acc * w + p);
+    let t = base + z * poly;
+    let t = if from_half { FRAC_PI_2 - t } else { t };
+    if c < 0.0 {
+        PI - t
+    } else {
+        t
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::geometry::Triangle;
+
+    /// The edge angle is libm's `atan2` to within 5e-14 relatively, over the whole half
+    /// circle and the magnitudes of a scene's corners, both ends of each branch included.
+    #[test]
+    fn the_edge_angle_is_atan2() {
+        let check = |s: f64, c: f64| {
+            let (got, want) = (edge_angle(s, c), s.atan2(c));
+            let err = (got - want).abs() / want.abs().max(1e-300);
+            assert!(err < 5e-14, "atan2({s}, {c}): {got} vs {want}");
+        };
+        for k in 0..=20_000 {
+            let a = std::f64::consts::PI * f64::from(k) / 20_000.0;
+            for r in [1e-6, 1e-3, 1.0, 37.0, 1e4] {
+                check(r * a.sin().abs(), r * a.cos());
+            }
+        }
+        for (s, c) in [
+            (0.0, 1.0),
+            (0.0, -1.0),
+            (1.0, 0.0),
+            (1e-12, 1.0),
+            (1.0, 1e-12),
+        ] {
+            check(s, c);
+        }
+        let t = 0.414_213_562_373_095_03;
+        for (s, c) in [
+            (t, 1.0),
+            (1.0, t),
+            (t, -1.0),
+            (1.0, -t),
+            (1.0, 1.0),
+            (1.0, -1.0),
+        ] {
+            check(s, c);
+        }
+    }
 
     #[test]
     fn the_polygon_formula_counts_only_light_above_both_normals() {
