@@ -895,8 +895,17 @@ fn edge_angle(s: f64, c: f64) -> f64 {
     } else {
         ((num - den) / (num + den), FRAC_PI_4)
     };
+    // Estrin's scheme: the polynomial in w in three levels of independent products, not a
+    // chain of nine (the edges' latency, not their count, bounded the loop).
     let w = z * z;
-    let poly = P.iter().rev().fold(0.0, |acc, &p| acc * w + p);
+    let (w2, w4) = (w * w, w * w * (w * w));
+    let pairs = [
+        P[0] + P[1] * w,
+        P[2] + P[3] * w,
+        P[4] + P[5] * w,
+        P[6] + P[7] * w,
+    ];
+    let poly = (pairs[0] + pairs[1] * w2) + (pairs[2] + pairs[3] * w2) * w4 + P[8] * (w4 * w4);
     let t = base + z * poly;
     let t = if from_half { FRAC_PI_2 - t } else { t };
     if c < 0.0 {

@@ -194,27 +194,8 @@ impl Lattices {
     /// `p` on the triangle of `basis` ([`Basis::of`]): the corners of the small triangle it
     /// lies in (projected onto the triangle's plane, clamped into it).
     fn corners(basis: &Basis, p: Vec3) -> [(usize, f32); 3] {
-        let k = basis.k;
-        let d = p - basis.a;
-        // The lattice coordinates, `k` times the barycentric ones of b and c; non-negative
-        // after the clamp, so a cast is their floor (and a NaN goes to 0).
-        let x = d.dot(basis.gu).clamp(0.0, basis.kf);
-        let y = d.dot(basis.gv).clamp(0.0, basis.kf - x);
-        let j = (y as usize).min(k - 1);
-        let i = (x as usize).min(k - 1 - j);
-        let (fx, fy) = (x - i as f32, y - j as f32);
-        // The small triangle upright at (i, j), or the inverted one beside it, and the
-        // weights of its corners.
-        let corners = if fx + fy <= 1.0 || i + j + 1 >= k {
-            [(i, j, 1.0 - fx - fy), (i + 1, j, fx), (i, j + 1, fy)]
-        } else {
-            [
-                (i + 1, j, 1.0 - fy),
-                (i + 1, j + 1, fx + fy - 1.0),
-                (i, j + 1, 1.0 - fx),
-            ]
-        };
-        corners.map(|(i, j, w)| (row(k, j) + i, w.max(0.0)))
+        let xy = basis.coordinates(p);
+        basis.weights(basis.cell(xy), xy)
     }
 
     /// The value of lattice point `index` of side `back` of `tri` (geometry `t`), gathered
@@ -303,11 +284,32 @@ impl Lattices {
             return None;
         }
         let basis = Basis::of(t, self.cuts[tri as usize])?;
+        let mut xy = [(0.0f32, 0.0f32); MAX_MEAN_POINTS];
+        for (slot, &p) in xy.iter_mut().zip(ps) {
+            *slot = basis.coordinates(p);
+        }
+        let xy = &xy[..ps.len()];
+        // Where every point lies in one small triangle (a pixel is mostly smaller than one),
+        // the interpolation is linear over them: its mean is its value at their mean.
+        let first = basis.cell(*xy.first()?);
+        if xy.iter().all(|&c| basis.cell(c) == first) {
+            let n = xy.len() as f32;
+            let (sx, sy) = xy.iter().fold((0.0, 0.0), |(a, b), c| (a + c.0, b + c.1));
+            let mut sum = DVec3::ZERO;
+            for (index, w) in basis.weights(first, (sx / n, sy / n)) {
+                let value = self.value(t, tri, back, index, &gather);
+                if value[0].is_nan() {
+                    return None;
+                }
+                sum += Vec3::from_array(value).as_dvec3() * f64::from(w);
+            }
+            return Some(sum);
+        }
         // The weight of each lattice point the points need, summed over them.
         let mut weights = [(usize::MAX, 0.0f64); 3 * MAX_MEAN_POINTS];
         let mut used = 0;
-        for &p in ps {
-            for (index, w) in Self::corners(&basis, p) {
+        for &c in xy {
+            for (index, w) in basis.weights(basis.cell(c), c) {
                 let w = f64::from(w);
                 match weights[..used].iter_mut().find(|(at, _)| *at == index) {
                     Some(slot) => slot.1 += w,
@@ -343,7 +345,46 @@ struct Basis {
     kf: f32,
 }
 
+/// The small triangle of a lattice a point lies in: `(i, j)` its lattice square's corner, and
+/// whether it is the upright one or the inverted one beside it.
+type Cell = (usize, usize, bool);
+
 impl Basis {
+    /// The lattice coordinates of `p` (`k` times its barycentric coordinates of b and c),
+    /// clamped into the triangle: non-negative, so a cast is their floor (and a NaN goes to
+    /// 0).
+    fn coordinates(&self, p: Vec3) -> (f32, f32) {
+        let d = p - self.a;
+        let x = d.dot(self.gu).clamp(0.0, self.kf);
+        let y = d.dot(self.gv).clamp(0.0, self.kf - x);
+        (x, y)
+    }
+
+    /// The small triangle that the point of lattice coordinates `(x, y)` lies in.
+    fn cell(&self, (x, y): (f32, f32)) -> Cell {
+        let k = self.k;
+        let j = (y as usize).min(k - 1);
+        let i = (x as usize).min(k - 1 - j);
+        let (fx, fy) = (x - i as f32, y - j as f32);
+        (i, j, fx + fy <= 1.0 || i + j + 1 >= k)
+    }
+
+    /// The corners (index, weight) of `cell` whose linear interpolation gives the value at
+    /// lattice coordinates `(x, y)`.
+    fn weights(&self, (i, j, upright): Cell, (x, y): (f32, f32)) -> [(usize, f32); 3] {
+        let (fx, fy) = (x - i as f32, y - j as f32);
+        let corners = if upright {
+            [(i, j, 1.0 - fx - fy), (i + 1, j, fx), (i, j + 1, fy)]
+        } else {
+            [
+                (i + 1, j, 1.0 - fy),
+                (i + 1, j + 1, fx + fy - 1.0),
+                (i, j + 1, 1.0 - fx),
+            ]
+        };
+        corners.map(|(i, j, w)| (row(self.k, j) + i, w.max(0.0)))
+    }
+
     /// The basis of `t` cut `k` times a side; `None` for a degenerate triangle.
     fn of(t: &Triangle, k: u32) -> Option<Basis> {
         let [a, b, c] = t.v;
@@ -376,7 +417,90 @@ pub(crate) const MAX_MEAN_POINTS: usize = 16;
 
 #[cfg(test)]
 mod tests {
-    use super::{points, row};
+    use super::{points, row, Lattices};
+    use crate::geometry::Triangle;
+    use glam::{DVec3, Vec3};
+    use std::sync::OnceLock;
+
+    /// The mean over a pixel's points of the interpolated value is the mean of each point's
+    /// own interpolation, whether the points share one small triangle of the lattice (read at
+    /// their mean) or straddle several (each lattice point weighed once): points scattered
+    /// over a lattice of 7 cuts, in groups of 4 a few hundredths of a cell to two cells
+    /// apart, with lattice values that are not linear in the point.
+    #[test]
+    fn a_pixels_mean_is_the_mean_of_its_points_readings() {
+        let t = Triangle::new(
+            Vec3::new(0.1, 0.0, 0.2),
+            Vec3::new(1.3, 0.1, 0.0),
+            Vec3::new(0.4, 0.2, 1.1),
+        );
+        let lattices = Lattices {
+            rays: 0,
+            cuts: vec![7],
+            sides: (0..2).map(|_| OnceLock::new()).collect(),
+        };
+        let gather = |q: Vec3| {
+            Some(DVec3::new(
+                f64::from((3.0 * q.x).sin() + 2.0),
+                f64::from(q.z * q.z + 0.5),
+                f64::from(q.y + q.x * q.z + 1.0),
+            ))
+        };
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut unit = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 40) as f32 / (1u64 << 24) as f32
+        };
+        let [a, b, c] = t.v;
+        let (mut together, mut apart) = (0, 0);
+        for spread in [0.003f32, 0.02, 0.1, 0.3] {
+            for _ in 0..200 {
+                let (u, v) = (unit(), unit());
+                let (u, v) = if u + v > 1.0 {
+                    (1.0 - u, 1.0 - v)
+                } else {
+                    (u, v)
+                };
+                let centre = a + (b - a) * u + (c - a) * v;
+                let ps: Vec<Vec3> = (0..4)
+                    .map(|_| {
+                        let (du, dv) = (unit() - 0.5, unit() - 0.5);
+                        centre + ((b - a) * du + (c - a) * dv) * spread
+                    })
+                    .collect();
+                let mean = lattices.mean_irradiance(&t, 0, false, &ps, gather).unwrap();
+                let each: DVec3 = ps
+                    .iter()
+                    .map(|&p| {
+                        lattices
+                            .mean_irradiance(&t, 0, false, &[p], gather)
+                            .unwrap()
+                    })
+                    .sum::<DVec3>()
+                    / 4.0;
+                assert!(
+                    (mean - each).abs().max_element() < 1e-5 * each.max_element(),
+                    "{ps:?}: {mean} vs {each}"
+                );
+                let basis = super::Basis::of(&t, 7).unwrap();
+                let cells: Vec<_> = ps
+                    .iter()
+                    .map(|&p| basis.cell(basis.coordinates(p)))
+                    .collect();
+                if cells.iter().all(|&c| c == cells[0]) {
+                    together += 1;
+                } else {
+                    apart += 1;
+                }
+            }
+        }
+        assert!(
+            together > 100 && apart > 100,
+            "{together} together, {apart} apart"
+        );
+    }
 
     #[test]
     fn rows_of_the_lattice_index_every_point_once() {

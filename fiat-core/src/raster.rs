@@ -183,7 +183,10 @@ impl EyeRaster {
     /// `keep` takes, `None` where none has one: no eye ray outside them can meet those
     /// triangles.
     #[must_use]
-    pub(crate) fn bounds_where(&self, keep: impl Fn(u32) -> bool) -> Option<((u32, u32), (u32, u32))> {
+    pub(crate) fn bounds_where(
+        &self,
+        keep: impl Fn(u32) -> bool,
+    ) -> Option<((u32, u32), (u32, u32))> {
         self.footprints
             .iter()
             .filter(|f| keep(f.tri))
