@@ -839,20 +839,32 @@ fn quad_of(a: &[Vec3; 3], b: &[Vec3; 3], n: Vec3) -> Option<[Vec3; 4]> {
 /// shading normal `m`, to the half-space above the flat surface too.
 fn polygon_irradiance<const N: usize>(v: &[Vec3; N], p: Vec3, m: Vec3, g: Vec3) -> f64 {
     let rel = v.map(|q| (q - p).as_dvec3());
-    let (poly, len) = clip(&rel, m.as_dvec3());
+    let md = m.as_dvec3();
+    // Wholly above the plane (most pixels' emitters): the clip would copy the corners as
+    // they are.
+    if g == m && rel.iter().all(|q| q.dot(md) >= 0.0) {
+        return lambert(&rel, md);
+    }
+    let (poly, len) = clip(&rel, md);
     let (poly, len) = if g == m {
         (poly, len)
     } else {
         clip(&poly[..len], g.as_dvec3())
     };
-    let m = m.as_dvec3();
+    lambert(&poly[..len], md)
+}
+
+/// Lambert's formula over the corners `poly` (relative to the receiver, all above its plane)
+/// for unit normal `m`: `1/2 |sum_k angle_k (g_k . m)|`.
+fn lambert(poly: &[DVec3], m: DVec3) -> f64 {
+    let len = poly.len();
     if len < 3 {
         return 0.0;
     }
     let mut sum = 0.0;
     for k in 0..len {
         let (a, b) = (poly[k], poly[(k + 1) % len]);
-        // The edge's angle and the unit normal of its plane through p: atan2 and the
+        // The edge's angle and the unit normal of its plane through p: the angle and the
         // direction need no unit corners (both parts of the angle scale by |a| |b|).
         let c = a.cross(b);
         let s = c.length();
