@@ -71,8 +71,13 @@ impl GatherCache {
 /// No value: a lattice point whose triangle no leaf at that point lists.
 const NONE: [f32; 3] = [f32::NAN; 3];
 
-/// The points of one side of a triangle's lattice, each gathered on first use.
-type Side = Box<[OnceLock<[f32; 3]>]>;
+/// One side of a triangle's lattice: the triangle's basis (`None` if it is degenerate) and
+/// its points, each gathered on first use.
+#[derive(Debug)]
+struct Side {
+    basis: Option<Basis>,
+    points: Box<[OnceLock<[f32; 3]>]>,
+}
 
 /// Every triangle's lattice, for one count of gather rays.
 #[derive(Debug)]
@@ -178,16 +183,18 @@ impl Lattices {
             .iter()
             .filter_map(OnceLock::get)
             .fold((0, 0), |(n, b), side| {
-                let got = side.iter().filter(|p| p.get().is_some()).count();
-                (n + got, b + side.len() * cell)
+                let got = side.points.iter().filter(|p| p.get().is_some()).count();
+                (n + got, b + side.points.len() * cell)
             })
     }
 
-    /// The points of side `back` of triangle `tri`'s lattice, allocated on first use.
-    fn side(&self, tri: u32, back: bool) -> &Side {
-        let k = self.cuts[tri as usize] as usize;
-        self.sides[2 * tri as usize + usize::from(back)]
-            .get_or_init(|| (0..points(k)).map(|_| OnceLock::new()).collect())
+    /// Side `back` of triangle `tri`'s lattice (geometry `t`), allocated on first use.
+    fn side(&self, t: &Triangle, tri: u32, back: bool) -> &Side {
+        let k = self.cuts[tri as usize];
+        self.sides[2 * tri as usize + usize::from(back)].get_or_init(|| Side {
+            basis: Basis::of(t, k),
+            points: (0..points(k as usize)).map(|_| OnceLock::new()).collect(),
+        })
     }
 
     /// The three lattice points (index, weight) whose linear interpolation gives the value at
@@ -208,7 +215,19 @@ impl Lattices {
         index: usize,
         gather: impl FnOnce(Vec3) -> Option<DVec3>,
     ) -> [f32; 3] {
-        *self.side(tri, back)[index].get_or_init(|| {
+        self.value_in(self.side(t, tri, back), t, tri, index, gather)
+    }
+
+    /// [`Self::value`] on `side`, side `back` of `tri`.
+    fn value_in(
+        &self,
+        side: &Side,
+        t: &Triangle,
+        tri: u32,
+        index: usize,
+        gather: impl FnOnce(Vec3) -> Option<DVec3>,
+    ) -> [f32; 3] {
+        *side.points[index].get_or_init(|| {
             let k = self.cuts[tri as usize] as usize;
             // The lattice point (i, j) of `index`, row by row.
             let mut j = 0;
@@ -236,12 +255,12 @@ impl Lattices {
         p: Vec3,
         mut f: impl FnMut(usize),
     ) {
-        let Some(basis) = Basis::of(t, self.cuts[tri as usize]) else {
+        let side = self.side(t, tri, back);
+        let Some(basis) = side.basis else {
             return;
         };
-        let side = self.side(tri, back);
         for (index, _) in Self::corners(&basis, p) {
-            if side[index].get().is_none() {
+            if side.points[index].get().is_none() {
                 f(index);
             }
         }
@@ -283,7 +302,8 @@ impl Lattices {
         if ps.len() > MAX_MEAN_POINTS {
             return None;
         }
-        let basis = Basis::of(t, self.cuts[tri as usize])?;
+        let side = self.side(t, tri, back);
+        let basis = side.basis?;
         let mut xy = [(0.0f32, 0.0f32); MAX_MEAN_POINTS];
         for (slot, &p) in xy.iter_mut().zip(ps) {
             *slot = basis.coordinates(p);
@@ -297,7 +317,7 @@ impl Lattices {
             let (sx, sy) = xy.iter().fold((0.0, 0.0), |(a, b), c| (a + c.0, b + c.1));
             let mut sum = DVec3::ZERO;
             for (index, w) in basis.weights(first, (sx / n, sy / n)) {
-                let value = self.value(t, tri, back, index, &gather);
+                let value = self.value_in(side, t, tri, index, &gather);
                 if value[0].is_nan() {
                     return None;
                 }
@@ -322,7 +342,7 @@ impl Lattices {
         }
         let mut sum = DVec3::ZERO;
         for &(index, w) in &weights[..used] {
-            let value = self.value(t, tri, back, index, &gather);
+            let value = self.value_in(side, t, tri, index, &gather);
             if value[0].is_nan() {
                 return None;
             }
@@ -334,8 +354,8 @@ impl Lattices {
 
 /// A triangle's corner `a` and the gradients of its lattice coordinates: `(p - a) . gu` and
 /// `(p - a) . gv` are `k` times the barycentric coordinates of `p` for corners b and c (the
-/// plane's projection). Made once for all the points of a pixel.
-#[derive(Clone, Copy)]
+/// plane's projection). Made once a triangle, with its lattice's first side.
+#[derive(Clone, Copy, Debug)]
 struct Basis {
     a: Vec3,
     gu: Vec3,
