@@ -168,6 +168,9 @@ fn animation(
     let mut encoder = png::Encoder::new(BufWriter::new(file), camera.width, camera.height);
     encoder.set_color(png::ColorType::Rgb);
     encoder.set_depth(png::BitDepth::Eight);
+    // fdeflate's fast mode: a frame in a few milliseconds instead of tens (the default's
+    // encoder took a tenth of the run, between views), for a somewhat larger file.
+    encoder.set_compression(png::Compression::Fast);
     encoder.set_animated(frames, 0)?;
     encoder.set_frame_delay(1, fps as u16)?;
     Ok(encoder.write_header()?)
