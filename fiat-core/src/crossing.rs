@@ -372,11 +372,11 @@ mod tests {
         a: Vec3,
         b: Vec3,
     ) -> bool {
-        let ray = crate::geometry::Ray::new(a, b - a);
+        let ray = crate::geometry::WatertightRay::new(&crate::geometry::Ray::new(a, b - a));
         octree
             .face_triangles(leaf, face)
             .iter()
-            .any(|&t| tris[t as usize].intersect(&ray, 0.0, 1.0).is_some())
+            .any(|&t| ray.intersect(&tris[t as usize], 0.0, 1.0).is_some())
     }
 
     #[test]

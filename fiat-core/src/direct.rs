@@ -18,7 +18,7 @@
 //! [`Transport`]; knows nothing of the light field.
 
 use crate::balance::{SegmentEnd, Transport};
-use crate::geometry::{Ray, Triangle};
+use crate::geometry::{Ray, Triangle, WatertightRay};
 use crate::sampling::{mix, triangle_point, unit, SphericalTriangle};
 use glam::{DVec3, Vec3};
 use std::f64::consts::PI;
@@ -66,12 +66,12 @@ impl Between {
     /// [`DirectLight::visible`] against these occluders alone: the same test and tolerance.
     fn clear(&self, tr: &Transport<'_>, leaf: usize, tri: u32, p: Vec3, dir: Vec3, r: f32) -> bool {
         let eps = 1e-5 * tr.octree.leaf(leaf).side();
-        let ray = Ray::new(p, dir);
+        // Prepared once for all the occluders (`Triangle::intersect` prepares it per call).
+        let ray = WatertightRay::new(&Ray::new(p, dir));
         !self.list[..self.len].iter().any(|&c| {
             c != tri
-                && tr.facets[c as usize]
-                    .triangle
-                    .intersect(&ray, eps, r - eps)
+                && ray
+                    .intersect(&tr.facets[c as usize].triangle, eps, r - eps)
                     .is_some()
         })
     }
@@ -719,12 +719,11 @@ impl DirectLight {
         match self.occluders.of(leaf, light).filter(|_| listed()) {
             Some(list) => {
                 let eps = 1e-5 * tr.octree.leaf(leaf).side();
-                let ray = Ray::new(p, dir);
+                let ray = WatertightRay::new(&Ray::new(p, dir));
                 !list.iter().any(|&c| {
                     c != tri
-                        && tr.facets[c as usize]
-                            .triangle
-                            .intersect(&ray, eps, length - eps)
+                        && ray
+                            .intersect(&tr.facets[c as usize].triangle, eps, length - eps)
                             .is_some()
                 })
             }
