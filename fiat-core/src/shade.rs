@@ -1354,7 +1354,7 @@ pub struct Shader {
 
 impl Shader {
     /// Casts every eye ray of `camera` once (`RayIntersect`; [`ShadeOptions::pixel_samples`]
-    /// squared a pixel) and sorts the pixels by the leaves their rays meet.
+    /// squared a pixel) (the pixels of each leaf are sorted when `ShadeCell` first asks).
     pub fn new(tr: &Transport<'_>, camera: Camera, options: ShadeOptions) -> Result<Self> {
         let mut visible = Self::blank_eye_rays(&camera, &options)?;
         camera.validate()?;
