@@ -34,8 +34,13 @@ pub struct Coverage {
 /// Whether `v` sees an emitter from its emitting side.
 #[must_use]
 pub fn sees_emitter(tr: &Transport<'_>, v: &Visible) -> bool {
-    let f = &tr.facets[v.triangle as usize];
-    tr.reflectance.surface(f.material).ke.max_element() > 0.0 && f.normal.dot(v.to_eye) > 0.0
+    emits(tr, v.triangle) && tr.facets[v.triangle as usize].normal.dot(v.to_eye) > 0.0
+}
+
+/// Whether triangle `tri` emits light.
+fn emits(tr: &Transport<'_>, tri: u32) -> bool {
+    let f = &tr.facets[tri as usize];
+    tr.reflectance.surface(f.material).ke.max_element() > 0.0
 }
 
 /// The pixels of `camera` (`rays` eye rays each in `visible`, row by row) that an emitter's
@@ -56,12 +61,8 @@ pub fn measure(
     if samples < 2 || rays == 0 {
         return Vec::new();
     }
-    let emits = |tri: u32| {
-        let f = &tr.facets[tri as usize];
-        tr.reflectance.surface(f.material).ke.max_element() > 0.0
-    };
     // Only pixels inside the emitters' footprints can see one.
-    let Some(bounds) = raster.bounds_where(emits) else {
+    let Some(bounds) = raster.bounds_where(|tri| emits(tr, tri)) else {
         return Vec::new();
     };
     let pixels = candidates(tr, camera, rays, visible, bounds);
@@ -207,10 +208,7 @@ mod tests {
             Shader::eye_rays_in(&raster, tr, &options, 0, &mut visible).unwrap();
             let whole = ((0, camera.width - 1), (0, camera.height - 1));
             let all = candidates(tr, &camera, rays, &visible, whole);
-            let bounds = raster.bounds_where(|t| {
-                let f = &tr.facets[t as usize];
-                tr.reflectance.surface(f.material).ke.max_element() > 0.0
-            });
+            let bounds = raster.bounds_where(|t| emits(tr, t));
             let boxed = bounds.map_or(Vec::new(), |b| candidates(tr, &camera, rays, &visible, b));
             assert_eq!(boxed, all, "camera {camera:?}");
             found.push(all.len());

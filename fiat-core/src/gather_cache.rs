@@ -354,7 +354,7 @@ impl Lattices {
 
 /// A triangle's corner `a` and the gradients of its lattice coordinates: `(p - a) . gu` and
 /// `(p - a) . gv` are `k` times the barycentric coordinates of `p` for corners b and c (the
-/// plane's projection). Made once a triangle, with its lattice's first side.
+/// plane's projection). Made once a lattice side, when its points are allocated.
 #[derive(Clone, Copy, Debug)]
 struct Basis {
     a: Vec3,
