@@ -64,6 +64,14 @@ fn main() {
         report.balances,
         report.stop
     );
+    if let Some(h) = solver.hit_paths() {
+        let (sources, runs) = h.counts();
+        println!(
+            "hit paths {:.1} MB ({sources} sources, {runs} runs), beam paths {:.1} MB",
+            h.bytes() as f64 / 1e6,
+            solver.beam_paths().map_or(0, |p| p.bytes()) as f64 / 1e6
+        );
+    }
     println!("emitted            {:?}", b.emitted.to_array());
     println!("absorbed           {:?}", b.absorbed.to_array());
     println!("escaped            {:?}", b.escaped.to_array());

@@ -319,6 +319,11 @@ fn run(args: Args, interrupt: Interrupt) -> Result<bool, Box<dyn std::error::Err
             "the octree and options",
             solver.beam_paths().map_or(0, |p| p.bytes()) + solver.face_crossings().bytes(),
         );
+        memory.add(
+            "the hit paths (the cells' sources and their runs)",
+            "the octree and options",
+            solver.hit_paths().map_or(0, |p| p.bytes()),
+        );
         let stats = Stats {
             scene: &scene.name,
             strategy: strategy.name(),
@@ -333,6 +338,7 @@ fn run(args: Args, interrupt: Interrupt) -> Result<bool, Box<dyn std::error::Err
             light_field_bytes: solver.field().bytes(),
             first_flight_bytes,
             beam_paths_bytes: solver.beam_paths().map_or(0, |p| p.bytes()),
+            hit_paths_bytes: solver.hit_paths().map_or(0, |p| p.bytes()),
             face_crossings_bytes: solver.face_crossings().bytes(),
             lobe_sums_bytes: solver.reflectance().sums_bytes(),
             memory_estimate_bytes: memory.total(),
@@ -374,6 +380,7 @@ struct Stats<'a> {
     light_field_bytes: u64,
     first_flight_bytes: u64,
     beam_paths_bytes: u64,
+    hit_paths_bytes: u64,
     face_crossings_bytes: u64,
     lobe_sums_bytes: u64,
     memory_estimate_bytes: u64,

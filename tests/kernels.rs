@@ -314,8 +314,8 @@ fn a_room_of_grouped_facets_keeps_its_books() {
 
 #[test]
 fn the_tables_of_a_solve_stay_within_the_light_fields_size() {
-    // Issue 15: the light field and the tables made for speed (every beam's path, the faces'
-    // crossings and cuts, the kept lobe sums) within twice the field. Scene 1 at these settings
+    // Issue 15: the light field and the tables made for speed (every beam's path, every
+    // source's run, the faces' crossings and cuts, the kept lobe sums) within twice the field. Scene 1 at these settings
     // took 2.017 times before the paths were capped; runs beyond the cap are traced each time,
     // the same light.
     let scene = scenes::scene1();
@@ -330,10 +330,15 @@ fn the_tables_of_a_solve_stay_within_the_light_fields_size() {
     let paths = solver.beam_paths().map_or(0, |p| p.bytes());
     let crossings = solver.transport().crossings.bytes();
     let sums = solver.reflectance().sums_bytes();
-    assert!(paths > field / 2, "the paths are kept: {paths} of {field}");
+    let hits = solver.hit_paths().map_or(0, |p| p.bytes());
+    assert!(
+        paths + hits > field / 2,
+        "the paths are kept: {paths} + {hits} of {field}"
+    );
+    assert!(hits > 0, "the hits' paths are kept: {hits}");
     assert!(sums > 0, "scene 1 is glossy: its lobe sums are kept");
     assert!(
-        field + paths + crossings + sums <= 2 * field,
-        "field {field}, paths {paths}, crossings {crossings}, lobe sums {sums}"
+        field + paths + hits + crossings + sums <= 2 * field,
+        "field {field}, beam paths {paths}, hit paths {hits}, crossings {crossings}, lobe sums {sums}"
     );
 }

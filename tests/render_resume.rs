@@ -72,6 +72,15 @@ fn stats_without_timings(path: &Path, ignore: &[&str]) -> String {
         .join("\n")
 }
 
+/// The stats of the tables that are caches (what they hold once full depends on which runs
+/// came first, and a resumed solve records what it balances from then on), with the memory
+/// estimate that counts them: the light never depends on them.
+const CACHES: &[&str] = &[
+    "beam_paths_bytes",
+    "hit_paths_bytes",
+    "memory_estimate_bytes",
+];
+
 /// Asserts that the runs `a` and `b` in `dir` wrote the same PNG, EXR and stats (less the
 /// timings and the keys `ignore`).
 fn assert_same_outputs(dir: &Path, a: &str, b: &str, ignore: &[&str]) {
@@ -150,7 +159,7 @@ fn a_render_killed_and_resumed_writes_what_an_uninterrupted_render_writes() {
         extra.extend(["--resume", s(&state), "--checkpoint", s(&state)]);
         let err = run_ok(&dir, "resumed", &extra);
         assert!(err.contains("loaded"), "{err}");
-        assert_same_outputs(&dir, "straight", "resumed", &[]);
+        assert_same_outputs(&dir, "straight", "resumed", CACHES);
         // The final checkpoints are the same state too.
         assert!(std::fs::read(&straight).unwrap() == std::fs::read(&state).unwrap());
         std::fs::remove_dir_all(&dir).ok();
@@ -181,7 +190,7 @@ fn ctrl_c_saves_a_checkpoint_that_resumes_to_the_uninterrupted_answer() {
     let saved: Vec<&String> = err.iter().filter(|l| l.starts_with("saved ")).collect();
     assert_eq!(saved.len(), 1, "one save, on the interrupt: {err:?}");
     run_ok(&dir, "resumed", &["--resume", s(&state)]);
-    assert_same_outputs(&dir, "straight", "resumed", &[]);
+    assert_same_outputs(&dir, "straight", "resumed", CACHES);
     std::fs::remove_dir_all(&dir).ok();
 }
 
@@ -247,7 +256,7 @@ fn a_crash_while_writing_a_checkpoint_leaves_the_last_one_loadable() {
     assert!(std::fs::read(&state).unwrap() == good);
     run_ok(&dir, "resumed", &["--resume", s(&state)]);
     run_ok(&dir, "straight", &[]);
-    assert_same_outputs(&dir, "straight", "resumed", &[]);
+    assert_same_outputs(&dir, "straight", "resumed", CACHES);
     std::fs::remove_dir_all(&dir).ok();
 }
 
@@ -276,7 +285,12 @@ fn a_saved_solution_re_shades_without_balancing() {
     assert!(out.status.success(), "{err}");
     assert!(!err.contains("balancing"), "no balancing: {err}");
     // The shading run saved nothing.
-    assert_same_outputs(&dir, "solved", "shaded", &["checkpoint_bytes"]);
+    assert_same_outputs(
+        &dir,
+        "solved",
+        "shaded",
+        &[CACHES, &["checkpoint_bytes"]].concat(),
+    );
     // Another view of the same light.
     let other = dir.join("other.png");
     let out = render(&[

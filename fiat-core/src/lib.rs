@@ -45,6 +45,7 @@ pub mod field;
 pub mod gather_cache;
 pub mod geometry;
 pub mod held;
+pub mod hit_paths;
 pub mod interrupt;
 pub mod intra;
 pub mod intra_reach;

@@ -133,6 +133,13 @@ impl BeamPaths {
         })
     }
 
+    /// The bytes the slots of `tr`'s runs take, whatever the limit ([`Self::bytes`] counts
+    /// them; [`Self::new`] takes them from its limit).
+    #[must_use]
+    pub fn slot_bytes(tr: &Transport<'_>) -> u64 {
+        (tr.layout.directions() * tr.layout.cells() * std::mem::size_of::<OnceLock<Run>>()) as u64
+    }
+
     /// The bytes the table of a field of `beams` beams is estimated to take, for the memory
     /// limit before it is built (the runs stay within the limit they are given, but for the
     /// run each thread may be storing at the moment it is reached).

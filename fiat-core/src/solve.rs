@@ -13,6 +13,7 @@ use crate::directions::{DirectionSet, Face};
 use crate::error::{FiatError, Result};
 use crate::field::{sexel, FieldLayout, LightField};
 use crate::geometry::{Ray, Triangle};
+use crate::hit_paths::HitPaths;
 use crate::lights::{emitter_samples, split_direction};
 use crate::lobe_sums::LobeSums;
 use crate::octree::{Octree, MAX_SUPPORTED_DEPTH};
@@ -290,6 +291,9 @@ pub struct Solver {
     /// Where every beam goes ([`BeamPaths`]), shared with the first-flight solve; `None` for
     /// a field too large for them.
     paths: Option<std::sync::Arc<BeamPaths>>,
+    /// The cells' sources and where their directions go ([`HitPaths`]); `None` for the
+    /// first-flight solve, whose surfaces send nothing on.
+    hit_paths: Option<HitPaths>,
     field: LightField,
     budget: Budget,
     cells: Vec<CellBudget>,
@@ -430,6 +434,10 @@ impl std::fmt::Debug for Solver {
             .field("leaves", &self.octree.leaves().len())
             .field("light_field_bytes", &self.field.bytes())
             .field("beam_paths_bytes", &self.paths.as_ref().map(|p| p.bytes()))
+            .field(
+                "hit_paths_bytes",
+                &self.hit_paths.as_ref().map(HitPaths::bytes),
+            )
             .field("balances", &self.balances)
             .field("budget", &self.budget)
             .finish_non_exhaustive()
@@ -592,35 +600,63 @@ impl Solver {
             crate::balance::LARGE_TRIANGLE * finest * finest,
         );
         let crossings = FaceCrossings::build(&octree, &triangles, options.sexels);
+        // The tables may take what the field and the crossings leave of the limit, within the
+        // light field's own size, with the crossings and the lobe sums (issue 15: the field
+        // and its tables within twice the field).
+        let room = {
+            let rest = FIELDS * field.bytes() + crossings.bytes();
+            let cap = field
+                .bytes()
+                .saturating_sub(crossings.bytes() + reflectance.sums_bytes());
+            options.memory_limit_bytes.saturating_sub(rest).min(cap)
+        };
+        // The paths depend on the geometry and on the beam settings alone, not on the
+        // settings of the bins (`intra_by_direction`, `shot_emission`).
+        let tr = Transport {
+            dirs: &dirs,
+            octree: &octree,
+            reflectance: &reflectance,
+            facets: &facets,
+            layout: field.layout(),
+            crossings: &crossings,
+            paths: None,
+            hit_paths: None,
+            config: Self::kernel_config_of(&options, false, false),
+        };
+        // The hit paths first, as much as they are expected to need: a source's run serves
+        // every hit of the source in every balance and generation, where a beam's path serves
+        // one beam a balance (scene 1 solved in 12 s with every run kept and no beam paths, 21 s
+        // with the room shared half and half). The first-flight solve sends nothing on.
+        let hit_paths = (!first_flight && tr.layout.len() < HitPaths::MAX_BEAMS).then(|| {
+            let sources = HitPaths::source_bytes(HitPaths::source_bound(&tr), options.directions);
+            let room = room.saturating_sub(BeamPaths::slot_bytes(&tr));
+            let limit = (HitPaths::expected_run_bytes(&tr) + sources).min(room);
+            (sources, limit)
+        });
+        if let Some((sources, _)) = hit_paths {
+            let estimate = estimate + sources;
+            if estimate > options.memory_limit_bytes {
+                return Err(FiatError::OverMemory {
+                    estimate_bytes: estimate,
+                    limit_bytes: options.memory_limit_bytes,
+                    largest: format!(
+                        "the light field and its tables, then the cells' sources \
+                         ({sources} bytes at most, for {} cells that hold light)",
+                        field.layout().cells()
+                    ),
+                });
+            }
+        }
         let paths = match shared_paths {
             Some(p) => p,
+            // Runs beyond the limit are traced each time they are balanced.
             None => {
-                // The runs may take what the field and the crossings leave of the limit.
-                let layout = field.layout();
-                let rest = FIELDS * field.bytes() + crossings.bytes();
-                // The paths depend on the geometry and on the beam settings alone, not on the
-                // settings of the bins (`intra_by_direction`, `shot_emission`).
-                let tr = Transport {
-                    dirs: &dirs,
-                    octree: &octree,
-                    reflectance: &reflectance,
-                    facets: &facets,
-                    layout,
-                    crossings: &crossings,
-                    paths: None,
-                    config: Self::kernel_config_of(&options, false, false),
-                };
-                // Within the light field's own size, with the crossings and the lobe sums
-                // (issue 15: the field and its tables within twice the field; scene 1 at
-                // default settings took 2.004 times): runs beyond it are traced each time
-                // they are balanced.
-                let cap = field
-                    .bytes()
-                    .saturating_sub(crossings.bytes() + reflectance.sums_bytes());
-                let limit = options.memory_limit_bytes.saturating_sub(rest).min(cap);
+                let limit = room.saturating_sub(hit_paths.map_or(0, |h| h.1));
                 BeamPaths::new(&tr, limit).map(std::sync::Arc::new)
             }
         };
+        let hit_paths =
+            hit_paths.map(|(sources, limit)| HitPaths::new(field.layout().cells(), limit, sources));
         let cells = vec![CellBudget::default(); octree.leaves().len()];
         let tally = Tally::new(field.layout().cells());
         let leaves = octree.leaves().len();
@@ -632,6 +668,7 @@ impl Solver {
             facets,
             crossings,
             paths,
+            hit_paths,
             field,
             budget: Budget::default(),
             cells,
@@ -720,6 +757,7 @@ impl Solver {
             layout,
             crossings: &self.crossings,
             paths: self.paths.as_deref(),
+            hit_paths: self.hit_paths.as_ref(),
             config,
         };
         (t, pending, gathered, &mut self.tally, &mut self.scratch)
@@ -1199,6 +1237,7 @@ impl Solver {
             layout: self.field.layout(),
             crossings: &self.crossings,
             paths: self.paths.as_deref(),
+            hit_paths: self.hit_paths.as_ref(),
             config: self.kernel_config(),
         }
     }
@@ -1455,6 +1494,13 @@ impl Solver {
     #[must_use]
     pub fn beam_paths(&self) -> Option<&BeamPaths> {
         self.paths.as_deref()
+    }
+
+    /// The cells' sources and where their directions go ([`HitPaths`]); `None` for the
+    /// first-flight solve.
+    #[must_use]
+    pub fn hit_paths(&self) -> Option<&HitPaths> {
+        self.hit_paths.as_ref()
     }
 
     /// Traces the path of every beam now ([`BeamPaths::trace_all`]) instead of each cell's

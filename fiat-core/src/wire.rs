@@ -284,12 +284,13 @@ pub fn write_hits(hits: &[Hit], w: &mut Writer) {
             }
         }
         w.u8(u8::from(h.books_arrival));
+        w.u32(h.source.unwrap_or(u32::MAX));
     }
 }
 
 /// Reads hits written by [`write_hits`], appending them to `into`.
 pub fn read_hits(r: &mut Reader<'_>, into: &mut Vec<Hit>) -> Result<(), WireError> {
-    let count = r.len("hits", 114)?;
+    let count = r.len("hits", 118)?;
     into.reserve(count);
     for _ in 0..count {
         let point = r.vec3("hit.point")?;
@@ -329,6 +330,10 @@ pub fn read_hits(r: &mut Reader<'_>, into: &mut Vec<Hit>) -> Result<(), WireErro
             triangle,
             footprint,
             books_arrival: r.bool("hit.books_arrival")?,
+            source: match r.u32("hit.source")? {
+                u32::MAX => None,
+                v => Some(v),
+            },
         });
     }
     Ok(())
@@ -465,6 +470,7 @@ mod tests {
             triangle: 41,
             footprint,
             books_arrival: k > 1.0,
+            source: (k > 1.0).then_some(7),
         };
         let hits = vec![hit(0.5, None), hit(2.0, Some((2, 0.125)))];
         let mut w = Writer::default();

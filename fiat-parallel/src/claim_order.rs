@@ -110,6 +110,7 @@ mod tests {
             triangle: 0,
             footprint: None,
             books_arrival: true,
+            source: None,
         }
     }
 

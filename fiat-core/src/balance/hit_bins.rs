@@ -102,17 +102,19 @@ fn bin_key(key: &IntraKey, patch: u32) -> BinKey {
 ///
 /// The first generation of a balance is the beams' own hits ([`Transport::trace_beam`]),
 /// merged the same way but per patch too: a square of the leaf's sexel grid across the
-/// triangle ([`Transport::patch_of`]), sent on from the power-weighted mean of its hit points
-/// as a tube of the patch's width. A diffuse patch is distributed once however many beams hit it
+/// triangle ([`Transport::patch_of`]), sent on from the patch's anchor as a tube of the
+/// patch's width: the mean of the points where every beam of the cell that meets the patch
+/// meets it ([`crate::hit_paths`]; a fixed point, so that where its directions go is traced
+/// once per solve). Without the transport's hit paths, and on grouped facets, from the
+/// power-weighted mean of the bin's own hit points. A diffuse patch is distributed once however many beams hit it
 /// (the paper distributes every beam's hit: 4,000 hits x 192 directions in a lit cell of scene
 /// 2), and the light stays where it arrived to within a sexel. Why the mean and not the patch's
 /// centroid: a patch of a floor beside a block can have its centroid under the block, and
 /// light sent from there lit the block from inside (the Cornell box's tall block read 1 point
-/// darker). The mean makes the light of a patch depend on which beams one balance takes
-/// together, so the answer depends on the order of the balances, as the solver's choice of
-/// the next cell already made it; scaling every emitter still scales everything, to the f32
-/// rounding of the weights (a mean that counts hits instead read the tall block 0.890 and
-/// scene 3a's ceiling 0.973, against 0.892 and 0.976).
+/// darker); no beam meets the floor under the block, so the anchor lies beside it. The
+/// power-weighted mean made the light of a patch depend on which beams one balance took
+/// together; the anchor does not, and read every scene's block error within 0.1 point of it
+/// (docs/speed.md, session 27).
 ///
 /// Why merge: every hit sends power into about D/2 directions, and in a cell with several
 /// triangles a fraction of those meet another triangle; distributed one by one, the number of
@@ -499,17 +501,37 @@ impl HitBins {
         }
         if Arrival::is_beams(b.patch) {
             let (patch, axis, width) = tr.patch_box(leaf, b.triangle, b.patch);
-            let point = if b.weight > 0.0 {
-                (b.moment / b.weight).as_vec3()
-            } else {
-                tri.clipped_centroid(&patch)
+            // From the patch's anchor, where the table has it; otherwise from the hits' mean.
+            let anchor = tr
+                .hit_paths
+                .and_then(|p| p.anchor(tr, leaf, b.triangle, b.key.back, b.patch));
+            let point = match anchor {
+                Some((_, p)) => p,
+                None if b.weight > 0.0 => (b.moment / b.weight).as_vec3(),
+                None => tri
+                    .clipped_centroid(&patch)
                     .or_else(|| tri.clipped_centroid(&bounds))
-                    .unwrap_or_else(|| bounds.center())
+                    .unwrap_or_else(|| bounds.center()),
             };
             let mut hit = make_hit(point, b.power);
             hit.footprint = Some((axis, width));
+            hit.source = anchor.map(|a| a.0);
             hits.push(hit);
             return;
+        }
+        if let Some(paths) = tr.hit_paths {
+            // The triangle's fixed points in the leaf ([`HitPaths::intra_points`]), each with
+            // an equal share.
+            let (first, points) = paths.intra_sources(tr, leaf, b.triangle, b.key.back);
+            if !points.is_empty() {
+                let share = b.power / points.len() as f64;
+                for (j, &p) in points.iter().enumerate() {
+                    let mut hit = make_hit(p, share);
+                    hit.source = Some(first + j as u32);
+                    hits.push(hit);
+                }
+                return;
+            }
         }
         // The triangle overlaps the leaf (it is in the leaf's list); the fallback covers a
         // clip that float rounding left empty.

@@ -18,6 +18,7 @@ use crate::crossing::FaceCrossings;
 use crate::directions::{DirectionSet, Face};
 use crate::field::{sexel, FieldLayout};
 use crate::geometry::{Aabb, Ray, Triangle};
+use crate::hit_paths::{HitPaths, RunRef};
 pub use crate::intra::IntraKey;
 use crate::octree::Octree;
 use crate::paths::BeamPaths;
@@ -31,7 +32,7 @@ pub(crate) mod fan;
 pub mod hit_bins;
 mod propagate;
 pub use direction_run::{distribute_runs, run_dirs, DirectionRun};
-use fan::Fan;
+pub(crate) use fan::Fan;
 pub use hit_bins::{Arrival, HitBins};
 
 /// A triangle prepared for the kernels: geometry, unit normal, material and the cosine-lobe sum
@@ -141,6 +142,10 @@ pub struct Hit {
     /// Whether distributing the hit books its arrival ([`Transport::book_hit`]): false for the
     /// diffuse part of a glossy arrival, whose specular part books it ([`HitBins`]).
     pub books_arrival: bool,
+    /// The fixed point of its cell the hit leaves from, as its number among the cell's
+    /// sources ([`HitPaths`]): its directions' outcomes are read from their memo. `None`: a
+    /// point of its own, traced direction by direction.
+    pub source: Option<u32>,
 }
 
 impl Hit {
@@ -316,6 +321,10 @@ pub struct Transport<'a> {
     pub crossings: &'a FaceCrossings,
     /// Where every beam goes, traced once ([`Self::trace_beam`]); `None`: trace each time.
     pub paths: Option<&'a BeamPaths>,
+    /// The cells' sources, the fixed points their reflected light leaves from, and where each
+    /// of their directions goes ([`HitPaths`]). `None`: a patch of beams' hits leaves from
+    /// their power-weighted mean, and every hit is traced direction by direction.
+    pub hit_paths: Option<&'a HitPaths>,
     /// Kernel settings.
     pub config: KernelConfig,
 }
@@ -504,6 +513,7 @@ impl Transport<'_> {
             triangle: tri,
             footprint: None,
             books_arrival: true,
+            source: None,
         }
     }
 
@@ -525,6 +535,7 @@ impl Transport<'_> {
             triangle: tri,
             footprint: None,
             books_arrival: true,
+            source: None,
         }
     }
 
@@ -549,9 +560,20 @@ impl Transport<'_> {
         if hit.is_black() {
             return;
         }
-        let lobe = self.hit_lobe(leaf, hit);
-        for i in dirs {
-            self.distrib_direction(leaf, hit, &lobe, i, out);
+        match (hit.source, self.hit_paths) {
+            (Some(source), Some(paths)) => {
+                let lobe = self.hit_lobe(leaf, hit, false);
+                let mut run = paths.run(self, leaf, source);
+                for i in dirs {
+                    self.distrib_direction(leaf, hit, &lobe, i, Some(&mut run), out);
+                }
+            }
+            _ => {
+                let lobe = self.hit_lobe(leaf, hit, true);
+                for i in dirs {
+                    self.distrib_direction(leaf, hit, &lobe, i, None, out);
+                }
+            }
         }
     }
 
@@ -568,17 +590,28 @@ impl Transport<'_> {
         if hit.is_black() {
             return;
         }
-        let lobe = self.hit_lobe(leaf, hit);
-        for (dirs, out) in parts {
-            for i in dirs.clone() {
-                self.distrib_direction(leaf, hit, &lobe, i, out);
-            }
+        let send =
+            |lobe: &HitLobe<'_>, mut run: Option<RunRef<'_>>, parts: &mut [(Range<usize>, O)]| {
+                for (dirs, out) in parts {
+                    for i in dirs.clone() {
+                        self.distrib_direction(leaf, hit, lobe, i, run.as_mut(), out);
+                    }
+                }
+            };
+        match (hit.source, self.hit_paths) {
+            (Some(source), Some(paths)) => send(
+                &self.hit_lobe(leaf, hit, false),
+                Some(paths.run(self, leaf, source)),
+                parts,
+            ),
+            _ => send(&self.hit_lobe(leaf, hit, true), None, parts),
         }
     }
 
-    /// What [`Self::distrib_direction`] needs of a hit beyond the hit itself.
+    /// What [`Self::distrib_direction`] needs of a hit beyond the hit itself; the fan only
+    /// `with_fan` (a hit whose directions are read from its source's run needs none).
     #[inline]
-    fn hit_lobe(&self, leaf: usize, hit: &Hit) -> HitLobe<'_> {
+    fn hit_lobe(&self, leaf: usize, hit: &Hit, with_fan: bool) -> HitLobe<'_> {
         let f = &self.facets[hit.triangle as usize];
         let back = hit.m.dot(f.normal) < 0.0;
         HitLobe {
@@ -591,12 +624,17 @@ impl Transport<'_> {
             },
             factors: self.reflectance.lobe_factors(f.lobe[back as usize]),
             eps: 1e-5 * self.octree.leaf(leaf).side(),
-            fan: Fan::build(self, leaf, hit.point, hit.m, hit.triangle),
+            fan: if with_fan {
+                Fan::build(self, leaf, hit.point, hit.m, hit.triangle)
+            } else {
+                None
+            },
         }
     }
 
     /// The body of `DistribLight` for direction `i`: `PowerCalc`, then the power goes to
-    /// another triangle of the cell or to the destination sexel.
+    /// another triangle of the cell or to the destination sexel: where `run` (the hit's
+    /// source's) says, or traced.
     #[inline(always)]
     fn distrib_direction(
         &self,
@@ -604,6 +642,7 @@ impl Transport<'_> {
         hit: &Hit,
         lobe: &HitLobe<'_>,
         i: usize,
+        run: Option<&mut RunRef<'_>>,
         out: &mut impl Outlet,
     ) {
         let w = self.dirs.as_slice()[i];
@@ -637,6 +676,10 @@ impl Transport<'_> {
         }
         let p = power_calc(&hit.scales, wd, ws);
         out.tally().reflected += p;
+        if let Some(run) = run {
+            run.send(self, hit, i, w, p, out);
+            return;
+        }
         let ray = Ray::new(hit.point, w);
         match self.fan_intersect(leaf, lobe.fan.as_ref(), &ray, lobe.eps, hit.triangle) {
             Some((t, tri)) => {

@@ -1,0 +1,848 @@
+//! Where a hit's light goes in each direction, traced once per solve (paper Figure 3a,
+//! `DistribLight`: `BeamIntersect` and `PropagateLight` of each direction of a hit).
+//!
+//! Light that a cell's triangles reflect leaves from fixed points, the *sources* of the cell:
+//! - a patch of beams' hits leaves from its *anchor*, the mean of the points where every beam
+//!   of the cell that can meet the patch meets it, counted once each (the centroid of the
+//!   patch's part that light can reach: beside a block on a floor it lies outside the block);
+//! - intra-cell light leaves from the triangle's centroids inside the cell
+//!   ([`crate::balance::HitBins`]).
+//!
+//! A source's point, normal and footprint never change, so what each of its directions meets
+//! (another triangle of the cell, or the sexels of the next cell its tube is split over, or
+//! nothing) is the same in every balance and generation; only the power changes, and the
+//! kernels are linear in it. This module owns the sources of each cell (found on first use)
+//! and the memo of their directions' outcomes (a *run* per source, in chunks of [`CHUNK`]
+//! directions, each recorded by the tracing kernels into a recording [`Outlet`] when one of
+//! its directions is first sent, within a memory limit). The light never depends on the
+//! limit: a direction whose chunk does not fit is recorded for the one call and sent the same
+//! way. Written only through `OnceLock`s, so any strategy's threads may fill it while
+//! they balance; knows nothing of schedules. Facets of a group
+//! ([`crate::balance::Facet::group`]) leave from their bins' means and have no source.
+
+use crate::balance::{Arrival, BeamAt, Fan, Hit, Outlet, Transport, GROUP_SQUARES};
+use crate::budget::Tally;
+use crate::geometry::Ray;
+use glam::{DVec3, Vec3};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::OnceLock;
+
+/// The words of a direction's outcome: a hit is [`HIT`], the triangle, the ray parameter's
+/// bits and the arrival's patch code; otherwise the targets its power is split over (a beam
+/// index, or [`ESCAPE`]), each but the last followed by its share's f32 bits: the last takes
+/// what the others leave, so that the shares sum to the power exactly.
+const ESCAPE: u32 = u32::MAX;
+const HIT: u32 = u32::MAX - 1;
+
+/// Words a direction of a run takes, for [`HitPaths::expected_run_bytes`] (scene 1 took 3.4
+/// at default settings: a hit takes four, a footprint two per sexel it covers but the last).
+const WORDS_PER_DIRECTION: f64 = 3.5;
+
+/// The bit of a source key's code that marks an intra-cell point (the rest: its number among
+/// the triangle's points in the cell); without it the code is a beams' patch
+/// ([`Transport::patch_of`], below 2^31).
+const INTRA_POINT: u32 = 1 << 31;
+
+fn key(triangle: u32, back: bool, code: u32) -> u64 {
+    (u64::from(triangle) << 33) | (u64::from(back) << 32) | u64::from(code)
+}
+
+/// Directions to a chunk of a source's run: each chunk is recorded when one of its directions
+/// is first sent, so that threads that own different directions (direction ownership) record
+/// different chunks, and a glossy hit's lobe records only the chunks it reaches.
+pub const CHUNK: usize = 24;
+
+/// The recorded outcomes of a chunk of one source's directions, in one allocation: for each
+/// direction of the chunk where its words start (one more at the end), then the words.
+/// Directions outside the source's hemisphere have none.
+#[derive(Clone, Debug)]
+pub(crate) struct Chunk {
+    words: Box<[u32]>,
+}
+
+impl Chunk {
+    fn bytes(&self) -> u64 {
+        (self.words.len() * 4) as u64
+    }
+
+    fn path(&self, k: usize) -> &[u32] {
+        &self.words[self.words[k] as usize..self.words[k + 1] as usize]
+    }
+}
+
+/// The sources of one cell: their keys (ascending), points, and the chunks of their runs
+/// (`chunks` per source) once recorded.
+#[derive(Debug)]
+struct CellSources {
+    keys: Box<[u64]>,
+    points: Box<[Vec3]>,
+    chunks: usize,
+    runs: Box<[OnceLock<Box<Chunk>>]>,
+}
+
+impl CellSources {
+    fn bytes(&self) -> u64 {
+        (self.keys.len() * 8
+            + self.points.len() * 12
+            + self.runs.len() * std::mem::size_of::<OnceLock<Box<Chunk>>>()) as u64
+    }
+
+    fn find(&self, key: u64) -> Option<usize> {
+        self.keys.binary_search(&key).ok()
+    }
+}
+
+/// An outlet that records what the propagation kernels send, traced with unit power: each
+/// deposit's power is its share.
+struct Recorder<'a> {
+    words: &'a mut Vec<u32>,
+    tally: Tally,
+}
+
+impl Outlet for Recorder<'_> {
+    fn tally(&mut self) -> &mut Tally {
+        &mut self.tally
+    }
+
+    fn deposit(&mut self, _slot: usize, index: usize, power: DVec3) {
+        self.words
+            .extend([index as u32, (power.x as f32).to_bits()]);
+    }
+
+    fn hit(&mut self, _arrival: Arrival) {
+        unreachable!("propagation meets no triangle of the cell it leaves");
+    }
+
+    fn escape(&mut self, power: DVec3) {
+        self.words.extend([ESCAPE, (power.x as f32).to_bits()]);
+    }
+}
+
+thread_local! {
+    /// Each thread's buffer for a run the limit left unstored.
+    static SPARE: std::cell::RefCell<Vec<u32>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// Every cell's sources and their runs (see the module docs).
+#[derive(Debug)]
+pub struct HitPaths {
+    /// Per slot of the field, the cell's sources once found.
+    cells: Box<[OnceLock<CellSources>]>,
+    /// Bytes the table may take, its sources with the runs; a chunk of a run that does not
+    /// fit is recorded for each call.
+    limit_bytes: u64,
+    /// Bytes kept for the sources of the cells not found yet: the bound on all sources'
+    /// bytes, less those found.
+    reserve_bytes: u64,
+    /// Bytes the sources and the stored runs take.
+    bytes: AtomicU64,
+    /// Bytes the sources found take.
+    source_bytes: AtomicU64,
+    /// A run did not fit the limit.
+    full: AtomicBool,
+}
+
+impl HitPaths {
+    /// Most beams a field may have for its hits' paths to be kept: a word names a beam in 32
+    /// bits, below the two codes.
+    pub const MAX_BEAMS: usize = HIT as usize;
+
+    /// An empty table for a field of `cells` cells, which may take up to `limit_bytes` with
+    /// its sources, whose bytes are at most `reserve_bytes` ([`Self::source_bytes`] of the
+    /// [`Self::source_bound`]): runs are stored only while the sources not yet found still
+    /// fit. The slots of the cells are not counted in the limit.
+    #[must_use]
+    pub fn new(cells: usize, limit_bytes: u64, reserve_bytes: u64) -> HitPaths {
+        HitPaths {
+            cells: (0..cells).map(|_| OnceLock::new()).collect(),
+            limit_bytes,
+            reserve_bytes,
+            bytes: AtomicU64::new(0),
+            source_bytes: AtomicU64::new(0),
+            full: AtomicBool::new(false),
+        }
+    }
+
+    /// Bytes the table holds: the cells' sources and the stored runs, and the cells' slots.
+    #[must_use]
+    pub fn bytes(&self) -> u64 {
+        self.bytes.load(Ordering::Relaxed)
+            + (self.cells.len() * std::mem::size_of::<OnceLock<CellSources>>()) as u64
+    }
+
+    /// The most sources `tr`'s cells can have, counted per cell that holds light and ungrouped
+    /// triangle: its intra-cell points and every patch its bounding box covers, on either
+    /// side. For the memory limit ([`Self::source_bytes`]) and for sharing the room the field
+    /// leaves between these runs and the beam paths ([`Self::expected_run_bytes`]).
+    #[must_use]
+    pub fn source_bound(tr: &Transport<'_>) -> u64 {
+        let mut sources = 0u64;
+        for slot in 0..tr.layout.cells() {
+            let leaf = tr.layout.leaf_of(slot);
+            let bounds = tr.octree.leaf(leaf).bounds;
+            for &tri in tr.octree.leaf_triangles(leaf) {
+                let f = &tr.facets[tri as usize];
+                if f.group.is_some() {
+                    continue;
+                }
+                let v = f.triangle.v;
+                let lo = v[0].min(v[1]).min(v[2]).max(bounds.min);
+                let hi = v[0].max(v[1]).max(v[2]).min(bounds.max);
+                let (first, last) = (tr.patch_of(leaf, tri, lo), tr.patch_of(leaf, tri, hi));
+                let n = (tr.layout.sexels() * tr.patch_split(leaf, tri)) as u32;
+                let du = u64::from((last % n).abs_diff(first % n) + 1);
+                let dv = u64::from((last / n).abs_diff(first / n) + 1);
+                let points = tr.config.surface_samples.max(1).pow(2) as u64;
+                sources += 2 * (du * dv + points);
+            }
+        }
+        sources
+    }
+
+    /// The bytes `sources` sources take before any run is stored, with `directions`
+    /// directions (a slot for each [`CHUNK`] of them).
+    #[must_use]
+    pub fn source_bytes(sources: u64, directions: usize) -> u64 {
+        let slots = directions.div_ceil(CHUNK) * std::mem::size_of::<OnceLock<Box<Chunk>>>();
+        sources * (8 + 12 + slots as u64)
+    }
+
+    /// The bytes the runs of `tr`'s cells are expected to take: half the
+    /// [`Self::source_bound`] (one side of each triangle lit), a hemisphere of directions each
+    /// with its start and 3.5 words (scene 1 took 3.4 at default settings). A guess, for
+    /// sharing the room the field leaves between these runs and the beam paths, not a bound.
+    #[must_use]
+    pub fn expected_run_bytes(tr: &Transport<'_>) -> u64 {
+        let d = tr.dirs.len() as f64;
+        let run = 4.0 * (1.0 + WORDS_PER_DIRECTION) * d / 2.0 + 16.0 * (d / CHUNK as f64 / 2.0);
+        (Self::source_bound(tr) / 2) * run as u64
+    }
+
+    /// Sources found so far, and stored runs, over all cells.
+    #[must_use]
+    pub fn counts(&self) -> (usize, usize) {
+        self.cells
+            .iter()
+            .filter_map(|c| c.get())
+            .fold((0, 0), |(s, r), c| {
+                (
+                    s + c.keys.len(),
+                    r + c.runs.iter().filter(|r| r.get().is_some()).count(),
+                )
+            })
+    }
+
+    fn cell(&self, tr: &Transport<'_>, leaf: usize) -> Option<&CellSources> {
+        let slot = tr.layout.slot(leaf)?;
+        Some(self.cells[slot].get_or_init(|| {
+            let c = Self::find_sources(tr, leaf);
+            self.bytes.fetch_add(c.bytes(), Ordering::Relaxed);
+            self.source_bytes.fetch_add(c.bytes(), Ordering::Relaxed);
+            c
+        }))
+    }
+
+    /// The sources of `leaf`: every patch that a beam of the leaf meets (on an ungrouped
+    /// facet), at the mean of those beams' points, and the intra-cell points of every
+    /// ungrouped triangle side.
+    fn find_sources(tr: &Transport<'_>, leaf: usize) -> CellSources {
+        let mut found: std::collections::BTreeMap<u64, (DVec3, u32)> = Default::default();
+        let nn = tr.layout.sexels() * tr.layout.sexels();
+        for dir in 0..tr.layout.directions() {
+            for k in 0..3 * nn {
+                let beam = BeamAt {
+                    dir,
+                    axis: k / nn,
+                    sexel: k % nn,
+                };
+                // The beam's hits alone (what `BeamIntersect` finds for each sub-ray, as the
+                // beam paths would, without their propagation of the misses).
+                for (ray, _) in tr.beam_rays(leaf, beam) {
+                    let Some((t, tri)) = tr.beam_intersect(leaf, &ray, 0.0, None) else {
+                        continue;
+                    };
+                    let f = &tr.facets[tri as usize];
+                    if f.group.is_some() {
+                        continue;
+                    }
+                    let a = tr.beam_arrival(leaf, beam, &ray, t, tri, DVec3::ZERO);
+                    let back = ray.dir.dot(f.normal) > 0.0;
+                    let e = found
+                        .entry(key(tri, back, a.patch))
+                        .or_insert((DVec3::ZERO, 0));
+                    e.0 += a.point.as_dvec3();
+                    e.1 += 1;
+                }
+            }
+        }
+        let mut sources: Vec<(u64, Vec3)> = found
+            .into_iter()
+            .map(|(k, (sum, count))| (k, (sum / f64::from(count)).as_vec3()))
+            .collect();
+        for &tri in tr.octree.leaf_triangles(leaf) {
+            if tr.facets[tri as usize].group.is_some() {
+                continue;
+            }
+            for (j, p) in Self::intra_points(tr, leaf, tri).into_iter().enumerate() {
+                for back in [false, true] {
+                    sources.push((key(tri, back, INTRA_POINT | j as u32), p));
+                }
+            }
+        }
+        sources.sort_by_key(|s| s.0);
+        let chunks = tr.dirs.len().div_ceil(CHUNK);
+        CellSources {
+            keys: sources.iter().map(|s| s.0).collect(),
+            points: sources.iter().map(|s| s.1).collect(),
+            chunks,
+            runs: (0..sources.len() * chunks)
+                .map(|_| OnceLock::new())
+                .collect(),
+        }
+    }
+
+    /// The points intra-cell light on `tri` leaves `leaf` from: the centroids of its
+    /// `surface_samples^2` sub-triangles inside the leaf, or (none inside, or one sample) the
+    /// centroid of its part in the leaf; float rounding that leaves the clip empty falls back
+    /// to the leaf's centre.
+    #[must_use]
+    pub fn intra_points(tr: &Transport<'_>, leaf: usize, tri: u32) -> Vec<Vec3> {
+        let bounds = tr.octree.leaf(leaf).bounds;
+        let t = &tr.facets[tri as usize].triangle;
+        let m = tr.config.surface_samples;
+        if m > 1 {
+            let inside: Vec<Vec3> = t.sub_centroids(m).filter(|&p| bounds.contains(p)).collect();
+            if !inside.is_empty() {
+                return inside;
+            }
+        }
+        vec![t
+            .clipped_centroid(&bounds)
+            .unwrap_or_else(|| bounds.center())]
+    }
+
+    /// The source of the beams' hits on `patch` of `tri`'s side `back` in `leaf`: its number
+    /// and anchor; `None` where no beam of the leaf meets the patch or the facet is grouped.
+    #[must_use]
+    pub fn anchor(
+        &self,
+        tr: &Transport<'_>,
+        leaf: usize,
+        tri: u32,
+        back: bool,
+        patch: u32,
+    ) -> Option<(u32, Vec3)> {
+        let c = self.cell(tr, leaf)?;
+        let i = c.find(key(tri, back, patch))?;
+        Some((i as u32, c.points[i]))
+    }
+
+    /// The intra-cell sources of `tri`'s side `back` in `leaf`: the number of the first and
+    /// the points, in the order of [`Self::intra_points`] (the others numbered on from the
+    /// first); none for a grouped facet.
+    #[must_use]
+    pub fn intra_sources(
+        &self,
+        tr: &Transport<'_>,
+        leaf: usize,
+        tri: u32,
+        back: bool,
+    ) -> (u32, &[Vec3]) {
+        let Some(c) = self.cell(tr, leaf) else {
+            return (0, &[]);
+        };
+        let first = key(tri, back, INTRA_POINT);
+        let start = c.keys.partition_point(|&k| k < first);
+        let len = c.keys[start..]
+            .iter()
+            .take_while(|&&k| k >> 31 == first >> 31)
+            .count();
+        (start as u32, &c.points[start..start + len])
+    }
+
+    /// The number of sources of `leaf` (found now if they are not yet); zero for a leaf that
+    /// holds no light.
+    #[must_use]
+    pub fn sources(&self, tr: &Transport<'_>, leaf: usize) -> usize {
+        self.cell(tr, leaf).map_or(0, |c| c.keys.len())
+    }
+
+    /// A hit of unit power on source `source` of `leaf`, arriving along its side's normal:
+    /// what a bin of the source makes, but for its power and incoming direction.
+    #[must_use]
+    pub fn source_hit(&self, tr: &Transport<'_>, leaf: usize, source: u32) -> Hit {
+        let c = self
+            .cell(tr, leaf)
+            .expect("a source belongs to a cell that holds light");
+        let k = c.keys[source as usize];
+        let (tri, back, code) = ((k >> 33) as u32, (k >> 32) & 1 == 1, k as u32);
+        let n = tr.facets[tri as usize].normal;
+        let travel = if back { n } else { -n };
+        let mut hit = tr.make_hit(tri, c.points[source as usize], travel, DVec3::ONE);
+        if code & INTRA_POINT == 0 {
+            let (_, axis, width) = tr.patch_box(leaf, tri, code);
+            hit.footprint = Some((axis, width));
+        }
+        hit.source = Some(source);
+        hit
+    }
+
+    /// Records the run of every source of every cell that holds light, as far as the limit
+    /// allows: what the balances would do on first use, done at once.
+    pub fn record_all(&self, tr: &Transport<'_>) {
+        for slot in 0..tr.layout.cells() {
+            let leaf = tr.layout.leaf_of(slot);
+            for source in 0..self.sources(tr, leaf) as u32 {
+                if self.full.load(Ordering::Relaxed) {
+                    return;
+                }
+                let hit = self.source_hit(tr, leaf, source);
+                let mut run = self.run(tr, leaf, source);
+                for c in 0..tr.dirs.len().div_ceil(CHUNK) {
+                    run.chunk(tr, &hit, c);
+                }
+            }
+        }
+    }
+
+    /// Records the outcome of chunk `c` of `hit`'s directions (of `leaf`, `fan` its cell's
+    /// triangles as seen from the hit) in its hemisphere.
+    fn record(tr: &Transport<'_>, leaf: usize, hit: &Hit, fan: Option<&Fan>, c: usize) -> Chunk {
+        let dirs = tr.dirs.as_slice();
+        let range = c * CHUNK..((c + 1) * CHUNK).min(dirs.len());
+        let len = range.len();
+        let mut words = vec![0u32; len + 1];
+        for (k, i) in range.enumerate() {
+            words[k] = words.len() as u32;
+            if dirs[i].dot(hit.m).max(0.0) > 0.0 {
+                Self::record_direction(tr, leaf, hit, fan, i, &mut words);
+            }
+        }
+        words[len] = words.len() as u32;
+        Chunk {
+            words: words.into_boxed_slice(),
+        }
+    }
+
+    /// Appends the outcome of direction `i` of `hit` (of `leaf`, `fan` its cell's triangles
+    /// as seen from it) to `words`: the triangle of the cell it meets, or where the
+    /// propagation kernels send its unit power.
+    fn record_direction(
+        tr: &Transport<'_>,
+        leaf: usize,
+        hit: &Hit,
+        fan: Option<&Fan>,
+        i: usize,
+        words: &mut Vec<u32>,
+    ) {
+        let eps = 1e-5 * tr.octree.leaf(leaf).side();
+        let ray = Ray::new(hit.point, tr.dirs.get(i));
+        match tr.fan_intersect(leaf, fan, &ray, eps, hit.triangle) {
+            Some((t, tri)) => {
+                let point = ray.at(t);
+                let patch = if tr.facets[tri as usize].group.is_some() {
+                    Arrival::GROUPED_INTRA | tr.square_of(leaf, tri, point, GROUP_SQUARES)
+                } else {
+                    Arrival::INTRA
+                };
+                words.extend([HIT, tri, t.to_bits(), patch]);
+            }
+            None => {
+                let start = words.len();
+                let mut rec = Recorder {
+                    words,
+                    tally: Tally::default(),
+                };
+                match hit.footprint {
+                    Some((axis, width)) => {
+                        tr.propagate_beam(leaf, &ray, i, DVec3::ONE, axis, width, &mut rec);
+                    }
+                    None => tr.propagate_light(leaf, &ray, i, DVec3::ONE, &mut rec),
+                }
+                // The last target's share is what the others leave.
+                if words.len() > start {
+                    words.pop();
+                }
+            }
+        }
+    }
+
+    /// What sends the directions of source `source` of `leaf` where they go ([`RunRef`]).
+    pub(crate) fn run<'a>(&'a self, tr: &Transport<'_>, leaf: usize, source: u32) -> RunRef<'a> {
+        RunRef {
+            paths: self,
+            cell: self
+                .cell(tr, leaf)
+                .expect("a hit's source belongs to a cell that holds light"),
+            leaf,
+            source: source as usize,
+            fan: None,
+        }
+    }
+
+    /// Stores `chunk` in `slot` if it fits the limit: the stored chunk, or `None` (the limit is
+    /// reached, and stays so).
+    fn store<'a>(&self, slot: &'a OnceLock<Box<Chunk>>, chunk: Chunk) -> Result<&'a Chunk, Chunk> {
+        let bytes = chunk.bytes();
+        let before = self.bytes.fetch_add(bytes, Ordering::Relaxed);
+        let reserve = self
+            .reserve_bytes
+            .saturating_sub(self.source_bytes.load(Ordering::Relaxed));
+        if before + bytes + reserve > self.limit_bytes {
+            self.bytes.fetch_sub(bytes, Ordering::Relaxed);
+            self.full.store(true, Ordering::Relaxed);
+            return Err(chunk);
+        }
+        let mut fresh = Some(Box::new(chunk));
+        let stored = slot.get_or_init(|| fresh.take().expect("initialised once"));
+        if fresh.is_some() {
+            // Another thread stored the chunk first (the same words): count it once.
+            self.bytes.fetch_sub(bytes, Ordering::Relaxed);
+        }
+        Ok(stored)
+    }
+}
+
+/// A source's run as one hit sends it: each direction's power goes where the run's stored
+/// chunk says, recorded and stored when first needed; where the limit leaves no room, the one
+/// direction is recorded as it is sent (the same words: the light never depends on the limit).
+pub(crate) struct RunRef<'a> {
+    paths: &'a HitPaths,
+    cell: &'a CellSources,
+    leaf: usize,
+    source: usize,
+    /// The cell's triangles as seen from the hit, built when a direction is first recorded.
+    fan: Option<Option<Fan>>,
+}
+
+impl RunRef<'_> {
+    fn fan(&mut self, tr: &Transport<'_>, hit: &Hit) -> Option<&Fan> {
+        let leaf = self.leaf;
+        self.fan
+            .get_or_insert_with(|| Fan::build(tr, leaf, hit.point, hit.m, hit.triangle))
+            .as_ref()
+    }
+
+    /// Chunk `c` of the run, recorded and stored now if it is not yet and fits.
+    fn chunk(&mut self, tr: &Transport<'_>, hit: &Hit, c: usize) -> Option<&Chunk> {
+        let slot = &self.cell.runs[self.source * self.cell.chunks + c];
+        if slot.get().is_none() && !self.paths.full.load(Ordering::Relaxed) {
+            let leaf = self.leaf;
+            let chunk = HitPaths::record(tr, leaf, hit, self.fan(tr, hit), c);
+            return self.paths.store(slot, chunk).ok();
+        }
+        slot.get().map(|b| &**b)
+    }
+
+    /// Sends `power` of `hit` along direction `i` (`w`) where the run says: what the tracing
+    /// kernel sends, each share to f32 rounding, the last share taking what the others leave
+    /// so that the shares sum to the power.
+    #[inline]
+    pub(crate) fn send(
+        &mut self,
+        tr: &Transport<'_>,
+        hit: &Hit,
+        i: usize,
+        w: Vec3,
+        power: DVec3,
+        out: &mut impl Outlet,
+    ) {
+        if let Some(chunk) = self.chunk(tr, hit, i / CHUNK) {
+            send_path(tr, hit, i, w, chunk.path(i % CHUNK), power, out);
+            return;
+        }
+        let leaf = self.leaf;
+        let fan = self.fan(tr, hit);
+        SPARE.with(|spare| match spare.try_borrow_mut() {
+            Ok(mut words) => {
+                words.clear();
+                HitPaths::record_direction(tr, leaf, hit, fan, i, &mut words);
+                send_path(tr, hit, i, w, &words, power, out);
+            }
+            Err(_) => {
+                let mut words = Vec::new();
+                HitPaths::record_direction(tr, leaf, hit, fan, i, &mut words);
+                send_path(tr, hit, i, w, &words, power, out);
+            }
+        });
+    }
+}
+
+/// Sends `power` of `hit` along direction `i` (`w`) where `path` (its recorded words) says.
+#[inline]
+fn send_path(
+    tr: &Transport<'_>,
+    hit: &Hit,
+    i: usize,
+    w: Vec3,
+    path: &[u32],
+    power: DVec3,
+    out: &mut impl Outlet,
+) {
+    if let [HIT, triangle, t, patch] = *path {
+        out.tally().directions_written += 1;
+        out.hit(Arrival {
+            triangle,
+            dir: i as u32,
+            point: Ray::new(hit.point, w).at(f32::from_bits(t)),
+            power,
+            patch,
+        });
+        return;
+    }
+    let mut left = 1.0f64;
+    let mut send = |to: u32, share: f64| {
+        if to == ESCAPE {
+            out.escape(power * share);
+        } else {
+            let to = to as usize;
+            out.deposit(tr.layout.slot_of_beam(to), to, power * share);
+        }
+    };
+    let mut pairs = path.chunks_exact(2);
+    for pair in &mut pairs {
+        let share = f64::from(f32::from_bits(pair[1]));
+        left -= share;
+        send(pair[0], share);
+    }
+    if let [last] = *pairs.remainder() {
+        send(last, left);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{scenes, SolveOptions, Solver};
+
+    /// An outlet that keeps every write, to compare a run's writes with tracing's.
+    #[derive(Debug, Default, PartialEq)]
+    struct Log {
+        deposits: Vec<(usize, usize, DVec3)>,
+        escapes: Vec<DVec3>,
+        hits: Vec<Arrival>,
+        reflected: DVec3,
+        written: u64,
+    }
+
+    struct LogOutlet<'a> {
+        log: &'a mut Log,
+        tally: Tally,
+    }
+
+    impl Outlet for LogOutlet<'_> {
+        fn tally(&mut self) -> &mut Tally {
+            &mut self.tally
+        }
+        fn deposit(&mut self, slot: usize, index: usize, power: DVec3) {
+            self.log.deposits.push((slot, index, power));
+        }
+        fn hit(&mut self, arrival: Arrival) {
+            self.log.hits.push(arrival);
+        }
+        fn escape(&mut self, power: DVec3) {
+            self.log.escapes.push(power);
+        }
+    }
+
+    fn distribute(tr: &Transport<'_>, leaf: usize, hit: &Hit) -> Log {
+        let mut log = Log::default();
+        let mut out = LogOutlet {
+            log: &mut log,
+            tally: Tally::default(),
+        };
+        tr.distrib_light(leaf, hit, 0..tr.dirs.len(), &mut out);
+        let (reflected, written) = (out.tally.reflected, out.tally.directions_written);
+        log.reflected = reflected;
+        log.written = written;
+        log
+    }
+
+    fn solver(scene: &crate::Scene) -> Solver {
+        let options = SolveOptions {
+            directions: 48,
+            sexels: 3,
+            max_depth: 2,
+            ..SolveOptions::default()
+        };
+        Solver::new(scene, options).unwrap()
+    }
+
+    #[test]
+    fn a_sources_run_sends_what_tracing_sends_whatever_the_limit() {
+        // The Cornell box (a closed block on a floor: hits inside the cell) and scene 1
+        // (glossy, small triangles, footprints split over many sexels).
+        for scene in [scenes::cornell_box(), scenes::scene1()] {
+            let solver = solver(&scene);
+            let base = solver.transport();
+            let kept = HitPaths::new(base.layout.cells(), u64::MAX, 0);
+            let unkept = HitPaths::new(base.layout.cells(), 0, 0);
+            let with = |paths| Transport {
+                hit_paths: paths,
+                ..base
+            };
+            let (tr_kept, tr_unkept, tr_traced) =
+                (with(Some(&kept)), with(Some(&unkept)), with(None));
+            let (mut checked, mut arrivals, mut splits) = (0, 0, 0);
+            for slot in (0..base.layout.cells()).step_by(3) {
+                let leaf = base.layout.leaf_of(slot);
+                for source in (0..kept.sources(&tr_kept, leaf) as u32).step_by(2) {
+                    let hit = kept.source_hit(&tr_kept, leaf, source);
+                    let stored = distribute(&tr_kept, leaf, &hit);
+                    // Twice: the second reads the stored run.
+                    assert_eq!(stored, distribute(&tr_kept, leaf, &hit));
+                    // Where the limit keeps no run, each direction is recorded as it is sent:
+                    // the same writes, to the bit.
+                    let unkept_hit = Hit {
+                        source: Some(source),
+                        ..hit
+                    };
+                    assert_eq!(
+                        unkept.sources(&tr_unkept, leaf),
+                        kept.sources(&tr_kept, leaf)
+                    );
+                    assert_eq!(stored, distribute(&tr_unkept, leaf, &unkept_hit));
+                    // Traced direction by direction, with f64 shares: the same targets in the
+                    // same order, each share to f32 rounding.
+                    let traced = distribute(&tr_traced, leaf, &hit);
+                    assert_eq!(stored.hits, traced.hits);
+                    assert_eq!(stored.written, traced.written);
+                    assert_eq!(stored.reflected, traced.reflected);
+                    assert_eq!(stored.escapes.len(), traced.escapes.len());
+                    assert_eq!(stored.deposits.len(), traced.deposits.len());
+                    for (a, b) in stored.deposits.iter().zip(&traced.deposits) {
+                        assert_eq!((a.0, a.1), (b.0, b.1));
+                        // (The last share of a direction takes what the others leave.)
+                        let scale = traced.reflected.max_element();
+                        assert!(
+                            (a.2 - b.2).abs().max_element() <= 1e-6 * scale,
+                            "{} {}",
+                            a.2,
+                            b.2
+                        );
+                    }
+                    // What the run sends sums to what the hit reflects, to f64 rounding.
+                    let sent: DVec3 = stored.deposits.iter().map(|d| d.2).sum::<DVec3>()
+                        + stored.escapes.iter().sum::<DVec3>()
+                        + stored.hits.iter().map(|h| h.power).sum::<DVec3>();
+                    assert!(
+                        (sent - stored.reflected).abs().max_element() < 1e-12,
+                        "{sent} {}",
+                        stored.reflected
+                    );
+                    checked += 1;
+                    arrivals += usize::from(!stored.hits.is_empty());
+                    splits += usize::from(stored.deposits.len() > stored.written as usize);
+                }
+            }
+            assert!(
+                checked > 50 && arrivals > 0 && splits > 0,
+                "{checked} {arrivals} {splits}"
+            );
+            assert!(kept.counts().1 > 0);
+            assert_eq!(unkept.counts().1, 0);
+        }
+    }
+
+    #[test]
+    fn every_patch_a_beam_meets_has_an_anchor_inside_the_patch() {
+        let scene = scenes::cornell_box();
+        let solver = solver(&scene);
+        let tr = solver.transport();
+        let paths = tr.hit_paths.unwrap();
+        let nn = tr.layout.sexels() * tr.layout.sexels();
+        let mut met = 0;
+        for slot in 0..tr.layout.cells() {
+            let leaf = tr.layout.leaf_of(slot);
+            let side = tr.octree.leaf(leaf).side();
+            for dir in (0..tr.layout.directions()).step_by(7) {
+                for k in 0..3 * nn {
+                    let beam = BeamAt {
+                        dir,
+                        axis: k / nn,
+                        sexel: k % nn,
+                    };
+                    tr.beam_hits(leaf, beam, |ray, _, t, tri| {
+                        let f = &tr.facets[tri as usize];
+                        if f.group.is_some() {
+                            return;
+                        }
+                        let a = tr.beam_arrival(leaf, beam, ray, t, tri, DVec3::ONE);
+                        let back = ray.dir.dot(f.normal) > 0.0;
+                        let (_, anchor) = paths
+                            .anchor(&tr, leaf, tri, back, a.patch)
+                            .expect("a patch a beam meets has a source");
+                        // The mean of points of the triangle in the patch's box lies there.
+                        let (b, _, _) = tr.patch_box(leaf, tri, a.patch);
+                        let slack = Vec3::splat(1e-5 * side);
+                        assert!(
+                            anchor.cmpge(b.min - slack).all() && anchor.cmple(b.max + slack).all()
+                        );
+                        assert!((f.normal.dot(anchor) - f.plane_offset).abs() < 1e-5 * side);
+                        met += 1;
+                    });
+                }
+            }
+        }
+        assert!(met > 1000, "{met}");
+    }
+
+    #[test]
+    fn the_bound_on_sources_holds_every_source_found() {
+        for scene in [scenes::cornell_box(), scenes::scene1(), scenes::scene2()] {
+            let solver = solver(&scene);
+            let tr = solver.transport();
+            let paths = tr.hit_paths.unwrap();
+            let found: usize = (0..tr.layout.cells())
+                .map(|s| paths.sources(&tr, tr.layout.leaf_of(s)))
+                .sum();
+            let bound = HitPaths::source_bound(&tr);
+            assert!(
+                found > 0 && found as u64 <= bound,
+                "{found} sources, bound {bound}"
+            );
+        }
+    }
+
+    #[test]
+    fn threads_that_fill_the_runs_together_send_what_one_thread_sends() {
+        let scene = scenes::cornell_box();
+        let solver = solver(&scene);
+        let base = solver.transport();
+        let serial = HitPaths::new(base.layout.cells(), u64::MAX, 0);
+        let shared = HitPaths::new(base.layout.cells(), u64::MAX, 0);
+        let tr_serial = Transport {
+            hit_paths: Some(&serial),
+            ..base
+        };
+        let tr_shared = Transport {
+            hit_paths: Some(&shared),
+            ..base
+        };
+        let leaves: Vec<usize> = (0..base.layout.cells())
+            .step_by(5)
+            .map(|s| base.layout.leaf_of(s))
+            .collect();
+        let run_all = |tr: &Transport<'_>, paths: &HitPaths| -> Vec<Log> {
+            let mut logs = Vec::new();
+            for &leaf in &leaves {
+                for source in 0..paths.sources(tr, leaf) as u32 {
+                    logs.push(distribute(tr, leaf, &paths.source_hit(tr, leaf, source)));
+                }
+            }
+            logs
+        };
+        let expect = run_all(&tr_serial, &serial);
+        let got: Vec<Vec<Log>> = std::thread::scope(|s| {
+            let handles: Vec<_> = (0..4)
+                .map(|_| s.spawn(|| run_all(&tr_shared, &shared)))
+                .collect();
+            handles.into_iter().map(|h| h.join().unwrap()).collect()
+        });
+        for logs in &got {
+            assert_eq!(logs, &expect);
+        }
+        // Each run is counted once, however many threads recorded it.
+        assert_eq!(shared.bytes(), serial.bytes());
+    }
+}
