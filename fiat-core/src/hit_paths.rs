@@ -53,20 +53,44 @@ fn key(triangle: u32, back: bool, code: u32) -> u64 {
 pub const CHUNK: usize = 24;
 
 /// The recorded outcomes of a chunk of one source's directions, in one allocation: for each
-/// direction of the chunk where its words start (one more at the end), then the words.
-/// Directions outside the source's hemisphere have none.
+/// direction of the chunk where its words start (one more at the end), as 16-bit offsets two
+/// to a word, then the words. Directions outside the source's hemisphere have none.
 #[derive(Clone, Debug)]
 pub(crate) struct Chunk {
     words: Box<[u32]>,
 }
 
 impl Chunk {
+    /// The chunk of the paths of `starts.len() - 1` directions: `steps[starts[k]..starts[k +
+    /// 1]]` for direction `k`; `None` where the steps are too many for 16-bit offsets.
+    fn pack(starts: &[usize], steps: &[u32]) -> Option<Chunk> {
+        if steps.len() > usize::from(u16::MAX) {
+            return None;
+        }
+        let header = starts.len().div_ceil(2);
+        let mut words = vec![0u32; header + steps.len()];
+        for (k, &start) in starts.iter().enumerate() {
+            words[k / 2] |= (start as u32) << (16 * (k % 2));
+        }
+        words[header..].copy_from_slice(steps);
+        Some(Chunk {
+            words: words.into_boxed_slice(),
+        })
+    }
+
     fn bytes(&self) -> u64 {
         (self.words.len() * 4) as u64
     }
 
+    #[inline]
+    fn start(&self, k: usize) -> usize {
+        ((self.words[k / 2] >> (16 * (k % 2))) & 0xffff) as usize
+    }
+
+    #[inline]
     fn path(&self, k: usize) -> &[u32] {
-        &self.words[self.words[k] as usize..self.words[k + 1] as usize]
+        let header = (CHUNK + 1).div_ceil(2);
+        &self.words[header + self.start(k)..header + self.start(k + 1)]
     }
 }
 
@@ -406,22 +430,31 @@ impl HitPaths {
     }
 
     /// Records the outcome of chunk `c` of `hit`'s directions (of `leaf`, `fan` its cell's
-    /// triangles as seen from the hit) in its hemisphere.
-    fn record(tr: &Transport<'_>, leaf: usize, hit: &Hit, fan: Option<&Fan>, c: usize) -> Chunk {
+    /// triangles as seen from the hit) in its hemisphere; `None` where it takes more steps
+    /// than a chunk can hold.
+    fn record(
+        tr: &Transport<'_>,
+        leaf: usize,
+        hit: &Hit,
+        fan: Option<&Fan>,
+        c: usize,
+    ) -> Option<Chunk> {
         let dirs = tr.dirs.as_slice();
         let range = c * CHUNK..((c + 1) * CHUNK).min(dirs.len());
-        let len = range.len();
-        let mut words = vec![0u32; len + 1];
-        for (k, i) in range.enumerate() {
-            words[k] = words.len() as u32;
+        // Every chunk has CHUNK + 1 starts (the last chunk's missing directions empty), so
+        // that a path's place does not depend on the chunk's length.
+        let mut starts = [0usize; CHUNK + 1];
+        let mut steps = Vec::new();
+        for (k, i) in range.clone().enumerate() {
+            starts[k] = steps.len();
             if dirs[i].dot(hit.m).max(0.0) > 0.0 {
-                Self::record_direction(tr, leaf, hit, fan, i, &mut words);
+                Self::record_direction(tr, leaf, hit, fan, i, &mut steps);
             }
         }
-        words[len] = words.len() as u32;
-        Chunk {
-            words: words.into_boxed_slice(),
+        for start in &mut starts[range.len()..] {
+            *start = steps.len();
         }
+        Chunk::pack(&starts, &steps)
     }
 
     /// Appends the outcome of direction `i` of `hit` (of `leaf`, `fan` its cell's triangles
@@ -528,7 +561,7 @@ impl RunRef<'_> {
         let slot = &self.cell.runs[self.source * self.cell.chunks + c];
         if slot.get().is_none() && !self.paths.full.load(Ordering::Relaxed) {
             let leaf = self.leaf;
-            let chunk = HitPaths::record(tr, leaf, hit, self.fan(tr, hit), c);
+            let chunk = HitPaths::record(tr, leaf, hit, self.fan(tr, hit), c)?;
             return self.paths.store(slot, chunk).ok();
         }
         slot.get().map(|b| &**b)
