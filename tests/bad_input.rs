@@ -158,3 +158,50 @@ fn a_shader_refuses_gather_rays_outside_their_bound() {
         }
     }
 }
+
+#[test]
+fn a_solve_whose_hit_paths_sources_would_not_fit_is_refused_with_the_estimate() {
+    // Issue 15: the tables made for speed are counted before they are allocated. The
+    // smallest limit a solve is accepted at; one byte less is refused, and what binds there
+    // is the cells' sources (their bound is counted after the field's estimate).
+    let scene = scenes::cornell_box();
+    let options = SolveOptions::default()
+        .with_directions(48)
+        .with_sexels(2)
+        .with_max_depth(3);
+    let accepted = |limit: u64| Solver::new(&scene, options.with_memory_limit_bytes(limit)).is_ok();
+    let (mut lo, mut hi) = (1u64, 1u64 << 32);
+    assert!(accepted(hi) && !accepted(lo));
+    while hi - lo > 1 {
+        let mid = lo + (hi - lo) / 2;
+        if accepted(mid) {
+            hi = mid;
+        } else {
+            lo = mid;
+        }
+    }
+    match err(&scene, options.with_memory_limit_bytes(hi - 1)) {
+        e @ FiatError::OverMemory { .. } => {
+            let msg = e.to_string();
+            assert!(
+                msg.contains("sources") && msg.contains(&format!("{}", hi - 1)),
+                "{msg}"
+            );
+        }
+        other => panic!("unexpected {other:?}"),
+    }
+    // At the limit that was accepted, the solve's field, its first flight's and its tables
+    // stay within it.
+    let mut solver = Solver::new(&scene, options.with_memory_limit_bytes(hi)).unwrap();
+    solver.solve();
+    assert!(solver.report().budget.relative_imbalance() < 1e-9);
+    let first_flight = solver
+        .first_flight()
+        .map_or(0, |f| f.field().bytes() as u64);
+    let held = solver.field().bytes() as u64
+        + first_flight
+        + solver.hit_paths().map_or(0, |p| p.bytes())
+        + solver.beam_paths().map_or(0, |p| p.bytes())
+        + solver.face_crossings().bytes();
+    assert!(held <= hi, "{held} bytes held at a limit of {hi}");
+}
