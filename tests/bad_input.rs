@@ -195,10 +195,8 @@ fn a_solve_whose_hit_paths_sources_would_not_fit_is_refused_with_the_estimate() 
     let mut solver = Solver::new(&scene, options.with_memory_limit_bytes(hi)).unwrap();
     solver.solve();
     assert!(solver.report().budget.relative_imbalance() < 1e-9);
-    let first_flight = solver
-        .first_flight()
-        .map_or(0, |f| f.field().bytes() as u64);
-    let held = solver.field().bytes() as u64
+    let first_flight = solver.first_flight().map_or(0, |f| f.field().bytes());
+    let held = solver.field().bytes()
         + first_flight
         + solver.hit_paths().map_or(0, |p| p.bytes())
         + solver.beam_paths().map_or(0, |p| p.bytes())
