@@ -20,15 +20,14 @@
 //! they balance; knows nothing of schedules. Facets of a group
 //! ([`crate::balance::Facet::group`]) leave from their bins' means and have no source.
 
-use crate::balance::{Arrival, BeamAt, Fan, Hit, Outlet, Transport, GROUP_SQUARES};
+use crate::balance::{Arrival, BeamAt, Fan, Hit, Outlet, Transport};
 use crate::budget::Tally;
-use crate::geometry::Ray;
 use glam::{DVec3, Vec3};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::OnceLock;
 
-/// The words of a direction's outcome: a hit is [`HIT`], the triangle, the ray parameter's
-/// bits and the arrival's patch code; otherwise the targets its power is split over (a beam
+/// The words of a direction's outcome: a hit is [`HIT`], the triangle, the arrival's patch
+/// code and the bits of the point met; otherwise the targets its power is split over (a beam
 /// index, or [`ESCAPE`]), each but the last followed by its share's f32 bits: the last takes
 /// what the others leave, so that the shares sum to the power exactly.
 const ESCAPE: u32 = u32::MAX;
@@ -133,8 +132,15 @@ impl Outlet for Recorder<'_> {
             .extend([index as u32, (power.x as f32).to_bits()]);
     }
 
-    fn hit(&mut self, _arrival: Arrival) {
-        unreachable!("propagation meets no triangle of the cell it leaves");
+    fn hit(&mut self, a: Arrival) {
+        self.words.extend([
+            HIT,
+            a.triangle,
+            a.patch,
+            a.point.x.to_bits(),
+            a.point.y.to_bits(),
+            a.point.z.to_bits(),
+        ]);
     }
 
     fn escape(&mut self, power: DVec3) {
@@ -458,8 +464,8 @@ impl HitPaths {
     }
 
     /// Appends the outcome of direction `i` of `hit` (of `leaf`, `fan` its cell's triangles
-    /// as seen from it) to `words`: the triangle of the cell it meets, or where the
-    /// propagation kernels send its unit power.
+    /// as seen from it) to `words`: what the direction's kernel
+    /// ([`Transport::trace_direction`]) sends of unit power, recorded.
     fn record_direction(
         tr: &Transport<'_>,
         leaf: usize,
@@ -469,34 +475,15 @@ impl HitPaths {
         words: &mut Vec<u32>,
     ) {
         let eps = 1e-5 * tr.octree.leaf(leaf).side();
-        let ray = Ray::new(hit.point, tr.dirs.get(i));
-        match tr.fan_intersect(leaf, fan, &ray, eps, hit.triangle) {
-            Some((t, tri)) => {
-                let point = ray.at(t);
-                let patch = if tr.facets[tri as usize].group.is_some() {
-                    Arrival::GROUPED_INTRA | tr.square_of(leaf, tri, point, GROUP_SQUARES)
-                } else {
-                    Arrival::INTRA
-                };
-                words.extend([HIT, tri, t.to_bits(), patch]);
-            }
-            None => {
-                let start = words.len();
-                let mut rec = Recorder {
-                    words,
-                    tally: Tally::default(),
-                };
-                match hit.footprint {
-                    Some((axis, width)) => {
-                        tr.propagate_beam(leaf, &ray, i, DVec3::ONE, axis, width, &mut rec);
-                    }
-                    None => tr.propagate_light(leaf, &ray, i, DVec3::ONE, &mut rec),
-                }
-                // The last target's share is what the others leave.
-                if words.len() > start {
-                    words.pop();
-                }
-            }
+        let start = words.len();
+        let mut rec = Recorder {
+            words,
+            tally: Tally::default(),
+        };
+        tr.trace_direction(leaf, hit, fan, eps, i, DVec3::ONE, &mut rec);
+        // The last target's share is what the others leave.
+        if words.len() > start && words[start] != HIT {
+            words.pop();
         }
     }
 
@@ -567,7 +554,7 @@ impl RunRef<'_> {
         slot.get().map(|b| &**b)
     }
 
-    /// Sends `power` of `hit` along direction `i` (`w`) where the run says: what the tracing
+    /// Sends `power` of `hit` along direction `i` where the run says: what the direction's
     /// kernel sends, each share to f32 rounding, the last share taking what the others leave
     /// so that the shares sum to the power.
     #[inline]
@@ -576,12 +563,11 @@ impl RunRef<'_> {
         tr: &Transport<'_>,
         hit: &Hit,
         i: usize,
-        w: Vec3,
         power: DVec3,
         out: &mut impl Outlet,
     ) {
         if let Some(chunk) = self.chunk(tr, hit, i / CHUNK) {
-            send_path(tr, hit, i, w, chunk.path(i % CHUNK), power, out);
+            send_path(tr, i, chunk.path(i % CHUNK), power, out);
             return;
         }
         let leaf = self.leaf;
@@ -590,34 +576,26 @@ impl RunRef<'_> {
             Ok(mut words) => {
                 words.clear();
                 HitPaths::record_direction(tr, leaf, hit, fan, i, &mut words);
-                send_path(tr, hit, i, w, &words, power, out);
+                send_path(tr, i, &words, power, out);
             }
             Err(_) => {
                 let mut words = Vec::new();
                 HitPaths::record_direction(tr, leaf, hit, fan, i, &mut words);
-                send_path(tr, hit, i, w, &words, power, out);
+                send_path(tr, i, &words, power, out);
             }
         });
     }
 }
 
-/// Sends `power` of `hit` along direction `i` (`w`) where `path` (its recorded words) says.
+/// Sends `power` along direction `i` where `path` (the direction's recorded words) says.
 #[inline]
-fn send_path(
-    tr: &Transport<'_>,
-    hit: &Hit,
-    i: usize,
-    w: Vec3,
-    path: &[u32],
-    power: DVec3,
-    out: &mut impl Outlet,
-) {
-    if let [HIT, triangle, t, patch] = *path {
+fn send_path(tr: &Transport<'_>, i: usize, path: &[u32], power: DVec3, out: &mut impl Outlet) {
+    if let [HIT, triangle, patch, x, y, z] = *path {
         out.tally().directions_written += 1;
         out.hit(Arrival {
             triangle,
             dir: i as u32,
-            point: Ray::new(hit.point, w).at(f32::from_bits(t)),
+            point: Vec3::new(f32::from_bits(x), f32::from_bits(y), f32::from_bits(z)),
             power,
             patch,
         });

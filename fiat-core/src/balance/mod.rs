@@ -677,11 +677,32 @@ impl Transport<'_> {
         let p = power_calc(&hit.scales, wd, ws);
         out.tally().reflected += p;
         if let Some(run) = run {
-            run.send(self, hit, i, w, p, out);
+            run.send(self, hit, i, p, out);
             return;
         }
-        let ray = Ray::new(hit.point, w);
-        match self.fan_intersect(leaf, lobe.fan.as_ref(), &ray, lobe.eps, hit.triangle) {
+        self.trace_direction(leaf, hit, lobe.fan.as_ref(), lobe.eps, i, p, out);
+    }
+
+    /// `BeamIntersect` and `PropagateLight` of direction `i` of `hit` (of `leaf`, in the
+    /// hit's hemisphere), carrying `power`: the first triangle of the cell it meets beyond
+    /// `eps` (read from `fan`, the cell's triangles as seen from the hit, or tested one by one
+    /// where there is none) gets an [`Arrival`]; a miss propagates, as the hit's footprint
+    /// where it has one. The one kernel of a direction, for the balance and for the
+    /// recording of [`HitPaths`].
+    #[inline]
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn trace_direction(
+        &self,
+        leaf: usize,
+        hit: &Hit,
+        fan: Option<&Fan>,
+        eps: f32,
+        i: usize,
+        power: DVec3,
+        out: &mut impl Outlet,
+    ) {
+        let ray = Ray::new(hit.point, self.dirs.as_slice()[i]);
+        match self.fan_intersect(leaf, fan, &ray, eps, hit.triangle) {
             Some((t, tri)) => {
                 out.tally().directions_written += 1;
                 let point = ray.at(t);
@@ -694,13 +715,13 @@ impl Transport<'_> {
                     triangle: tri,
                     dir: i as u32,
                     point,
-                    power: p,
+                    power,
                     patch,
                 });
             }
             None => match hit.footprint {
-                Some((axis, width)) => self.propagate_beam(leaf, &ray, i, p, axis, width, out),
-                None => self.propagate_light(leaf, &ray, i, p, out),
+                Some((axis, width)) => self.propagate_beam(leaf, &ray, i, power, axis, width, out),
+                None => self.propagate_light(leaf, &ray, i, power, out),
             },
         }
     }
