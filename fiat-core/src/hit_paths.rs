@@ -33,8 +33,9 @@ use std::sync::OnceLock;
 const ESCAPE: u32 = u32::MAX;
 const HIT: u32 = u32::MAX - 1;
 
-/// Words a direction of a run takes, for [`HitPaths::expected_run_bytes`] (scene 1 took 3.4
-/// at default settings: a hit takes four, a footprint two per sexel it covers but the last).
+/// Words a direction of a run takes, for [`HitPaths::expected_run_bytes`] (a guess: a hit
+/// takes six, a footprint two per sexel it covers but the last; scene 1 took about 3.4 when a
+/// hit took four).
 const WORDS_PER_DIRECTION: f64 = 3.5;
 
 /// The bit of a source key's code that marks an intra-cell point (the rest: its number among
@@ -149,7 +150,7 @@ impl Outlet for Recorder<'_> {
 }
 
 thread_local! {
-    /// Each thread's buffer for a run the limit left unstored.
+    /// Each thread's buffer for a direction whose chunk the limit left unstored.
     static SPARE: std::cell::RefCell<Vec<u32>> = const { std::cell::RefCell::new(Vec::new()) };
 }
 
@@ -168,7 +169,7 @@ pub struct HitPaths {
     bytes: AtomicU64,
     /// Bytes the sources found take.
     source_bytes: AtomicU64,
-    /// A run did not fit the limit.
+    /// A chunk did not fit the limit: no more are stored.
     full: AtomicBool,
 }
 
@@ -239,8 +240,11 @@ impl HitPaths {
 
     /// The bytes the runs of `tr`'s cells are expected to take: half the
     /// [`Self::source_bound`] (one side of each triangle lit), a hemisphere of directions each
-    /// with its start and 3.5 words (scene 1 took 3.4 at default settings). A guess, for
-    /// sharing the room the field leaves between these runs and the beam paths, not a bound.
+    /// at 18 bytes (four and a half words, a direction's share of a chunk as guessed when a
+    /// hit took four words and a start two), and the allocation of half the chunks. A guess,
+    /// for sharing the room the field leaves between these runs and the beam paths, not a
+    /// bound: the Cornell box's hit paths took 12.5 MB against 10.9 expected, scene 2's 5.1
+    /// against 5.8.
     #[must_use]
     pub fn expected_run_bytes(tr: &Transport<'_>) -> u64 {
         let d = tr.dirs.len() as f64;

@@ -105,9 +105,9 @@ pub mod kernel {
     pub use crate::crossing::FaceCrossings;
     pub use crate::directions::Face;
     pub use crate::field::{FieldLayout, LightField};
+    pub use crate::hit_paths::HitPaths;
     pub use crate::intra::{IntraKey, IntraLight};
     pub use crate::octree::Leaf;
-    pub use crate::hit_paths::HitPaths;
     pub use crate::paths::BeamPaths;
     pub use crate::solve::BalanceCell;
     pub use crate::surface::SurfaceLight;
