@@ -32,6 +32,15 @@ pub trait Setup {
             tr.cast_sample(s, out);
         }
     }
+
+    /// Runs `f` for every index below `n`, in any order: the setup's work that is
+    /// independent per item (each cell's sources, [`crate::hit_paths::HitPaths::sources`]),
+    /// on the setup's threads. The default runs them in turn.
+    fn for_each(&mut self, n: usize, f: &(dyn Fn(usize) + Sync)) {
+        for i in 0..n {
+            f(i);
+        }
+    }
 }
 
 /// The setup of [`crate::Solver::new`]: every kernel in turn, on the calling thread.

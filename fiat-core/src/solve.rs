@@ -487,7 +487,15 @@ impl Solver {
 
     /// Puts the light of every source of `scene` (the scene this solver was prepared for)
     /// into the dark field, the area emitters' distributed by `setup`.
-    pub(crate) fn light(mut self, scene: &Scene, setup: impl Setup) -> Result<Solver> {
+    pub(crate) fn light(mut self, scene: &Scene, mut setup: impl Setup) -> Result<Solver> {
+        // Every cell's sources, on the setup's threads: found lazily, the first thread to
+        // reach a cell finds them while the others wait for it.
+        let tr = self.transport();
+        if let Some(paths) = tr.hit_paths {
+            setup.for_each(tr.layout.cells(), &|slot| {
+                let _ = paths.sources(&tr, tr.layout.leaf_of(slot));
+            });
+        }
         let solver = &mut self;
         // Directional light first, into a dark field: a slice then books the beams of other
         // directions as their owners store them, from shadow copies of those beams alone.

@@ -206,6 +206,16 @@ impl Setup for StrategySetup<'_> {
     fn cast(&mut self, tr: &Transport<'_>, samples: &[Sample], shots: &mut [Vec<Shot>]) {
         self.0.cast(tr, samples, shots);
     }
+
+    fn for_each(&mut self, n: usize, f: &(dyn Fn(usize) + Sync)) {
+        match self.0.pool() {
+            Some(pool) => pool.install(|| {
+                use rayon::prelude::*;
+                (0..n).into_par_iter().for_each(f);
+            }),
+            None => (0..n).for_each(f),
+        }
+    }
 }
 
 /// [`Solver::new`] with `strategy` distributing the area emitters' light and casting their shot
