@@ -66,4 +66,8 @@ impl<S: Setup + ?Sized> Setup for &mut S {
     fn cast(&mut self, tr: &Transport<'_>, samples: &[Sample], shots: &mut [Vec<Shot>]) {
         (**self).cast(tr, samples, shots);
     }
+
+    fn for_each(&mut self, n: usize, f: &(dyn Fn(usize) + Sync)) {
+        (**self).for_each(n, f);
+    }
 }
