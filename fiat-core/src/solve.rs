@@ -1511,12 +1511,17 @@ impl Solver {
         self.hit_paths.as_ref()
     }
 
-    /// Traces the path of every beam now ([`BeamPaths::trace_all`]) instead of each cell's
-    /// and direction's on its first balance: for timings or a solve that must not allocate
-    /// while it balances.
+    /// Traces the path of every beam now ([`BeamPaths::trace_all`]) and records the run of
+    /// every cell's source ([`HitPaths::record_all`]) instead of each on its first use: for
+    /// timings or a solve that must not allocate while it balances (as far as the tables'
+    /// limits allow).
     pub fn trace_beam_paths(&self) {
+        let tr = self.transport();
         if let Some(p) = &self.paths {
-            p.trace_all(&self.transport());
+            p.trace_all(&tr);
+        }
+        if let Some(h) = &self.hit_paths {
+            h.record_all(&tr);
         }
     }
 
