@@ -431,9 +431,10 @@ impl HitPaths {
                     return;
                 }
                 let hit = self.source_hit(tr, leaf, source);
-                let mut run = self.run(tr, leaf, source);
-                for c in 0..tr.dirs.len().div_ceil(CHUNK) {
-                    run.chunk(tr, &hit, c);
+                if let Some(mut run) = self.run(tr, leaf, source) {
+                    for c in 0..tr.dirs.len().div_ceil(CHUNK) {
+                        run.chunk(tr, &hit, c);
+                    }
                 }
             }
         }
@@ -491,17 +492,23 @@ impl HitPaths {
         }
     }
 
-    /// What sends the directions of source `source` of `leaf` where they go ([`RunRef`]).
-    pub(crate) fn run<'a>(&'a self, tr: &Transport<'_>, leaf: usize, source: u32) -> RunRef<'a> {
-        RunRef {
+    /// What sends the directions of source `source` of `leaf` where they go ([`RunRef`]);
+    /// `None` where `leaf` holds no light or has no such source (a hit read from elsewhere
+    /// whose number is not this table's: it is traced direction by direction instead).
+    pub(crate) fn run<'a>(
+        &'a self,
+        tr: &Transport<'_>,
+        leaf: usize,
+        source: u32,
+    ) -> Option<RunRef<'a>> {
+        let cell = self.cell(tr, leaf)?;
+        ((source as usize) < cell.keys.len()).then_some(RunRef {
             paths: self,
-            cell: self
-                .cell(tr, leaf)
-                .expect("a hit's source belongs to a cell that holds light"),
+            cell,
             leaf,
             source: source as usize,
             fan: None,
-        }
+        })
     }
 
     /// Stores `chunk` in `slot` if it fits the limit: the stored chunk, or `None` (the limit is
@@ -757,6 +764,32 @@ mod tests {
             assert!(kept.counts().1 > 0);
             assert_eq!(unkept.counts().1, 0);
         }
+    }
+
+    #[test]
+    fn a_hit_whose_source_is_not_the_tables_is_traced_not_a_panic() {
+        // A hit read from another process (crate::wire) names its source by number; a number
+        // this table does not have is traced from the hit's own point.
+        let scene = scenes::cornell_box();
+        let solver = solver(&scene);
+        let tr = solver.transport();
+        let paths = tr.hit_paths.unwrap();
+        let leaf = tr.layout.leaf_of(0);
+        let hit = paths.source_hit(&tr, leaf, 0);
+        let stray = Hit {
+            source: Some(paths.sources(&tr, leaf) as u32 + 5),
+            ..hit
+        };
+        let traced = distribute(
+            &Transport {
+                hit_paths: None,
+                ..tr
+            },
+            leaf,
+            &stray,
+        );
+        assert_eq!(distribute(&tr, leaf, &stray), traced);
+        assert!(traced.reflected.max_element() > 0.0);
     }
 
     #[test]

@@ -560,10 +560,13 @@ impl Transport<'_> {
         if hit.is_black() {
             return;
         }
-        match (hit.source, self.hit_paths) {
-            (Some(source), Some(paths)) => {
+        let run = hit
+            .source
+            .zip(self.hit_paths)
+            .and_then(|(source, paths)| paths.run(self, leaf, source));
+        match run {
+            Some(mut run) => {
                 let lobe = self.hit_lobe(leaf, hit, false);
-                let mut run = paths.run(self, leaf, source);
                 for i in dirs {
                     self.distrib_direction(leaf, hit, &lobe, i, Some(&mut run), out);
                 }
@@ -598,14 +601,12 @@ impl Transport<'_> {
                     }
                 }
             };
-        match (hit.source, self.hit_paths) {
-            (Some(source), Some(paths)) => send(
-                &self.hit_lobe(leaf, hit, false),
-                Some(paths.run(self, leaf, source)),
-                parts,
-            ),
-            _ => send(&self.hit_lobe(leaf, hit, true), None, parts),
-        }
+        let run = hit
+            .source
+            .zip(self.hit_paths)
+            .and_then(|(source, paths)| paths.run(self, leaf, source));
+        let lobe = self.hit_lobe(leaf, hit, run.is_none());
+        send(&lobe, run, parts);
     }
 
     /// What [`Self::distrib_direction`] needs of a hit beyond the hit itself; the fan only
