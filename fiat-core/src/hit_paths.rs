@@ -22,20 +22,24 @@
 
 use crate::balance::{Arrival, BeamAt, Fan, Hit, Outlet, Transport};
 use crate::budget::Tally;
+use crate::geometry::Ray;
 use glam::{DVec3, Vec3};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::OnceLock;
 
-/// The words of a direction's outcome: a hit is [`HIT`], the triangle, the arrival's patch
-/// code and the bits of the point met; otherwise the targets its power is split over (a beam
+/// The words of a direction's outcome: a hit is [`HIT_AT`], the triangle, the arrival's patch
+/// code and the bits of the ray parameter `t` at which the direction's ray from the source
+/// meets it (where that gives the point met to the bit), or else [`HIT`], the triangle, the
+/// patch code and the bits of the point; otherwise the targets its power is split over (a beam
 /// index, or [`ESCAPE`]), each but the last followed by its share's f32 bits: the last takes
 /// what the others leave, so that the shares sum to the power exactly.
 const ESCAPE: u32 = u32::MAX;
 const HIT: u32 = u32::MAX - 1;
+const HIT_AT: u32 = u32::MAX - 2;
 
 /// Words a direction of a run takes, for [`HitPaths::expected_run_bytes`] (a guess: a hit
-/// takes six, a footprint two per sexel it covers but the last; scene 1 took about 3.4 when a
-/// hit took four).
+/// takes four, rarely six, a footprint two per sexel it covers but the last; scene 1 took
+/// about 3.4 when a hit took four).
 const WORDS_PER_DIRECTION: f64 = 3.5;
 
 /// The bit of a source key's code that marks an intra-cell point (the rest: its number among
@@ -53,29 +57,42 @@ fn key(triangle: u32, back: bool, code: u32) -> u64 {
 pub const CHUNK: usize = 24;
 
 /// The recorded outcomes of a chunk of one source's directions, in one allocation: for each
-/// direction of the chunk where its words start (one more at the end), as 16-bit offsets two
-/// to a word, then the words. Directions outside the source's hemisphere have none.
+/// direction of the chunk where its words start (one more at the end), as 8-bit offsets four
+/// to a word (16-bit, two to a word, for a chunk of more than 255 words), then the words.
+/// Directions outside the source's hemisphere have none. With 16-bit offsets everywhere the
+/// offsets took 13 of a chunk's 57 words on scene 1, and its runs did not fit the room.
 #[derive(Clone, Debug)]
 pub(crate) struct Chunk {
     words: Box<[u32]>,
+    /// Log2 of the offsets to a word: 2 (8-bit) or 1 (16-bit).
+    per_word_log: u8,
 }
 
 impl Chunk {
     /// The chunk of the paths of `starts.len() - 1` directions: `steps[starts[k]..starts[k +
     /// 1]]` for direction `k`; `None` where the steps are too many for 16-bit offsets.
     fn pack(starts: &[usize], steps: &[u32]) -> Option<Chunk> {
-        if steps.len() > usize::from(u16::MAX) {
-            return None;
-        }
-        let header = starts.len().div_ceil(2);
+        let per_word_log = match steps.len() {
+            0..=0xff => 2,
+            0x100..=0xffff => 1,
+            _ => return None,
+        };
+        let header = Self::header(starts.len(), per_word_log);
+        let bits = 32 >> per_word_log;
         let mut words = vec![0u32; header + steps.len()];
         for (k, &start) in starts.iter().enumerate() {
-            words[k / 2] |= (start as u32) << (16 * (k % 2));
+            words[k >> per_word_log] |= (start as u32) << (bits * (k & ((1 << per_word_log) - 1)));
         }
         words[header..].copy_from_slice(steps);
         Some(Chunk {
             words: words.into_boxed_slice(),
+            per_word_log,
         })
+    }
+
+    /// Words that `starts` offsets take, `1 << per_word_log` to a word.
+    const fn header(starts: usize, per_word_log: u8) -> usize {
+        starts.div_ceil(1 << per_word_log)
     }
 
     fn bytes(&self) -> u64 {
@@ -84,12 +101,15 @@ impl Chunk {
 
     #[inline]
     fn start(&self, k: usize) -> usize {
-        ((self.words[k / 2] >> (16 * (k % 2))) & 0xffff) as usize
+        let log = self.per_word_log;
+        let bits = 32 >> log;
+        let mask = (1u32 << bits) - 1;
+        ((self.words[k >> log] >> (bits * (k & ((1 << log) - 1)) as u32)) & mask) as usize
     }
 
     #[inline]
     fn path(&self, k: usize) -> &[u32] {
-        let header = (CHUNK + 1).div_ceil(2);
+        let header = Self::header(CHUNK + 1, self.per_word_log);
         &self.words[header + self.start(k)..header + self.start(k + 1)]
     }
 }
@@ -121,6 +141,8 @@ impl CellSources {
 struct Recorder<'a> {
     words: &'a mut Vec<u32>,
     tally: Tally,
+    /// The direction's ray from the source.
+    ray: Ray,
 }
 
 impl Outlet for Recorder<'_> {
@@ -134,6 +156,11 @@ impl Outlet for Recorder<'_> {
     }
 
     fn hit(&mut self, a: Arrival) {
+        if let Some(t) = parameter_of(&self.ray, a.point) {
+            self.words
+                .extend([HIT_AT, a.triangle, a.patch, t.to_bits()]);
+            return;
+        }
         self.words.extend([
             HIT,
             a.triangle,
@@ -147,6 +174,29 @@ impl Outlet for Recorder<'_> {
     fn escape(&mut self, power: DVec3) {
         self.words.extend([ESCAPE, (power.x as f32).to_bits()]);
     }
+}
+
+/// The ray parameter at which `ray` gives `point` to the bit, if one near the projection does
+/// (the kernel's point is `ray.at(t)` for the `t` it found, which the projection recovers to
+/// within an ulp or two).
+fn parameter_of(ray: &Ray, point: Vec3) -> Option<f32> {
+    // Along the direction's largest component, whose division loses least.
+    let d = ray.dir.abs();
+    let a = if d.x >= d.y && d.x >= d.z {
+        0
+    } else if d.y >= d.z {
+        1
+    } else {
+        2
+    };
+    let t = (point[a] - ray.origin[a]) / ray.dir[a];
+    if !(t.is_finite() && t > 0.0) {
+        return None;
+    }
+    [0i32, -1, 1, -2, 2, -3, 3]
+        .into_iter()
+        .map(|d| f32::from_bits(t.to_bits().wrapping_add_signed(d)))
+        .find(|&t| ray.at(t) == point)
 }
 
 thread_local! {
@@ -175,8 +225,8 @@ pub struct HitPaths {
 
 impl HitPaths {
     /// Most beams a field may have for its hits' paths to be kept: a word names a beam in 32
-    /// bits, below the two codes.
-    pub const MAX_BEAMS: usize = HIT as usize;
+    /// bits, below the three codes.
+    pub const MAX_BEAMS: usize = HIT_AT as usize;
 
     /// An empty table for a field of `cells` cells, which may take up to `limit_bytes` with
     /// its sources, whose bytes are at most `reserve_bytes` ([`Self::source_bytes`] of the
@@ -243,8 +293,9 @@ impl HitPaths {
     /// at 18 bytes (four and a half words, a direction's share of a chunk as guessed when a
     /// hit took four words and a start two), and the allocation of half the chunks. A guess,
     /// for sharing the room the field leaves between these runs and the beam paths, not a
-    /// bound: the Cornell box's hit paths took 12.5 MB against 10.9 expected, scene 2's 5.1
-    /// against 5.8.
+    /// bound. With the chunks' 8-bit offsets and four-word hits, the tables whole, with their
+    /// sources (read): the Cornell box 12.5 MB against 11.1 expected (and 1.8 bound on the
+    /// sources), scene 2 4.7 against 5.8 (1.0), scene 1 32.8 against 47.9 (7.9).
     #[must_use]
     pub fn expected_run_bytes(tr: &Transport<'_>) -> u64 {
         let d = tr.dirs.len() as f64;
@@ -484,10 +535,11 @@ impl HitPaths {
         let mut rec = Recorder {
             words,
             tally: Tally::default(),
+            ray: Ray::new(hit.point, tr.dirs.as_slice()[i]),
         };
         tr.trace_direction(leaf, hit, fan, eps, i, DVec3::ONE, &mut rec);
         // The last target's share is what the others leave.
-        if words.len() > start && words[start] != HIT {
+        if words.len() > start && words[start] != HIT && words[start] != HIT_AT {
             words.pop();
         }
     }
@@ -578,7 +630,7 @@ impl RunRef<'_> {
         out: &mut impl Outlet,
     ) {
         if let Some(chunk) = self.chunk(tr, hit, i / CHUNK) {
-            send_path(tr, i, chunk.path(i % CHUNK), power, out);
+            send_path(tr, hit, i, chunk.path(i % CHUNK), power, out);
             return;
         }
         let leaf = self.leaf;
@@ -587,12 +639,12 @@ impl RunRef<'_> {
             Ok(mut words) => {
                 words.clear();
                 HitPaths::record_direction(tr, leaf, hit, fan, i, &mut words);
-                send_path(tr, i, &words, power, out);
+                send_path(tr, hit, i, &words, power, out);
             }
             Err(_) => {
                 let mut words = Vec::new();
                 HitPaths::record_direction(tr, leaf, hit, fan, i, &mut words);
-                send_path(tr, i, &words, power, out);
+                send_path(tr, hit, i, &words, power, out);
             }
         });
     }
@@ -600,7 +652,26 @@ impl RunRef<'_> {
 
 /// Sends `power` along direction `i` where `path` (the direction's recorded words) says.
 #[inline]
-fn send_path(tr: &Transport<'_>, i: usize, path: &[u32], power: DVec3, out: &mut impl Outlet) {
+fn send_path(
+    tr: &Transport<'_>,
+    hit: &Hit,
+    i: usize,
+    path: &[u32],
+    power: DVec3,
+    out: &mut impl Outlet,
+) {
+    if let [HIT_AT, triangle, patch, t] = *path {
+        out.tally().directions_written += 1;
+        let ray = Ray::new(hit.point, tr.dirs.as_slice()[i]);
+        out.hit(Arrival {
+            triangle,
+            dir: i as u32,
+            point: ray.at(f32::from_bits(t)),
+            power,
+            patch,
+        });
+        return;
+    }
     if let [HIT, triangle, patch, x, y, z] = *path {
         out.tally().directions_written += 1;
         out.hit(Arrival {
@@ -764,6 +835,64 @@ mod tests {
             assert!(kept.counts().1 > 0);
             assert_eq!(unkept.counts().1, 0);
         }
+    }
+
+    #[test]
+    fn a_chunk_gives_back_each_directions_words_with_byte_or_half_word_offsets() {
+        // Direction k has k % 5 words, numbered by their place: 46 words in all (8-bit
+        // offsets); each path 20 times as long: 920 words (16-bit); 69 k words: none.
+        for (scale, log) in [(1, Some(2)), (20, Some(1)), (1500, None)] {
+            let mut starts = [0usize; CHUNK + 1];
+            let mut steps = Vec::new();
+            for (k, start) in starts.iter_mut().enumerate() {
+                *start = steps.len();
+                if k < CHUNK {
+                    steps.extend((0..(k % 5) * scale).map(|j| (k * 100_000 + j) as u32));
+                }
+            }
+            let Some(chunk) = Chunk::pack(&starts, &steps) else {
+                assert_eq!(log, None, "{} words not packed", steps.len());
+                continue;
+            };
+            assert_eq!(Some(chunk.per_word_log), log, "{} words", steps.len());
+            let header = (CHUNK + 1).div_ceil(1 << chunk.per_word_log);
+            assert_eq!(chunk.bytes(), 4 * (header + steps.len()) as u64);
+            for k in 0..CHUNK {
+                let want: Vec<u32> = (0..(k % 5) * scale)
+                    .map(|j| (k * 100_000 + j) as u32)
+                    .collect();
+                assert_eq!(chunk.path(k), &want[..], "direction {k}, scale {scale}");
+            }
+        }
+    }
+
+    #[test]
+    fn most_hits_inside_a_cell_are_kept_as_their_ray_parameter() {
+        // A hit is kept in four words where the ray from the source at the parameter gives
+        // the point to the bit, in six otherwise (a point near its source, whose parameter the
+        // difference of coordinates gives to a few ulps only; 537 of 6744 here); the run test
+        // checks the points sent.
+        let scene = scenes::cornell_box();
+        let solver = solver(&scene);
+        let tr = solver.transport();
+        let paths = tr.hit_paths.unwrap();
+        paths.record_all(&tr);
+        let (mut short, mut long) = (0, 0);
+        for cell in paths.cells.iter().filter_map(|c| c.get()) {
+            for chunk in cell.runs.iter().filter_map(|r| r.get()) {
+                for k in 0..CHUNK {
+                    match chunk.path(k).first() {
+                        Some(&HIT_AT) => short += 1,
+                        Some(&HIT) => long += 1,
+                        _ => {}
+                    }
+                }
+            }
+        }
+        assert!(
+            short > 100 && long * 8 < short,
+            "{short} short, {long} long"
+        );
     }
 
     #[test]
