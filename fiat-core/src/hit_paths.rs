@@ -23,6 +23,7 @@
 use crate::balance::{Arrival, BeamAt, Fan, Hit, Outlet, Transport};
 use crate::budget::Tally;
 use crate::geometry::Ray;
+use crate::packed::Packed;
 use glam::{DVec3, Vec3};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::OnceLock;
@@ -56,63 +57,10 @@ fn key(triangle: u32, back: bool, code: u32) -> u64 {
 /// different chunks, and a glossy hit's lobe records only the chunks it reaches.
 pub const CHUNK: usize = 24;
 
-/// The recorded outcomes of a chunk of one source's directions, in one allocation: for each
-/// direction of the chunk where its words start (one more at the end), as 8-bit offsets four
-/// to a word (16-bit, two to a word, for a chunk of more than 255 words), then the words.
-/// Directions outside the source's hemisphere have none. With 16-bit offsets everywhere the
-/// offsets took 13 of a chunk's 57 words on scene 1, and its runs did not fit the room.
-#[derive(Clone, Debug)]
-pub(crate) struct Chunk {
-    words: Box<[u32]>,
-    /// Log2 of the offsets to a word: 2 (8-bit) or 1 (16-bit).
-    per_word_log: u8,
-}
-
-impl Chunk {
-    /// The chunk of the paths of `starts.len() - 1` directions: `steps[starts[k]..starts[k +
-    /// 1]]` for direction `k`; `None` where the steps are too many for 16-bit offsets.
-    fn pack(starts: &[usize], steps: &[u32]) -> Option<Chunk> {
-        let per_word_log = match steps.len() {
-            0..=0xff => 2,
-            0x100..=0xffff => 1,
-            _ => return None,
-        };
-        let header = Self::header(starts.len(), per_word_log);
-        let bits = 32 >> per_word_log;
-        let mut words = vec![0u32; header + steps.len()];
-        for (k, &start) in starts.iter().enumerate() {
-            words[k >> per_word_log] |= (start as u32) << (bits * (k & ((1 << per_word_log) - 1)));
-        }
-        words[header..].copy_from_slice(steps);
-        Some(Chunk {
-            words: words.into_boxed_slice(),
-            per_word_log,
-        })
-    }
-
-    /// Words that `starts` offsets take, `1 << per_word_log` to a word.
-    const fn header(starts: usize, per_word_log: u8) -> usize {
-        starts.div_ceil(1 << per_word_log)
-    }
-
-    fn bytes(&self) -> u64 {
-        (self.words.len() * 4) as u64
-    }
-
-    #[inline]
-    fn start(&self, k: usize) -> usize {
-        let log = self.per_word_log;
-        let bits = 32 >> log;
-        let mask = (1u32 << bits) - 1;
-        ((self.words[k >> log] >> (bits * (k & ((1 << log) - 1)) as u32)) & mask) as usize
-    }
-
-    #[inline]
-    fn path(&self, k: usize) -> &[u32] {
-        let header = Self::header(CHUNK + 1, self.per_word_log);
-        &self.words[header + self.start(k)..header + self.start(k + 1)]
-    }
-}
+/// The recorded outcomes of a chunk of one source's directions, for each direction of the
+/// chunk its words ([`Packed`], list `k` direction `k`). Directions outside the source's
+/// hemisphere have none.
+type Chunk = Packed;
 
 /// The sources of one cell: their keys (ascending), points, and the chunks of their runs
 /// (`chunks` per source) once recorded.
@@ -492,15 +440,8 @@ impl HitPaths {
     }
 
     /// Records the outcome of chunk `c` of `hit`'s directions (of `leaf`, `fan` its cell's
-    /// triangles as seen from the hit) in its hemisphere; `None` where it takes more steps
-    /// than a chunk can hold.
-    fn record(
-        tr: &Transport<'_>,
-        leaf: usize,
-        hit: &Hit,
-        fan: Option<&Fan>,
-        c: usize,
-    ) -> Option<Chunk> {
+    /// triangles as seen from the hit) in its hemisphere.
+    fn record(tr: &Transport<'_>, leaf: usize, hit: &Hit, fan: Option<&Fan>, c: usize) -> Chunk {
         let dirs = tr.dirs.as_slice();
         let range = c * CHUNK..((c + 1) * CHUNK).min(dirs.len());
         // Every chunk has CHUNK + 1 starts (the last chunk's missing directions empty), so
@@ -611,7 +552,7 @@ impl RunRef<'_> {
         let slot = &self.cell.runs[self.source * self.cell.chunks + c];
         if slot.get().is_none() && !self.paths.full.load(Ordering::Relaxed) {
             let leaf = self.leaf;
-            let chunk = HitPaths::record(tr, leaf, hit, self.fan(tr, hit), c)?;
+            let chunk = HitPaths::record(tr, leaf, hit, self.fan(tr, hit), c);
             return self.paths.store(slot, chunk).ok();
         }
         slot.get().map(|b| &**b)
@@ -630,7 +571,7 @@ impl RunRef<'_> {
         out: &mut impl Outlet,
     ) {
         if let Some(chunk) = self.chunk(tr, hit, i / CHUNK) {
-            send_path(tr, hit, i, chunk.path(i % CHUNK), power, out);
+            send_path(tr, hit, i, chunk.get(i % CHUNK), power, out);
             return;
         }
         let leaf = self.leaf;
@@ -838,35 +779,6 @@ mod tests {
     }
 
     #[test]
-    fn a_chunk_gives_back_each_directions_words_with_byte_or_half_word_offsets() {
-        // Direction k has k % 5 words, numbered by their place: 46 words in all (8-bit
-        // offsets); each path 20 times as long: 920 words (16-bit); 69 k words: none.
-        for (scale, log) in [(1, Some(2)), (20, Some(1)), (1500, None)] {
-            let mut starts = [0usize; CHUNK + 1];
-            let mut steps = Vec::new();
-            for (k, start) in starts.iter_mut().enumerate() {
-                *start = steps.len();
-                if k < CHUNK {
-                    steps.extend((0..(k % 5) * scale).map(|j| (k * 100_000 + j) as u32));
-                }
-            }
-            let Some(chunk) = Chunk::pack(&starts, &steps) else {
-                assert_eq!(log, None, "{} words not packed", steps.len());
-                continue;
-            };
-            assert_eq!(Some(chunk.per_word_log), log, "{} words", steps.len());
-            let header = (CHUNK + 1).div_ceil(1 << chunk.per_word_log);
-            assert_eq!(chunk.bytes(), 4 * (header + steps.len()) as u64);
-            for k in 0..CHUNK {
-                let want: Vec<u32> = (0..(k % 5) * scale)
-                    .map(|j| (k * 100_000 + j) as u32)
-                    .collect();
-                assert_eq!(chunk.path(k), &want[..], "direction {k}, scale {scale}");
-            }
-        }
-    }
-
-    #[test]
     fn most_hits_inside_a_cell_are_kept_as_their_ray_parameter() {
         // A hit is kept in four words where the ray from the source at the parameter gives
         // the point to the bit, in six otherwise (a point near its source, whose parameter the
@@ -881,7 +793,7 @@ mod tests {
         for cell in paths.cells.iter().filter_map(|c| c.get()) {
             for chunk in cell.runs.iter().filter_map(|r| r.get()) {
                 for k in 0..CHUNK {
-                    match chunk.path(k).first() {
+                    match chunk.get(k).first() {
                         Some(&HIT_AT) => short += 1,
                         Some(&HIT) => long += 1,
                         _ => {}

@@ -30,6 +30,8 @@
 #[macro_use]
 mod setters;
 
+mod packed;
+
 pub mod bake;
 pub mod balance;
 pub mod budget;

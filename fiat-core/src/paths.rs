@@ -13,14 +13,16 @@
 use crate::balance::{Arrival, BeamAt, Outlet, Transport};
 use crate::budget::Tally;
 use crate::geometry::Ray;
+use crate::packed::Packed;
 use glam::DVec3;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::OnceLock;
 
-/// A step of a beam's path, two words: a deposit (`a` the beam index, `b` the share's f32
+/// A step of a beam's path as traced: a deposit (`a` the beam index, `b` the share's f32
 /// bits), an escape (`a` = [`ESCAPE`], `b` the share), or a hit (`a` = [`HIT`] + the sub-ray's
 /// number, `b` the triangle; where the sub-ray meets it is computed again, the same float
-/// operations giving the same point).
+/// operations giving the same point). Kept as words, hits first, each step two words but the
+/// last of a beam that is not a hit: its share is what the others leave ([`encode`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 struct Step {
     a: u32,
@@ -33,8 +35,14 @@ const HIT: u32 = u32::MAX - 1 - 256;
 
 impl Step {
     fn is_hit(self) -> bool {
-        (HIT..ESCAPE).contains(&self.a)
+        is_hit(self.a)
     }
+}
+
+/// Whether a step's first word is a hit's.
+#[inline]
+fn is_hit(a: u32) -> bool {
+    (HIT..ESCAPE).contains(&a)
 }
 
 /// An outlet that records what the tracing kernel sends instead of sending it: traced with
@@ -71,30 +79,35 @@ impl Outlet for Recorder<'_> {
 
 /// Bytes per beam the estimate of [`BeamPaths::estimate_bytes`] assumes: the start index and
 /// three steps (the built-in scenes at default settings take 2.1 to 2.5: a hit takes one, a
-/// footprint one per sexel it covers).
+/// footprint one per sexel it covers). An upper guess: a start now takes two bytes where a
+/// run's words fit 16 bits, and a beam's last share none.
 const ESTIMATE_PER_BEAM: u64 = 4 + 3 * 8;
 
-/// The traced beams of one cell and direction: where each beam's steps start (one more at the
-/// end), and the steps.
-#[derive(Clone, Debug, Default)]
-struct Run {
-    starts: Box<[u32]>,
-    steps: Box<[Step]>,
+/// Appends the words of a beam's `steps` (hits first) to `words`: two a step, but one for the
+/// last where it is not a hit.
+fn encode(steps: &[Step], words: &mut Vec<u32>) {
+    for (j, s) in steps.iter().enumerate() {
+        words.push(s.a);
+        if s.is_hit() || j + 1 < steps.len() {
+            words.push(s.b);
+        }
+    }
 }
 
-impl Run {
-    fn bytes(&self) -> u64 {
-        (self.starts.len() * 4 + self.steps.len() * 8) as u64
-    }
+/// The traced beams of one cell and direction: each beam's words ([`encode`]), list `k` beam
+/// `k` of the run.
+type Run = Packed;
 
-    fn path(&self, k: usize) -> &[Step] {
-        &self.steps[self.starts[k] as usize..self.starts[k + 1] as usize]
-    }
+/// Each thread's buffers for the path of a beam whose run the limit left unstored: its steps
+/// as traced and its words.
+#[derive(Default)]
+struct Spare {
+    steps: Vec<Step>,
+    words: Vec<u32>,
 }
 
 thread_local! {
-    /// Each thread's buffer for the path of a beam whose run the limit left unstored.
-    static SPARE_STEPS: std::cell::RefCell<Vec<Step>> = const { std::cell::RefCell::new(Vec::new()) };
+    static SPARE: std::cell::RefCell<Spare> = std::cell::RefCell::new(Spare::default());
 }
 
 /// Every beam's path through its cell, traced on first use (see the module docs).
@@ -162,10 +175,16 @@ impl BeamPaths {
         (done, self.runs.len())
     }
 
-    /// Records the path of `beam` of `leaf` onto `steps` (`tr` must have no paths of its own,
-    /// or must be tracing them).
-    fn trace_path(tr: &Transport<'_>, leaf: usize, beam: BeamAt, steps: &mut Vec<Step>) {
-        let start = steps.len();
+    /// Records the path of `beam` of `leaf` onto `words` ([`encode`]; `steps` is scratch; `tr`
+    /// must have no paths of its own, or must be tracing them).
+    fn trace_path(
+        tr: &Transport<'_>,
+        leaf: usize,
+        beam: BeamAt,
+        steps: &mut Vec<Step>,
+        words: &mut Vec<u32>,
+    ) {
+        steps.clear();
         let mut recorder = Recorder {
             steps,
             tally: Tally::default(),
@@ -185,7 +204,8 @@ impl BeamPaths {
         // Hits first (a stable sort keeps each kind's order): then the last step of a beam
         // carries a share, and replay gives it what the others leave, so the shares sum to
         // the beam exactly.
-        steps[start..].sort_by_key(|s| !s.is_hit());
+        steps.sort_by_key(|s| !s.is_hit());
+        encode(steps, words);
     }
 
     /// Traces the beams of `slot`'s cell in direction `d`.
@@ -195,21 +215,19 @@ impl BeamPaths {
         let nn = layout.sexels() * layout.sexels();
         let per_direction = layout.beams_per_cell_direction();
         let mut starts = Vec::with_capacity(per_direction + 1);
-        let mut steps = Vec::with_capacity(per_direction * 3);
+        let mut words = Vec::with_capacity(per_direction * 5);
+        let mut steps = Vec::new();
         for k in 0..per_direction {
-            starts.push(steps.len() as u32);
+            starts.push(words.len());
             let beam = BeamAt {
                 dir: d,
                 axis: k / nn,
                 sexel: k % nn,
             };
-            Self::trace_path(tr, leaf, beam, &mut steps);
+            Self::trace_path(tr, leaf, beam, &mut steps, &mut words);
         }
-        starts.push(steps.len() as u32);
-        Run {
-            starts: starts.into_boxed_slice(),
-            steps: steps.into_boxed_slice(),
-        }
+        starts.push(words.len());
+        Packed::pack(&starts, &words)
     }
 
     /// The stored run of `slot` and `d`, traced and stored now if it is not yet; `None` once
@@ -249,7 +267,7 @@ impl BeamPaths {
         tr: &Transport<'_>,
         leaf: usize,
         beam: BeamAt,
-        f: impl FnOnce(&[Step]) -> R,
+        f: impl FnOnce(&[u32]) -> R,
     ) -> R {
         // Beams are balanced only in cells that hold light: every such leaf has a slot.
         let slot = tr
@@ -259,21 +277,22 @@ impl BeamPaths {
         match self.stored_run(tr, slot, beam.dir) {
             Some(run) => {
                 let k = tr.layout.beams_per_cell_direction() / 3;
-                f(run.path(beam.axis * k + beam.sexel))
+                f(run.get(beam.axis * k + beam.sexel))
             }
-            None => SPARE_STEPS.with(|spare| match spare.try_borrow_mut() {
-                // The thread's reused buffer: a run beyond the limit costs its tracing, not an
+            None => SPARE.with(|spare| match spare.try_borrow_mut() {
+                // The thread's reused buffers: a run beyond the limit costs its tracing, not an
                 // allocation per beam (tests/no_alloc.rs).
-                Ok(mut steps) => {
-                    steps.clear();
-                    Self::trace_path(tr, leaf, beam, &mut steps);
-                    f(&steps)
+                Ok(mut spare) => {
+                    let Spare { steps, words } = &mut *spare;
+                    words.clear();
+                    Self::trace_path(tr, leaf, beam, steps, words);
+                    f(words)
                 }
-                // Called again from inside `f`: a buffer of its own.
+                // Called again from inside `f`: buffers of its own.
                 Err(_) => {
-                    let mut steps = Vec::new();
-                    Self::trace_path(tr, leaf, beam, &mut steps);
-                    f(&steps)
+                    let mut words = Vec::new();
+                    Self::trace_path(tr, leaf, beam, &mut Vec::new(), &mut words);
+                    f(&words)
                 }
             }),
         }
@@ -301,12 +320,12 @@ impl BeamPaths {
         mut f: impl FnMut(&Ray, f32, f32, u32),
     ) {
         self.with_path(tr, leaf, beam, |path| {
-            for s in path {
-                if !s.is_hit() {
+            for s in path.chunks_exact(2) {
+                if !is_hit(s[0]) {
                     break;
                 }
-                let (ray, width) = tr.beam_ray(leaf, beam, (s.a - HIT) as usize);
-                f(&ray, width, Self::hit_t(tr, &ray, s.b), s.b);
+                let (ray, width) = tr.beam_ray(leaf, beam, (s[0] - HIT) as usize);
+                f(&ray, width, Self::hit_t(tr, &ray, s[1]), s[1]);
             }
         });
     }
@@ -344,7 +363,7 @@ impl BeamPaths {
         tr: &Transport<'_>,
         leaf: usize,
         beam: BeamAt,
-        path: &[Step],
+        path: &[u32],
         power: DVec3,
         out: &mut impl Outlet,
     ) {
@@ -354,28 +373,30 @@ impl BeamPaths {
         let share = power * sub_share;
         let mut left = 1.0f64;
         let mut i = 0;
-        while i < path.len() && path[i].is_hit() {
-            let (ray, _) = tr.beam_ray(leaf, beam, (path[i].a - HIT) as usize);
-            let tri = path[i].b;
+        while i + 1 < path.len() && is_hit(path[i]) {
+            let (ray, _) = tr.beam_ray(leaf, beam, (path[i] - HIT) as usize);
+            let tri = path[i + 1];
             let t = Self::hit_t(tr, &ray, tri);
             out.hit(tr.beam_arrival(leaf, beam, &ray, t, tri, share));
             left -= sub_share;
-            i += 1;
+            i += 2;
         }
-        let last = path.len().saturating_sub(1);
-        for (j, s) in path.iter().enumerate().skip(i) {
-            let w = if j == last {
-                left
-            } else {
-                f32::from_bits(s.b) as f64
-            };
-            left -= w;
-            if s.a == ESCAPE {
+        let mut send = |to: u32, w: f64| {
+            if to == ESCAPE {
                 out.escape(power * w);
             } else {
-                let to = s.a as usize;
+                let to = to as usize;
                 out.deposit(tr.layout.slot_of_beam(to), to, power * w);
             }
+        };
+        let mut rest = path[i..].chunks_exact(2);
+        for s in &mut rest {
+            let w = f64::from(f32::from_bits(s[1]));
+            left -= w;
+            send(s[0], w);
+        }
+        if let [last] = *rest.remainder() {
+            send(last, left);
         }
     }
 }
