@@ -158,8 +158,8 @@ pub struct HitPaths {
     /// Per slot of the field, the cell's sources once found.
     cells: Box<[OnceLock<CellSources>]>,
     /// Bytes the table may take, its sources with the runs; a chunk of a run that does not
-    /// fit is recorded for each call.
-    limit_bytes: u64,
+    /// fit is recorded for each call. Lowered by [`Self::settle`].
+    limit_bytes: AtomicU64,
     /// Bytes kept for the sources of the cells not found yet: the bound on all sources'
     /// bytes, less those found.
     reserve_bytes: u64,
@@ -167,6 +167,8 @@ pub struct HitPaths {
     bytes: AtomicU64,
     /// Bytes the sources found take.
     source_bytes: AtomicU64,
+    /// Cells whose sources are found.
+    found_cells: std::sync::atomic::AtomicUsize,
     /// A chunk did not fit the limit: no more are stored.
     full: AtomicBool,
 }
@@ -179,15 +181,17 @@ impl HitPaths {
     /// An empty table for a field of `cells` cells, which may take up to `limit_bytes` with
     /// its sources, whose bytes are at most `reserve_bytes` ([`Self::source_bytes`] of the
     /// [`Self::source_bound`]): runs are stored only while the sources not yet found still
-    /// fit. The slots of the cells are not counted in the limit.
+    /// fit. The slots of the cells count in the limit, as in [`Self::bytes`].
     #[must_use]
     pub fn new(cells: usize, limit_bytes: u64, reserve_bytes: u64) -> HitPaths {
+        let slots = (cells * std::mem::size_of::<OnceLock<CellSources>>()) as u64;
         HitPaths {
             cells: (0..cells).map(|_| OnceLock::new()).collect(),
-            limit_bytes,
+            limit_bytes: AtomicU64::new(limit_bytes.saturating_sub(slots)),
             reserve_bytes,
             bytes: AtomicU64::new(0),
             source_bytes: AtomicU64::new(0),
+            found_cells: std::sync::atomic::AtomicUsize::new(0),
             full: AtomicBool::new(false),
         }
     }
@@ -251,6 +255,32 @@ impl HitPaths {
         (Self::source_bound(tr) / 2) * run as u64
     }
 
+    /// The bytes the table counts against its limit: its sources and stored runs, and the
+    /// reserve for the sources not found yet.
+    pub(crate) fn counted_bytes(&self) -> u64 {
+        self.bytes.load(Ordering::Relaxed) + self.reserve()
+    }
+
+    /// The bytes held for the sources not found yet: the bound less those found, and none
+    /// once every cell's are (the bound read twice what scene 1's sources took).
+    fn reserve(&self) -> u64 {
+        if self.found_cells.load(Ordering::Relaxed) == self.cells.len() {
+            return 0;
+        }
+        self.reserve_bytes
+            .saturating_sub(self.source_bytes.load(Ordering::Relaxed))
+    }
+
+    /// Lowers the limit to what the table counts now and `headroom` more, if that is less,
+    /// and returns the most bytes the table may now hold, its cells' slots with the limit:
+    /// the rest of the room it was given may go to another table. Chunks beyond the limit are
+    /// recorded per call, as at any limit.
+    pub(crate) fn settle(&self, headroom: u64) -> u64 {
+        let to = self.counted_bytes().saturating_add(headroom);
+        let limit = self.limit_bytes.fetch_min(to, Ordering::Relaxed).min(to);
+        limit + (self.cells.len() * std::mem::size_of::<OnceLock<CellSources>>()) as u64
+    }
+
     /// Sources found so far, and stored runs, over all cells.
     #[must_use]
     pub fn counts(&self) -> (usize, usize) {
@@ -271,6 +301,7 @@ impl HitPaths {
             let c = Self::find_sources(tr, leaf);
             self.bytes.fetch_add(c.bytes(), Ordering::Relaxed);
             self.source_bytes.fetch_add(c.bytes(), Ordering::Relaxed);
+            self.found_cells.fetch_add(1, Ordering::Relaxed);
             c
         }))
     }
@@ -509,10 +540,7 @@ impl HitPaths {
     fn store<'a>(&self, slot: &'a OnceLock<Box<Chunk>>, chunk: Chunk) -> Result<&'a Chunk, Chunk> {
         let bytes = chunk.bytes();
         let before = self.bytes.fetch_add(bytes, Ordering::Relaxed);
-        let reserve = self
-            .reserve_bytes
-            .saturating_sub(self.source_bytes.load(Ordering::Relaxed));
-        if before + bytes + reserve > self.limit_bytes {
+        if before + bytes + self.reserve() > self.limit_bytes.load(Ordering::Relaxed) {
             self.bytes.fetch_sub(bytes, Ordering::Relaxed);
             self.full.store(true, Ordering::Relaxed);
             return Err(chunk);

@@ -116,8 +116,8 @@ pub struct BeamPaths {
     /// Per (direction, slot), in the field's order, the run once traced.
     runs: Box<[OnceLock<Run>]>,
     /// Bytes the runs may take; once a run does not fit, beams of runs not stored are traced
-    /// one at a time, each time they are balanced.
-    limit_bytes: u64,
+    /// one at a time, each time they are balanced (until [`Self::raise_limit`]).
+    limit_bytes: AtomicU64,
     /// Bytes the traced runs take.
     bytes: AtomicU64,
     /// A run did not fit the limit: the rest are traced beam by beam, per call.
@@ -140,10 +140,27 @@ impl BeamPaths {
         let slots = (runs * std::mem::size_of::<OnceLock<Run>>()) as u64;
         Some(BeamPaths {
             runs: (0..runs).map(|_| OnceLock::new()).collect(),
-            limit_bytes: limit_bytes.saturating_sub(slots),
+            limit_bytes: AtomicU64::new(limit_bytes.saturating_sub(slots)),
             bytes: AtomicU64::new(0),
             full: AtomicBool::new(false),
         })
+    }
+
+    /// Raises the limit to `limit_bytes` (counted as in [`Self::new`], with the slots), if that
+    /// is more: a table that was full stores runs again. For room another table turned out
+    /// not to need ([`crate::Solver`] settles the room of its tables once they stop growing).
+    pub(crate) fn raise_limit(&self, limit_bytes: u64) {
+        let slots = (self.runs.len() * std::mem::size_of::<OnceLock<Run>>()) as u64;
+        let limit = limit_bytes.saturating_sub(slots);
+        if limit > self.limit_bytes.fetch_max(limit, Ordering::Relaxed) {
+            self.full.store(false, Ordering::Relaxed);
+        }
+    }
+
+    /// The limit on the runs' bytes (without the slots).
+    #[cfg(test)]
+    pub(crate) fn limit_bytes(&self) -> u64 {
+        self.limit_bytes.load(Ordering::Relaxed)
     }
 
     /// The bytes the slots of `tr`'s runs take, whatever the limit ([`Self::bytes`] counts
@@ -244,7 +261,7 @@ impl BeamPaths {
         let run = Self::trace_run(tr, slot, d);
         let bytes = run.bytes();
         let before = self.bytes.fetch_add(bytes, Ordering::Relaxed);
-        if before + bytes > self.limit_bytes {
+        if before + bytes > self.limit_bytes.load(Ordering::Relaxed) {
             self.bytes.fetch_sub(bytes, Ordering::Relaxed);
             self.full.store(true, Ordering::Relaxed);
             return None;

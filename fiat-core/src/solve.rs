@@ -294,6 +294,12 @@ pub struct Solver {
     /// The cells' sources and where their directions go ([`HitPaths`]); `None` for the
     /// first-flight solve, whose surfaces send nothing on.
     hit_paths: Option<HitPaths>,
+    /// The room this solver's two tables share, until it is settled ([`Self::settle_tables`]);
+    /// `None` where the beam paths are another solver's or there are not both tables.
+    table_room: Option<u64>,
+    /// The balance count at which the tables are next looked at, and the hit paths' bytes
+    /// then.
+    table_check: (usize, u64),
     field: LightField,
     budget: Budget,
     cells: Vec<CellBudget>,
@@ -655,6 +661,7 @@ impl Solver {
                 });
             }
         }
+        let owns_paths = shared_paths.is_none();
         let paths = match shared_paths {
             Some(p) => p,
             // Runs beyond the limit are traced each time they are balanced.
@@ -665,6 +672,7 @@ impl Solver {
         };
         let hit_paths =
             hit_paths.map(|(sources, limit)| HitPaths::new(field.layout().cells(), limit, sources));
+        let table_room = (owns_paths && paths.is_some() && hit_paths.is_some()).then_some(room);
         let cells = vec![CellBudget::default(); octree.leaves().len()];
         let tally = Tally::new(field.layout().cells());
         let leaves = octree.leaves().len();
@@ -677,6 +685,8 @@ impl Solver {
             crossings,
             paths,
             hit_paths,
+            table_room,
+            table_check: (field.layout().cells().max(1), 0),
             field,
             budget: Budget::default(),
             cells,
@@ -1083,6 +1093,35 @@ impl Solver {
         self.cells[leaf].unprocessed = DVec3::ZERO;
         self.cells[leaf].balances += 1;
         self.balances += 1;
+        self.settle_tables();
+    }
+
+    /// Once the hit paths stop growing, gives the room they were given and do not use to the
+    /// beam paths. The hit paths get their expected need first ([`HitPaths::expected_run_bytes`]),
+    /// a guess that read 1.2 to 2 times what they took on the built-in scenes, so that the beam
+    /// paths of scene 2 kept 8.2 of their 10.2 MB while 2.1 MB lay unused. Every
+    /// [`FieldLayout::cells`] balances the hit paths are looked at; when they grew by less than
+    /// a 64th since the last look, their limit drops to what they hold and an eighth more, and the
+    /// beam paths may take the rest. Which runs are stored changes, never the light.
+    fn settle_tables(&mut self) {
+        let Some(room) = self.table_room else {
+            return;
+        };
+        if self.balances < self.table_check.0 {
+            return;
+        }
+        let (Some(hits), Some(beams)) = (&self.hit_paths, &self.paths) else {
+            return;
+        };
+        let used = hits.counted_bytes();
+        let grown = used.saturating_sub(self.table_check.1);
+        self.table_check = (self.balances + self.field.layout().cells().max(1), used);
+        if grown.saturating_mul(64) > used {
+            return;
+        }
+        let limit = hits.settle(used / 8);
+        beams.raise_limit(room.saturating_sub(limit));
+        self.table_room = None;
     }
 
     /// Why the solve would stop now, if it would.
@@ -1663,4 +1702,42 @@ pub(crate) struct Books {
     pub(crate) balances: usize,
     /// Intra-cell light that arrived.
     pub(crate) intra: IntraLight,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Scene 2 at small settings, where the hit paths' expected need is more than they take.
+    fn scene2() -> Solver {
+        let options = SolveOptions {
+            directions: 48,
+            sexels: 3,
+            max_depth: 2,
+            ..SolveOptions::default()
+        };
+        Solver::new(&crate::scenes::scene2(), options).unwrap()
+    }
+
+    #[test]
+    fn the_room_the_hit_paths_leave_goes_to_the_beam_paths_and_the_light_stays() {
+        let mut settled = scene2();
+        let room = settled.table_room.expect("the solver owns both tables");
+        let beams = settled.paths.clone().expect("beam paths");
+        let first_limit = beams.limit_bytes();
+        let mut kept = scene2();
+        kept.table_room = None;
+        settled.solve();
+        kept.solve();
+        assert!(settled.table_room.is_none(), "not settled");
+        let limit = beams.limit_bytes();
+        assert!(limit > first_limit, "{limit} <= {first_limit}");
+        // The two tables stay within their room.
+        let hits = settled.hit_paths.as_ref().unwrap();
+        assert!(hits.counted_bytes() + beams.bytes() <= room);
+        assert!(beams.bytes() > kept.paths.as_ref().unwrap().bytes());
+        // Which runs are kept changes no light.
+        assert_eq!(settled.budget(), kept.budget());
+        assert_eq!(settled.field().pending(), kept.field().pending());
+    }
 }
