@@ -532,6 +532,7 @@ impl HitPaths {
             leaf,
             source: source as usize,
             fan: None,
+            last: None,
         })
     }
 
@@ -565,9 +566,12 @@ pub(crate) struct RunRef<'a> {
     source: usize,
     /// The cell's triangles as seen from the hit, built when a direction is first recorded.
     fan: Option<Option<Fan>>,
+    /// The chunk last sent from, and its number: a hit's directions are sent in order, 24 a
+    /// chunk, so the chunk's slot is read once for all of them.
+    last: Option<(usize, &'a Chunk)>,
 }
 
-impl RunRef<'_> {
+impl<'a> RunRef<'a> {
     fn fan(&mut self, tr: &Transport<'_>, hit: &Hit) -> Option<&Fan> {
         let leaf = self.leaf;
         self.fan
@@ -576,14 +580,26 @@ impl RunRef<'_> {
     }
 
     /// Chunk `c` of the run, recorded and stored now if it is not yet and fits.
-    fn chunk(&mut self, tr: &Transport<'_>, hit: &Hit, c: usize) -> Option<&Chunk> {
-        let slot = &self.cell.runs[self.source * self.cell.chunks + c];
-        if slot.get().is_none() && !self.paths.full.load(Ordering::Relaxed) {
-            let leaf = self.leaf;
-            let chunk = HitPaths::record(tr, leaf, hit, self.fan(tr, hit), c);
-            return self.paths.store(slot, chunk).ok();
+    fn chunk(&mut self, tr: &Transport<'_>, hit: &Hit, c: usize) -> Option<&'a Chunk> {
+        if let Some((at, chunk)) = self.last {
+            if at == c {
+                return Some(chunk);
+            }
         }
-        slot.get().map(|b| &**b)
+        let cell: &'a CellSources = self.cell;
+        let slot = &cell.runs[self.source * cell.chunks + c];
+        let paths: &'a HitPaths = self.paths;
+        let chunk = match slot.get() {
+            Some(b) => Some(&**b),
+            None if !paths.full.load(Ordering::Relaxed) => {
+                let leaf = self.leaf;
+                let chunk = HitPaths::record(tr, leaf, hit, self.fan(tr, hit), c);
+                paths.store(slot, chunk).ok()
+            }
+            None => None,
+        };
+        self.last = chunk.map(|k| (c, k));
+        chunk
     }
 
     /// Sends `power` of `hit` along direction `i` where the run says: what the direction's
