@@ -100,14 +100,18 @@ type Run = Packed;
 
 /// Each thread's buffers for the path of a beam whose run the limit left unstored: its steps
 /// as traced and its words.
-#[derive(Default)]
 struct Spare {
     steps: Vec<Step>,
     words: Vec<u32>,
 }
 
 thread_local! {
-    static SPARE: std::cell::RefCell<Spare> = std::cell::RefCell::new(Spare::default());
+    static SPARE: std::cell::RefCell<Spare> = const {
+        std::cell::RefCell::new(Spare {
+            steps: Vec::new(),
+            words: Vec::new(),
+        })
+    };
 }
 
 /// Every beam's path through its cell, traced on first use (see the module docs).

@@ -300,6 +300,9 @@ pub struct Solver {
     /// The balance count at which the tables are next looked at, and the hit paths' bytes
     /// then.
     table_check: (usize, u64),
+    /// The tables were filled before the solve ([`Self::trace_beam_paths`]): their room stays
+    /// as it is, so that the balances store nothing more.
+    tables_traced: std::sync::atomic::AtomicBool,
     field: LightField,
     budget: Budget,
     cells: Vec<CellBudget>,
@@ -687,6 +690,7 @@ impl Solver {
             hit_paths,
             table_room,
             table_check: (field.layout().cells().max(1), 0),
+            tables_traced: std::sync::atomic::AtomicBool::new(false),
             field,
             budget: Budget::default(),
             cells,
@@ -1107,6 +1111,12 @@ impl Solver {
         let Some(room) = self.table_room else {
             return;
         };
+        if self
+            .tables_traced
+            .load(std::sync::atomic::Ordering::Relaxed)
+        {
+            return;
+        }
         if self.balances < self.table_check.0 {
             return;
         }
@@ -1555,6 +1565,8 @@ impl Solver {
     /// timings or a solve that must not allocate while it balances (as far as the tables'
     /// limits allow).
     pub fn trace_beam_paths(&self) {
+        self.tables_traced
+            .store(true, std::sync::atomic::Ordering::Relaxed);
         let tr = self.transport();
         if let Some(p) = &self.paths {
             p.trace_all(&tr);
@@ -1739,5 +1751,19 @@ mod tests {
         // Which runs are kept changes no light.
         assert_eq!(settled.budget(), kept.budget());
         assert_eq!(settled.field().pending(), kept.field().pending());
+    }
+
+    #[test]
+    fn tables_filled_before_the_solve_keep_their_room() {
+        // A solve prepared not to allocate while it balances (trace_beam_paths) must not give
+        // the beam paths room to store more runs in the middle of it.
+        let mut solver = scene2();
+        solver.trace_beam_paths();
+        let beams = solver.paths.clone().expect("beam paths");
+        let limit = beams.limit_bytes();
+        let bytes = beams.bytes();
+        solver.solve();
+        assert_eq!(beams.limit_bytes(), limit);
+        assert_eq!(beams.bytes(), bytes);
     }
 }
