@@ -245,9 +245,10 @@ impl HitPaths {
     /// at 18 bytes (four and a half words, a direction's share of a chunk as guessed when a
     /// hit took four words and a start two), and the allocation of half the chunks. A guess,
     /// for sharing the room the field leaves between these runs and the beam paths, not a
-    /// bound. With the chunks' 8-bit offsets and four-word hits, the tables whole, with their
-    /// sources (read): the Cornell box 12.5 MB against 11.1 expected (and 1.8 bound on the
-    /// sources), scene 2 4.7 against 5.8 (1.0), scene 1 32.8 against 47.9 (7.9).
+    /// bound. With the chunks' 8-bit offsets and four-word hits, read with the room's cap
+    /// lifted: scene 2's whole table, with its sources, 4.7 MB against 5.8 expected (and 1.0
+    /// bound on the sources), scene 1's 32.8 against 47.9 (7.9); the Cornell box's filled the
+    /// 12.9 its guess gives (11.1 and 1.8).
     #[must_use]
     pub fn expected_run_bytes(tr: &Transport<'_>) -> u64 {
         let d = tr.dirs.len() as f64;
