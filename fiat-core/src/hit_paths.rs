@@ -34,7 +34,7 @@ use std::sync::OnceLock;
 /// patch code and the bits of the point; otherwise the targets its power is split over (a beam
 /// index, or [`ESCAPE`]), each but the last followed by its share's f32 bits: the last takes
 /// what the others leave, so that the shares sum to the power exactly.
-const ESCAPE: u32 = u32::MAX;
+const ESCAPE: u32 = crate::paths::ESCAPE;
 const HIT: u32 = u32::MAX - 1;
 const HIT_AT: u32 = u32::MAX - 2;
 
@@ -669,24 +669,7 @@ fn send_path(
         });
         return;
     }
-    let mut left = 1.0f64;
-    let mut send = |to: u32, share: f64| {
-        if to == ESCAPE {
-            out.escape(power * share);
-        } else {
-            let to = to as usize;
-            out.deposit(tr.layout.slot_of_beam(to), to, power * share);
-        }
-    };
-    let mut pairs = path.chunks_exact(2);
-    for pair in &mut pairs {
-        let share = f64::from(f32::from_bits(pair[1]));
-        left -= share;
-        send(pair[0], share);
-    }
-    if let [last] = *pairs.remainder() {
-        send(last, left);
-    }
+    crate::paths::send_shares(tr, path, power, 1.0, out);
 }
 
 #[cfg(test)]

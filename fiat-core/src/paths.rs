@@ -29,7 +29,8 @@ struct Step {
     b: u32,
 }
 
-const ESCAPE: u32 = u32::MAX;
+/// The target word of power that leaves the root cube.
+pub(crate) const ESCAPE: u32 = u32::MAX;
 /// The first hit code: sub-ray numbers run below 16 x 16.
 const HIT: u32 = u32::MAX - 1 - 256;
 
@@ -402,23 +403,38 @@ impl BeamPaths {
             left -= sub_share;
             i += 2;
         }
-        let mut send = |to: u32, w: f64| {
-            if to == ESCAPE {
-                out.escape(power * w);
-            } else {
-                let to = to as usize;
-                out.deposit(tr.layout.slot_of_beam(to), to, power * w);
-            }
-        };
-        let mut rest = path[i..].chunks_exact(2);
-        for s in &mut rest {
-            let w = f64::from(f32::from_bits(s[1]));
-            left -= w;
-            send(s[0], w);
+        send_shares(tr, &path[i..], power, left, out);
+    }
+}
+
+/// Sends `power` split over the targets in `words`: each a beam index or [`ESCAPE`], each but
+/// the last followed by its share's f32 bits, the last taking what the others leave of `left`,
+/// so that the shares sum to `left` exactly. The one replay of a split footprint, for the beams'
+/// paths and the hit paths' runs ([`crate::hit_paths`]).
+#[inline]
+pub(crate) fn send_shares(
+    tr: &Transport<'_>,
+    words: &[u32],
+    power: DVec3,
+    mut left: f64,
+    out: &mut impl Outlet,
+) {
+    let mut send = |to: u32, w: f64| {
+        if to == ESCAPE {
+            out.escape(power * w);
+        } else {
+            let to = to as usize;
+            out.deposit(tr.layout.slot_of_beam(to), to, power * w);
         }
-        if let [last] = *rest.remainder() {
-            send(last, left);
-        }
+    };
+    let mut rest = words.chunks_exact(2);
+    for s in &mut rest {
+        let w = f64::from(f32::from_bits(s[1]));
+        left -= w;
+        send(s[0], w);
+    }
+    if let [last] = *rest.remainder() {
+        send(last, left);
     }
 }
 
