@@ -61,6 +61,29 @@ impl Exponent {
         }
     }
 
+    /// The least cosine `c` whose [`Self::lobe`] weight reaches `floor` (0 < `floor` <= 1):
+    /// every `c` below it weighs less than `floor`, so a direction can be judged by its
+    /// cosine alone. Found by bisection over the f32s of `[0, 1]`, whose bits are ordered as
+    /// their values; the weight is non-decreasing in `c` (a product of non-negative factors
+    /// each rounded to nearest, or `powf`), so the answer splits them exactly.
+    #[must_use]
+    pub fn floor_cut(self, floor: f32) -> f32 {
+        // lobe(lo) < floor <= lobe(hi) throughout; lobe(1) = 1 for every exponent.
+        let (mut lo, mut hi) = (0u32, 1.0f32.to_bits());
+        if self.lobe(0.0) >= floor {
+            return 0.0;
+        }
+        while hi - lo > 1 {
+            let mid = lo + (hi - lo) / 2;
+            if self.lobe(f32::from_bits(mid)) < floor {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        f32::from_bits(hi)
+    }
+
     /// `max(0, c)^n`.
     #[inline]
     #[must_use]
@@ -100,6 +123,31 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn the_floor_cut_splits_the_cosines_at_the_floor() {
+        let floor = 1e-6f32;
+        for n in [1.0f32, 2.0, 7.0, 50.0, 51.0, 300.0, 4096.0, 2.5, 287.196_78] {
+            let e = Exponent::new(n);
+            let cut = e.floor_cut(floor);
+            // Independent of the bisection: the cut lies where cos^n meets the floor.
+            let analytic = f64::from(floor).powf(1.0 / f64::from(n));
+            assert!(
+                (f64::from(cut) - analytic).abs() <= 1e-5 * analytic,
+                "Ns {n}: cut {cut} against {analytic}"
+            );
+            assert!(e.lobe(cut) >= floor, "Ns {n}");
+            let below = f32::from_bits(cut.to_bits() - 1);
+            assert!(e.lobe(below) < floor, "Ns {n}");
+            // Every cosine below the cut weighs less than the floor (a dense sweep).
+            for i in 0..=100_000u32 {
+                let c = below * (i as f32 / 100_000.0);
+                assert!(e.lobe(c) < floor, "Ns {n}: {c}^n above the floor");
+                assert!(e.lobe(-c) < floor);
+            }
+        }
+        assert_eq!(Exponent::new(0.0).floor_cut(floor), f32::from_bits(1));
     }
 
     #[test]

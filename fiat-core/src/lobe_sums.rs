@@ -4,9 +4,10 @@
 //! A glossy hit's lobe is normalised by `sum_i (d_i . r)+^Ns` over the direction set, where `r`
 //! mirrors the incoming direction about the side's normal: a sum over every direction, for every
 //! hit. The merged hits of one side and incoming direction (one per patch, and again in every
-//! balance) all share it. Owns the table and its fill; knows nothing of materials beyond the key
-//! it is given, and is written only through [`LobeSums::get_or_compute`], by any thread: every
-//! writer stores the same bits.
+//! balance) all share it. Beside each sum the table keeps the part of it in the lobe's far tail
+//! (the directions a balance does not trace, whose power it books at once). Owns the table and
+//! its fill; knows nothing of materials beyond the key it is given, and is written only through
+//! [`LobeSums::get_or_compute`], by any thread: every writer stores the same bits.
 
 use glam::Vec3;
 use std::collections::HashMap;
@@ -22,6 +23,9 @@ pub struct LobeSums {
     directions: usize,
     block_of: HashMap<([u32; 3], u32), u32>,
     sums: Vec<AtomicU64>,
+    /// Beside each sum, the part of it in the lobe's far tail (the second value the fill
+    /// gives).
+    tails: Vec<AtomicU64>,
 }
 
 impl Clone for LobeSums {
@@ -31,6 +35,11 @@ impl Clone for LobeSums {
             block_of: self.block_of.clone(),
             sums: self
                 .sums
+                .iter()
+                .map(|s| AtomicU64::new(s.load(Ordering::Relaxed)))
+                .collect(),
+            tails: self
+                .tails
                 .iter()
                 .map(|s| AtomicU64::new(s.load(Ordering::Relaxed)))
                 .collect(),
@@ -46,6 +55,7 @@ impl LobeSums {
             directions,
             block_of: HashMap::new(),
             sums: Vec::new(),
+            tails: Vec::new(),
         }
     }
 
@@ -61,6 +71,8 @@ impl LobeSums {
         if block == next {
             self.sums
                 .extend((0..self.directions).map(|_| AtomicU64::new(EMPTY)));
+            self.tails
+                .extend((0..self.directions).map(|_| AtomicU64::new(EMPTY)));
         }
         block
     }
@@ -69,26 +81,36 @@ impl LobeSums {
     /// blocks themselves): called once every side is added.
     pub fn shrink_to_fit(&mut self) {
         self.sums.shrink_to_fit();
+        self.tails.shrink_to_fit();
         self.block_of.shrink_to_fit();
     }
 
-    /// The sum of `block` for incoming direction `dir`: the one kept, or `compute()`'s, kept.
+    /// The sum of `block` for incoming direction `dir` and its far tail: the ones kept, or
+    /// `compute()`'s, kept. A reader that finds either missing computes both (another
+    /// writer stores the same bits).
     #[inline]
-    pub fn get_or_compute(&self, block: u32, dir: usize, compute: impl FnOnce() -> f64) -> f64 {
-        let entry = &self.sums[block as usize * self.directions + dir];
-        let bits = entry.load(Ordering::Relaxed);
-        if bits != EMPTY {
-            return f64::from_bits(bits);
+    pub fn get_or_compute(
+        &self,
+        block: u32,
+        dir: usize,
+        compute: impl FnOnce() -> (f64, f64),
+    ) -> (f64, f64) {
+        let at = block as usize * self.directions + dir;
+        let (sum, tail) = (&self.sums[at], &self.tails[at]);
+        let bits = (sum.load(Ordering::Relaxed), tail.load(Ordering::Relaxed));
+        if bits.0 != EMPTY && bits.1 != EMPTY {
+            return (f64::from_bits(bits.0), f64::from_bits(bits.1));
         }
-        let sum = compute();
-        entry.store(sum.to_bits(), Ordering::Relaxed);
-        sum
+        let (s, t) = compute();
+        sum.store(s.to_bits(), Ordering::Relaxed);
+        tail.store(t.to_bits(), Ordering::Relaxed);
+        (s, t)
     }
 
     /// Bytes the table holds.
     #[must_use]
     pub fn bytes(&self) -> u64 {
-        (self.sums.capacity() * std::mem::size_of::<AtomicU64>()
+        ((self.sums.capacity() + self.tails.capacity()) * std::mem::size_of::<AtomicU64>()
             + self.block_of.capacity() * (std::mem::size_of::<([u32; 3], u32, u32)>() + 1))
             as u64
     }
@@ -98,7 +120,7 @@ impl LobeSums {
     #[must_use]
     pub fn estimate_bytes(sides: usize, directions: usize) -> u64 {
         // The map's storage at most doubles its entries (and its control bytes).
-        (sides * directions * std::mem::size_of::<AtomicU64>()
+        (2 * sides * directions * std::mem::size_of::<AtomicU64>()
             + 2 * (sides + 4) * (std::mem::size_of::<([u32; 3], u32, u32)>() + 1)) as u64
     }
 }
@@ -119,16 +141,16 @@ mod tests {
         let calls = std::cell::Cell::new(0);
         let f = |v: f64| {
             calls.set(calls.get() + 1);
-            v
+            (v, v / 8.0)
         };
-        assert_eq!(t.get_or_compute(a, 3, || f(2.5)), 2.5);
-        assert_eq!(t.get_or_compute(b, 3, || f(9.0)), 2.5);
-        assert_eq!(t.get_or_compute(a, 2, || f(0.0)), 0.0);
-        assert_eq!(t.get_or_compute(c, 3, || f(7.0)), 7.0);
+        assert_eq!(t.get_or_compute(a, 3, || f(2.5)), (2.5, 2.5 / 8.0));
+        assert_eq!(t.get_or_compute(b, 3, || f(9.0)), (2.5, 2.5 / 8.0));
+        assert_eq!(t.get_or_compute(a, 2, || f(0.0)), (0.0, 0.0));
+        assert_eq!(t.get_or_compute(c, 3, || f(7.0)), (7.0, 7.0 / 8.0));
         assert_eq!(calls.get(), 3);
         t.shrink_to_fit();
         assert!(t.bytes() <= LobeSums::estimate_bytes(3, 4));
-        assert_eq!(t.clone().get_or_compute(c, 3, || f(1.0)), 7.0);
+        assert_eq!(t.clone().get_or_compute(c, 3, || f(1.0)), (7.0, 7.0 / 8.0));
     }
 
     #[test]
@@ -137,7 +159,10 @@ mod tests {
         let blocks: Vec<u32> = (0..8)
             .map(|k| t.side(Vec3::new(k as f32, 1.0, 0.0).normalize(), 7))
             .collect();
-        let value = |b: u32, d: usize| f64::from(b) * 100.0 + d as f64 + 0.25;
+        let value = |b: u32, d: usize| {
+            let v = f64::from(b) * 100.0 + d as f64 + 0.25;
+            (v, v / 3.0)
+        };
         let reads: Vec<Vec<f64>> = std::thread::scope(|s| {
             let workers: Vec<_> = (0..4)
                 .map(|w| {
@@ -147,7 +172,8 @@ mod tests {
                         for i in 0..blocks.len() * 64 {
                             let k = (i * (2 * w + 1)) % (blocks.len() * 64);
                             let (b, d) = (blocks[k / 64], k % 64);
-                            out.push(t.get_or_compute(b, d, || value(b, d)) - value(b, d));
+                            let (got, want) = (t.get_or_compute(b, d, || value(b, d)), value(b, d));
+                            out.push((got.0 - want.0).abs() + (got.1 - want.1).abs());
                         }
                         out
                     })

@@ -128,6 +128,17 @@ pub fn lobe_sum(dirs: &[Vec3], axis: Vec3, ns: Exponent) -> f64 {
     dirs.iter().map(|d| ns.lobe(d.dot(axis)) as f64).sum()
 }
 
+/// `sum_i max(0, d_i . axis)^n` over the directions whose cosine `d_i . axis` is below `cut`
+/// (the far tail of a lobe about `axis`, [`Exponent::floor_cut`]), in f64, in the set's order.
+#[must_use]
+pub fn tail_sum(dirs: &[Vec3], axis: Vec3, ns: Exponent, cut: f32) -> f64 {
+    dirs.iter()
+        .map(|d| d.dot(axis))
+        .filter(|&c| c < cut)
+        .map(|c| ns.lobe(c) as f64)
+        .sum()
+}
+
 /// `Pu(n) = max over unit r of sum_i max(0, d_i . r)^n`: the tight discrete upper bound of
 /// docs/design.md section 5 (the paper's printed `2 pi Int cos^n` bounds the continuous integral).
 ///
@@ -183,6 +194,12 @@ pub fn upper_bound(dirs: &DirectionSet, n: f32) -> f64 {
     best * (1.0 + 1e-6)
 }
 
+/// The specular lobe weight (`cos^Ns` of the angle to the mirror direction, at most 1) below
+/// which a glossy arrival's specular part sends nothing into a direction: the power is booked
+/// with the lobe clipped by the horizon (absorbed). At Ns = 50 the floor lies 40 degrees from
+/// the mirror direction, and the far tail holds under 1e-5 of the lobe.
+pub const LOBE_FLOOR: f32 = 1e-6;
+
 /// The reflectance of every material of a scene for one direction set and normalisation mode,
 /// with Pu precomputed once per distinct exponent.
 #[derive(Clone, Debug)]
@@ -201,6 +218,9 @@ pub struct Reflectance {
     reading: Vec<Option<LobeAlbedo>>,
     /// The specular lobe sums of `Exact`, per glossy side and incoming direction.
     sums: LobeSums,
+    /// Per material, the cosine to the mirror direction below which its lobe weighs less
+    /// than [`LOBE_FLOOR`] ([`Exponent::floor_cut`]; 0 for a material that is not glossy).
+    cuts: Vec<f32>,
 }
 
 /// The lobe id of a side that needs no reciprocal factors.
@@ -234,6 +254,16 @@ impl Reflectance {
                 ke: m.ke.as_dvec3(),
             })
             .collect::<Vec<Surface>>();
+        let surfaces_cuts = surfaces
+            .iter()
+            .map(|s| {
+                if s.is_glossy() {
+                    s.ns.floor_cut(LOBE_FLOOR)
+                } else {
+                    0.0
+                }
+            })
+            .collect();
         let mut tables: Vec<(f32, LobeAlbedo)> = Vec::new();
         let reading = surfaces
             .iter()
@@ -259,6 +289,7 @@ impl Reflectance {
             directions: dirs.len(),
             reading,
             sums: LobeSums::new(dirs.len()),
+            cuts: surfaces_cuts,
         }
     }
 
@@ -275,7 +306,8 @@ impl Reflectance {
 
     /// `lobe_sum(dirs, r, Ns)` of `material` for a hit on a side whose kept sums are `sums`
     /// ([`Self::side_sums`]), arriving along direction `dir` of the set (`r` its mirror
-    /// direction): read from the table, computed there on first use.
+    /// direction): read from the table, computed there on first use; with it, where the
+    /// table keeps it, the lobe's far tail ([`tail_sum`] below [`Self::floor_cut`]).
     #[inline]
     pub(crate) fn specular_sum(
         &self,
@@ -284,13 +316,24 @@ impl Reflectance {
         sums: u32,
         dir: usize,
         r: Vec3,
-    ) -> f64 {
+    ) -> (f64, Option<f64>) {
         let ns = self.surfaces[material as usize].ns;
         if sums == NO_LOBE {
-            return lobe_sum(dirs, r, ns);
+            return (lobe_sum(dirs, r, ns), None);
         }
-        self.sums
-            .get_or_compute(sums, dir, || lobe_sum(dirs, r, ns))
+        let cut = self.floor_cut(material);
+        let (sum, tail) = self.sums.get_or_compute(sums, dir, || {
+            (lobe_sum(dirs, r, ns), tail_sum(dirs, r, ns, cut))
+        });
+        (sum, Some(tail))
+    }
+
+    /// The cosine to the mirror direction below which `material`'s lobe weighs less than
+    /// [`LOBE_FLOOR`] (0 where it is not glossy).
+    #[inline]
+    #[must_use]
+    pub fn floor_cut(&self, material: u32) -> f32 {
+        self.cuts[material as usize]
     }
 
     /// Bytes the kept lobe sums hold ([`Self::side_sums`]).

@@ -285,12 +285,19 @@ pub fn write_hits(hits: &[Hit], w: &mut Writer) {
         }
         w.u8(u8::from(h.books_arrival));
         w.u32(h.source.unwrap_or(u32::MAX));
+        match h.tail {
+            None => w.u8(0),
+            Some(t) => {
+                w.u8(1);
+                w.f64(t);
+            }
+        }
     }
 }
 
 /// Reads hits written by [`write_hits`], appending them to `into`.
 pub fn read_hits(r: &mut Reader<'_>, into: &mut Vec<Hit>) -> Result<(), WireError> {
-    let count = r.len("hits", 118)?;
+    let count = r.len("hits", 119)?;
     into.reserve(count);
     for _ in 0..count {
         let point = r.vec3("hit.point")?;
@@ -333,6 +340,16 @@ pub fn read_hits(r: &mut Reader<'_>, into: &mut Vec<Hit>) -> Result<(), WireErro
             source: match r.u32("hit.source")? {
                 u32::MAX => None,
                 v => Some(v),
+            },
+            tail: match r.u8("hit.tail")? {
+                0 => None,
+                1 => Some(r.f64("hit.tail")?),
+                v => {
+                    return Err(WireError::Invalid {
+                        what: "hit.tail",
+                        value: u64::from(v),
+                    })
+                }
             },
         });
     }
@@ -471,6 +488,7 @@ mod tests {
             footprint,
             books_arrival: k > 1.0,
             source: (k > 1.0).then_some(7),
+            tail: (k > 1.0).then_some(f64::from(k) * 1e-7 / 3.0),
         };
         let hits = vec![hit(0.5, None), hit(2.0, Some((2, 0.125)))];
         let mut w = Writer::default();

@@ -111,6 +111,7 @@ mod tests {
             footprint: None,
             books_arrival: true,
             source: None,
+            tail: None,
         }
     }
 

@@ -146,6 +146,12 @@ pub struct Hit {
     /// sources ([`HitPaths`]): its directions' outcomes are read from their memo. `None`: a
     /// point of its own, traced direction by direction.
     pub source: Option<u32>,
+    /// The sum of the specular lobe's weights over the directions whose cosine to `r` is
+    /// below the material's floor cut ([`Reflectance::floor_cut`]), where the kept lobe sums
+    /// know it: a hit that sends its specular part alone skips those directions, and
+    /// [`Transport::book_hit`] books their power as clipped at once. `None`: each direction's
+    /// weight is computed (and a weight below [`LOBE_FLOOR`] booked as clipped).
+    pub tail: Option<f64>,
 }
 
 impl Hit {
@@ -278,6 +284,9 @@ struct HitLobe<'a> {
     /// Directions whose lobe weight is below this are not traced ([`LOBE_FLOOR`] for a
     /// specular part alone, zero where a diffuse part goes to every direction anyway).
     floor: f32,
+    /// Directions whose cosine to the mirror direction is below this are skipped, their
+    /// weight booked with the hit ([`Transport::skipped_tail`]); `-inf`: none is.
+    cut: f32,
     /// The triangles the hit's light can meet in its cell; `None`: too many for a fan, each
     /// direction is tested by [`Transport::beam_intersect`].
     fan: Option<Fan>,
@@ -477,12 +486,20 @@ impl Transport<'_> {
         let m = if back { -f.normal } else { f.normal };
         let r = mirror(travel, m);
         let diffuse_sum = f.diffuse_sum[back as usize];
+        let mut tail = None;
         let scales = if specular {
             let dirs = self.dirs.as_slice();
             let exact_sum = || match dir {
                 Some(d) => {
-                    self.reflectance
-                        .specular_sum(dirs, f.material, f.sums[back as usize], d, r)
+                    let (sum, t) = self.reflectance.specular_sum(
+                        dirs,
+                        f.material,
+                        f.sums[back as usize],
+                        d,
+                        r,
+                    );
+                    tail = t;
+                    sum
                 }
                 None => lobe_sum(dirs, r, self.reflectance.surface(f.material).ns),
             };
@@ -514,6 +531,7 @@ impl Transport<'_> {
             footprint: None,
             books_arrival: true,
             source: None,
+            tail,
         }
     }
 
@@ -536,6 +554,7 @@ impl Transport<'_> {
             footprint: None,
             books_arrival: true,
             source: None,
+            tail: None,
         }
     }
 
@@ -544,6 +563,9 @@ impl Transport<'_> {
     #[inline]
     pub fn book_hit(&self, hit: &Hit, tally: &mut Tally) {
         tally.hits += 1;
+        if let Some(t) = self.skipped_tail(hit) {
+            tally.clipped += hit.scales.specular * t;
+        }
         if !hit.books_arrival {
             return;
         }
@@ -609,6 +631,20 @@ impl Transport<'_> {
         send(&lobe, run, parts);
     }
 
+    /// The weight of the lobe's far tail that distributing `hit` skips ([`Hit::tail`]): where
+    /// the hit sends its specular part alone, the kept sums know the tail, and no reciprocal
+    /// factors weigh the directions. `None`: every direction is weighed.
+    #[inline]
+    fn skipped_tail(&self, hit: &Hit) -> Option<f64> {
+        let f = &self.facets[hit.triangle as usize];
+        let back = hit.m.dot(f.normal) < 0.0;
+        hit.tail.filter(|_| {
+            hit.scales.diffuse == DVec3::ZERO
+                && hit.scales.specular != DVec3::ZERO
+                && f.lobe[back as usize] == crate::reflectance::NO_LOBE
+        })
+    }
+
     /// What [`Self::distrib_direction`] needs of a hit beyond the hit itself; the fan only
     /// `with_fan` (a hit whose directions are read from its source's run needs none).
     #[inline]
@@ -624,6 +660,10 @@ impl Transport<'_> {
                 0.0
             },
             factors: self.reflectance.lobe_factors(f.lobe[back as usize]),
+            cut: match self.skipped_tail(hit) {
+                Some(_) => self.reflectance.floor_cut(f.material),
+                None => f32::NEG_INFINITY,
+            },
             eps: 1e-5 * self.octree.leaf(leaf).side(),
             fan: if with_fan {
                 Fan::build(self, leaf, hit.point, hit.m, hit.triangle)
@@ -648,6 +688,10 @@ impl Transport<'_> {
     ) {
         let w = self.dirs.as_slice()[i];
         let (wd, ws) = if lobe.glossy {
+            if w.dot(hit.r) < lobe.cut {
+                // The lobe's far tail, booked with the hit (Transport::book_hit).
+                return;
+            }
             let (wd, ws) = lobe_weights(w, hit.m, hit.r, lobe.ns);
             if ws < lobe.floor {
                 // A specular part's direction in the lobe's far tail: not traced, its power
@@ -1072,11 +1116,7 @@ pub const LARGE_TRIANGLE: f32 = 4.0;
 /// half the leaf's side keeps them fewer at every size of triangle.
 pub const GROUP_SQUARES: usize = 2;
 
-/// The specular lobe weight (`cos^Ns` of the angle to the mirror direction, at most 1) below
-/// which a glossy arrival's specular part sends nothing into a direction: the power is booked
-/// with the lobe clipped by the horizon ([`Tally::clipped`], absorbed). At Ns = 50 the floor
-/// lies 40 degrees from the mirror direction, and the far tail holds under 1e-5 of the lobe.
-pub const LOBE_FLOOR: f32 = 1e-6;
+pub use crate::reflectance::LOBE_FLOOR;
 
 /// Intra-cell inter-reflection stops when a generation carries less than this fraction of the
 /// power that entered the cell (the rest is booked as truncation loss, and reported).
@@ -1093,6 +1133,8 @@ pub struct Scratch {
 
 #[cfg(test)]
 mod tests {
+    use super::{Hit, HitBins, LOBE_FLOOR};
+    use crate::budget::Tally;
     use crate::{scenes, SolveOptions, Solver};
 
     /// The hits made from kept lobe sums (filled on first use, read afterwards) carry the
@@ -1114,13 +1156,98 @@ mod tests {
                 for d in 0..tr.dirs.len() {
                     let kept = tr.make_hit_part(tri as u32, p, d, glossy_power(), true);
                     let computed = tr.make_hit(tri as u32, p, tr.dirs.get(d), glossy_power());
-                    assert_eq!(kept, computed, "triangle {tri}, direction {d}");
-                    glossy += usize::from(kept.scales.specular != glam::DVec3::ZERO);
+                    // Only the kept sums know the far tail.
+                    assert_eq!(computed.tail, None);
+                    assert_eq!(
+                        Hit { tail: None, ..kept },
+                        computed,
+                        "triangle {tri}, direction {d}"
+                    );
+                    let s = tr.reflectance.surface(f.material);
+                    if !s.is_glossy() {
+                        assert_eq!(kept.tail, None);
+                        continue;
+                    }
+                    glossy += 1;
+                    // The tail: every direction the floor itself rules out, summed in the
+                    // set's order (not through the cut), to the bit.
+                    let tail: f64 = tr
+                        .dirs
+                        .as_slice()
+                        .iter()
+                        .map(|w| s.ns.lobe(w.dot(kept.r)))
+                        .filter(|&l| l < LOBE_FLOOR)
+                        .map(f64::from)
+                        .sum();
+                    assert_eq!(
+                        kept.tail.map(f64::to_bits),
+                        Some(tail.to_bits()),
+                        "triangle {tri}, direction {d}"
+                    );
                 }
             }
         }
         assert!(glossy > 100, "{glossy} glossy hits");
         assert!(solver.reflectance().sums_bytes() > 0);
+    }
+
+    /// A specular part that skips its lobe's far tail sends the light of one that weighs
+    /// every direction, write for write, and books the tail's power as clipped with the hit.
+    #[test]
+    fn a_specular_part_skips_its_far_tail_and_books_it_once() {
+        let options = SolveOptions {
+            directions: 192,
+            sexels: 2,
+            max_depth: 2,
+            ..SolveOptions::default()
+        };
+        let solver = Solver::new(&scenes::cornell_glossy(), options).unwrap();
+        let tr = solver.transport();
+        let send = |leaf: usize, h: &Hit| {
+            let mut pending = vec![glam::Vec3::ZERO; tr.layout.len()];
+            let mut tally = Tally::new(tr.layout.cells());
+            let mut bins = HitBins::default();
+            tr.book_hit(h, &mut tally);
+            tr.distribute(
+                leaf,
+                std::slice::from_ref(h),
+                &mut pending,
+                &mut tally,
+                &mut bins,
+            );
+            (pending, tally, bins.power())
+        };
+        let (mut checked, mut skipped) = (0, 0.0);
+        for (tri, f) in tr.facets.iter().enumerate() {
+            if !tr.reflectance.surface(f.material).is_glossy() {
+                continue;
+            }
+            let p = (f.triangle.v[0] + f.triangle.v[1] + f.triangle.v[2]) / 3.0;
+            let leaf = tr.octree.locate(p, f.normal);
+            for d in (0..tr.dirs.len()).step_by(7) {
+                let mut hit = tr.make_hit_part(tri as u32, p, d, glossy_power(), true);
+                hit.scales.diffuse = glam::DVec3::ZERO;
+                let Some(t) = hit.tail else { continue };
+                let (light, books, bins) = send(leaf, &hit);
+                let (all_light, all_books, all_bins) = send(leaf, &Hit { tail: None, ..hit });
+                assert_eq!(light, all_light, "triangle {tri}, direction {d}");
+                assert_eq!(bins, all_bins);
+                assert_eq!(books.reflected, all_books.reflected);
+                assert_eq!(books.sent, all_books.sent);
+                assert_eq!(books.directions_written, all_books.directions_written);
+                let (c, all) = (books.clipped, all_books.clipped);
+                assert!(
+                    (c - all).abs().max_element() <= 1e-12 * all.max_element().max(1e-300),
+                    "clipped {c} against {all}"
+                );
+                checked += 1;
+                skipped += t;
+            }
+        }
+        assert!(
+            checked > 20 && skipped > 0.0,
+            "{checked} hits, tail {skipped}"
+        );
     }
 
     fn glossy_power() -> glam::DVec3 {
