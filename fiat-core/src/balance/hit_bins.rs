@@ -132,12 +132,12 @@ fn bin_key(key: &IntraKey, patch: u32) -> BinKey {
 /// facet: those arrivals are recorded by their own facet as well.
 #[derive(Clone, Debug, Default)]
 pub struct HitBins {
-    index: std::collections::HashMap<BinKey, u32>,
+    index: rustc_hash::FxHashMap<BinKey, u32>,
     bins: Vec<Bin>,
     /// The arrivals on grouped facets by their own key, and whether they are beams' hits, for
     /// the books of intra-cell light ([`Self::record`]), in first-arrival order.
     records: Vec<(IntraKey, bool, DVec3)>,
-    record_index: std::collections::HashMap<(BinKey, bool), u32>,
+    record_index: rustc_hash::FxHashMap<(BinKey, bool), u32>,
 }
 
 impl HitBins {
