@@ -273,8 +273,9 @@ impl Outlet for DirectOutlet<'_> {
 }
 
 /// The per-hit setup of `DistribLight`: the specular exponent, whether the hit is glossy, the
-/// reciprocity factors of its lobe, the self-intersection offset of its cell, and the cell's
-/// triangles as seen from the hit.
+/// reciprocity factors of its lobe, the self-intersection offset of its cell, its floor and
+/// cut. Small, so that setting it up again for each chunk of directions a thread takes costs
+/// little; the fan of a traced hit is built apart ([`Fan::build`]).
 #[derive(Clone, Debug)]
 struct HitLobe<'a> {
     ns: crate::reflectance::Exponent,
@@ -287,9 +288,6 @@ struct HitLobe<'a> {
     /// Directions whose cosine to the mirror direction is below this are skipped, their
     /// weight booked with the hit ([`Transport::skipped_tail`]); `-inf`: none is.
     cut: f32,
-    /// The triangles the hit's light can meet in its cell; `None`: too many for a fan, each
-    /// direction is tested by [`Transport::beam_intersect`].
-    fan: Option<Fan>,
 }
 
 /// Kernel settings that come from `SolveOptions`.
@@ -586,17 +584,17 @@ impl Transport<'_> {
             .source
             .zip(self.hit_paths)
             .and_then(|(source, paths)| paths.run(self, leaf, source));
+        let lobe = self.hit_lobe(leaf, hit);
         match run {
             Some(mut run) => {
-                let lobe = self.hit_lobe(leaf, hit, false);
                 for i in dirs {
-                    self.distrib_direction(leaf, hit, &lobe, i, Some(&mut run), out);
+                    self.distrib_direction(leaf, hit, &lobe, i, Some(&mut run), None, out);
                 }
             }
             _ => {
-                let lobe = self.hit_lobe(leaf, hit, true);
+                let fan = Fan::build(self, leaf, hit.point, hit.m, hit.triangle);
                 for i in dirs {
-                    self.distrib_direction(leaf, hit, &lobe, i, None, out);
+                    self.distrib_direction(leaf, hit, &lobe, i, None, fan.as_ref(), out);
                 }
             }
         }
@@ -615,20 +613,22 @@ impl Transport<'_> {
         if hit.is_black() {
             return;
         }
-        let send =
-            |lobe: &HitLobe<'_>, mut run: Option<RunRef<'_>>, parts: &mut [(Range<usize>, O)]| {
-                for (dirs, out) in parts {
-                    for i in dirs.clone() {
-                        self.distrib_direction(leaf, hit, lobe, i, run.as_mut(), out);
-                    }
-                }
-            };
-        let run = hit
+        let mut run = hit
             .source
             .zip(self.hit_paths)
             .and_then(|(source, paths)| paths.run(self, leaf, source));
-        let lobe = self.hit_lobe(leaf, hit, run.is_none());
-        send(&lobe, run, parts);
+        let lobe = self.hit_lobe(leaf, hit);
+        // The fan only where no run says where the directions go; built in place, so that a
+        // hit with a run (most, and one per chunk claimed) copies no fan's 1.8 kB.
+        let fan = match run {
+            None => Fan::build(self, leaf, hit.point, hit.m, hit.triangle),
+            Some(_) => None,
+        };
+        for (dirs, out) in parts {
+            for i in dirs.clone() {
+                self.distrib_direction(leaf, hit, &lobe, i, run.as_mut(), fan.as_ref(), out);
+            }
+        }
     }
 
     /// The weight of the lobe's far tail that distributing `hit` skips ([`Hit::tail`]): where
@@ -645,10 +645,9 @@ impl Transport<'_> {
         })
     }
 
-    /// What [`Self::distrib_direction`] needs of a hit beyond the hit itself; the fan only
-    /// `with_fan` (a hit whose directions are read from its source's run needs none).
+    /// What [`Self::distrib_direction`] needs of a hit beyond the hit itself and its fan.
     #[inline]
-    fn hit_lobe(&self, leaf: usize, hit: &Hit, with_fan: bool) -> HitLobe<'_> {
+    fn hit_lobe(&self, leaf: usize, hit: &Hit) -> HitLobe<'_> {
         let f = &self.facets[hit.triangle as usize];
         let back = hit.m.dot(f.normal) < 0.0;
         HitLobe {
@@ -665,18 +664,14 @@ impl Transport<'_> {
                 None => f32::NEG_INFINITY,
             },
             eps: 1e-5 * self.octree.leaf(leaf).side(),
-            fan: if with_fan {
-                Fan::build(self, leaf, hit.point, hit.m, hit.triangle)
-            } else {
-                None
-            },
         }
     }
 
     /// The body of `DistribLight` for direction `i`: `PowerCalc`, then the power goes to
     /// another triangle of the cell or to the destination sexel: where `run` (the hit's
-    /// source's) says, or traced.
+    /// source's) says, or traced (with `fan`, the cell's triangles as seen from the hit).
     #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
     fn distrib_direction(
         &self,
         leaf: usize,
@@ -684,6 +679,7 @@ impl Transport<'_> {
         lobe: &HitLobe<'_>,
         i: usize,
         run: Option<&mut RunRef<'_>>,
+        fan: Option<&Fan>,
         out: &mut impl Outlet,
     ) {
         let w = self.dirs.as_slice()[i];
@@ -725,7 +721,7 @@ impl Transport<'_> {
             run.send(self, hit, i, p, out);
             return;
         }
-        self.trace_direction(leaf, hit, lobe.fan.as_ref(), lobe.eps, i, p, out);
+        self.trace_direction(leaf, hit, fan, lobe.eps, i, p, out);
     }
 
     /// `BeamIntersect` and `PropagateLight` of direction `i` of `hit` (of `leaf`, in the
