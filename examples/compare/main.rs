@@ -81,6 +81,20 @@ pub struct Record {
     t_max: f64,
     /// Median time outside the strategy's balance_cell and distribute, s.
     serial_seconds: f64,
+    /// Median time of the setup (octree, tables, the emitters' first flight:
+    /// `parallel::solver`), s; the rest of `t_median` balances cells. Absent (0) from records
+    /// written before it was kept.
+    #[serde(default)]
+    setup_seconds: f64,
+    /// The table's t_1 setup time (the plain serial solver's), s.
+    #[serde(default)]
+    t1_setup_seconds: f64,
+    /// Utilisation of the setup alone, and of the balancing alone (t_1's part over n times
+    /// this row's part): where a row's utilisation is lost.
+    #[serde(default)]
+    setup_utilisation: f64,
+    #[serde(default)]
+    balance_utilisation: f64,
     /// The table's t_1 and s (the plain serial solver's), and its balances. Absent (0) from
     /// records written before they were kept.
     #[serde(default)]
@@ -198,6 +212,8 @@ fn options(preset: &str, scene: &str) -> Result<SolveOptions, String> {
 struct Sample {
     total: f64,
     serial: f64,
+    /// Time to build the solver (its setup and first flight).
+    setup: f64,
     bytes: u64,
     stats: RunStats,
     balances: usize,
@@ -216,6 +232,7 @@ fn run_once(
         inside: Duration::ZERO,
     };
     let mut solver = parallel::solver(scene, options, &mut timed).map_err(|e| e.to_string())?;
+    let setup = start.elapsed();
     let report = parallel::solve(&mut solver, &mut timed).map_err(|e| e.to_string())?;
     let total = start.elapsed();
     let stats = timed.stats();
@@ -223,6 +240,7 @@ fn run_once(
     Ok(Sample {
         total: total.as_secs_f64(),
         serial: serial.as_secs_f64(),
+        setup: setup.as_secs_f64(),
         bytes: solver.field().bytes() + stats.buffer_bytes(),
         stats,
         balances: report.balances,
@@ -251,10 +269,20 @@ fn run_independent(scene: &fiat::Scene, options: SolveOptions, n: usize) -> Resu
     Ok(Sample {
         total: start.elapsed().as_secs_f64(),
         serial: 0.0,
+        setup: 0.0,
         bytes: 0,
         stats: RunStats::default(),
         balances,
     })
+}
+
+/// `x` to `digits` decimals, or `-` where it was not measured (0).
+fn or_dash(x: f64, digits: usize) -> String {
+    if x > 0.0 {
+        format!("{x:.digits$}")
+    } else {
+        "-".to_owned()
+    }
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -333,11 +361,14 @@ fn run(args: Args) -> Result<(), String> {
         }
         eprintln!();
         let serial = &samples[0];
-        let t1 = median(serial.iter().map(|s| s.total).collect());
-        let s = median(serial.iter().map(|s| s.serial).collect());
-        println!("\n{scene_name} ({} preset): t_1 = {t1:.3} s (serial solver), s = {s:.3} s, {} balances", args.preset, serial[0].balances);
+        let base = Base::of(serial);
+        let (t1, s) = (base.t1, base.serial);
         println!(
-            "{:<20} {:>3} {:>22} {:>8} {:>6} {:>5} {:>6} {:>5} {:>8} {:>9} {:>10} {:>8} {:>5} {:>8} {:>7} {:>6}",
+            "\n{scene_name} ({} preset): t_1 = {t1:.3} s (serial solver; setup {:.3} s), s = {s:.3} s, {} balances",
+            args.preset, base.setup, serial[0].balances
+        );
+        println!(
+            "{:<20} {:>3} {:>22} {:>8} {:>6} {:>5} {:>6} {:>5} {:>7} {:>5} {:>5} {:>8} {:>9} {:>10} {:>8} {:>5} {:>8} {:>7} {:>6}",
             "strategy",
             "n",
             "t median [min, max] s",
@@ -346,6 +377,9 @@ fn run(args: Args) -> Result<(), String> {
             "PU",
             "S'",
             "PU'",
+            "setup s",
+            "PU_s",
+            "PU_b",
             "size MB",
             "lock ms",
             "barrier ms",
@@ -358,15 +392,22 @@ fn run(args: Args) -> Result<(), String> {
         let mut rows: Vec<Record> = configs[1..]
             .iter()
             .zip(&samples[1..])
-            .map(|(&(name, n), runs)| record(scene_name, name, n, cores, t1, s, runs))
+            .map(|(&(name, n), runs)| record(scene_name, name, n, cores, base, runs))
             .collect();
         for (&n, runs) in references.iter().zip(&reference) {
-            let mut r = record(scene_name, REFERENCE, n, cores, t1, 0.0, runs);
+            let reference = Base {
+                serial: 0.0,
+                ..base
+            };
+            let mut r = record(scene_name, REFERENCE, n, cores, reference, runs);
             // n solves in t_n: as if one solve ran n times as fast.
             r.speedup *= n as f64;
             r.utilisation *= n as f64;
             r.scaled_speedup = r.speedup;
             r.scaled_utilisation = r.utilisation;
+            // Its solves' setups are not timed apart.
+            r.setup_utilisation = 0.0;
+            r.balance_utilisation = 0.0;
             rows.push(r);
         }
         for r in &rows {
@@ -376,14 +417,19 @@ fn run(args: Args) -> Result<(), String> {
                 ""
             };
             println!(
-                "{:<20} {:>3} {:>8.3} [{:.3}, {:.3}] {:>8.3} {:>6.2} {:>5.2} {:>6.2} {:>5.2} {:>8.1} {:>9.1} {:>10.1} {:>8.1} {:>5} {:>8} {:>7} {:>6.2}{over}",
+                "{:<20} {:>3} {:>8.3} [{:.3}, {:.3}] {:>8.3} {:>6.2} {:>5.2} {:>6.2} {:>5.2} {:>7} {:>5} {:>5} {:>8.1} {:>9.1} {:>10.1} {:>8.1} {:>5} {:>8} {:>7} {:>6.2}{over}",
                 r.strategy, r.threads, r.t_median, r.t_min, r.t_max, r.serial_seconds, r.speedup,
-                r.utilisation, r.scaled_speedup, r.scaled_utilisation, r.size_mb, r.lock_wait_ms,
+                r.utilisation, r.scaled_speedup, r.scaled_utilisation,
+                or_dash(r.setup_seconds, 3), or_dash(r.setup_utilisation, 2),
+                or_dash(r.balance_utilisation, 2), r.size_mb, r.lock_wait_ms,
                 r.barrier_wait_ms, r.start_delay_ms, r.late_starts, r.barriers, r.buffer_flushes, r.imbalance
             );
         }
         if !references.is_empty() {
             println!("({REFERENCE}: n serial solves at once, sharing no data, each with its own light field; t until all are done, PU = t_1 / t)");
+        }
+        if rows.iter().any(|r| r.setup_seconds > 0.0) {
+            println!("(PU_s, PU_b: the utilisation of the setup alone, and of the balancing alone, t_1's part over n times the row's)");
         }
         records.append(&mut rows);
     }
@@ -425,11 +471,15 @@ fn markdown(records: &[Record]) -> String {
         let first = rows[0];
         let _ = writeln!(
             out,
-            "### {scene}\n\nt_1 = {:.3} s (serial solver), s = {:.3} s, {} balances, {} repeats.\n",
-            first.t1, first.t1_serial_seconds, first.balances, first.repeats
+            "### {scene}\n\nt_1 = {:.3} s (serial solver; setup {}), s = {:.3} s, {} balances, {} repeats.\n",
+            first.t1,
+            or_dash(first.t1_setup_seconds, 3),
+            first.t1_serial_seconds,
+            first.balances,
+            first.repeats
         );
-        out.push_str("| strategy | n | t median [min, max] s | serial s | S | PU | S' | PU' | size MB | lock ms | barrier ms | start ms | late | barriers | flushes | imbalance |\n");
-        out.push_str("| --- | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |\n");
+        out.push_str("| strategy | n | t median [min, max] s | serial s | S | PU | S' | PU' | setup s | PU_s | PU_b | size MB | lock ms | barrier ms | start ms | late | barriers | flushes | imbalance |\n");
+        out.push_str("| --- | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |\n");
         for r in rows {
             let name = if r.strategy == "direction-ownership" {
                 format!("**{}**", r.strategy)
@@ -438,9 +488,11 @@ fn markdown(records: &[Record]) -> String {
             };
             let _ = writeln!(
                 out,
-                "| {name} | {} | {:.3} [{:.3}, {:.3}] | {:.3} | {:.2} | {:.2} | {:.2} | {:.2} | {:.1} | {:.1} | {:.1} | {:.1} | {} | {} | {} | {:.2} |",
+                "| {name} | {} | {:.3} [{:.3}, {:.3}] | {:.3} | {:.2} | {:.2} | {:.2} | {:.2} | {} | {} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {} | {} | {} | {:.2} |",
                 r.threads, r.t_median, r.t_min, r.t_max, r.serial_seconds, r.speedup,
-                r.utilisation, r.scaled_speedup, r.scaled_utilisation, r.size_mb, r.lock_wait_ms,
+                r.utilisation, r.scaled_speedup, r.scaled_utilisation,
+                or_dash(r.setup_seconds, 3), or_dash(r.setup_utilisation, 2),
+                or_dash(r.balance_utilisation, 2), r.size_mb, r.lock_wait_ms,
                 r.barrier_wait_ms, r.start_delay_ms, r.late_starts, r.barriers, r.buffer_flushes,
                 r.imbalance
             );
@@ -451,15 +503,49 @@ fn markdown(records: &[Record]) -> String {
 }
 
 /// The row of `samples` (the repeats of one configuration) against the serial `t1` and `s`.
+/// The plain serial solver's medians, which every row of a table is measured against.
+#[derive(Clone, Copy)]
+struct Base {
+    /// Wall time, t_1.
+    t1: f64,
+    /// Time outside the strategy's calls, s.
+    serial: f64,
+    /// Setup time.
+    setup: f64,
+    /// Balancing time (each run's wall time less its setup).
+    balance: f64,
+}
+
+impl Base {
+    fn of(serial: &[Sample]) -> Base {
+        let pick = |f: fn(&Sample) -> f64| median(serial.iter().map(f).collect());
+        Base {
+            t1: pick(|x| x.total),
+            serial: pick(|x| x.serial),
+            setup: pick(|x| x.setup),
+            balance: pick(|x| x.total - x.setup),
+        }
+    }
+}
+
+/// `part_1 / (n part_n)`: a part's utilisation, 0 where it was not measured.
+fn part_utilisation(part_1: f64, part_n: f64, n: usize) -> f64 {
+    if part_n > 0.0 {
+        part_1 / (n as f64 * part_n)
+    } else {
+        0.0
+    }
+}
+
 fn record(
     scene: &str,
     strategy: &str,
     n: usize,
     cores: usize,
-    t1: f64,
-    s: f64,
+    base: Base,
     samples: &[Sample],
 ) -> Record {
+    let Base { t1, serial: s, .. } = base;
     let times: Vec<f64> = samples.iter().map(|x| x.total).collect();
     let t_min = times.iter().copied().fold(f64::INFINITY, f64::min);
     let t_max = times.iter().copied().fold(0.0, f64::max);
@@ -476,6 +562,8 @@ fn record(
     };
     let speedup = t1 / tn;
     let scaled = (t1 - s) / (tn - s).max(1e-9);
+    let setup = median(samples.iter().map(|x| x.setup).collect());
+    let balance = median(samples.iter().map(|x| x.total - x.setup).collect());
     Record {
         scene: scene.to_owned(),
         strategy: strategy.to_owned(),
@@ -485,6 +573,10 @@ fn record(
         t_min,
         t_max,
         serial_seconds: median(samples.iter().map(|x| x.serial).collect()),
+        setup_seconds: setup,
+        t1_setup_seconds: base.setup,
+        setup_utilisation: part_utilisation(base.setup, setup, n),
+        balance_utilisation: part_utilisation(base.balance, balance, n),
         t1,
         t1_serial_seconds: s,
         balances: mid.balances,
