@@ -28,18 +28,30 @@ use glam::{DVec3, Vec3};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::OnceLock;
 
-/// The words of a direction's outcome: a hit is [`HIT_AT`], the triangle, the arrival's patch
-/// code and the bits of the ray parameter `t` at which the direction's ray from the source
-/// meets it (where that gives the point met to the bit), or else [`HIT`], the triangle, the
-/// patch code and the bits of the point; otherwise the targets its power is split over (a beam
-/// index, or [`ESCAPE`]), each but the last followed by its share's f32 bits: the last takes
-/// what the others leave, so that the shares sum to the power exactly.
+/// The words of a direction's outcome: a hit is [`HIT_AT`] plus the triangle, then the bits of
+/// the ray parameter `t` at which the direction's ray from the source meets it (where that
+/// gives the point met to the bit), or else [`HIT`] plus the triangle, then the bits of the
+/// point; its patch code is not kept, being a function of the cell, the triangle and the point
+/// ([`Transport::intra_patch`]). Otherwise the targets its power is split over (a beam index,
+/// below [`HIT_AT`], or [`ESCAPE`]), each but the last followed by its share's f32 bits: the
+/// last takes what the others leave, so that the shares sum to the power exactly.
 const ESCAPE: u32 = crate::paths::ESCAPE;
-const HIT: u32 = u32::MAX - 1;
-const HIT_AT: u32 = u32::MAX - 2;
+const HIT_AT: u32 = 1 << 31;
+const HIT: u32 = 3 << 30;
+
+/// Whether a direction's first word is a hit's; its triangle then follows from the word.
+#[inline]
+fn hit_code(word: u32) -> Option<(u32, u32)> {
+    match word {
+        ESCAPE => None,
+        w if w >= HIT => Some((HIT, w - HIT)),
+        w if w >= HIT_AT => Some((HIT_AT, w - HIT_AT)),
+        _ => None,
+    }
+}
 
 /// Words a direction of a run takes, for [`HitPaths::expected_run_bytes`] (a guess: a hit
-/// takes four, rarely six, a footprint two per sexel it covers but the last; scene 1 took
+/// takes two, rarely four, a footprint two per sexel it covers but the last; scene 1 took
 /// about 3.4 when a hit took four).
 const WORDS_PER_DIRECTION: f64 = 3.5;
 
@@ -91,6 +103,9 @@ struct Recorder<'a> {
     tally: Tally,
     /// The direction's ray from the source.
     ray: Ray,
+    /// The source's cell, and the transport (for the patch a hit's words leave out).
+    leaf: usize,
+    tr: &'a Transport<'a>,
 }
 
 impl Outlet for Recorder<'_> {
@@ -104,15 +119,14 @@ impl Outlet for Recorder<'_> {
     }
 
     fn hit(&mut self, a: Arrival) {
+        debug_assert!(a.triangle < HitPaths::MAX_TRIANGLES);
+        debug_assert_eq!(a.patch, self.tr.intra_patch(self.leaf, a.triangle, a.point));
         if let Some(t) = parameter_of(&self.ray, a.point) {
-            self.words
-                .extend([HIT_AT, a.triangle, a.patch, t.to_bits()]);
+            self.words.extend([HIT_AT + a.triangle, t.to_bits()]);
             return;
         }
         self.words.extend([
-            HIT,
-            a.triangle,
-            a.patch,
+            HIT + a.triangle,
             a.point.x.to_bits(),
             a.point.y.to_bits(),
             a.point.z.to_bits(),
@@ -174,9 +188,13 @@ pub struct HitPaths {
 }
 
 impl HitPaths {
-    /// Most beams a field may have for its hits' paths to be kept: a word names a beam in 32
-    /// bits, below the three codes.
+    /// Most beams a field may have for its hits' paths to be kept: a word names a beam in 31
+    /// bits, below the hits' codes.
     pub const MAX_BEAMS: usize = HIT_AT as usize;
+
+    /// Most triangles a scene may have for its hits' paths to be kept: a hit's first word is
+    /// its code plus the triangle, in 30 bits (below [`ESCAPE`]).
+    pub const MAX_TRIANGLES: u32 = (1 << 30) - 1;
 
     /// An empty table for a field of `cells` cells, which may take up to `limit_bytes` with
     /// its sources, whose bytes are at most `reserve_bytes` ([`Self::source_bytes`] of the
@@ -509,10 +527,12 @@ impl HitPaths {
             words,
             tally: Tally::default(),
             ray: Ray::new(hit.point, tr.dirs.as_slice()[i]),
+            leaf,
+            tr,
         };
         tr.trace_direction(leaf, hit, fan, eps, i, DVec3::ONE, &mut rec);
         // The last target's share is what the others leave.
-        if words.len() > start && words[start] != HIT && words[start] != HIT_AT {
+        if words.len() > start && hit_code(words[start]).is_none() {
             words.pop();
         }
     }
@@ -616,7 +636,7 @@ impl<'a> RunRef<'a> {
         out: &mut impl Outlet,
     ) {
         if let Some(chunk) = self.chunk(tr, hit, i / CHUNK) {
-            send_path(tr, hit, i, chunk.get(i % CHUNK), power, out);
+            send_path(tr, self.leaf, hit, i, chunk.get(i % CHUNK), power, out);
             return;
         }
         let leaf = self.leaf;
@@ -625,47 +645,48 @@ impl<'a> RunRef<'a> {
             Ok(mut words) => {
                 words.clear();
                 HitPaths::record_direction(tr, leaf, hit, fan, i, &mut words);
-                send_path(tr, hit, i, &words, power, out);
+                send_path(tr, leaf, hit, i, &words, power, out);
             }
             Err(_) => {
                 let mut words = Vec::new();
                 HitPaths::record_direction(tr, leaf, hit, fan, i, &mut words);
-                send_path(tr, hit, i, &words, power, out);
+                send_path(tr, leaf, hit, i, &words, power, out);
             }
         });
     }
 }
 
-/// Sends `power` along direction `i` where `path` (the direction's recorded words) says.
+/// Sends `power` of a hit in `leaf` along direction `i` where `path` (the direction's
+/// recorded words) says.
 #[inline]
 fn send_path(
     tr: &Transport<'_>,
+    leaf: usize,
     hit: &Hit,
     i: usize,
     path: &[u32],
     power: DVec3,
     out: &mut impl Outlet,
 ) {
-    if let [HIT_AT, triangle, patch, t] = *path {
+    let point = match (path.first().and_then(|&w| hit_code(w)), path) {
+        (Some((HIT_AT, triangle)), &[_, t]) => {
+            let ray = Ray::new(hit.point, tr.dirs.as_slice()[i]);
+            Some((triangle, ray.at(f32::from_bits(t))))
+        }
+        (Some((HIT, triangle)), &[_, x, y, z]) => Some((
+            triangle,
+            Vec3::new(f32::from_bits(x), f32::from_bits(y), f32::from_bits(z)),
+        )),
+        _ => None,
+    };
+    if let Some((triangle, point)) = point {
         out.tally().directions_written += 1;
-        let ray = Ray::new(hit.point, tr.dirs.as_slice()[i]);
         out.hit(Arrival {
             triangle,
             dir: i as u32,
-            point: ray.at(f32::from_bits(t)),
+            point,
             power,
-            patch,
-        });
-        return;
-    }
-    if let [HIT, triangle, patch, x, y, z] = *path {
-        out.tally().directions_written += 1;
-        out.hit(Arrival {
-            triangle,
-            dir: i as u32,
-            point: Vec3::new(f32::from_bits(x), f32::from_bits(y), f32::from_bits(z)),
-            power,
-            patch,
+            patch: tr.intra_patch(leaf, triangle, point),
         });
         return;
     }
@@ -808,8 +829,8 @@ mod tests {
 
     #[test]
     fn most_hits_inside_a_cell_are_kept_as_their_ray_parameter() {
-        // A hit is kept in four words where the ray from the source at the parameter gives
-        // the point to the bit, in six otherwise (a point near its source, whose parameter the
+        // A hit is kept in two words where the ray from the source at the parameter gives
+        // the point to the bit, in four otherwise (a point near its source, whose parameter the
         // difference of coordinates gives to a few ulps only; 537 of 6744 here); the run test
         // checks the points sent.
         let scene = scenes::cornell_box();
@@ -821,9 +842,9 @@ mod tests {
         for cell in paths.cells.iter().filter_map(|c| c.get()) {
             for chunk in cell.runs.iter().filter_map(|r| r.get()) {
                 for k in 0..CHUNK {
-                    match chunk.get(k).first() {
-                        Some(&HIT_AT) => short += 1,
-                        Some(&HIT) => long += 1,
+                    match chunk.get(k).first().and_then(|&w| hit_code(w)) {
+                        Some((HIT_AT, _)) => short += 1,
+                        Some((HIT, _)) => long += 1,
                         _ => {}
                     }
                 }

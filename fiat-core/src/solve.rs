@@ -644,7 +644,9 @@ impl Solver {
         // every hit of the source in every balance and generation, where a beam's path serves
         // one beam a balance (scene 1 solved in 12 s with every run kept and no beam paths, 21 s
         // with the room shared half and half). The first-flight solve sends nothing on.
-        let hit_paths = (!first_flight && tr.layout.len() < HitPaths::MAX_BEAMS).then(|| {
+        let kept = tr.layout.len() < HitPaths::MAX_BEAMS
+            && tr.facets.len() < HitPaths::MAX_TRIANGLES as usize;
+        let hit_paths = (!first_flight && kept).then(|| {
             let sources = HitPaths::source_bytes(HitPaths::source_bound(&tr), options.directions);
             let room = room.saturating_sub(BeamPaths::slot_bytes(&tr));
             let limit = (HitPaths::expected_run_bytes(&tr) + sources).min(room);

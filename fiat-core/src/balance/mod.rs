@@ -747,17 +747,12 @@ impl Transport<'_> {
             Some((t, tri)) => {
                 out.tally().directions_written += 1;
                 let point = ray.at(t);
-                let patch = if self.facets[tri as usize].group.is_some() {
-                    Arrival::GROUPED_INTRA | self.square_of(leaf, tri, point, GROUP_SQUARES)
-                } else {
-                    Arrival::INTRA
-                };
                 out.hit(Arrival {
                     triangle: tri,
                     dir: i as u32,
                     point,
                     power,
-                    patch,
+                    patch: self.intra_patch(leaf, tri, point),
                 });
             }
             None => match hit.footprint {
@@ -823,6 +818,19 @@ impl Transport<'_> {
                     }
                 }
             }
+        }
+    }
+
+    /// The patch code of intra-cell light of `leaf` arriving on triangle `tri` at `point`
+    /// ([`Arrival::INTRA`], or a square of a grouped facet's grid): a function of the three,
+    /// so that a kept hit ([`crate::hit_paths`]) need not store it.
+    #[inline]
+    #[must_use]
+    pub fn intra_patch(&self, leaf: usize, tri: u32, point: Vec3) -> u32 {
+        if self.facets[tri as usize].group.is_some() {
+            Arrival::GROUPED_INTRA | self.square_of(leaf, tri, point, GROUP_SQUARES)
+        } else {
+            Arrival::INTRA
         }
     }
 
