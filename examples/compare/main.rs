@@ -473,7 +473,10 @@ fn markdown(records: &[Record]) -> String {
             out,
             "### {scene}\n\nt_1 = {:.3} s (serial solver; setup {}), s = {:.3} s, {} balances, {} repeats.\n",
             first.t1,
-            or_dash(first.t1_setup_seconds, 3),
+            match first.t1_setup_seconds {
+                x if x > 0.0 => format!("{x:.3} s"),
+                _ => "not timed".to_owned(),
+            },
             first.t1_serial_seconds,
             first.balances,
             first.repeats
