@@ -109,13 +109,32 @@ fn narrow_targets(words: &mut Vec<u32>, start: usize, base: usize) {
 /// the wide form's.
 #[inline]
 fn send_narrow(tr: &Transport<'_>, base: usize, path: &[u32], power: DVec3, out: &mut impl Outlet) {
+    let per_cell = tr.layout.beams_per_cell_direction();
+    if let [only] = *path {
+        // One target (the high half 0), which takes the whole power: the most common path.
+        let c = only & 0xffff;
+        if c == NARROW_ESCAPE {
+            out.escape(power);
+        } else {
+            let c = c as usize;
+            out.deposit(c / per_cell, base + c, power);
+        }
+        return;
+    }
     let n = narrow_count(path.len());
-    let (codes, shares) = path.split_at(n.div_ceil(2));
-    let code = |j: usize| (codes[j >> 1] >> ((j & 1) << 4)) & 0xffff;
+    let k = n.div_ceil(2);
     // A target's slot is its index among the direction's beams over a cell's: one division,
     // where `slot_of_beam` of the field's index takes two.
-    let per_cell = tr.layout.beams_per_cell_direction();
-    let mut send = |c: u32, w: f64| {
+    let mut left = 1.0f64;
+    for j in 0..n {
+        let c = (path[j >> 1] >> ((j & 1) << 4)) & 0xffff;
+        let w = if j + 1 < n {
+            let w = f64::from(f32::from_bits(path[k + j]));
+            left -= w;
+            w
+        } else {
+            left
+        };
         if c == NARROW_ESCAPE {
             out.escape(power * w);
         } else {
@@ -123,15 +142,6 @@ fn send_narrow(tr: &Transport<'_>, base: usize, path: &[u32], power: DVec3, out:
             debug_assert_eq!(c / per_cell, tr.layout.slot_of_beam(base + c));
             out.deposit(c / per_cell, base + c, power * w);
         }
-    };
-    let mut left = 1.0f64;
-    for (j, &bits) in shares.iter().enumerate() {
-        let w = f64::from(f32::from_bits(bits));
-        left -= w;
-        send(code(j), w);
-    }
-    if n > 0 {
-        send(code(n - 1), left);
     }
 }
 
