@@ -109,6 +109,8 @@ fn narrow_targets(words: &mut Vec<u32>, start: usize, base: usize) {
 /// the wide form's.
 #[inline]
 fn send_narrow(tr: &Transport<'_>, base: usize, path: &[u32], power: DVec3, out: &mut impl Outlet) {
+    // A target's slot is its index among the direction's beams over a cell's: one division,
+    // where `slot_of_beam` of the field's index takes two.
     let per_cell = tr.layout.beams_per_cell_direction();
     if let [only] = *path {
         // One target (the high half 0), which takes the whole power: the most common path.
@@ -123,8 +125,6 @@ fn send_narrow(tr: &Transport<'_>, base: usize, path: &[u32], power: DVec3, out:
     }
     let n = narrow_count(path.len());
     let k = n.div_ceil(2);
-    // A target's slot is its index among the direction's beams over a cell's: one division,
-    // where `slot_of_beam` of the field's index takes two.
     let mut left = 1.0f64;
     for j in 0..n {
         let c = (path[j >> 1] >> ((j & 1) << 4)) & 0xffff;
@@ -146,8 +146,8 @@ fn send_narrow(tr: &Transport<'_>, base: usize, path: &[u32], power: DVec3, out:
 }
 
 /// Words a direction of a run takes, for [`HitPaths::expected_run_bytes`] (a guess: a hit
-/// takes two, rarely four, a footprint two per sexel it covers but the last; scene 1 took
-/// about 3.4 when a hit took four).
+/// takes two, rarely four, a footprint about one and a half per sexel it covers, narrow, two
+/// wide; scene 1 took about 3.4 when a hit took four and its targets were wide).
 const WORDS_PER_DIRECTION: f64 = 3.5;
 
 /// The bit of a source key's code that marks an intra-cell point (the rest: its number among
