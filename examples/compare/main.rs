@@ -505,7 +505,6 @@ fn markdown(records: &[Record]) -> String {
     out
 }
 
-/// The row of `samples` (the repeats of one configuration) against the serial `t1` and `s`.
 /// The plain serial solver's medians, which every row of a table is measured against.
 #[derive(Clone, Copy)]
 struct Base {
@@ -540,6 +539,7 @@ fn part_utilisation(part_1: f64, part_n: f64, n: usize) -> f64 {
     }
 }
 
+/// The row of `samples` (the repeats of one configuration) against the serial solver's `base`.
 fn record(
     scene: &str,
     strategy: &str,
