@@ -4,12 +4,13 @@
 //! change what a chunk's work is (the order of claims changes no result: each chunk's writes
 //! are made by one thread, in one order, whoever takes it).
 //!
-//! Costs are estimates, cheap next to the work they order: phase 1's is the count of pending
-//! beams; phase 2's is the number of (hit, direction) pairs above the hit's horizon, since
-//! `DistribLight` returns at once below it and intersects and propagates above it. The
-//! direction set's stride order makes each chunk sample the whole sphere, but a chunk is a few
-//! directions (6 of 192 by default), so how many of them a surface faces varies from chunk to
-//! chunk, and the same chunks are heavy for every hit on one surface.
+//! Costs are estimates, cheap next to the work they order: phase 1's is what each chunk traced
+//! at the cell's last balance (kept by direction ownership), or before a cell's first balance
+//! the count of its pending beams; phase 2's is the number of (hit, direction) pairs above the
+//! hit's horizon, since `DistribLight` returns at once below it and intersects and propagates
+//! above it. The direction set's stride order makes each chunk sample the whole sphere, but a
+//! chunk is a few directions (6 of 192 by default), so how many of them a surface faces varies
+//! from chunk to chunk, and the same chunks are heavy for every hit on one surface.
 
 use fiat_core::glam::Vec3;
 use fiat_core::kernel::Hit;

@@ -82,8 +82,18 @@ pub struct DirectionOwnership {
     tallies: Vec<CachePadded<Tally>>,
     bins: Vec<CachePadded<HitBins>>,
     order: ClaimOrder,
+    /// Phase 1's work in each chunk at each cell's last balance (the sub-rays it traced; slot
+    /// by slot, [`DirectionOwnership::chunks`] a slot; [`UNKNOWN`] before a cell's first): the
+    /// estimate that cell's next balance claims by. Counting the pending beams instead took
+    /// the driving thread 15-20 ms of scene 2's 0.4 s of cells at two threads: it reads every
+    /// beam of the cell, the phase's threads then read them again. An estimate only: the claim
+    /// order changes no result.
+    history: Vec<u64>,
     barriers: u64,
 }
+
+/// A slot's [`DirectionOwnership`] history before its first balance.
+const UNKNOWN: u64 = u64::MAX;
 
 impl DirectionOwnership {
     /// Default of [`DirectionOwnership::chunks`].
@@ -116,6 +126,7 @@ impl DirectionOwnership {
             tallies: Vec::new(),
             bins: Vec::new(),
             order: ClaimOrder::default(),
+            history: Vec::new(),
             barriers: 0,
         }
     }
@@ -396,10 +407,19 @@ impl DirectionOwnership {
         let order = &mut self.order;
         let mut shared: Vec<Hit> = std::mem::take(&mut scratch.hits);
         // Phase 1: the threads take chunks, intersect their beams and merge the hits into the
-        // chunk's bins. One chunk a claim, most pending beams first: phase 1's work can sit in
-        // a few chunks (a light's or a mirror's directions).
+        // chunk's bins. One chunk a claim, the heaviest first: phase 1's work can sit in a few
+        // chunks (a light's or a mirror's directions). Heavy as at the cell's last balance (its
+        // light keeps coming from the same neighbours and lights); before its first, by a count
+        // of its pending beams.
+        let known = slot * count..(slot + 1) * count;
+        if self.history.len() != tr.layout.cells() * count {
+            self.history.clear();
+            self.history.resize(tr.layout.cells() * count, UNKNOWN);
+        }
         let claims = if workers.len() == 1 {
             Claims::Runs(1)
+        } else if self.history[known.start] != UNKNOWN {
+            Claims::Each(order.by_cost(self.history[known.clone()].iter().copied()))
         } else {
             let waiting = chunks.iter_mut().map(|c| c.get_mut().waiting(tr, slot));
             Claims::Each(order.by_cost(waiting))
@@ -409,6 +429,9 @@ impl DirectionOwnership {
                 c.intersect(tr, leaf, slot);
             }
         });
+        for (h, c) in self.history[known].iter_mut().zip(chunks.iter_mut()) {
+            *h = c.get_mut().tally.beams;
+        }
         self.barriers += 1;
         shared.clear();
         // The beams' hits (the first generation), then intra-cell inter-reflection, generation
@@ -440,6 +463,46 @@ impl DirectionOwnership {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use fiat_core::{scenes, SolveOptions};
+
+    #[test]
+    fn a_cell_claims_by_what_its_last_balance_traced() {
+        let options = SolveOptions::default()
+            .with_directions(48)
+            .with_sexels(2)
+            .with_max_depth(2)
+            .with_threshold(1e-2);
+        let mut strategy = DirectionOwnership::new(2).unwrap();
+        strategy.chunks = 8;
+        let mut solver = crate::solver(&scenes::scene2a(), options, &mut strategy).unwrap();
+        let mut balanced = std::collections::HashSet::new();
+        for _ in 0..40 {
+            let mut traced = None;
+            let stepped = solver.step_with(|tr, leaf, pending, gathered, tally, scratch| {
+                strategy.balance_cell(tr, leaf, pending, gathered, tally, scratch);
+                traced = Some((
+                    tr.layout.slot(leaf).unwrap(),
+                    tally.beams,
+                    tr.layout.cells(),
+                ));
+            });
+            let Some((slot, beams, cells)) = traced else {
+                assert!(stepped.is_none());
+                break;
+            };
+            balanced.insert(slot);
+            assert_eq!(strategy.history.len(), cells * 8);
+            let row = &strategy.history[slot * 8..(slot + 1) * 8];
+            // Phase 1 traces every sub-ray the balance books, each in one chunk.
+            assert_eq!(row.iter().sum::<u64>(), beams, "slot {slot}: {row:?}");
+            assert!(beams > 0);
+            for s in 0..cells {
+                let unknown = strategy.history[s * 8] == UNKNOWN;
+                assert_eq!(unknown, !balanced.contains(&s), "slot {s}");
+            }
+        }
+        assert!(balanced.len() > 1, "{balanced:?}");
+    }
 
     #[test]
     fn claims_hand_out_every_chunk_once_under_threads() {
