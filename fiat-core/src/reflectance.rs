@@ -82,8 +82,11 @@ pub struct Surface {
     pub ks: DVec3,
     /// Lobe exponent.
     pub ns: Exponent,
-    /// `Pu(ns)` for this direction set.
-    pub pu: f64,
+    /// `Pu(ns)` for this direction set, where the material has a lobe and the mode is
+    /// [`Normalisation::UpperBound`], the one mode that reads it (`None` otherwise: `Exact` and
+    /// `Conserving` normalise by the sums themselves, and the search costs as much as a
+    /// hundred balances of a small scene).
+    pub pu: Option<f64>,
     /// Emitted radiance.
     pub ke: DVec3,
 }
@@ -194,6 +197,13 @@ pub fn upper_bound(dirs: &DirectionSet, n: f32) -> f64 {
     best * (1.0 + 1e-6)
 }
 
+/// `1 / Pu`, the scale of `UpperBound`, from a Pu that [`Reflectance::new`] computed for that
+/// mode (for every lobe it reads).
+fn bound(pu: Option<f64>) -> f64 {
+    debug_assert!(pu.is_some(), "UpperBound reads a Pu it computed");
+    pu.map_or(0.0, f64::recip)
+}
+
 /// The specular lobe weight (`cos^Ns` of the angle to the mirror direction, at most 1) below
 /// which a glossy arrival's specular part sends nothing into a direction: the power is booked
 /// with the lobe clipped by the horizon (absorbed). At Ns = 50 the floor lies 40 degrees from
@@ -206,7 +216,8 @@ pub const LOBE_FLOOR: f32 = 1e-6;
 pub struct Reflectance {
     mode: Normalisation,
     surfaces: Vec<Surface>,
-    pu_diffuse: f64,
+    /// `Pu(1)`, with `UpperBound` only (as [`Surface::pu`]).
+    pu_diffuse: Option<f64>,
     /// Reciprocal lobe factors (`Conserving` only), D per (side normal, exponent), back to back.
     lobes: Vec<f32>,
     /// Which (normal bits, exponent bits) each block of `lobes` belongs to.
@@ -231,13 +242,16 @@ impl Reflectance {
     #[must_use]
     pub fn new(materials: &[Material], dirs: &DirectionSet, mode: Normalisation) -> Self {
         let mut cache: Vec<(f32, f64)> = Vec::new();
-        let mut pu_of = |n: f32| -> f64 {
+        let mut pu_of = |n: f32| -> Option<f64> {
+            if mode != Normalisation::UpperBound {
+                return None;
+            }
             if let Some(&(_, pu)) = cache.iter().find(|(m, _)| *m == n) {
-                return pu;
+                return Some(pu);
             }
             let pu = upper_bound(dirs, n);
             cache.push((n, pu));
-            pu
+            Some(pu)
         };
         let pu_diffuse = pu_of(1.0);
         let surfaces = materials
@@ -249,7 +263,7 @@ impl Reflectance {
                 pu: if m.ks.max_element() > 0.0 {
                     pu_of(m.ns)
                 } else {
-                    0.0
+                    None
                 },
                 ke: m.ke.as_dvec3(),
             })
@@ -428,9 +442,11 @@ impl Reflectance {
         &self.surfaces[i as usize]
     }
 
-    /// `Pu(1)`, the bound of the diffuse (cosine) lobe.
+    /// `Pu(1)`, the bound of the diffuse (cosine) lobe, computed for the
+    /// [`Normalisation::UpperBound`] mode alone (`None` in the others, which never read it;
+    /// [`upper_bound`] computes it for any direction set).
     #[must_use]
-    pub fn pu_diffuse(&self) -> f64 {
+    pub fn pu_diffuse(&self) -> Option<f64> {
         self.pu_diffuse
     }
 
@@ -514,8 +530,8 @@ impl Reflectance {
                 (1.0 / diffuse_sum, ss)
             }
             Normalisation::UpperBound => (
-                1.0 / self.pu_diffuse,
-                if s.is_glossy() { 1.0 / s.pu } else { 0.0 },
+                bound(self.pu_diffuse),
+                if s.is_glossy() { bound(s.pu) } else { 0.0 },
             ),
         };
         Scales {
@@ -529,7 +545,7 @@ impl Reflectance {
     #[must_use]
     pub(crate) fn diffuse_scale(&self, material: u32, power: DVec3, diffuse_sum: f64) -> DVec3 {
         let sd = match self.mode {
-            Normalisation::UpperBound => 1.0 / self.pu_diffuse,
+            Normalisation::UpperBound => bound(self.pu_diffuse),
             Normalisation::Exact | Normalisation::Conserving => 1.0 / diffuse_sum,
         };
         power * self.surfaces[material as usize].kd * sd
@@ -566,6 +582,23 @@ mod tests {
                 whole.diffuse,
                 "{mode:?}"
             );
+        }
+    }
+
+    #[test]
+    fn pu_is_searched_for_the_mode_that_reads_it_alone() {
+        let dirs = DirectionSet::new(48).unwrap();
+        let glossy = crate::scene::Material::glossy("g", Vec3::splat(0.3), Vec3::splat(0.4), 20.0);
+        let matte = crate::scene::Material::diffuse("d", Vec3::splat(0.5));
+        let both = [glossy, matte];
+        let upper = Reflectance::new(&both, &dirs, Normalisation::UpperBound);
+        assert_eq!(upper.pu_diffuse(), Some(upper_bound(&dirs, 1.0)));
+        assert_eq!(upper.surface(0).pu, Some(upper_bound(&dirs, 20.0)));
+        assert_eq!(upper.surface(1).pu, None, "no lobe, no Pu");
+        for mode in [Normalisation::Exact, Normalisation::Conserving] {
+            let r = Reflectance::new(&both, &dirs, mode);
+            assert_eq!(r.pu_diffuse(), None, "{mode:?}");
+            assert!(r.surfaces.iter().all(|s| s.pu.is_none()), "{mode:?}");
         }
     }
 
