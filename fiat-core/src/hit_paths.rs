@@ -172,7 +172,7 @@ type Chunk = Packed;
 /// The sources of one cell: their keys (ascending), points, and the chunks of their runs
 /// (`chunks` per source) once recorded.
 #[derive(Debug)]
-struct CellSources {
+pub(crate) struct CellSources {
     keys: Box<[u64]>,
     points: Box<[Vec3]>,
     chunks: usize,
@@ -644,7 +644,24 @@ impl HitPaths {
         leaf: usize,
         source: u32,
     ) -> Option<RunRef<'a>> {
-        let cell = self.cell(tr, leaf)?;
+        self.run_in(self.cell(tr, leaf)?, tr, leaf, source)
+    }
+
+    /// The sources of `leaf` ([`Self::run_in`]'s `cell`), found now if they were not; `None`
+    /// where `leaf` holds no light.
+    pub(crate) fn sources_of(&self, tr: &Transport<'_>, leaf: usize) -> Option<&CellSources> {
+        self.cell(tr, leaf)
+    }
+
+    /// [`Self::run`] in `cell`, the sources of `leaf` ([`Self::sources_of`]), looked up once
+    /// for many hits.
+    pub(crate) fn run_in<'a>(
+        &'a self,
+        cell: &'a CellSources,
+        tr: &Transport<'_>,
+        leaf: usize,
+        source: u32,
+    ) -> Option<RunRef<'a>> {
         ((source as usize) < cell.keys.len()).then_some(RunRef {
             paths: self,
             cell,

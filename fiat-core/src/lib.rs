@@ -100,8 +100,9 @@ pub use solve::{SolveOptions, SolveReport, Solver, StopReason};
 /// shades needs none of this; `fiat-parallel`'s strategies are built on it.
 pub mod kernel {
     pub use crate::balance::{
-        distribute_runs, run_dirs, Arrival, BeamAt, Destination, DirectOutlet, DirectionRun, Entry,
-        Facet, Hit, HitBins, KernelConfig, Outlet, Scratch, SegmentEnd, Transport, GROUP_SQUARES,
+        distribute_ready, distribute_runs, run_dirs, Arrival, BeamAt, Destination, DirectOutlet,
+        DirectionRun, Entry, Facet, Hit, HitBins, KernelConfig, Outlet, ReadyHits, Scratch,
+        SegmentEnd, Transport, GROUP_SQUARES,
     };
     pub use crate::budget::{CellBudget, Tally};
     pub use crate::crossing::FaceCrossings;

@@ -36,7 +36,7 @@ use crate::{ParallelError, RunStats, Strategy, ThreadStats};
 use crossbeam_utils::CachePadded;
 use fiat_core::glam::{DVec3, Vec3};
 use fiat_core::kernel::{
-    distribute_runs, run_dirs, DirectionRun, Hit, HitBins, Scratch, Tally, Transport,
+    distribute_ready, run_dirs, DirectionRun, Hit, HitBins, Scratch, Tally, Transport,
 };
 use parking_lot::{Mutex, MutexGuard};
 use std::ops::Range;
@@ -252,8 +252,10 @@ fn spread(
         let ranges = (0..count).map(|i| run_dirs(i, count, dirs));
         Claims::Each(order.for_hits(tr.dirs.as_slice(), ranges, hits))
     };
+    // Each hit's setup once, not once a claim (32 a hit at two threads).
+    let ready = tr.ready_hits(leaf, hits);
     claim_phase(pool, chunks, workers, claims, &|claimed| {
-        distribute_runs(tr, leaf, claimed.iter_mut().map(|c| &mut **c), hits)
+        distribute_ready(tr, &ready, claimed.iter_mut().map(|c| &mut **c), hits)
     });
 }
 

@@ -7,7 +7,7 @@
 //! Owns the loops of the two phases over one run; must not decide who owns which run, nor
 //! merge runs (the merging of arrivals is [`HitBins::absorb`], of books [`Tally::absorb`]).
 
-use super::{BeamAt, DirectOutlet, Hit, HitBins, Transport};
+use super::{BeamAt, DirectOutlet, Hit, HitBins, ReadyHits, Transport};
 use crate::budget::Tally;
 use glam::Vec3;
 use std::ops::Range;
@@ -103,6 +103,24 @@ pub fn distribute_runs<'a, 'p: 'a>(
         .collect();
     for h in hits {
         tr.distrib_light_parts(leaf, h, &mut parts);
+    }
+}
+
+/// [`distribute_runs`] with the hits' setup made once beforehand (`ready`, from
+/// [`Transport::ready_hits`] of the same `hits`), for a phase whose threads take a few runs at
+/// a time: the same writes.
+pub fn distribute_ready<'a, 'p: 'a>(
+    tr: &'a Transport<'a>,
+    ready: &ReadyHits<'_>,
+    runs: impl IntoIterator<Item = &'a mut DirectionRun<'p>>,
+    hits: &[Hit],
+) {
+    let mut parts: Vec<_> = runs
+        .into_iter()
+        .map(|r| (r.dirs.clone(), r.outlet(tr)))
+        .collect();
+    for (i, h) in hits.iter().enumerate() {
+        tr.distrib_ready_parts(ready, i, h, &mut parts);
     }
 }
 

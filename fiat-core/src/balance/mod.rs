@@ -31,7 +31,7 @@ pub mod direction_run;
 pub(crate) mod fan;
 pub mod hit_bins;
 mod propagate;
-pub use direction_run::{distribute_runs, run_dirs, DirectionRun};
+pub use direction_run::{distribute_ready, distribute_runs, run_dirs, DirectionRun};
 pub(crate) use fan::Fan;
 pub use hit_bins::{Arrival, HitBins};
 
@@ -274,8 +274,9 @@ impl Outlet for DirectOutlet<'_> {
 
 /// The per-hit setup of `DistribLight`: the specular exponent, whether the hit is glossy, the
 /// reciprocity factors of its lobe, the self-intersection offset of its cell, its floor and
-/// cut. Small, so that setting it up again for each chunk of directions a thread takes costs
-/// little; the fan of a traced hit is built apart ([`Fan::build`]).
+/// cut. Set up once a hit where a phase's threads take its directions a chunk at a time
+/// ([`ReadyHits`]): once a chunk, it took 3.2% of scene 3a's instructions at two threads
+/// (callgrind); the fan of a traced hit is built apart ([`Fan::build`]).
 #[derive(Clone, Debug)]
 struct HitLobe<'a> {
     ns: crate::reflectance::Exponent,
@@ -288,6 +289,16 @@ struct HitLobe<'a> {
     /// Directions whose cosine to the mirror direction is below this are skipped, their
     /// weight booked with the hit ([`Transport::skipped_tail`]); `-inf`: none is.
     cut: f32,
+}
+
+/// The per-hit setup of `DistribLight` for a generation of hits of one leaf, made once for all
+/// the chunks of directions they are distributed into ([`Transport::ready_hits`]).
+#[derive(Debug)]
+pub struct ReadyHits<'a> {
+    leaf: usize,
+    sources: Option<&'a crate::hit_paths::CellSources>,
+    /// Per hit, its lobe (`None` for a black hit, which sends nothing).
+    lobes: Vec<Option<HitLobe<'a>>>,
 }
 
 /// Kernel settings that come from `SolveOptions`.
@@ -613,11 +624,52 @@ impl Transport<'_> {
         if hit.is_black() {
             return;
         }
-        let mut run = hit
-            .source
-            .zip(self.hit_paths)
-            .and_then(|(source, paths)| paths.run(self, leaf, source));
-        let lobe = self.hit_lobe(leaf, hit);
+        let sources = self.hit_paths.and_then(|p| p.sources_of(self, leaf));
+        self.distrib_ready(leaf, hit, &self.hit_lobe(leaf, hit), sources, parts);
+    }
+
+    /// What distributing `hits` of `leaf` needs beyond the hits, looked up once for all the
+    /// ranges of directions they go to ([`Self::distrib_light_parts`] looks it up each call):
+    /// for a phase whose threads take the directions a chunk at a time.
+    #[must_use]
+    pub fn ready_hits(&self, leaf: usize, hits: &[Hit]) -> ReadyHits<'_> {
+        ReadyHits {
+            leaf,
+            sources: self.hit_paths.and_then(|p| p.sources_of(self, leaf)),
+            lobes: hits
+                .iter()
+                .map(|h| (!h.is_black()).then(|| self.hit_lobe(leaf, h)))
+                .collect(),
+        }
+    }
+
+    /// [`Self::distrib_light_parts`] of hit `i` of the hits `ready` was made for
+    /// ([`Self::ready_hits`]): the same writes.
+    pub fn distrib_ready_parts<O: Outlet>(
+        &self,
+        ready: &ReadyHits<'_>,
+        i: usize,
+        hit: &Hit,
+        parts: &mut [(Range<usize>, O)],
+    ) {
+        if let Some(lobe) = &ready.lobes[i] {
+            self.distrib_ready(ready.leaf, hit, lobe, ready.sources, parts);
+        }
+    }
+
+    /// The body of [`Self::distrib_light_parts`], the hit's lobe and its cell's sources given.
+    fn distrib_ready<O: Outlet>(
+        &self,
+        leaf: usize,
+        hit: &Hit,
+        lobe: &HitLobe<'_>,
+        sources: Option<&crate::hit_paths::CellSources>,
+        parts: &mut [(Range<usize>, O)],
+    ) {
+        let mut run = match (hit.source, self.hit_paths, sources) {
+            (Some(source), Some(paths), Some(cell)) => paths.run_in(cell, self, leaf, source),
+            _ => None,
+        };
         // The fan only where no run says where the directions go; built in place, so that a
         // hit with a run (most, and one per chunk claimed) copies no fan's 1.8 kB.
         let fan = match run {
@@ -626,7 +678,7 @@ impl Transport<'_> {
         };
         for (dirs, out) in parts {
             for i in dirs.clone() {
-                self.distrib_direction(leaf, hit, &lobe, i, run.as_mut(), fan.as_ref(), out);
+                self.distrib_direction(leaf, hit, lobe, i, run.as_mut(), fan.as_ref(), out);
             }
         }
     }
