@@ -355,6 +355,10 @@ type SharedLight = (
 /// Emitter samples of one triangle that each shoot the full `emission_rays`.
 const FULL_SAMPLES: usize = 64;
 
+/// Leaves whose first-flight arrivals are binned at once on the setup's threads (their bins
+/// held together until distributed).
+const BINNED_LEAVES: usize = 64;
+
 /// Shot rays cast at a time in the setup (their ends are held until booked: 64 bytes each).
 const CAST_RAYS: usize = 1 << 16;
 
@@ -901,30 +905,49 @@ impl Solver {
             self.merge(leaf, DVec3::ZERO);
         }
         // The shot rays' arrivals in other leaves, distributed leaf by leaf (in leaf order,
-        // then in the order they were shot) as a balance would its beams' hits.
+        // then in the order they were shot) as a balance would its beams' hits. Each leaf's
+        // arrivals are binned apart from the others', so a batch of leaves is binned on the
+        // setup's threads first (the same bins, in the same order, as one by one).
         remote.sort_by_key(|&(leaf, _)| leaf);
+        let mut groups: Vec<std::ops::Range<usize>> = Vec::new();
         let mut start = 0;
         while start < remote.len() {
             let leaf = remote[start].0;
             let end = start + remote[start..].partition_point(|&(l, _)| l == leaf);
-            let (tr, pending, _, tally, scratch) = self.parts();
-            tally.clear();
-            let mut bins = std::mem::take(&mut scratch.bins);
-            bins.clear();
-            let mut source = DVec3::ZERO;
-            for &(_, a) in &remote[start..end] {
-                source += a.power;
-                bins.add(a, &tr);
-            }
+            groups.push(start..end);
             start = end;
-            bins.record_all(tally);
-            tally.processed += source;
-            let mut store = std::mem::take(&mut scratch.hits);
-            let light = (&mut *tally, &mut bins, &mut store);
-            arrivals_generations(&tr, leaf, light, source, pending, &mut setup);
-            scratch.hits = store;
-            scratch.bins = bins;
-            self.merge(leaf, source);
+        }
+        for batch in groups.chunks(BINNED_LEAVES) {
+            let binned: Vec<std::sync::OnceLock<(HitBins, DVec3)>> =
+                batch.iter().map(|_| std::sync::OnceLock::new()).collect();
+            {
+                let tr = self.transport();
+                setup.for_each(batch.len(), &|g| {
+                    let mut bins = HitBins::default();
+                    let mut source = DVec3::ZERO;
+                    for &(_, a) in &remote[batch[g].clone()] {
+                        source += a.power;
+                        bins.add(a, &tr);
+                    }
+                    let _ = binned[g].set((bins, source));
+                });
+            }
+            for (range, cell) in batch.iter().zip(binned) {
+                let leaf = remote[range.start].0;
+                let (tr, pending, _, tally, scratch) = self.parts();
+                tally.clear();
+                let (mut bins, source) = match cell.into_inner() {
+                    Some(b) => b,
+                    None => unreachable!("Setup::for_each runs every index"),
+                };
+                bins.record_all(tally);
+                tally.processed += source;
+                let mut store = std::mem::take(&mut scratch.hits);
+                let light = (&mut *tally, &mut bins, &mut store);
+                arrivals_generations(&tr, leaf, light, source, pending, &mut setup);
+                scratch.hits = store;
+                self.merge(leaf, source);
+            }
         }
     }
 
