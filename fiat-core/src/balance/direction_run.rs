@@ -97,13 +97,7 @@ pub fn distribute_runs<'a, 'p: 'a>(
     runs: impl IntoIterator<Item = &'a mut DirectionRun<'p>>,
     hits: &[Hit],
 ) {
-    let mut parts: Vec<_> = runs
-        .into_iter()
-        .map(|r| (r.dirs.clone(), r.outlet(tr)))
-        .collect();
-    for h in hits {
-        tr.distrib_light_parts(leaf, h, &mut parts);
-    }
+    distribute_ready(tr, &tr.ready_hits(leaf, hits), runs, hits);
 }
 
 /// [`distribute_runs`] with the hits' setup made once beforehand (`ready`, from
