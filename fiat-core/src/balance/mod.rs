@@ -624,7 +624,7 @@ impl Transport<'_> {
         if hit.is_black() {
             return;
         }
-        let sources = self.hit_paths.and_then(|p| p.sources_of(self, leaf));
+        let sources = self.sources_for(leaf, std::slice::from_ref(hit));
         self.distrib_ready(leaf, hit, &self.hit_lobe(leaf, hit), sources, parts);
     }
 
@@ -635,12 +635,22 @@ impl Transport<'_> {
     pub fn ready_hits(&self, leaf: usize, hits: &[Hit]) -> ReadyHits<'_> {
         ReadyHits {
             leaf,
-            sources: self.hit_paths.and_then(|p| p.sources_of(self, leaf)),
+            sources: self.sources_for(leaf, hits),
             lobes: hits
                 .iter()
                 .map(|h| (!h.is_black()).then(|| self.hit_lobe(leaf, h)))
                 .collect(),
         }
+    }
+
+    /// The sources of `leaf` where some of `hits` leaves from one (found now if they were
+    /// not); `None` otherwise, so that hits with no source never make a cell find them.
+    fn sources_for(&self, leaf: usize, hits: &[Hit]) -> Option<&crate::hit_paths::CellSources> {
+        let paths = self.hit_paths?;
+        hits.iter()
+            .any(|h| h.source.is_some())
+            .then(|| paths.sources_of(self, leaf))
+            .flatten()
     }
 
     /// [`Self::distrib_light_parts`] of hit `i` of the hits `ready` was made for
