@@ -409,7 +409,9 @@ impl HitPaths {
             })
     }
 
-    fn cell(&self, tr: &Transport<'_>, leaf: usize) -> Option<&CellSources> {
+    /// The sources of `leaf` ([`Self::run_in`]'s `cell`), found now if they were not; `None`
+    /// where `leaf` holds no light.
+    pub(crate) fn cell(&self, tr: &Transport<'_>, leaf: usize) -> Option<&CellSources> {
         let slot = tr.layout.slot(leaf)?;
         Some(self.cells[slot].get_or_init(|| {
             let c = Self::find_sources(tr, leaf);
@@ -647,13 +649,7 @@ impl HitPaths {
         self.run_in(self.cell(tr, leaf)?, tr, leaf, source)
     }
 
-    /// The sources of `leaf` ([`Self::run_in`]'s `cell`), found now if they were not; `None`
-    /// where `leaf` holds no light.
-    pub(crate) fn sources_of(&self, tr: &Transport<'_>, leaf: usize) -> Option<&CellSources> {
-        self.cell(tr, leaf)
-    }
-
-    /// [`Self::run`] in `cell`, the sources of `leaf` ([`Self::sources_of`]), looked up once
+    /// [`Self::run`] in `cell`, the sources of `leaf` ([`Self::cell`]), looked up once
     /// for many hits.
     pub(crate) fn run_in<'a>(
         &'a self,

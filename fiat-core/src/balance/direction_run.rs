@@ -89,7 +89,7 @@ impl DirectionRun<'_> {
 
 /// Phase 2 for some runs: `hits` (in their global order) distributed into the runs'
 /// directions, hit by hit (the hit's data stays in cache), each hit over every run in one
-/// pass ([`Transport::distrib_light_parts`]): the same writes, in the same order, as run by
+/// pass ([`Transport::distrib_ready_parts`]): the same writes, in the same order, as run by
 /// run.
 pub fn distribute_runs<'a, 'p: 'a>(
     tr: &'a Transport<'a>,

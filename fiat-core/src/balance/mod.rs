@@ -611,26 +611,9 @@ impl Transport<'_> {
         }
     }
 
-    /// [`Self::distrib_light`] of one hit over several ranges of directions, each into its own
-    /// outlet: the same light, write for write, as calling it on each (range, outlet) in turn,
-    /// with the hit's setup done once instead of once a range. For a thread that owns many
-    /// chunks of directions (direction ownership on one thread).
-    pub fn distrib_light_parts<O: Outlet>(
-        &self,
-        leaf: usize,
-        hit: &Hit,
-        parts: &mut [(Range<usize>, O)],
-    ) {
-        if hit.is_black() {
-            return;
-        }
-        let sources = self.sources_for(leaf, std::slice::from_ref(hit));
-        self.distrib_ready(leaf, hit, &self.hit_lobe(leaf, hit), sources, parts);
-    }
-
-    /// What distributing `hits` of `leaf` needs beyond the hits, looked up once for all the
-    /// ranges of directions they go to ([`Self::distrib_light_parts`] looks it up each call):
-    /// for a phase whose threads take the directions a chunk at a time.
+    /// What distributing `hits` of `leaf` needs beyond the hits (each one's lobe, the cell's
+    /// sources), looked up once for all the ranges of directions they go to: for a phase whose
+    /// threads take the directions a chunk at a time ([`Self::distrib_ready_parts`]).
     #[must_use]
     pub fn ready_hits(&self, leaf: usize, hits: &[Hit]) -> ReadyHits<'_> {
         ReadyHits {
@@ -649,12 +632,14 @@ impl Transport<'_> {
         let paths = self.hit_paths?;
         hits.iter()
             .any(|h| h.source.is_some())
-            .then(|| paths.sources_of(self, leaf))
+            .then(|| paths.cell(self, leaf))
             .flatten()
     }
 
-    /// [`Self::distrib_light_parts`] of hit `i` of the hits `ready` was made for
-    /// ([`Self::ready_hits`]): the same writes.
+    /// [`Self::distrib_light`] of hit `i` of the hits `ready` was made for
+    /// ([`Self::ready_hits`]) over several ranges of directions, each into its own outlet: the
+    /// same light, write for write, as calling it on each (range, outlet) in turn, with the
+    /// hit's setup done once instead of once a range.
     pub fn distrib_ready_parts<O: Outlet>(
         &self,
         ready: &ReadyHits<'_>,
@@ -667,7 +652,7 @@ impl Transport<'_> {
         }
     }
 
-    /// The body of [`Self::distrib_light_parts`], the hit's lobe and its cell's sources given.
+    /// The body of [`Self::distrib_ready_parts`], the hit's lobe and its cell's sources given.
     fn distrib_ready<O: Outlet>(
         &self,
         leaf: usize,
