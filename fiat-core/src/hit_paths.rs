@@ -24,6 +24,7 @@ use crate::balance::{Arrival, BeamAt, Fan, Hit, Outlet, Transport};
 use crate::budget::Tally;
 use crate::geometry::Ray;
 use crate::packed::Packed;
+use crate::paths::FirstHits;
 use glam::{DVec3, Vec3};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::OnceLock;
@@ -414,7 +415,10 @@ impl HitPaths {
     pub(crate) fn cell(&self, tr: &Transport<'_>, leaf: usize) -> Option<&CellSources> {
         let slot = tr.layout.slot(leaf)?;
         Some(self.cells[slot].get_or_init(|| {
-            let c = Self::find_sources(tr, leaf);
+            let (c, first) = Self::find_sources(tr, leaf);
+            if let Some(paths) = tr.paths {
+                paths.keep_first_hits(slot, first);
+            }
             self.bytes.fetch_add(c.bytes(), Ordering::Relaxed);
             self.source_bytes.fetch_add(c.bytes(), Ordering::Relaxed);
             self.found_cells.fetch_add(1, Ordering::Relaxed);
@@ -424,9 +428,11 @@ impl HitPaths {
 
     /// The sources of `leaf`: every patch that a beam of the leaf meets (on an ungrouped
     /// facet), at the mean of those beams' points, and the intra-cell points of every
-    /// ungrouped triangle side.
-    fn find_sources(tr: &Transport<'_>, leaf: usize) -> CellSources {
+    /// ungrouped triangle side; with what each sub-ray of the cell's beams met, which the beam
+    /// paths keep ([`FirstHits`]).
+    fn find_sources(tr: &Transport<'_>, leaf: usize) -> (CellSources, FirstHits) {
         let mut found: std::collections::BTreeMap<u64, (DVec3, u32)> = Default::default();
+        let mut first = FirstHits::new(tr);
         let nn = tr.layout.sexels() * tr.layout.sexels();
         for dir in 0..tr.layout.directions() {
             for k in 0..3 * nn {
@@ -437,8 +443,15 @@ impl HitPaths {
                 };
                 // The beam's hits alone (what `BeamIntersect` finds for each sub-ray, as the
                 // beam paths would, without their propagation of the misses).
-                for (ray, _) in tr.beam_rays(leaf, beam) {
-                    let Some((t, tri)) = tr.beam_intersect(leaf, &ray, 0.0, None) else {
+                for (sub, (ray, _)) in tr.beam_rays(leaf, beam).enumerate() {
+                    let met = tr.beam_intersect(leaf, &ray, 0.0, None);
+                    first.set(
+                        tr,
+                        leaf,
+                        FirstHits::sub_ray(tr, dir, k, sub),
+                        met.map(|m| m.1),
+                    );
+                    let Some((t, tri)) = met else {
                         continue;
                     };
                     let f = &tr.facets[tri as usize];
@@ -471,14 +484,15 @@ impl HitPaths {
         }
         sources.sort_by_key(|s| s.0);
         let chunks = tr.dirs.len().div_ceil(CHUNK);
-        CellSources {
+        let sources = CellSources {
             keys: sources.iter().map(|s| s.0).collect(),
             points: sources.iter().map(|s| s.1).collect(),
             chunks,
             runs: (0..sources.len() * chunks)
                 .map(|_| OnceLock::new())
                 .collect(),
-        }
+        };
+        (sources, first)
     }
 
     /// The points intra-cell light on `tri` leaves `leaf` from: the centroids of its

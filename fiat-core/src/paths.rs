@@ -7,8 +7,12 @@
 //! shares, or the share that leaves the root cube. A run (the beams of one cell and direction)
 //! is traced the first time one of its beams is balanced, by the tracing kernel itself
 //! (`Transport::trace_beam_rays` into a recording [`Outlet`]), so there is one kernel and
-//! this is its memo; runs never lit are never traced. Written only through `OnceLock`s, so
-//! any strategy's threads may fill it while they balance; knows nothing of schedules.
+//! this is its memo; runs never lit are never traced. It also keeps, per cell, what each
+//! sub-ray of its beams meets first (`FirstHits`, one byte a sub-ray), which the search for
+//! the cell's sources finds anyway ([`crate::hit_paths`]): tracing a run then tests no
+//! triangle, and neither does tracing a beam again where the limit left its run unstored.
+//! Written only through `OnceLock`s, so any strategy's threads may fill it while they
+//! balance; knows nothing of schedules.
 
 use crate::balance::{Arrival, BeamAt, Outlet, Transport};
 use crate::budget::Tally;
@@ -127,6 +131,71 @@ pub struct BeamPaths {
     bytes: AtomicU64,
     /// A run did not fit the limit: the rest are traced beam by beam, per call.
     full: AtomicBool,
+    /// Per slot, once every beam of its cell was tested against the cell's triangles (by the
+    /// search for the cell's sources, [`crate::hit_paths`]), what each sub-ray met
+    /// ([`FirstHits`]). Tracing then reads it instead of testing again.
+    first_hits: Box<[OnceLock<FirstHits>]>,
+}
+
+/// What `BeamIntersect` found for each sub-ray of a cell's beams, one byte each, numbered by
+/// [`FirstHits::sub_ray`]: [`FirstHits::MISS`] where it meets no triangle of the cell, else
+/// one more than the position in the leaf's list of the nearest triangle it meets, or
+/// [`FirstHits::FAR`] where that position does not fit a byte.
+#[derive(Debug)]
+pub(crate) struct FirstHits(Box<[u8]>);
+
+impl FirstHits {
+    /// The code of a sub-ray that meets no triangle of its cell.
+    pub(crate) const MISS: u8 = 0;
+    /// The code of a sub-ray whose triangle lies past position 253 of the leaf's list.
+    pub(crate) const FAR: u8 = u8::MAX;
+
+    /// No sub-ray's outcome known yet, for `tr`'s cells.
+    pub(crate) fn new(tr: &Transport<'_>) -> FirstHits {
+        FirstHits(vec![Self::FAR; Self::sub_ray(tr, tr.layout.directions(), 0, 0)].into())
+    }
+
+    /// The number of sub-ray `sub` of beam `k` (its number among the `3 N^2` of a cell and
+    /// direction) of direction `d`, for `tr`'s layout and `beam_rays`.
+    #[inline]
+    pub(crate) fn sub_ray(tr: &Transport<'_>, d: usize, k: usize, sub: usize) -> usize {
+        let rays = tr.config.beam_rays.max(1);
+        (d * tr.layout.beams_per_cell_direction() + k) * rays * rays + sub
+    }
+
+    /// Records what sub-ray `i` of `leaf` met: `triangle`, or nothing.
+    pub(crate) fn set(&mut self, tr: &Transport<'_>, leaf: usize, i: usize, triangle: Option<u32>) {
+        self.0[i] = match triangle {
+            None => Self::MISS,
+            Some(tri) => {
+                let list = tr.octree.leaf_triangles(leaf);
+                match list.binary_search(&tri) {
+                    Ok(pos) if pos + 1 < Self::FAR as usize => (pos + 1) as u8,
+                    _ => Self::FAR,
+                }
+            }
+        };
+    }
+
+    /// What sub-ray `i` of `leaf` meets: `Some(None)` nothing, `Some(Some(triangle))` that
+    /// triangle first; `None` where it is not known (it is then tested).
+    #[inline]
+    fn get(&self, tr: &Transport<'_>, leaf: usize, i: usize) -> Option<Option<u32>> {
+        match self.0[i] {
+            Self::MISS => Some(None),
+            Self::FAR => None,
+            c => Some(Some(tr.octree.leaf_triangles(leaf)[c as usize - 1])),
+        }
+    }
+
+    fn bytes(&self) -> u64 {
+        self.0.len() as u64
+    }
+
+    /// The bytes of one cell's first hits for `tr`.
+    fn bytes_for(tr: &Transport<'_>) -> u64 {
+        Self::sub_ray(tr, tr.layout.directions(), 0, 0) as u64
+    }
 }
 
 impl BeamPaths {
@@ -148,6 +217,7 @@ impl BeamPaths {
             limit_bytes: AtomicU64::new(limit_bytes.saturating_sub(slots)),
             bytes: AtomicU64::new(0),
             full: AtomicBool::new(false),
+            first_hits: (0..tr.layout.cells()).map(|_| OnceLock::new()).collect(),
         })
     }
 
@@ -162,10 +232,33 @@ impl BeamPaths {
         }
     }
 
+    /// Keeps `hits`, the first hits of `slot`'s cell, where the limit leaves room for them
+    /// (counted with the runs); without them its beams are tested as before, with the same
+    /// outcome.
+    pub(crate) fn keep_first_hits(&self, slot: usize, hits: FirstHits) {
+        let bytes = hits.bytes();
+        let before = self.bytes.fetch_add(bytes, Ordering::Relaxed);
+        if before + bytes > self.limit_bytes.load(Ordering::Relaxed)
+            || self.first_hits[slot].set(hits).is_err()
+        {
+            self.bytes.fetch_sub(bytes, Ordering::Relaxed);
+        }
+    }
+
     /// The limit on the runs' bytes (without the slots).
     #[cfg(test)]
     pub(crate) fn limit_bytes(&self) -> u64 {
         self.limit_bytes.load(Ordering::Relaxed)
+    }
+
+    /// The bytes every cell's first hits take for `tr` (a byte a sub-ray): what the search for
+    /// the cells' sources keeps, within the limit, so that no trace of a beam tests a triangle
+    /// again. Tables that room shares should keep it for them: where the runs do not all fit,
+    /// each run left unstored is traced again in every balance, and then the first hits save
+    /// the test of every sub-ray in each (scene 1: 12% of the instructions of its serial solve).
+    #[must_use]
+    pub(crate) fn first_hit_bytes(tr: &Transport<'_>) -> u64 {
+        tr.layout.cells() as u64 * FirstHits::bytes_for(tr)
     }
 
     /// The bytes the slots of `tr`'s runs take, whatever the limit ([`Self::bytes`] counts
@@ -198,11 +291,13 @@ impl BeamPaths {
     }
 
     /// Records the path of `beam` of `leaf` onto `words` ([`encode`]; `steps` is scratch; `tr`
-    /// must have no paths of its own, or must be tracing them).
+    /// must have no paths of its own, or must be tracing them); `first` are the cell's first
+    /// hits, where kept.
     fn trace_path(
         tr: &Transport<'_>,
         leaf: usize,
         beam: BeamAt,
+        first: Option<&FirstHits>,
         steps: &mut Vec<Step>,
         words: &mut Vec<u32>,
     ) {
@@ -211,11 +306,14 @@ impl BeamPaths {
             steps,
             tally: Tally::default(),
         };
+        let k = beam.axis * tr.layout.sexels() * tr.layout.sexels() + beam.sexel;
+        let known = |sub: usize| first?.get(tr, leaf, FirstHits::sub_ray(tr, beam.dir, k, sub));
         tr.trace_beam_rays(
             leaf,
             beam,
             DVec3::ONE,
             &mut recorder,
+            known,
             |rec, sub, _ray, _t, tri, _share| {
                 rec.steps.push(Step {
                     a: HIT + sub as u32,
@@ -231,7 +329,7 @@ impl BeamPaths {
     }
 
     /// Traces the beams of `slot`'s cell in direction `d`.
-    fn trace_run(tr: &Transport<'_>, slot: usize, d: usize) -> Run {
+    fn trace_run(&self, tr: &Transport<'_>, slot: usize, d: usize) -> Run {
         let layout = tr.layout;
         let leaf = layout.leaf_of(slot);
         let nn = layout.sexels() * layout.sexels();
@@ -246,7 +344,8 @@ impl BeamPaths {
                 axis: k / nn,
                 sexel: k % nn,
             };
-            Self::trace_path(tr, leaf, beam, &mut steps, &mut words);
+            let first = self.first_hits[slot].get();
+            Self::trace_path(tr, leaf, beam, first, &mut steps, &mut words);
         }
         starts.push(words.len());
         Packed::pack(&starts, &words)
@@ -263,7 +362,7 @@ impl BeamPaths {
         if self.full.load(Ordering::Relaxed) {
             return None;
         }
-        let run = Self::trace_run(tr, slot, d);
+        let run = self.trace_run(tr, slot, d);
         let bytes = run.bytes();
         let before = self.bytes.fetch_add(bytes, Ordering::Relaxed);
         if before + bytes > self.limit_bytes.load(Ordering::Relaxed) {
@@ -296,6 +395,7 @@ impl BeamPaths {
             .layout
             .slot(leaf)
             .expect("a traced beam's leaf holds light");
+        let first = self.first_hits[slot].get();
         match self.stored_run(tr, slot, beam.dir) {
             Some(run) => {
                 let k = tr.layout.beams_per_cell_direction() / 3;
@@ -307,13 +407,13 @@ impl BeamPaths {
                 Ok(mut spare) => {
                     let Spare { steps, words } = &mut *spare;
                     words.clear();
-                    Self::trace_path(tr, leaf, beam, steps, words);
+                    Self::trace_path(tr, leaf, beam, first, steps, words);
                     f(words)
                 }
                 // Called again from inside `f`: buffers of its own.
                 Err(_) => {
                     let mut words = Vec::new();
-                    Self::trace_path(tr, leaf, beam, &mut Vec::new(), &mut words);
+                    Self::trace_path(tr, leaf, beam, first, &mut Vec::new(), &mut words);
                     f(&words)
                 }
             }),
@@ -464,6 +564,55 @@ mod tests {
         }
         fn escape(&mut self, power: DVec3) {
             self.escapes.push(power);
+        }
+    }
+
+    #[test]
+    fn runs_traced_from_the_first_hits_are_the_runs_traced_without() {
+        // Two sub-rays a beam, small cells: hits, misses and footprints in every run.
+        let options = SolveOptions {
+            directions: 48,
+            sexels: 3,
+            max_depth: 3,
+            beam_rays: 2,
+            ..SolveOptions::default()
+        };
+        let solver = Solver::new(&scenes::cornell_box(), options).unwrap();
+        let tr = solver.transport();
+        let layout = tr.layout;
+        let hit_paths = solver.hit_paths().unwrap();
+        let kept = solver.beam_paths().unwrap();
+        let (mut hits, mut misses) = (0, 0);
+        for slot in 0..layout.cells() {
+            // The search for the cell's sources keeps what its sub-rays met.
+            hit_paths.cell(&tr, layout.leaf_of(slot)).unwrap();
+            let first = kept.first_hits[slot]
+                .get()
+                .expect("the cell's first hits kept");
+            for &c in first.0.iter() {
+                match c {
+                    FirstHits::MISS => misses += 1,
+                    FirstHits::FAR => panic!("a short list's position not kept"),
+                    _ => hits += 1,
+                }
+            }
+        }
+        assert!(hits > 1000 && misses > 1000, "{hits} hits, {misses} misses");
+        // The same runs traced by a table that has no first hits, testing every sub-ray.
+        let mut bare = solver.transport();
+        bare.paths = None;
+        let fresh = BeamPaths::new(&bare, u64::MAX).unwrap();
+        let beams = layout.beams_per_cell_direction();
+        for slot in 0..layout.cells() {
+            for d in 0..layout.directions() {
+                let (a, b) = (
+                    kept.trace_run(&bare, slot, d),
+                    fresh.trace_run(&bare, slot, d),
+                );
+                for k in 0..beams {
+                    assert_eq!(a.get(k), b.get(k), "slot {slot}, direction {d}, beam {k}");
+                }
+            }
         }
     }
 

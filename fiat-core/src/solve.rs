@@ -652,7 +652,12 @@ impl Solver {
             && tr.facets.len() < HitPaths::MAX_TRIANGLES as usize;
         let hit_paths = (!first_flight && kept).then(|| {
             let sources = HitPaths::source_bytes(HitPaths::source_bound(&tr), options.directions);
-            let room = room.saturating_sub(BeamPaths::slot_bytes(&tr));
+            // The beam paths keep their slots and the cells' first hits, where those take
+            // at most an eighth of the room (a byte a sub-ray: with one sub-ray a beam, a
+            // twenty-fourth of the field).
+            let first = BeamPaths::first_hit_bytes(&tr);
+            let first = if first <= room / 8 { first } else { 0 };
+            let room = room.saturating_sub(BeamPaths::slot_bytes(&tr) + first);
             let limit = (HitPaths::expected_run_bytes(&tr) + sources).min(room);
             (sources, limit)
         });

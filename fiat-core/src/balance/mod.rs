@@ -845,9 +845,16 @@ impl Transport<'_> {
     pub fn trace_beam(&self, leaf: usize, beam: BeamAt, power: DVec3, out: &mut impl Outlet) {
         match self.paths {
             Some(paths) => paths.replay(self, leaf, beam, power, out),
-            None => self.trace_beam_rays(leaf, beam, power, out, |out, _, ray, t, tri, share| {
-                out.hit(self.beam_arrival(leaf, beam, ray, t, tri, share));
-            }),
+            None => self.trace_beam_rays(
+                leaf,
+                beam,
+                power,
+                out,
+                |_| None,
+                |out, _, ray, t, tri, share| {
+                    out.hit(self.beam_arrival(leaf, beam, ray, t, tri, share));
+                },
+            ),
         }
     }
 
@@ -904,7 +911,9 @@ impl Transport<'_> {
 
     /// The tracing of [`Self::trace_beam`]: each sub-ray that meets a triangle of the leaf
     /// goes to `hit` (with the sub-ray's number, the ray, its parameter, the triangle and the
-    /// sub-ray's share of `power`); the others propagate into `out`.
+    /// sub-ray's share of `power`); the others propagate into `out`. Where `known` gives a
+    /// sub-ray's outcome (`Some(None)`: it meets nothing; `Some(Some(triangle))`: that triangle
+    /// first, as `BeamIntersect` found it before), it is not tested again.
     #[inline]
     pub(crate) fn trace_beam_rays<O: Outlet>(
         &self,
@@ -912,6 +921,7 @@ impl Transport<'_> {
         beam: BeamAt,
         power: DVec3,
         out: &mut O,
+        known: impl Fn(usize) -> Option<Option<u32>>,
         mut hit: impl FnMut(&mut O, usize, &Ray, f32, u32, DVec3),
     ) {
         let k = self.config.beam_rays.max(1);
@@ -919,7 +929,18 @@ impl Transport<'_> {
         for sub in 0..k * k {
             let (ray, width) = self.beam_ray(leaf, beam, sub);
             out.tally().beams += 1;
-            match self.beam_intersect(leaf, &ray, 0.0, None) {
+            let met = match known(sub) {
+                Some(None) => None,
+                // The same test on the same ray gives the same parameter.
+                Some(Some(tri)) => {
+                    let t = self.facets[tri as usize]
+                        .triangle
+                        .intersect(&ray, 0.0, f32::INFINITY);
+                    Some((t.unwrap_or(0.0), tri))
+                }
+                None => self.beam_intersect(leaf, &ray, 0.0, None),
+            };
+            match met {
                 Some((t, tri)) => hit(out, sub, &ray, t, tri, share),
                 None => self.propagate_beam(leaf, &ray, beam.dir, share, beam.axis, width, out),
             }
