@@ -2,7 +2,8 @@
 //! alternative to `DistribLight` of the emission over the direction set (paper section 2).
 //!
 //! Owns two kernels: [`Transport::cast_sample`], the rays of an emitter's sample point,
-//! cosine distributed, each walked through the octree to the first triangle it meets (a pure
+//! cosine distributed, each followed to the first triangle it meets (in its own cell, then
+//! over the scene's hierarchy, in the cell that holds the point met; a pure
 //! function of the [`Sample`], so a strategy may cast many samples at once on its threads), and
 //! [`Transport::book_shots`], which hands their power over in the rays' order: an arrival of
 //! the emitter's own cell at the exact point, or one handed over for the cell it lies in (the
@@ -122,7 +123,8 @@ impl Transport<'_> {
     }
 
     /// One ray of [`Self::cast_sample`]: its first hit, within `leaf` (excluding the emitter
-    /// `tri`; from `fan` where there is one) or in the leaves it crosses.
+    /// `tri`; from `fan` where there is one), or beyond it over the scene's hierarchy, in the
+    /// leaf that holds the point met.
     fn cast_ray(
         &self,
         leaf: usize,
@@ -142,6 +144,52 @@ impl Transport<'_> {
                 patch: self.patch_of(leaf, hit, point),
             });
         }
+        // Beyond the sample's leaf, the first triangle over the scene's hierarchy instead of
+        // leaf by leaf (a walk that starts the ray again at each leaf's side can pass a
+        // triangle lying on that side, where rounding puts the point just past it).
+        let Some((t, hit)) = self.scene_intersect(&ray, eps, Some(tri)) else {
+            return Shot::Escaped;
+        };
+        let point = ray.at(t);
+        // The leaf the ray meets the triangle in, which must list it: the one behind the point
+        // where that does (a step back along the ray, where rounding put the point past a
+        // leaf's side that the triangle lies on: the light reflected there stays on its side),
+        // else the one that holds the point, else the one a step ahead (a triangle on a leaf's
+        // side that only the leaf beyond it lists, the point rounded to this side).
+        let step = 1e-5 * self.octree.leaf(leaf).side();
+        let behind = [
+            (point - ray.dir * step, -ray.dir),
+            (point, -ray.dir),
+            (point, ray.dir),
+            (point + ray.dir * step, ray.dir),
+        ]
+        .into_iter()
+        .map(|(p, side)| self.octree.locate(p, side))
+        .find(|&l| self.octree.leaf_holds(l, hit));
+        let arrival = |at: usize| Arrival {
+            triangle: hit,
+            dir: self.arrival_direction(ray.dir, hit),
+            point,
+            power,
+            patch: self.patch_of(at, hit, point),
+        };
+        match behind.map(|at| (at, self.layout.slot(at))) {
+            Some((at, _)) if at == leaf => Shot::Local(arrival(at)),
+            // Every leaf that lists a triangle holds light (`skip_empty` skips only leaves
+            // that list none).
+            Some((at, Some(slot))) => Shot::Remote {
+                leaf: at,
+                slot,
+                arrival: arrival(at),
+            },
+            // Rounding put the point in no leaf that lists the triangle: the leaves walked.
+            _ => self.walk_ray(leaf, ray, power),
+        }
+    }
+
+    /// The end of `ray`, from a point of `leaf` where it meets no triangle, walked through the
+    /// leaves it crosses: the first triangle of each, tested from where the ray enters it.
+    fn walk_ray(&self, leaf: usize, ray: Ray, power: DVec3) -> Shot {
         let mut from = leaf;
         let mut ray = ray;
         loop {
@@ -183,5 +231,137 @@ impl Transport<'_> {
             d = self.dirs.nearest(w + n * side.signum() * tilt);
         }
         d as u32
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{scenes, SolveOptions, Solver};
+
+    /// The first triangle `ray` meets past `eps` but `skip`, of all the scene's, tried one by
+    /// one: its parameter and number.
+    fn first_of_all(tr: &Transport<'_>, ray: &Ray, eps: f32, skip: u32) -> Option<(f32, u32)> {
+        (0..tr.facets.len() as u32)
+            .filter(|&t| t != skip)
+            .filter_map(|t| {
+                let f = &tr.facets[t as usize];
+                Some((f.triangle.intersect(ray, eps, f32::INFINITY)?, t))
+            })
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+    }
+
+    /// The Cornell box with a panel on the root cube's middle plane x, as the octree has it to
+    /// the bit: rounding in the test of a triangle against a box lists it in the leaves on one
+    /// side alone, so that rays from the other side meet it on the side of a leaf that does
+    /// not list it (a walk from leaf to leaf passed through it there).
+    fn box_with_panel(options: &SolveOptions) -> crate::Scene {
+        let mut scene = scenes::cornell_box();
+        scene.name = "cornell box + panel".into();
+        let solver = Solver::new(&scene, *options).unwrap();
+        let (tree, root) = (solver.octree(), solver.octree().root());
+        let x = tree.leaf(tree.locate(root.center(), Vec3::X)).bounds.min.x;
+        let at = |y: f32, z: f32| {
+            let f = |a: usize, t: f32| root.min[a] + t * (root.max[a] - root.min[a]);
+            Vec3::new(x, f(1, y), f(2, z))
+        };
+        for (a, b, c) in [
+            (at(0.3, 0.3), at(0.7, 0.3), at(0.7, 0.7)),
+            (at(0.3, 0.3), at(0.7, 0.7), at(0.3, 0.7)),
+        ] {
+            scene.triangles.push(crate::scene::SceneTriangle {
+                triangle: crate::geometry::Triangle::new(a, b, c),
+                material: 0,
+                normals: None,
+            });
+        }
+        scene
+    }
+
+    #[test]
+    fn shot_rays_meet_the_first_triangle_in_the_leaf_they_reach_it_from() {
+        // Deep and uneven: many leaves crossed, empty ones among them, walls on leaf sides.
+        let options = SolveOptions {
+            max_depth: 4,
+            max_objects: 2,
+            ..SolveOptions::default()
+        };
+        let panel_first = scenes::cornell_box().triangles.len() as u32;
+        let (mut remote, mut local, mut escaped, mut panel) = (0, 0, 0, 0);
+        for scene in [box_with_panel(&options), scenes::scene2()] {
+            let solver = Solver::new(&scene, options).unwrap();
+            let tr = solver.transport();
+            let size = tr.octree.root().max.x - tr.octree.root().min.x;
+            for leaf in 0..tr.octree.leaves().len() {
+                let bounds = tr.octree.leaf(leaf).bounds;
+                for &tri in tr.octree.leaf_triangles(leaf) {
+                    let f = &tr.facets[tri as usize];
+                    let Some(point) = f.triangle.clipped_centroid(&bounds) else {
+                        continue;
+                    };
+                    let sample = Sample {
+                        leaf,
+                        triangle: tri,
+                        point,
+                        power: DVec3::ONE,
+                        rays: 16,
+                        seed: u64::from(tri) * 7919 + leaf as u64,
+                    };
+                    let mut shots = Vec::new();
+                    tr.cast_sample(&sample, &mut shots);
+                    for (i, shot) in shots.iter().enumerate() {
+                        let (u, v) = jittered(i, 4, sample.seed);
+                        let ray = Ray::new(point, cosine_direction(f.normal, u, v));
+                        let first = first_of_all(&tr, &ray, 1e-5 * bounds.max.x.max(1.0), tri);
+                        // The first triangle of all, at its point, in a leaf that lists it and
+                        // holds the point; the leaf just behind the point where that lists it.
+                        let mut check = |at: usize, a: &Arrival| {
+                            panel += usize::from(
+                                scene.name == "cornell box + panel" && a.triangle >= panel_first,
+                            );
+                            let (t, hit) = first.expect("a triangle met");
+                            assert_eq!(a.triangle, hit, "{ray:?}");
+                            assert!((a.point - ray.at(t)).length() <= 1e-5 * size, "{ray:?}");
+                            assert!(tr.octree.leaf_holds(at, hit));
+                            let mut near = tr.octree.leaf(at).bounds;
+                            near.min -= Vec3::splat(1e-5 * size);
+                            near.max += Vec3::splat(1e-5 * size);
+                            assert!(near.contains(a.point), "{ray:?}: {at}");
+                            let step = 2e-5 * tr.octree.leaf(at).side();
+                            let behind = tr.octree.locate(a.point - ray.dir * step, -ray.dir);
+                            if tr.octree.leaf_holds(behind, hit) {
+                                assert_eq!(at, behind, "{ray:?}");
+                            }
+                            assert_eq!(a.patch, tr.patch_of(at, hit, a.point));
+                        };
+                        match *shot {
+                            Shot::Escaped => {
+                                assert_eq!(first, None, "{ray:?}");
+                                escaped += 1;
+                            }
+                            Shot::Local(a) => {
+                                check(leaf, &a);
+                                local += 1;
+                            }
+                            Shot::Remote {
+                                leaf: at,
+                                slot,
+                                arrival,
+                            } => {
+                                assert_ne!(at, leaf);
+                                assert_eq!(Some(slot), tr.layout.slot(at));
+                                check(at, &arrival);
+                                remote += 1;
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        assert!(panel > 100, "{panel} rays met the panel");
+        assert!(
+            remote > 1000 && local > 100 && escaped > 100,
+            "{remote} {local} {escaped}"
+        );
     }
 }
