@@ -96,8 +96,8 @@ pub struct DirectionSet {
     rotation: DMat3,
     /// Direction index of each HEALPix (ring scheme) pixel.
     index_of_pixel: Vec<u32>,
-    /// For each cell, the cells whose centres may be nearer than its own to a point inside it.
-    candidates: Vec<Vec<u16>>,
+    /// The directions that may be nearest to a point, by the cube-map cell it falls in.
+    nearest: NearestMap,
     /// Index of `-d_i` for each `i` (HEALPix centres are antipodally symmetric).
     antipodes: Vec<u32>,
 }
@@ -138,10 +138,10 @@ impl DirectionSet {
             dirs,
             rotation,
             index_of_pixel,
-            candidates: Vec::new(),
+            nearest: NearestMap::default(),
             antipodes: Vec::new(),
         };
-        set.candidates = set.build_candidates();
+        set.nearest = NearestMap::build(&set.dirs);
         set.antipodes = (0..count)
             .map(|i| set.nearest(-set.dirs[i]) as u32)
             .collect();
@@ -218,15 +218,14 @@ impl DirectionSet {
         self.index_of_pixel[vec2pix_ring(self.nside, local) as usize] as usize
     }
 
-    /// The direction nearest to `w` (largest dot product), in O(1): the cell containing `w`,
-    /// then the few cells whose centres can be nearer.
+    /// The direction nearest to `w` (largest dot product; of equal ones the first), in O(1):
+    /// among the few that can be nearest anywhere in the cube-map cell `w` falls in.
     #[must_use]
     pub fn nearest(&self, w: Vec3) -> usize {
         let w = w.normalize_or(Vec3::Z);
-        let home = self.cell_of(w);
-        let mut best = home;
-        let mut best_dot = self.dirs[home].dot(w);
-        for &c in &self.candidates[home] {
+        let mut best = 0;
+        let mut best_dot = f32::NEG_INFINITY;
+        for &c in self.nearest.candidates(w) {
             let d = self.dirs[c as usize].dot(w);
             if d > best_dot {
                 best_dot = d;
@@ -244,36 +243,114 @@ impl DirectionSet {
             .filter(move |(_, d)| face.is_entered_by(**d))
             .map(|(i, _)| i)
     }
+}
 
-    /// For every cell p: the cells q whose centre lies within twice p's radius of p's centre.
-    /// A point in p is at most radius(p) from c_p, so its nearest centre is within 2 radius(p).
-    fn build_candidates(&self) -> Vec<Vec<u16>> {
-        let n = self.dirs.len();
-        // Cell radius, measured on a HEALPix grid 8x finer in each direction (64 points a cell),
-        // widened by the fine cells' own radius bound and a 25% margin.
-        let fine = self.nside * 8;
-        let fine_count = 12 * (fine as u64) * (fine as u64);
-        let mut radius = vec![0.0f64; n];
-        for q in 0..fine_count {
-            let v = self.rotation * pix2vec_ring(fine, q);
-            let p = self.index_of_pixel
-                [vec2pix_ring(self.nside, self.rotation.transpose() * v) as usize]
-                as usize;
-            let ang = v.dot(self.dirs[p].as_dvec3()).clamp(-1.0, 1.0).acos();
-            radius[p] = radius[p].max(ang);
+/// The lookup of [`DirectionSet::nearest`]: the cube around the sphere, each face cut into
+/// `side x side` squares, and for each square the directions that can be the nearest to a
+/// point whose central projection falls in it, ascending. A point's square takes a division
+/// and a few comparisons and holds one to six candidates (2.2 on average for 192
+/// directions), where the search from the point's own HEALPix cell found that cell in f64
+/// (an `atan2` and a square root) and then tried every neighbour that could be nearer.
+#[derive(Clone, Debug, Default)]
+struct NearestMap {
+    side: usize,
+    /// Square `q`'s candidates are `list[starts[q]..starts[q + 1]]`.
+    starts: Vec<u32>,
+    list: Vec<u16>,
+}
+
+impl NearestMap {
+    /// The map for `dirs`, with squares of about half a direction's cell across: built from
+    /// a map of squares four times as large, whose candidates hold those of each of their
+    /// squares (a point of the small square is one of the large square's), so that each
+    /// square tries a few dozen directions instead of all.
+    fn build(dirs: &[Vec3]) -> NearestMap {
+        let coarse = ((dirs.len() as f64).sqrt() * 0.3).ceil() as usize;
+        let dirs: Vec<DVec3> = dirs.iter().map(|d| d.as_dvec3()).collect();
+        let all: Vec<u16> = (0..dirs.len() as u16).collect();
+        let large = Self::build_within(&dirs, coarse, |_, _, _| &all);
+        Self::build_within(&dirs, 4 * coarse, |face, i, j| {
+            large.square(face, i / 4, j / 4)
+        })
+    }
+
+    /// The map of `side x side` squares a face for `dirs`, the candidates of square `(face, i,
+    /// j)` taken from those `pool` gives it, which must hold every direction that can be the
+    /// nearest to a point of the square.
+    fn build_within<'p>(
+        dirs: &[DVec3],
+        side: usize,
+        pool: impl Fn(usize, usize, usize) -> &'p [u16],
+    ) -> NearestMap {
+        let mut starts = vec![0u32];
+        let mut list = Vec::new();
+        for face in 0..6 {
+            for j in 0..side {
+                for i in 0..side {
+                    let at = |a: f64, b: f64| {
+                        let u = -1.0 + 2.0 * (i as f64 + a) / side as f64;
+                        let v = -1.0 + 2.0 * (j as f64 + b) / side as f64;
+                        Self::point(face, u, v)
+                    };
+                    // A point of the square lies within `radius` of its centre `c` (the
+                    // farthest points of a spherical quadrilateral from one inside it are
+                    // corners), and its nearest direction within `radius + near` of it, where
+                    // `near` is the angle from `c` to the direction nearest `c`. So that
+                    // direction lies within `near + 2 radius` of `c`; the margin covers the f32
+                    // rounding of the directions and of the dot products compared.
+                    let c = at(0.5, 0.5);
+                    let radius = [(0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)]
+                        .iter()
+                        .map(|&(a, b)| c.dot(at(a, b)).clamp(-1.0, 1.0).acos())
+                        .fold(0.0, f64::max);
+                    let pool = pool(face, i, j);
+                    let near = pool
+                        .iter()
+                        .map(|&q| dirs[q as usize].dot(c))
+                        .fold(-1.0, f64::max)
+                        .clamp(-1.0, 1.0)
+                        .acos();
+                    let reach = (near + 2.0 * radius + 1e-3).min(PI).cos();
+                    list.extend(pool.iter().filter(|&&q| dirs[q as usize].dot(c) >= reach));
+                    starts.push(list.len() as u32);
+                }
+            }
         }
-        let fine_radius = 2.0 * (4.0 * PI / fine_count as f64).sqrt();
-        (0..n)
-            .map(|p| {
-                let reach = 2.0 * (radius[p] + fine_radius) * 1.25;
-                let cp = self.dirs[p].as_dvec3();
-                (0..n)
-                    .filter(|&q| q != p)
-                    .filter(|&q| cp.dot(self.dirs[q].as_dvec3()).clamp(-1.0, 1.0).acos() <= reach)
-                    .map(|q| q as u16)
-                    .collect()
-            })
-            .collect()
+        NearestMap { side, starts, list }
+    }
+
+    /// The unit vector whose central projection is `(u, v)` on cube face `face` (its axis
+    /// `face / 2`, at `+1` for odd faces, `-1` for even ones).
+    fn point(face: usize, u: f64, v: f64) -> DVec3 {
+        let a = face / 2;
+        let mut p = DVec3::ZERO;
+        p[a] = if face % 2 == 1 { 1.0 } else { -1.0 };
+        p[(a + 1) % 3] = u;
+        p[(a + 2) % 3] = v;
+        p.normalize()
+    }
+
+    /// The candidates of square `(i, j)` of `face`.
+    fn square(&self, face: usize, i: usize, j: usize) -> &[u16] {
+        let q = (face * self.side + j) * self.side + i;
+        &self.list[self.starts[q] as usize..self.starts[q + 1] as usize]
+    }
+
+    /// The candidates of the square that `w` (non-zero) falls in.
+    #[inline]
+    fn candidates(&self, w: Vec3) -> &[u16] {
+        let m = w.abs();
+        let a = if m.x >= m.y && m.x >= m.z {
+            0
+        } else if m.y >= m.z {
+            1
+        } else {
+            2
+        };
+        let face = 2 * a + usize::from(w[a] > 0.0);
+        let n = self.side as f32;
+        let cell = |x: f32| (((x / m[a] + 1.0) * 0.5 * n) as usize).min(self.side - 1);
+        self.square(face, cell(w[(a + 1) % 3]), cell(w[(a + 2) % 3]))
     }
 }
 
@@ -462,6 +539,39 @@ mod tests {
                     "D = {d}: {w} nearest {brute}, got {fast}"
                 );
             }
+        }
+    }
+
+    #[test]
+    fn nearest_agrees_with_brute_force_on_the_squares_sides() {
+        // Points on and beside the sides of the lookup's squares, its cube's edges and
+        // corners among them: where a point's square is decided by rounding.
+        for &d in &SUPPORTED_DIRECTIONS {
+            let set = DirectionSet::new(d).unwrap();
+            let side = set.nearest.side;
+            let mut tried = 0;
+            for face in 0..6 {
+                for k in 0..=side {
+                    for m in 0..=side {
+                        for (du, dv) in [(0.0, 0.0), (1e-6, -1e-6), (-1e-6, 1e-6), (0.3, 0.0)] {
+                            let u = -1.0 + 2.0 * (k as f64 + du) / side as f64;
+                            let v = -1.0 + 2.0 * (m as f64 + dv) / side as f64;
+                            if u.abs() > 1.0 || v.abs() > 1.0 {
+                                continue;
+                            }
+                            let w = NearestMap::point(face, u, v).as_vec3();
+                            let best = (0..d).map(|i| set.get(i).dot(w)).fold(-2.0, f32::max);
+                            let fast = set.nearest(w);
+                            assert!(
+                                set.get(fast).dot(w) >= best - 1e-6,
+                                "D = {d}: {w} nearest dot {best}, got {fast}"
+                            );
+                            tried += 1;
+                        }
+                    }
+                }
+            }
+            assert!(tried > 6 * side * side, "D = {d}: {tried}");
         }
     }
 
