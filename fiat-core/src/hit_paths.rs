@@ -25,6 +25,7 @@ use crate::budget::Tally;
 use crate::geometry::Ray;
 use crate::packed::Packed;
 use crate::paths::FirstHits;
+use crate::targets::{narrow, narrow_targets, send_narrow, send_shares, ESCAPE};
 use glam::{DVec3, Vec3};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::OnceLock;
@@ -33,10 +34,8 @@ use std::sync::OnceLock;
 /// the ray parameter `t` at which the direction's ray from the source meets it (where that
 /// gives the point met to the bit), or else [`HIT`] plus the triangle, then the bits of the
 /// point; its patch code is not kept, being a function of the cell, the triangle and the point
-/// ([`Transport::intra_patch`]). Otherwise the targets its power is split over (a beam index,
-/// below [`HIT_AT`], or [`ESCAPE`]), each but the last followed by its share's f32 bits: the
-/// last takes what the others leave, so that the shares sum to the power exactly.
-const ESCAPE: u32 = crate::paths::ESCAPE;
+/// ([`Transport::intra_patch`]). Otherwise the targets its power is split over
+/// ([`crate::targets`]: wide, each below [`HIT_AT`], or narrow, whose first word is too).
 const HIT_AT: u32 = 1 << 31;
 const HIT: u32 = 3 << 30;
 
@@ -48,101 +47,6 @@ fn hit_code(word: u32) -> Option<(u32, u32)> {
         w if w >= HIT => Some((HIT, w - HIT)),
         w if w >= HIT_AT => Some((HIT_AT, w - HIT_AT)),
         _ => None,
-    }
-}
-
-/// The narrow form of a direction's targets, used where every direction's beams number fewer
-/// than this ([`narrow`]): each target is its index among the direction's beams (or this code
-/// for [`ESCAPE`]) in 16 bits, two to a word (the first in the low half; an odd count's last
-/// high half 0), followed by the shares of all but the last. The first word is then below
-/// [`HIT_AT`], as a wide target's is, and `n` targets take `ceil(n / 2) + n - 1` words, so a
-/// path's length gives its count ([`narrow_count`]). Scene 1's footprints cover one to four
-/// sexels: two targets take two words instead of three, four five instead of seven.
-const NARROW_ESCAPE: u32 = 0x7fff;
-
-/// The beams of each direction of `tr` where its targets are kept narrow (fewer than
-/// [`NARROW_ESCAPE`]), direction `i`'s from `i` times as many; `None` where they are not.
-#[inline]
-fn narrow(tr: &Transport<'_>) -> Option<usize> {
-    let per = tr.layout.cells() * tr.layout.beams_per_cell_direction();
-    (per < NARROW_ESCAPE as usize).then_some(per)
-}
-
-/// Targets of a narrow path of `len` words (the inverse of `ceil(n / 2) + n - 1`).
-#[inline]
-fn narrow_count(len: usize) -> usize {
-    (2 * len).div_ceil(3)
-}
-
-/// Rewrites the wide targets of `words[start..]` (each target's word, then its share's, but
-/// the last's) in the narrow form, whose first beam is `base`: the narrow words are built after
-/// the wide ones, then moved over them (no buffer of its own).
-fn narrow_targets(words: &mut Vec<u32>, start: usize, base: usize) {
-    let end = words.len();
-    let n = (end - start).div_ceil(2);
-    let code = |w: u32| {
-        if w == ESCAPE {
-            NARROW_ESCAPE
-        } else {
-            let c = w as usize - base;
-            debug_assert!(c < NARROW_ESCAPE as usize, "a target outside its direction");
-            c as u32
-        }
-    };
-    for j in (0..n).step_by(2) {
-        let low = code(words[start + 2 * j]);
-        let high = if j + 1 < n {
-            code(words[start + 2 * j + 2])
-        } else {
-            0
-        };
-        words.push(low | high << 16);
-    }
-    for j in 0..n - 1 {
-        words.push(words[start + 2 * j + 1]);
-    }
-    words.copy_within(end.., start);
-    words.truncate(start + words.len() - end);
-}
-
-/// [`crate::paths::send_shares`] of a narrow path of a direction whose first beam is `base`:
-/// the same targets and shares, sent in the same order with the same sums, so the light is
-/// the wide form's.
-#[inline]
-fn send_narrow(tr: &Transport<'_>, base: usize, path: &[u32], power: DVec3, out: &mut impl Outlet) {
-    // A target's slot is its index among the direction's beams over a cell's: one division,
-    // where `slot_of_beam` of the field's index takes two.
-    let per_cell = tr.layout.beams_per_cell_direction();
-    if let [only] = *path {
-        // One target (the high half 0), which takes the whole power: the most common path.
-        let c = only & 0xffff;
-        if c == NARROW_ESCAPE {
-            out.escape(power);
-        } else {
-            let c = c as usize;
-            out.deposit(c / per_cell, base + c, power);
-        }
-        return;
-    }
-    let n = narrow_count(path.len());
-    let k = n.div_ceil(2);
-    let mut left = 1.0f64;
-    for j in 0..n {
-        let c = (path[j >> 1] >> ((j & 1) << 4)) & 0xffff;
-        let w = if j + 1 < n {
-            let w = f64::from(f32::from_bits(path[k + j]));
-            left -= w;
-            w
-        } else {
-            left
-        };
-        if c == NARROW_ESCAPE {
-            out.escape(power * w);
-        } else {
-            let c = c as usize;
-            debug_assert_eq!(c / per_cell, tr.layout.slot_of_beam(base + c));
-            out.deposit(c / per_cell, base + c, power * w);
-        }
     }
 }
 
@@ -820,8 +724,8 @@ fn send_path(
         return;
     }
     match at.1 {
-        Some(per) => send_narrow(tr, i * per, path, power, out),
-        None => crate::paths::send_shares(tr, path, power, 1.0, out),
+        Some(per) => send_narrow(tr, i * per, path, power, 1.0, out),
+        None => send_shares(tr, path, power, 1.0, out),
     }
 }
 
@@ -881,70 +785,6 @@ mod tests {
             ..SolveOptions::default()
         };
         Solver::new(scene, options).unwrap()
-    }
-
-    #[test]
-    fn narrow_targets_send_what_wide_targets_send_to_the_bit() {
-        // Lists of 1 to 9 targets of a direction (beams of it anywhere in its range, and
-        // escapes), with shares that do not sum to one: the narrow words are as many as
-        // `narrow_count` inverts, and they send every target the same power, in order.
-        let scene = scenes::cornell_box();
-        let solver = solver(&scene);
-        let tr = solver.transport();
-        let per = narrow(&tr).expect("the test scene's targets are narrow");
-        assert_eq!(per, tr.layout.len() / tr.dirs.len());
-        let mut seed = 0x2545_f491_4f6c_dd1du64;
-        let mut next = |m: usize| {
-            seed ^= seed << 13;
-            seed ^= seed >> 7;
-            seed ^= seed << 17;
-            (seed % m as u64) as usize
-        };
-        let power = DVec3::new(0.3, 1.7, 2.9);
-        for case in 0..400 {
-            let narrow_base = next(tr.dirs.len()) * per;
-            let n: usize = 1 + case % 9;
-            let mut wide = Vec::new();
-            for j in 0..n {
-                let to = if next(5) == 0 {
-                    ESCAPE
-                } else {
-                    // The direction's first and last beams too.
-                    let c = match next(8) {
-                        0 => 0,
-                        1 => per - 1,
-                        _ => next(per),
-                    };
-                    (narrow_base + c) as u32
-                };
-                wide.push(to);
-                if j + 1 < n {
-                    wide.push((0.01 + next(1000) as f32 * 1e-4).to_bits());
-                }
-            }
-            let mut words = vec![7, 8];
-            words.extend_from_slice(&wide);
-            narrow_targets(&mut words, 2, narrow_base);
-            assert_eq!(&words[..2], &[7, 8], "the words before the path");
-            let path = &words[2..];
-            assert_eq!(path.len(), n.div_ceil(2) + n - 1);
-            assert_eq!(narrow_count(path.len()), n);
-            assert!(path[0] < HIT_AT, "a narrow path reads as no hit");
-            let send = |narrow_form: bool| {
-                let mut log = Log::default();
-                let mut out = LogOutlet {
-                    log: &mut log,
-                    tally: Tally::default(),
-                };
-                if narrow_form {
-                    send_narrow(&tr, narrow_base, path, power, &mut out);
-                } else {
-                    crate::paths::send_shares(&tr, &wide, power, 1.0, &mut out);
-                }
-                log
-            };
-            assert_eq!(send(true), send(false), "case {case}: {n} targets");
-        }
     }
 
     #[test]

@@ -31,6 +31,7 @@
 mod setters;
 
 mod packed;
+mod targets;
 
 pub mod bake;
 pub mod balance;

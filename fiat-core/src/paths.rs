@@ -7,17 +7,19 @@
 //! shares, or the share that leaves the root cube. A run (the beams of one cell and direction)
 //! is traced the first time one of its beams is balanced, by the tracing kernel itself
 //! (`Transport::trace_beam_rays` into a recording [`Outlet`]), so there is one kernel and
-//! this is its memo; runs never lit are never traced. It also keeps, per cell, what each
-//! sub-ray of its beams meets first (`FirstHits`, one byte a sub-ray), which the search for
-//! the cell's sources finds anyway ([`crate::hit_paths`]): tracing a run then tests no
-//! triangle, and neither does tracing a beam again where the limit left its run unstored.
-//! Written only through `OnceLock`s, so any strategy's threads may fill it while they
-//! balance; knows nothing of schedules.
+//! this is its memo; runs never lit are never traced. A beam's targets are kept in the narrow
+//! form where the field allows (16 bits a target, as the hit paths keep theirs). It also
+//! keeps, per cell, what each sub-ray of its beams meets first (`FirstHits`, one byte a
+//! sub-ray), which the search for the cell's sources finds anyway ([`crate::hit_paths`]):
+//! tracing a run then tests no triangle, and neither does tracing a beam again where the
+//! limit left its run unstored. Written only through `OnceLock`s, so any strategy's threads
+//! may fill it while they balance; knows nothing of schedules.
 
 use crate::balance::{Arrival, BeamAt, Outlet, Transport};
 use crate::budget::Tally;
 use crate::geometry::Ray;
 use crate::packed::Packed;
+use crate::targets::{narrow, narrow_targets, send_narrow, send_shares, ESCAPE};
 use glam::DVec3;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::OnceLock;
@@ -25,17 +27,17 @@ use std::sync::OnceLock;
 /// A step of a beam's path as traced: a deposit (`a` the beam index, `b` the share's f32
 /// bits), an escape (`a` = [`ESCAPE`], `b` the share), or a hit (`a` = [`HIT`] + the sub-ray's
 /// number, `b` the triangle; where the sub-ray meets it is computed again, the same float
-/// operations giving the same point). Kept as words, hits first, each step two words but the
-/// last of a beam that is not a hit: its share is what the others leave ([`encode`]).
+/// operations giving the same point). Kept as words, hits first, two words each, then the
+/// deposits and escapes as targets ([`crate::targets`]: narrow where the field allows, else
+/// wide), the last's share what the others leave ([`encode`]).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 struct Step {
     a: u32,
     b: u32,
 }
 
-/// The target word of power that leaves the root cube.
-pub(crate) const ESCAPE: u32 = u32::MAX;
-/// The first hit code: sub-ray numbers run below 16 x 16.
+/// The first hit code: sub-ray numbers run below 16 x 16 (a narrow path's words lie below
+/// `2^31`, a wide one's targets below it or at [`ESCAPE`]).
 const HIT: u32 = u32::MAX - 1 - 256;
 
 impl Step {
@@ -84,8 +86,9 @@ impl Outlet for Recorder<'_> {
 
 /// Bytes per beam the estimate of [`BeamPaths::estimate_bytes`] assumes: the start index and
 /// three steps (the built-in scenes at default settings take 2.1 to 2.5: a hit takes one, a
-/// footprint one per sexel it covers). An upper guess: a start now takes two bytes where a
-/// run's words fit 16 bits, and a beam's last share none.
+/// footprint one per sexel it covers). An upper guess: a start now takes one or two bytes
+/// where a run's words fit 8 or 16 bits, a beam's last share none, a narrow target two, and a
+/// sub-ray's first hit one (scene 2a: 15 bytes a traced beam in all).
 const ESTIMATE_PER_BEAM: u64 = 4 + 3 * 8;
 
 /// Appends the words of a beam's `steps` (hits first) to `words`: two a step, but one for the
@@ -292,12 +295,15 @@ impl BeamPaths {
 
     /// Records the path of `beam` of `leaf` onto `words` ([`encode`]; `steps` is scratch; `tr`
     /// must have no paths of its own, or must be tracing them); `first` are the cell's first
-    /// hits, where kept.
+    /// hits, where kept; its targets narrow where `narrow` is the transport's [`narrow`] (a
+    /// path to store), wide where it is `None` (a path sent at once: narrowing would cost more
+    /// than it saves).
     fn trace_path(
         tr: &Transport<'_>,
         leaf: usize,
         beam: BeamAt,
         first: Option<&FirstHits>,
+        narrow: Option<usize>,
         steps: &mut Vec<Step>,
         words: &mut Vec<u32>,
     ) {
@@ -325,7 +331,14 @@ impl BeamPaths {
         // carries a share, and replay gives it what the others leave, so the shares sum to
         // the beam exactly.
         steps.sort_by_key(|s| !s.is_hit());
+        let start = words.len();
         encode(steps, words);
+        let targets = start + 2 * steps.iter().filter(|s| s.is_hit()).count();
+        if let Some(per) = narrow {
+            if words.len() > targets {
+                narrow_targets(words, targets, beam.dir * per);
+            }
+        }
     }
 
     /// Traces the beams of `slot`'s cell in direction `d`.
@@ -345,7 +358,7 @@ impl BeamPaths {
                 sexel: k % nn,
             };
             let first = self.first_hits[slot].get();
-            Self::trace_path(tr, leaf, beam, first, &mut steps, &mut words);
+            Self::trace_path(tr, leaf, beam, first, narrow(tr), &mut steps, &mut words);
         }
         starts.push(words.len());
         Packed::pack(&starts, &words)
@@ -379,16 +392,16 @@ impl BeamPaths {
         Some(stored)
     }
 
-    /// Calls `f` with the steps of `beam` of `leaf`: from its stored run, or, where the limit
-    /// leaves no room for the run, traced for this call alone (the same steps: the light never
-    /// depends on the limit).
+    /// Calls `f` with the steps of `beam` of `leaf` and the [`narrow`] form its targets are in:
+    /// from its stored run, or, where the limit leaves no room for the run, traced for this call
+    /// alone, its targets wide (the same steps: the light never depends on the limit).
     #[inline]
     fn with_path<R>(
         &self,
         tr: &Transport<'_>,
         leaf: usize,
         beam: BeamAt,
-        f: impl FnOnce(&[u32]) -> R,
+        f: impl FnOnce(&[u32], Option<usize>) -> R,
     ) -> R {
         // Beams are balanced only in cells that hold light: every such leaf has a slot.
         let slot = tr
@@ -399,7 +412,7 @@ impl BeamPaths {
         match self.stored_run(tr, slot, beam.dir) {
             Some(run) => {
                 let k = tr.layout.beams_per_cell_direction() / 3;
-                f(run.get(beam.axis * k + beam.sexel))
+                f(run.get(beam.axis * k + beam.sexel), narrow(tr))
             }
             None => SPARE.with(|spare| match spare.try_borrow_mut() {
                 // The thread's reused buffers: a run beyond the limit costs its tracing, not an
@@ -407,14 +420,14 @@ impl BeamPaths {
                 Ok(mut spare) => {
                     let Spare { steps, words } = &mut *spare;
                     words.clear();
-                    Self::trace_path(tr, leaf, beam, first, steps, words);
-                    f(words)
+                    Self::trace_path(tr, leaf, beam, first, None, steps, words);
+                    f(words, None)
                 }
                 // Called again from inside `f`: buffers of its own.
                 Err(_) => {
                     let mut words = Vec::new();
-                    Self::trace_path(tr, leaf, beam, first, &mut Vec::new(), &mut words);
-                    f(&words)
+                    Self::trace_path(tr, leaf, beam, first, None, &mut Vec::new(), &mut words);
+                    f(&words, None)
                 }
             }),
         }
@@ -441,7 +454,7 @@ impl BeamPaths {
         beam: BeamAt,
         mut f: impl FnMut(&Ray, f32, f32, u32),
     ) {
-        self.with_path(tr, leaf, beam, |path| {
+        self.with_path(tr, leaf, beam, |path, _| {
             for s in path.chunks_exact(2) {
                 if !is_hit(s[0]) {
                     break;
@@ -474,18 +487,19 @@ impl BeamPaths {
         power: DVec3,
         out: &mut impl Outlet,
     ) {
-        self.with_path(tr, leaf, beam, |path| {
-            Self::send(tr, leaf, beam, path, power, out);
+        self.with_path(tr, leaf, beam, |path, narrow| {
+            Self::send(tr, leaf, beam, path, narrow, power, out);
         });
     }
 
-    /// [`Self::replay`] of one beam's steps.
+    /// [`Self::replay`] of one beam's steps, its targets in the `narrow` form given.
     #[inline]
     fn send(
         tr: &Transport<'_>,
         leaf: usize,
         beam: BeamAt,
         path: &[u32],
+        narrow: Option<usize>,
         power: DVec3,
         out: &mut impl Outlet,
     ) {
@@ -503,53 +517,26 @@ impl BeamPaths {
             left -= sub_share;
             i += 2;
         }
-        send_shares(tr, &path[i..], power, left, out);
-    }
-}
-
-/// Sends `power` split over the targets in `words`: each a beam index or [`ESCAPE`], each but
-/// the last followed by its share's f32 bits, the last taking what the others leave of `left`,
-/// so that the shares sum to `left` exactly. The one replay of a split footprint, for the beams'
-/// paths and the hit paths' runs ([`crate::hit_paths`]).
-#[inline]
-pub(crate) fn send_shares(
-    tr: &Transport<'_>,
-    words: &[u32],
-    power: DVec3,
-    mut left: f64,
-    out: &mut impl Outlet,
-) {
-    let mut send = |to: u32, w: f64| {
-        if to == ESCAPE {
-            out.escape(power * w);
-        } else {
-            let to = to as usize;
-            out.deposit(tr.layout.slot_of_beam(to), to, power * w);
+        match narrow {
+            Some(per) => send_narrow(tr, beam.dir * per, &path[i..], power, left, out),
+            None => send_shares(tr, &path[i..], power, left, out),
         }
-    };
-    let mut rest = words.chunks_exact(2);
-    for s in &mut rest {
-        let w = f64::from(f32::from_bits(s[1]));
-        left -= w;
-        send(s[0], w);
-    }
-    if let [last] = *rest.remainder() {
-        send(last, left);
     }
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::{scenes, SolveOptions, Solver};
 
-    /// An outlet that keeps every write, to compare the traced and the replayed beam.
+    /// An outlet that keeps every write, to compare the traced and the replayed beam (and
+    /// the two forms of targets, [`crate::targets`]).
     #[derive(Default)]
-    struct Log {
-        tally: Tally,
-        deposits: Vec<(usize, usize, DVec3)>,
-        escapes: Vec<DVec3>,
-        hits: Vec<Arrival>,
+    pub(crate) struct Log {
+        pub(crate) tally: Tally,
+        pub(crate) deposits: Vec<(usize, usize, DVec3)>,
+        pub(crate) escapes: Vec<DVec3>,
+        pub(crate) hits: Vec<Arrival>,
     }
 
     impl Outlet for Log {
