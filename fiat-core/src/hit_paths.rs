@@ -319,8 +319,9 @@ impl HitPaths {
     pub(crate) fn cell(&self, tr: &Transport<'_>, leaf: usize) -> Option<&CellSources> {
         let slot = tr.layout.slot(leaf)?;
         Some(self.cells[slot].get_or_init(|| {
-            let (c, first) = Self::find_sources(tr, leaf);
-            if let Some(paths) = tr.paths {
+            let keep = tr.paths.filter(|p| p.has_room_for_first_hits(tr));
+            let (c, first) = Self::find_sources(tr, leaf, keep.is_some());
+            if let (Some(paths), Some(first)) = (keep, first) {
                 paths.keep_first_hits(slot, first);
             }
             self.bytes.fetch_add(c.bytes(), Ordering::Relaxed);
@@ -332,11 +333,15 @@ impl HitPaths {
 
     /// The sources of `leaf`: every patch that a beam of the leaf meets (on an ungrouped
     /// facet), at the mean of those beams' points, and the intra-cell points of every
-    /// ungrouped triangle side; with what each sub-ray of the cell's beams met, which the beam
-    /// paths keep ([`FirstHits`]).
-    fn find_sources(tr: &Transport<'_>, leaf: usize) -> (CellSources, FirstHits) {
+    /// ungrouped triangle side; with what each sub-ray of the cell's beams met, where `first`
+    /// asks for it, which the beam paths keep ([`FirstHits`]).
+    fn find_sources(
+        tr: &Transport<'_>,
+        leaf: usize,
+        first: bool,
+    ) -> (CellSources, Option<FirstHits>) {
         let mut found: std::collections::BTreeMap<u64, (DVec3, u32)> = Default::default();
-        let mut first = FirstHits::new(tr);
+        let mut first = first.then(|| FirstHits::new(tr));
         let nn = tr.layout.sexels() * tr.layout.sexels();
         for dir in 0..tr.layout.directions() {
             for k in 0..3 * nn {
@@ -349,12 +354,14 @@ impl HitPaths {
                 // beam paths would, without their propagation of the misses).
                 for (sub, (ray, _)) in tr.beam_rays(leaf, beam).enumerate() {
                     let met = tr.beam_intersect(leaf, &ray, 0.0, None);
-                    first.set(
-                        tr,
-                        leaf,
-                        FirstHits::sub_ray(tr, dir, k, sub),
-                        met.map(|m| m.1),
-                    );
+                    if let Some(first) = &mut first {
+                        first.set(
+                            tr,
+                            leaf,
+                            FirstHits::sub_ray(tr, dir, k, sub),
+                            met.map(|m| m.1),
+                        );
+                    }
                     let Some((t, tri)) = met else {
                         continue;
                     };

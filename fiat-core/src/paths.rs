@@ -235,6 +235,13 @@ impl BeamPaths {
         }
     }
 
+    /// Whether the limit leaves room for one more cell's first hits for `tr` now: else they
+    /// are not made at all (with many sub-rays a beam they can outweigh the field).
+    pub(crate) fn has_room_for_first_hits(&self, tr: &Transport<'_>) -> bool {
+        let bytes = FirstHits::bytes_for(tr);
+        self.bytes.load(Ordering::Relaxed) + bytes <= self.limit_bytes.load(Ordering::Relaxed)
+    }
+
     /// Keeps `hits`, the first hits of `slot`'s cell, where the limit leaves room for them
     /// (counted with the runs); without them its beams are tested as before, with the same
     /// outcome.
