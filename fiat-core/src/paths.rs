@@ -357,6 +357,7 @@ impl BeamPaths {
         let mut starts = Vec::with_capacity(per_direction + 1);
         let mut words = Vec::with_capacity(per_direction * 5);
         let mut steps = Vec::new();
+        let (first, narrow) = (self.first_hits[slot].get(), narrow(tr));
         for k in 0..per_direction {
             starts.push(words.len());
             let beam = BeamAt {
@@ -364,8 +365,7 @@ impl BeamPaths {
                 axis: k / nn,
                 sexel: k % nn,
             };
-            let first = self.first_hits[slot].get();
-            Self::trace_path(tr, leaf, beam, first, narrow(tr), &mut steps, &mut words);
+            Self::trace_path(tr, leaf, beam, first, narrow, &mut steps, &mut words);
         }
         starts.push(words.len());
         Packed::pack(&starts, &words)
@@ -467,19 +467,9 @@ impl BeamPaths {
                     break;
                 }
                 let (ray, width) = tr.beam_ray(leaf, beam, (s[0] - HIT) as usize);
-                f(&ray, width, Self::hit_t(tr, &ray, s[1]), s[1]);
+                f(&ray, width, tr.hit_t(&ray, s[1]), s[1]);
             }
         });
-    }
-
-    /// Where `ray` meets triangle `tri`: what `BeamIntersect` found when the path was traced
-    /// (the same test on the same ray).
-    #[inline]
-    fn hit_t(tr: &Transport<'_>, ray: &Ray, tri: u32) -> f32 {
-        tr.facets[tri as usize]
-            .triangle
-            .intersect(ray, 0.0, f32::INFINITY)
-            .unwrap_or(0.0)
     }
 
     /// Sends beam `beam` of `leaf`, of power `power`, where the table says it goes: what
@@ -519,7 +509,7 @@ impl BeamPaths {
         while i + 1 < path.len() && is_hit(path[i]) {
             let (ray, _) = tr.beam_ray(leaf, beam, (path[i] - HIT) as usize);
             let tri = path[i + 1];
-            let t = Self::hit_t(tr, &ray, tri);
+            let t = tr.hit_t(&ray, tri);
             out.hit(tr.beam_arrival(leaf, beam, &ray, t, tri, share));
             left -= sub_share;
             i += 2;

@@ -409,6 +409,17 @@ impl Transport<'_> {
         best
     }
 
+    /// Where `ray` meets triangle `tri`, which `BeamIntersect` found it meets first: the same
+    /// watertight test on the same ray gives the same parameter, for a path recorded without it.
+    #[inline]
+    #[must_use]
+    pub(crate) fn hit_t(&self, ray: &Ray, tri: u32) -> f32 {
+        self.facets[tri as usize]
+            .triangle
+            .intersect(ray, 0.0, f32::INFINITY)
+            .unwrap_or(0.0)
+    }
+
     /// The test of triangle `tri` against `ray` with parameter in `(t_min, t_max]`, skipping
     /// `exclude`: a plane pre-test, then the watertight test.
     #[inline(always)]
@@ -932,12 +943,7 @@ impl Transport<'_> {
             let met = match known(sub) {
                 Some(None) => None,
                 // The same test on the same ray gives the same parameter.
-                Some(Some(tri)) => {
-                    let t = self.facets[tri as usize]
-                        .triangle
-                        .intersect(&ray, 0.0, f32::INFINITY);
-                    Some((t.unwrap_or(0.0), tri))
-                }
+                Some(Some(tri)) => Some((self.hit_t(&ray, tri), tri)),
                 None => self.beam_intersect(leaf, &ray, 0.0, None),
             };
             match met {
