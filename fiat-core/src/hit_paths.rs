@@ -353,7 +353,7 @@ impl HitPaths {
                 // The beam's hits alone (what `BeamIntersect` finds for each sub-ray, as the
                 // beam paths would, without their propagation of the misses).
                 for (sub, (ray, _)) in tr.beam_rays(leaf, beam).enumerate() {
-                    let met = tr.beam_intersect(leaf, &ray, 0.0, None);
+                    let met = tr.beam_intersect(leaf, &ray, tr.entering(leaf), None);
                     if let Some(first) = &mut first {
                         first.set(
                             tr,

@@ -475,16 +475,16 @@ fn march(
             }
         }
         let r = Ray::new(origin, ray.dir);
-        if let Some((t, tri)) = tr.beam_intersect(leaf, &r, 0.0, skip) {
+        if let Some((t, tri)) = tr.beam_intersect(leaf, &r, tr.entering(leaf), skip) {
             return Some((t_base + t, leaf, tri));
         }
     }
 }
 
-/// The leaf that lists `tri` and holds `point`, where a ray travelling along `dir` meets the
-/// triangle: `hint` if it does, else the leaf behind the point (the one the ray comes from, on
-/// a leaf's side), else the one ahead. `None` where rounding puts the point in no leaf that
-/// lists the triangle.
+/// The leaf that lists `tri` where a ray travelling along `dir` meets the triangle at
+/// `point`: `hint` if it holds the point and lists the triangle, else
+/// [`Transport::leaf_meeting`], a step of the point's leaf's [`Transport::side_tolerance`]
+/// either way. `None` where rounding puts the point in no leaf that lists the triangle.
 fn hit_leaf(
     tr: &Transport<'_>,
     point: Vec3,
@@ -494,8 +494,10 @@ fn hit_leaf(
 ) -> Option<usize> {
     let holds = |l: usize| tr.octree.leaf_holds(l, tri);
     hint.filter(|&l| tr.octree.leaf(l).bounds.contains(point) && holds(l))
-        .or_else(|| Some(tr.octree.locate(point, -dir)).filter(|&l| holds(l)))
-        .or_else(|| Some(tr.octree.locate(point, dir)).filter(|&l| holds(l)))
+        .or_else(|| {
+            let step = tr.side_tolerance(tr.octree.locate(point, -dir));
+            tr.leaf_meeting(point, dir, tri, step)
+        })
 }
 
 /// The first triangle `ray` meets from its origin in `leaf` (on triangle `skip`, which it

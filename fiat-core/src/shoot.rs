@@ -151,21 +151,8 @@ impl Transport<'_> {
             return Shot::Escaped;
         };
         let point = ray.at(t);
-        // The leaf the ray meets the triangle in, which must list it: the one behind the point
-        // where that does (a step back along the ray, where rounding put the point past a
-        // leaf's side that the triangle lies on: the light reflected there stays on its side),
-        // else the one that holds the point, else the one a step ahead (a triangle on a leaf's
-        // side that only the leaf beyond it lists, the point rounded to this side).
-        let step = 1e-5 * self.octree.leaf(leaf).side();
-        let behind = [
-            (point - ray.dir * step, -ray.dir),
-            (point, -ray.dir),
-            (point, ray.dir),
-            (point + ray.dir * step, ray.dir),
-        ]
-        .into_iter()
-        .map(|(p, side)| self.octree.locate(p, side))
-        .find(|&l| self.octree.leaf_holds(l, hit));
+        // The leaf the ray meets the triangle in, which must list it.
+        let behind = self.leaf_meeting(point, ray.dir, hit, self.side_tolerance(leaf));
         let arrival = |at: usize| Arrival {
             triangle: hit,
             dir: self.arrival_direction(ray.dir, hit),
@@ -197,7 +184,8 @@ impl Transport<'_> {
                 return Shot::Escaped;
             };
             ray = Ray::new(e.point, ray.dir);
-            if let Some((t, hit)) = self.beam_intersect(e.leaf, &ray, 0.0, None) {
+            let entering = self.entering(e.leaf);
+            if let Some((t, hit)) = self.beam_intersect(e.leaf, &ray, entering, None) {
                 let point = ray.at(t);
                 return Shot::Remote {
                     leaf: e.leaf,

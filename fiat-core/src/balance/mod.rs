@@ -348,8 +348,32 @@ pub struct Transport<'a> {
 }
 
 impl Transport<'_> {
+    /// How near a leaf's side a triangle of the leaf that a ray meets counts as met on that
+    /// side: [`SIDE_TOLERANCE`] of the leaf's side. A triangle that lies on a leaf's side is
+    /// listed by the leaves of one side of it or the other, as rounding decides, and a ray
+    /// meets it where it leaves the first (by a rounding after) or where it enters the second
+    /// (by a rounding before): [`Self::beam_intersect`] counts hits that far beyond the exit,
+    /// and a ray that enters a leaf is tested from that far behind its entry
+    /// ([`Self::entering`]). Without it light passed a dividing wall on a cell plane.
+    #[inline]
+    #[must_use]
+    pub(crate) fn side_tolerance(&self, leaf: usize) -> f32 {
+        SIDE_TOLERANCE * self.octree.leaf(leaf).side()
+    }
+
+    /// The `t_min` of [`Self::beam_intersect`] for a ray that enters `leaf` through its side
+    /// (a beam from its sexel, a ray walked on from the leaf before): a triangle on that side
+    /// is met ([`Self::side_tolerance`]).
+    #[inline]
+    #[must_use]
+    pub(crate) fn entering(&self, leaf: usize) -> f32 {
+        -self.side_tolerance(leaf)
+    }
+
     /// `BeamIntersect` (Figure 3a): the nearest triangle of `leaf` hit by `ray` with parameter
-    /// in `(t_min, t_exit]`, where `t_exit` is where the ray leaves the leaf. Skips `exclude`.
+    /// in `(t_min, t_exit + tolerance]`, where `t_exit` is where the ray leaves the leaf and
+    /// the tolerance 1e-5 of the leaf's side: a triangle that lies on the side the ray leaves
+    /// by is met there, whichever way rounding puts it. Skips `exclude`.
     #[inline]
     #[must_use]
     pub fn beam_intersect(
@@ -360,6 +384,7 @@ impl Transport<'_> {
         exclude: Option<u32>,
     ) -> Option<(f32, u32)> {
         let (t_exit, _) = self.octree.leaf(leaf).bounds.exit(ray);
+        let t_exit = t_exit + self.side_tolerance(leaf);
         let list = self.octree.leaf_triangles(leaf);
         // The test of one triangle against the ray up to `t_max`, by its position in the list.
         let hit = self.triangle_test(ray, t_min, exclude);
@@ -409,6 +434,31 @@ impl Transport<'_> {
         best
     }
 
+    /// The leaf in which a ray travelling along `dir` meets triangle `tri` at `point`, which
+    /// must list the triangle: the one a `step` behind the point where that does (rounding put
+    /// the point past a leaf's side the triangle lies on, and the light met there stays on
+    /// the ray's side), else the one that holds the point, else the one a `step` ahead (a
+    /// triangle on a leaf's side that only the leaf beyond it lists, the point rounded to this
+    /// side). `None` where none of them lists it.
+    #[must_use]
+    pub(crate) fn leaf_meeting(
+        &self,
+        point: Vec3,
+        dir: Vec3,
+        tri: u32,
+        step: f32,
+    ) -> Option<usize> {
+        [
+            (point - dir * step, -dir),
+            (point, -dir),
+            (point, dir),
+            (point + dir * step, dir),
+        ]
+        .into_iter()
+        .map(|(p, side)| self.octree.locate(p, side))
+        .find(|&l| self.octree.leaf_holds(l, tri))
+    }
+
     /// Where `ray` meets triangle `tri`, which `BeamIntersect` found it meets first: the same
     /// watertight test on the same ray gives the same parameter, for a path recorded without it.
     #[inline]
@@ -416,7 +466,7 @@ impl Transport<'_> {
     pub(crate) fn hit_t(&self, ray: &Ray, tri: u32) -> f32 {
         self.facets[tri as usize]
             .triangle
-            .intersect(ray, 0.0, f32::INFINITY)
+            .intersect(ray, f32::NEG_INFINITY, f32::INFINITY)
             .unwrap_or(0.0)
     }
 
@@ -462,7 +512,7 @@ impl Transport<'_> {
             Some(fan) if fan.is_empty() => None,
             Some(fan) => {
                 let (t_exit, _) = self.octree.leaf(leaf).bounds.exit(ray);
-                fan.nearest(ray.dir, t_min, t_exit)
+                fan.nearest(ray.dir, t_min, t_exit + self.side_tolerance(leaf))
             }
             None => self.beam_intersect(leaf, ray, t_min, Some(exclude)),
         }
@@ -878,7 +928,8 @@ impl Transport<'_> {
             Some(paths) => paths.hits(self, leaf, beam, f),
             None => {
                 for (ray, width) in self.beam_rays(leaf, beam) {
-                    if let Some((t, tri)) = self.beam_intersect(leaf, &ray, 0.0, None) {
+                    let entering = self.entering(leaf);
+                    if let Some((t, tri)) = self.beam_intersect(leaf, &ray, entering, None) {
                         f(&ray, width, t, tri);
                     }
                 }
@@ -944,7 +995,7 @@ impl Transport<'_> {
                 Some(None) => None,
                 // The same test on the same ray gives the same parameter.
                 Some(Some(tri)) => Some((self.hit_t(&ray, tri), tri)),
-                None => self.beam_intersect(leaf, &ray, 0.0, None),
+                None => self.beam_intersect(leaf, &ray, self.entering(leaf), None),
             };
             match met {
                 Some((t, tri)) => hit(out, sub, &ray, t, tri, share),
@@ -1195,6 +1246,11 @@ pub const LARGE_TRIANGLE: f32 = 4.0;
 pub const GROUP_SQUARES: usize = 2;
 
 pub use crate::reflectance::LOBE_FLOOR;
+
+/// How near a leaf's side, as a fraction of the leaf's side, a ray's hit on a triangle of the
+/// leaf counts as on that side ([`Transport::side_tolerance`]): the tolerance shadow rays
+/// already walked with, a hundred times an f32 rounding of a unit coordinate.
+pub(crate) const SIDE_TOLERANCE: f32 = 1e-5;
 
 /// Intra-cell inter-reflection stops when a generation carries less than this fraction of the
 /// power that entered the cell (the rest is booked as truncation loss, and reported).

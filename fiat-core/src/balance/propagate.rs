@@ -13,6 +13,18 @@ use crate::geometry::Ray;
 use crate::octree::Exit;
 use glam::{DVec3, Vec3};
 
+/// How far past a leaf face's edge, as a fraction of the leaf's side, light that no sexel of
+/// the face can hold on its side of a triangle is moved into the leaf beyond
+/// ([`Transport::beyond_edge`]): ten times [`super::SIDE_TOLERANCE`], clear of the rounding
+/// that decides which leaf holds a point on a side.
+const BEYOND_EDGE: f32 = 1e-4;
+
+/// Rings of sexels around the one that holds it that light moved past a face's edge looks in
+/// for one on its side ([`Transport::beyond_edge`]): it arrives at the leaf's edge, half a
+/// sexel from the nearest centre, and a full search of every face it might try cost scene
+/// 2a's solve 6% more instructions, its slivers almost all outside the room.
+const BEYOND_REACH: usize = 1;
+
 /// The pieces of the interval `[lo, hi]` below `a`, inside `[a, b]` and above `b` (the empty
 /// ones left out).
 #[inline]
@@ -77,13 +89,18 @@ impl Transport<'_> {
             None => Destination::Escaped,
             Some(e) => {
                 let l = self.octree.leaf(e.leaf);
-                let s = sexel::containing(l, e.axis, self.layout.sexels(), e.point);
+                let n = self.layout.sexels();
+                let s = sexel::containing(l, e.axis, n, e.point);
                 let face = Face::entered_by(ray.dir, e.axis);
-                let s = self.same_side_sexel(e.leaf, face, e.point, s);
-                Destination::Beam {
-                    slot: e.slot,
-                    index: self.layout.index(e.slot, d, e.axis, s),
+                if self.crossings.uncut(e.leaf, face) {
+                    return Destination::Beam {
+                        slot: e.slot,
+                        index: self.layout.index(e.slot, d, e.axis, s),
+                    };
                 }
+                let home = sexel::containing(l, face.axis, n, e.point);
+                let source = self.layout.slot(leaf);
+                self.stored_beam(e.slot, face, d, e.point, (home % n, home / n), s, source)
             }
         }
     }
@@ -104,9 +121,11 @@ impl Transport<'_> {
         let n = self.layout.sexels();
         let home = sexel::containing(self.octree.leaf(leaf), face.axis, n, from);
         self.same_side_sexel_from(leaf, face, from, (home % n, home / n), s)
+            .unwrap_or(s)
     }
 
-    /// [`Self::same_side_sexel`] with the sexel that holds `from` given, as (column, row).
+    /// [`Self::same_side_sexel`] with the sexel that holds `from` given, as (column, row);
+    /// `None` where no sexel of the face has its centre on `from`'s side.
     #[inline]
     fn same_side_sexel_from(
         &self,
@@ -115,9 +134,23 @@ impl Transport<'_> {
         from: Vec3,
         home: (usize, usize),
         s: usize,
-    ) -> usize {
+    ) -> Option<usize> {
+        self.same_side_within(leaf, face, from, home, s, self.layout.sexels())
+    }
+
+    /// [`Self::same_side_sexel_from`] looking at most `reach` rings of sexels around `s`.
+    #[inline]
+    fn same_side_within(
+        &self,
+        leaf: usize,
+        face: Face,
+        from: Vec3,
+        home: (usize, usize),
+        s: usize,
+        reach: usize,
+    ) -> Option<usize> {
         if self.crossings.uncut(leaf, face) {
-            return s;
+            return Some(s);
         }
         let l = self.octree.leaf(leaf);
         let n = self.layout.sexels();
@@ -134,13 +167,13 @@ impl Transport<'_> {
             !self.crossings.separated(leaf, face, from, c)
         };
         if clear(s) {
-            return s;
+            return Some(s);
         }
         // The nearest clear centre, ring by ring outwards: a block can cover every
         // neighbour of `s` on a small cell's face.
         let (i, j) = ((s % n) as isize, (s / n) as isize);
         let mut best: Option<(f32, usize)> = None;
-        for r in 1..n as isize {
+        for r in 1..(n.min(reach + 1)) as isize {
             for dj in -r..=r {
                 for di in -r..=r {
                     let (a, b) = (i + di, j + dj);
@@ -163,7 +196,130 @@ impl Transport<'_> {
                 break;
             }
         }
-        best.map_or(s, |(_, k)| k)
+        best.map(|(_, k)| k)
+    }
+
+    /// The beam of direction `d` that light arriving at `from` on the `face` of the leaf of
+    /// `slot`, in sexel `s`, is stored in: [`Self::same_side_sexel`]'s, or, where no sexel of
+    /// the face has its centre on `from`'s side, the nearest on that side of a leaf beyond the
+    /// face's edge ([`Self::beyond_edge`]); sexel `s` where there is none. `source`: the slot
+    /// of the leaf balanced, which light never enters again.
+    #[allow(clippy::too_many_arguments)]
+    fn stored_beam(
+        &self,
+        slot: usize,
+        face: Face,
+        d: usize,
+        from: Vec3,
+        home: (usize, usize),
+        s: usize,
+        source: Option<usize>,
+    ) -> Destination {
+        let leaf = self.layout.leaf_of(slot);
+        let beam = |k: usize| Destination::Beam {
+            slot,
+            index: self.layout.index(slot, d, face.axis, k),
+        };
+        match self.same_side_sexel_from(leaf, face, from, home, s) {
+            Some(k) => beam(k),
+            None => self
+                .beyond_edge(leaf, face, d, from, source)
+                .unwrap_or_else(|| beam(s)),
+        }
+    }
+
+    /// Where light of direction `d` arriving at `from` on `leaf`'s `face` goes when no sexel
+    /// of the face has its centre on `from`'s side of the leaf's triangles: a sliver between a
+    /// triangle and the face's edge, narrower than half a sexel (a dividing wall 1.3 cm inside
+    /// a cell of a room, its light stored on the wall's far side, let a tenth of the light
+    /// through). The light moves, in the face's plane, past the nearest edge of the face that
+    /// `from` reaches without crossing a triangle, into the leaf there whose face lies in the
+    /// same plane and that is not `source` (an empty one it crosses to the next leaf that
+    /// holds light): the beam of that leaf's face nearest on `from`'s side
+    /// ([`Self::same_side_sexel`]), or the escape. `None` where no edge leads to one.
+    fn beyond_edge(
+        &self,
+        leaf: usize,
+        face: Face,
+        d: usize,
+        from: Vec3,
+        source: Option<usize>,
+    ) -> Option<Destination> {
+        let l = self.octree.leaf(leaf);
+        let axis = face.axis;
+        let n = self.layout.sexels();
+        let dir = self.dirs.get(d);
+        let plane = if face.max_side {
+            l.bounds.max[axis]
+        } else {
+            l.bounds.min[axis]
+        };
+        let past = BEYOND_EDGE * l.side();
+        // The four edges: the point of each nearest `from`, outwards, and its distance.
+        let mut edges = [(0.0f32, Vec3::ZERO, Vec3::ZERO); 4];
+        for (k, edge) in edges.iter_mut().enumerate() {
+            let a = (axis + 1 + k / 2) % 3;
+            let (bound, out) = if k % 2 == 0 {
+                (l.bounds.min[a], -1.0)
+            } else {
+                (l.bounds.max[a], 1.0)
+            };
+            let mut on = from;
+            on[a] = bound;
+            let mut outward = Vec3::ZERO;
+            outward[a] = out;
+            *edge = ((bound - from[a]).abs(), on, outward);
+        }
+        edges.sort_by(|x, y| x.0.total_cmp(&y.0));
+        // The beam of `leaf`'s face that light arriving at `p` on it is stored in, if one has
+        // its centre on `p`'s side.
+        let stored = |leaf: usize, slot: usize, axis: usize, p: Vec3| {
+            let k = sexel::containing(self.octree.leaf(leaf), axis, n, p);
+            let face = Face::entered_by(dir, axis);
+            self.same_side_within(leaf, face, p, (k % n, k / n), k, BEYOND_REACH)
+                .map(|k| Destination::Beam {
+                    slot,
+                    index: self.layout.index(slot, d, axis, k),
+                })
+        };
+        edges.into_iter().find_map(|(_, on, outward)| {
+            if self.crossings.separated(leaf, face, from, on) {
+                return None;
+            }
+            let beyond = on + outward * past;
+            if !self.octree.root().contains(beyond) {
+                return None;
+            }
+            // The leaf on the far side of the plane, the one the light enters.
+            let mut travel = Vec3::ZERO;
+            travel[axis] = dir[axis];
+            let next = self.octree.locate(beyond, travel + outward);
+            let nl = self.octree.leaf(next);
+            let same_plane = if face.max_side {
+                nl.bounds.max[axis] == plane
+            } else {
+                nl.bounds.min[axis] == plane
+            };
+            let slot = self.layout.slot(next);
+            if next == leaf || (slot.is_some() && slot == source) {
+                return None;
+            }
+            if let (true, Some(slot)) = (same_plane, slot) {
+                return stored(next, slot, axis, beyond);
+            }
+            // Inside `next` (an empty leaf, or a larger one whose inside the plane crosses):
+            // the light goes on along its way, if it meets none of the leaf's triangles, to
+            // the next leaf that holds light.
+            let on = Ray::new(beyond, dir);
+            if slot.is_some() && self.beam_intersect(next, &on, 0.0, None).is_some() {
+                return None;
+            }
+            match self.entry(next, &on) {
+                None => Some(Destination::Escaped),
+                Some(e) if Some(e.slot) != source => stored(e.leaf, e.slot, e.axis, e.point),
+                Some(_) => None,
+            }
+        })
     }
 
     /// Where `ray`, leaving `leaf`, enters the next leaf that holds light (through empty
@@ -227,6 +383,8 @@ impl Transport<'_> {
             out.escape(power);
             return;
         };
+        // The leaf balanced, which its light never enters again.
+        let source = self.layout.slot(leaf);
         let l = self.octree.leaf(e.leaf);
         let entered = e.axis;
         let (u, v) = ((entered + 1) % 3, (entered + 2) % 3);
@@ -262,15 +420,20 @@ impl Transport<'_> {
                 let mut from = e.point;
                 if !on_face {
                     // The part lies in the same plane, beyond this leaf's face. It goes to the
-                    // leaf beyond only if its own centre line got there unblocked and inside
-                    // the root cube ([`Self::clear_path`] checks both).
+                    // leaf beyond only if the light gets there unblocked and inside the root
+                    // cube ([`Self::clear_path`] checks both): from half way along the central
+                    // ray straight to the part's centre. (Its own centre line, from the ray's
+                    // origin moved sideways, can start beyond a wall the ray runs beside; a
+                    // path half way, sideways, then along that line let light through a wall
+                    // on the cells' planes that lay where the two segments meet, inside both
+                    // ends' tolerance: tests/leaks.rs.)
                     let mut q = e.point;
                     q[u] = 0.5 * (ulo + uhi);
                     q[v] = 0.5 * (vlo + vhi);
-                    let origin = ray.origin + (q - e.point);
+                    let half = ray.at(0.5 * (e.point - ray.origin).dot(ray.dir));
                     // Blocked or outside the root cube: it stays on this face's edge.
                     let next = self
-                        .clear_path(origin, q, ray.dir)
+                        .clear_path(half, q, (q - half).normalize_or_zero())
                         .then(|| self.octree.locate(q, ray.dir));
                     if let Some(next) = next {
                         let nl = self.octree.leaf(next);
@@ -285,7 +448,6 @@ impl Transport<'_> {
                         // sideways, and a large leaf can reach past the plane beside the one
                         // entered. Light stored there would be leaving it, and the leaf's
                         // books (zeroed after its balance) would lose it.
-                        let source = self.layout.slot(leaf);
                         match self.layout.slot(next) {
                             Some(ns) if beyond && next != leaf => {
                                 (slot, target, from) = (ns, nl, q);
@@ -316,7 +478,7 @@ impl Transport<'_> {
                     d,
                     (ulo, uhi),
                     (vlo, vhi),
-                    from,
+                    (from, source),
                     share,
                     out,
                 );
@@ -357,8 +519,11 @@ impl Transport<'_> {
         let mut travelled = 0.0f32;
         loop {
             let (t_exit, _) = self.octree.leaf(leaf).bounds.exit(&ray);
-            let eps = 1e-5 * self.octree.leaf(leaf).side();
-            if let Some((t, hit)) = self.beam_intersect(leaf, &ray, eps, exclude) {
+            let eps = self.side_tolerance(leaf);
+            // Beyond the first leaf, from a tolerance behind its entry: a triangle on the side
+            // it enters by blocks it ([`Self::entering`]); never nearer than `eps` to the start.
+            let t_min = (eps - travelled).max(self.entering(leaf));
+            if let Some((t, hit)) = self.beam_intersect(leaf, &ray, t_min, exclude) {
                 // The nearest hit: on the target, nothing lies before the end.
                 if Some(hit) == target {
                     return SegmentEnd::Clear;
@@ -387,8 +552,8 @@ impl Transport<'_> {
     /// `d`) that the rectangle `u x v` (world coordinates of the face's two axes) covers, by
     /// area; the rectangle is clipped to the face first (what lies beyond goes to the edge).
     /// A sexel whose centre a triangle of the leaf separates from `from` (where the light is
-    /// known to be) passes its share to a neighbour on `from`'s side
-    /// ([`Self::same_side_sexel`]).
+    /// known to be) passes its share to a neighbour on `from`'s side ([`Self::stored_beam`];
+    /// `source`, the slot of the leaf balanced, is never given any).
     #[allow(clippy::too_many_arguments)]
     fn split_square(
         &self,
@@ -398,7 +563,7 @@ impl Transport<'_> {
         d: usize,
         u: (f32, f32),
         v: (f32, f32),
-        from: Vec3,
+        (from, source): (Vec3, Option<usize>),
         power: DVec3,
         out: &mut impl Outlet,
     ) {
@@ -422,13 +587,15 @@ impl Transport<'_> {
         );
         for (i, wu) in overlaps(cu) {
             for (j, wv) in overlaps(cv) {
-                let s = if clear {
-                    i + n * j
-                } else {
-                    self.same_side_sexel_from(leaf_index, face, from, home, i + n * j)
-                };
-                let index = self.layout.index(slot, d, axis, s);
-                out.deposit(slot, index, power * (wu * wv));
+                let share = power * (wu * wv);
+                if clear {
+                    out.deposit(slot, self.layout.index(slot, d, axis, i + n * j), share);
+                    continue;
+                }
+                match self.stored_beam(slot, face, d, from, home, i + n * j, source) {
+                    Destination::Beam { slot, index } => out.deposit(slot, index, share),
+                    Destination::Escaped => out.escape(share),
+                }
             }
         }
     }

@@ -1,0 +1,144 @@
+//! Light stays on its side of a wall: a closed room divided by a wall and lit in one half
+//! leaves the other half dark, in the solved light and in the picture, whether the wall lies on
+//! the octree's planes or inside its cells (docs/accuracy.md, "Light through a dividing
+//! wall").
+
+use fiat::glam::Vec3;
+use fiat::{Camera, Material, Scene, SolveOptions, Solver};
+
+/// The closed unit box of grey walls (albedo 0.7, normals inwards), lit by a 0.2 x 0.4 m
+/// emitter under the ceiling in the half x < 0.3, and, with `wall`, divided by a wall at
+/// x = `wall` facing the light (both its sides reflect).
+fn divided(wall: Option<f32>) -> Scene {
+    let mut s = Scene::new("divided");
+    let grey = s.add_material(Material::diffuse("grey", Vec3::splat(0.7)));
+    let lamp = s.add_material(Material::diffuse("lamp", Vec3::ZERO).with_emission(Vec3::ONE));
+    let p = Vec3::new;
+    s.add_quad(
+        p(0., 0., 0.),
+        p(0., 0., 1.),
+        p(1., 0., 1.),
+        p(1., 0., 0.),
+        grey,
+    );
+    s.add_quad(
+        p(0., 1., 0.),
+        p(1., 1., 0.),
+        p(1., 1., 1.),
+        p(0., 1., 1.),
+        grey,
+    );
+    s.add_quad(
+        p(0., 0., 0.),
+        p(1., 0., 0.),
+        p(1., 1., 0.),
+        p(0., 1., 0.),
+        grey,
+    );
+    s.add_quad(
+        p(0., 0., 1.),
+        p(0., 1., 1.),
+        p(1., 1., 1.),
+        p(1., 0., 1.),
+        grey,
+    );
+    s.add_quad(
+        p(0., 0., 0.),
+        p(0., 1., 0.),
+        p(0., 1., 1.),
+        p(0., 0., 1.),
+        grey,
+    );
+    s.add_quad(
+        p(1., 0., 0.),
+        p(1., 0., 1.),
+        p(1., 1., 1.),
+        p(1., 1., 0.),
+        grey,
+    );
+    let h = 0.95;
+    s.add_quad(
+        p(0.1, h, 0.3),
+        p(0.3, h, 0.3),
+        p(0.3, h, 0.7),
+        p(0.1, h, 0.7),
+        lamp,
+    );
+    if let Some(x) = wall {
+        s.add_quad(p(x, 0., 0.), p(x, 0., 1.), p(x, 1., 1.), p(x, 1., 0.), grey);
+    }
+    s
+}
+
+/// The light of the far side of x: the power absorbed in the leaves that lie wholly beyond
+/// it, and the mean red of a picture taken from just beyond it towards the far wall.
+fn far_side(solver: &Solver, x: f32) -> (f64, f64) {
+    let absorbed = solver
+        .cells()
+        .iter()
+        .enumerate()
+        .filter(|&(leaf, _)| solver.octree().leaf(leaf).bounds.min.x >= x - 1e-6)
+        .map(|(_, c)| c.absorbed.x)
+        .sum();
+    let camera = Camera {
+        position: Vec3::new(x + 0.02, 0.5, 0.5),
+        target: Vec3::new(1.0, 0.5, 0.5),
+        up: Vec3::Y,
+        vfov_deg: 90.0,
+        width: 24,
+        height: 24,
+    };
+    let picture = solver.shade(camera).expect("the camera is valid");
+    let red = picture.pixels().iter().map(|p| f64::from(p.x)).sum::<f64>();
+    (absorbed, red / picture.pixels().len() as f64)
+}
+
+/// The far side's light with the wall at `x` over the open box's, absorbed and pictured.
+fn left_through(x: f32) -> (f64, f64) {
+    let options = SolveOptions::default();
+    let mut open = Solver::new(&divided(None), options).expect("a valid scene");
+    open.solve();
+    let mut walled = Solver::new(&divided(Some(x)), options).expect("a valid scene");
+    walled.solve();
+    let ((a, p), (a0, p0)) = (far_side(&walled, x), far_side(&open, x));
+    assert!(
+        a0 > 0.05 && p0 > 0.01,
+        "the open box lights its far side: {a0} {p0}"
+    );
+    (a / a0, p / p0)
+}
+
+/// The root cube's middle plane along x: the side two leaves share there, to the bit.
+fn middle_plane() -> f32 {
+    let probe = Solver::new(&divided(None), SolveOptions::default()).expect("a valid scene");
+    let tree = probe.octree();
+    tree.leaf(tree.locate(tree.root().center(), Vec3::X))
+        .bounds
+        .min
+        .x
+}
+
+/// A wall on the cells' common side: listed by the leaves of one side only, it must stop
+/// light where a ray leaves those leaves and where it enters them, and shading's rays too.
+/// Before the side tolerance, half the far side's light came through (absorbed 51%).
+#[test]
+fn a_wall_on_the_cells_planes_keeps_the_far_room_dark() {
+    let (absorbed, pictured) = left_through(middle_plane());
+    assert!(
+        absorbed < 1e-3 && pictured < 1e-3,
+        "light through the wall: absorbed {absorbed:.2e}, pictured {pictured:.2e} of the open box's"
+    );
+}
+
+/// A wall 1.3 cm inside its cells, where no sexel of the cells' faces has its centre in the
+/// sliver between the wall and the face's edge: the sliver's light must not be launched
+/// again from beyond the wall (before: 7.9% of the far side's light came through). What is
+/// left (2.5%) leaves from the patches that the wall divides (docs/accuracy.md).
+#[test]
+fn a_wall_inside_cells_keeps_most_of_the_far_room_dark() {
+    let (absorbed, pictured) = left_through(middle_plane() + 0.013);
+    assert!(
+        absorbed < 0.04 && pictured < 0.04,
+        "light through the wall: absorbed {absorbed:.4}, pictured {pictured:.4} of the open box's"
+    );
+}
