@@ -20,7 +20,7 @@
 //! they balance; knows nothing of schedules. Facets of a group
 //! ([`crate::balance::Facet::group`]) leave from their bins' means and have no source.
 
-use crate::balance::{Arrival, BeamAt, Fan, Hit, Outlet, Transport};
+use crate::balance::{Arrival, BeamAt, Fan, Hit, Outlet, Transport, PATCH_SQUARE};
 use crate::budget::Tally;
 use crate::geometry::Ray;
 use crate::packed::Packed;
@@ -239,12 +239,15 @@ impl HitPaths {
                 let v = f.triangle.v;
                 let lo = v[0].min(v[1]).min(v[2]).max(bounds.min);
                 let hi = v[0].max(v[1]).max(v[2]).min(bounds.max);
-                let (first, last) = (tr.patch_of(leaf, tri, lo), tr.patch_of(leaf, tri, hi));
+                let square = |p: Vec3| tr.patch_of(leaf, tri, p) & PATCH_SQUARE;
+                let (first, last) = (square(lo), square(hi));
                 let n = (tr.layout.sexels() * tr.patch_split(leaf, tri)) as u32;
                 let du = u64::from((last % n).abs_diff(first % n) + 1);
                 let dv = u64::from((last / n).abs_diff(first / n) + 1);
+                // Each patch on every side of the planes that divide the triangle's part.
+                let sides = 1u64 << tr.octree.cuts().count(leaf, tri);
                 let points = tr.config.surface_samples.max(1).pow(2) as u64;
-                sources += 2 * (du * dv + points);
+                sources += 2 * (du * dv * sides + points);
             }
         }
         sources

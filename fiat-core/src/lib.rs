@@ -30,6 +30,7 @@
 #[macro_use]
 mod setters;
 
+mod cuts;
 mod packed;
 mod targets;
 

@@ -4,6 +4,7 @@
 //! Owns the cell hierarchy, the triangles of each leaf, point location and the step from a leaf
 //! to the leaf on the other side of a face. Knows nothing of light: no powers, no sexels.
 
+use crate::cuts::Cuts;
 use crate::directions::Face;
 use crate::geometry::{Aabb, Ray, Triangle};
 use crate::leaf_bvh::LeafBvhs;
@@ -98,6 +99,8 @@ pub struct Octree {
     bvh: LeafBvhs,
     /// One hierarchy over every triangle, as if the root were a leaf ([`Octree::scene_bvh`]).
     scene_bvh: LeafBvhs,
+    /// The planes that divide each leaf's triangles' parts ([`Octree::cuts`]).
+    cuts: Cuts,
 }
 
 /// The node on the other side of a leaf's face: the leaf there when it is at least as large,
@@ -143,6 +146,7 @@ impl Octree {
             fingerprint: 0,
             bvh: LeafBvhs::default(),
             scene_bvh: LeafBvhs::default(),
+            cuts: Cuts::default(),
         };
         let full = 1u32 << max_depth;
         let all: Vec<u32> = (0..triangles.len() as u32).collect();
@@ -199,6 +203,10 @@ impl Octree {
         );
         let all: Vec<u32> = (0..triangles.len() as u32).collect();
         tree.scene_bvh = LeafBvhs::build([(tree.root, &all[..])], triangles);
+        tree.cuts = Cuts::build(
+            (0..tree.leaves.len()).map(|i| (tree.leaves[i].bounds, tree.leaf_triangles(i))),
+            triangles,
+        );
         Ok(tree)
     }
 
@@ -373,6 +381,14 @@ impl Octree {
     #[must_use]
     pub fn scene_bvh(&self) -> &LeafBvhs {
         &self.scene_bvh
+    }
+
+    /// The planes that divide each leaf's triangles' parts, where other triangles of the leaf
+    /// meet them ([`Cuts`]).
+    #[inline]
+    #[must_use]
+    pub(crate) fn cuts(&self) -> &Cuts {
+        &self.cuts
     }
 
     /// Indices of the triangles that overlap leaf `i`, ascending (each leaf's list is its

@@ -1006,16 +1006,19 @@ impl Transport<'_> {
 
     /// The patch of triangle `tri` in `leaf` that holds `p`: the square of a grid across the
     /// triangle's dominant axis ([`Facet::dominant`]), [`Self::patch_split`] squares to a
-    /// sexel's side, numbered `i + n j`.
+    /// sexel's side, numbered `i + n j`, and, from bit 20 up, the side of the
+    /// other triangles of the leaf that meet this one there (a wall standing on a floor
+    /// divides the floor's patches under it: the light of each side leaves from that side).
     #[inline]
     #[must_use]
     pub fn patch_of(&self, leaf: usize, tri: u32, p: Vec3) -> u32 {
-        self.square_of(
+        let square = self.square_of(
             leaf,
             tri,
             p,
             self.layout.sexels() * self.patch_split(leaf, tri),
-        )
+        );
+        square | self.octree.cuts().side(leaf, tri, p) << PATCH_BITS
     }
 
     /// The square of an `n x n` grid across triangle `tri`'s dominant axis in `leaf` that
@@ -1053,7 +1056,8 @@ impl Transport<'_> {
         let l = self.octree.leaf(leaf);
         let n = self.layout.sexels() * self.patch_split(leaf, tri);
         let step = l.side() / n as f32;
-        let (i, j) = (patch as usize % n, patch as usize / n);
+        let square = (patch & PATCH_SQUARE) as usize;
+        let (i, j) = (square % n, square / n);
         let mut b = l.bounds;
         b.min[u] = l.bounds.min[u] + i as f32 * step;
         b.max[u] = if i + 1 == n {
@@ -1246,6 +1250,13 @@ pub const LARGE_TRIANGLE: f32 = 4.0;
 pub const GROUP_SQUARES: usize = 2;
 
 pub use crate::reflectance::LOBE_FLOOR;
+
+/// The bits of a patch code ([`Transport::patch_of`]) that number its square: a leaf's face
+/// has at most 256 x 2 squares to a side, 2^18 in all.
+pub(crate) const PATCH_BITS: u32 = 20;
+
+/// The mask of a patch code's square ([`PATCH_BITS`]).
+pub(crate) const PATCH_SQUARE: u32 = (1 << PATCH_BITS) - 1;
 
 /// How near a leaf's side, as a fraction of the leaf's side, a ray's hit on a triangle of the
 /// leaf counts as on that side ([`Transport::side_tolerance`]): the tolerance shadow rays

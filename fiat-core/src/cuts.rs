@@ -1,0 +1,168 @@
+//! The planes that divide a triangle's part in a leaf (paper section 4's patches of merged
+//! hits): where another triangle of the leaf meets it inside the leaf (a wall's foot on a
+//! floor, a block standing on one), and which side of them a point of the triangle lies on,
+//! so that the hits merged into one patch ([`crate::kernel::Transport::patch_of`]) are all on
+//! one side. A floor patch under a dividing wall sent the light of both rooms from one anchor,
+//! on one side of the wall (docs/accuracy.md, "Light through a dividing wall").
+//!
+//! Owns the planes, built once with the octree from its leaves' lists, and a point's side of
+//! them. Knows nothing of light.
+
+use crate::geometry::{Aabb, Triangle};
+use glam::Vec3;
+
+/// Most planes kept for one triangle in one leaf: its points fall on `2^MAX_CUTS` sides at
+/// most (the first found kept; a leaf where more triangles meet one merges some sides).
+pub(crate) const MAX_CUTS: usize = 4;
+
+/// How near a plane, as a fraction of the leaf's side, a point counts as on it: a triangle
+/// whose part in the leaf lies this near one side of another's plane is not divided by it.
+const ON_PLANE: f32 = 1e-4;
+
+/// The dividing planes of every triangle of every leaf ([`Cuts::side`]).
+#[derive(Clone, Debug, Default)]
+pub(crate) struct Cuts {
+    /// Per leaf, the start of its triangles' entries in `entries`, and the end of the last.
+    start: Vec<u32>,
+    /// (triangle, first plane, planes), ascending by triangle within a leaf; only triangles
+    /// that some plane divides.
+    entries: Vec<(u32, u32, u32)>,
+    /// Unit normal and offset of each plane.
+    planes: Vec<(Vec3, f32)>,
+}
+
+/// Signed distances of `points` to the plane `(n, d)`: their least and greatest.
+fn spread(points: &[Vec3], n: Vec3, d: f32) -> (f32, f32) {
+    points
+        .iter()
+        .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), p| {
+            let s = n.dot(*p) - d;
+            (lo.min(s), hi.max(s))
+        })
+}
+
+impl Cuts {
+    /// The planes of the leaves `(bounds, triangles)` in order: for each triangle `t` of a
+    /// leaf, the plane of each other triangle `o` of it, not parallel to `t`, that divides
+    /// `t`'s part in the leaf (some of it farther than [`ON_PLANE`] on either side) and whose
+    /// own part reaches `t`'s plane.
+    #[must_use]
+    pub(crate) fn build<'a>(
+        leaves: impl IntoIterator<Item = (Aabb, &'a [u32])>,
+        triangles: &[Triangle],
+    ) -> Cuts {
+        let mut cuts = Cuts::default();
+        for (bounds, list) in leaves {
+            cuts.start.push(cuts.entries.len() as u32);
+            if list.len() < 2 {
+                continue;
+            }
+            let tol = ON_PLANE * bounds.size().max_element();
+            let parts: Vec<Option<([Vec3; 12], usize)>> = list
+                .iter()
+                .map(|&t| triangles[t as usize].clip_polygon(&bounds))
+                .collect();
+            let plane = |t: u32| {
+                let tri = &triangles[t as usize];
+                let n = tri.normal().normalize_or_zero();
+                (n, n.dot(tri.v[0]))
+            };
+            for (i, &t) in list.iter().enumerate() {
+                let Some((poly, len)) = &parts[i] else {
+                    continue;
+                };
+                let (nt, dt) = plane(t);
+                let first = cuts.planes.len() as u32;
+                for (j, &o) in list.iter().enumerate() {
+                    let (no, d_o) = plane(o);
+                    if j == i || no == Vec3::ZERO || nt.dot(no).abs() > 1.0 - 1e-6 {
+                        continue;
+                    }
+                    let Some((other, other_len)) = &parts[j] else {
+                        continue;
+                    };
+                    let (lo, hi) = spread(&poly[..*len], no, d_o);
+                    let (olo, ohi) = spread(&other[..*other_len], nt, dt);
+                    if lo < -tol && hi > tol && olo <= tol && ohi >= -tol {
+                        cuts.planes.push((no, d_o));
+                        if cuts.planes.len() as u32 - first == MAX_CUTS as u32 {
+                            break;
+                        }
+                    }
+                }
+                let count = cuts.planes.len() as u32 - first;
+                if count > 0 {
+                    cuts.entries.push((t, first, count));
+                }
+            }
+        }
+        cuts.start.push(cuts.entries.len() as u32);
+        cuts
+    }
+
+    /// The planes that divide triangle `tri`'s part in `leaf`.
+    #[inline]
+    fn planes_of(&self, leaf: usize, tri: u32) -> &[(Vec3, f32)] {
+        let (a, b) = (self.start[leaf] as usize, self.start[leaf + 1] as usize);
+        if a == b {
+            return &[];
+        }
+        let entries = &self.entries[a..b];
+        match entries.binary_search_by_key(&tri, |e| e.0) {
+            Ok(i) => {
+                let (_, first, count) = entries[i];
+                &self.planes[first as usize..(first + count) as usize]
+            }
+            Err(_) => &[],
+        }
+    }
+
+    /// Which side of the planes that divide triangle `tri`'s part in `leaf` the point `p`
+    /// lies on: bit `k` set where it lies above plane `k`; 0 for an undivided part.
+    #[inline]
+    #[must_use]
+    pub(crate) fn side(&self, leaf: usize, tri: u32, p: Vec3) -> u32 {
+        self.planes_of(leaf, tri)
+            .iter()
+            .enumerate()
+            .fold(0, |code, (k, (n, d))| {
+                code | (u32::from(n.dot(p) > *d) << k)
+            })
+    }
+
+    /// How many planes divide triangle `tri`'s part in `leaf` (its points fall on
+    /// `2^count` sides at most).
+    #[inline]
+    #[must_use]
+    pub(crate) fn count(&self, leaf: usize, tri: u32) -> usize {
+        self.planes_of(leaf, tri).len()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A floor in y = 0 and a wall standing on it at x = 0.3, in one leaf: the floor is
+    /// divided by the wall's plane, the wall (wholly on the floor's upper side) is not.
+    #[test]
+    fn a_wall_standing_on_a_floor_divides_it_and_not_itself() {
+        let p = Vec3::new;
+        let floor = Triangle::new(p(-1., 0., -1.), p(-1., 0., 3.), p(3., 0., -1.));
+        let wall = Triangle::new(p(0.3, 0., -1.), p(0.3, 3., -1.), p(0.3, 0., 3.));
+        let bounds = Aabb {
+            min: p(0., -0.5, 0.),
+            max: p(1., 0.5, 1.),
+        };
+        let cuts = Cuts::build([(bounds, &[0u32, 1][..])], &[floor, wall]);
+        assert_eq!((cuts.count(0, 0), cuts.count(0, 1)), (1, 0));
+        let (left, right) = (p(0.2, 0., 0.5), p(0.4, 0., 0.5));
+        assert_ne!(cuts.side(0, 0, left), cuts.side(0, 0, right));
+        assert_eq!(cuts.side(0, 0, right), cuts.side(0, 0, p(0.9, 0., 0.1)));
+        assert_eq!(cuts.side(0, 1, p(0.3, 0.2, 0.5)), 0);
+        // The same wall beside the leaf: nothing of the floor's part is divided.
+        let aside = Triangle::new(p(1.3, 0., -1.), p(1.3, 3., -1.), p(1.3, 0., 3.));
+        let cuts = Cuts::build([(bounds, &[0u32, 1][..])], &[floor, aside]);
+        assert_eq!(cuts.count(0, 0), 0);
+    }
+}
