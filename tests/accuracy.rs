@@ -242,8 +242,8 @@ fn near_field(scene: &Scene, name: &str) -> [(f64, f64); 3] {
 fn the_final_gather_lights_the_tall_block_of_the_cornell_box() {
     // The tall block's faces get their bounced light from the floor and the short block a
     // sexel or two away: read from the surface light, that near-field transfer came through
-    // sexels and directions and the block read 6-8% dark; gathered along exact rays it is the
-    // reference's.
+    // sexels and directions and the block read 6-8% dark (3% since session 33); gathered along
+    // exact rays it is the reference's.
     let [(surface, surface_l1), (fg, fg_l1), (cached, cached_l1)] =
         near_field(&scenes::cornell_box(), "tall block");
     assert!((fg - 1.0).abs() < 0.03, "final gather: tall block {fg:.3}");
@@ -260,8 +260,14 @@ fn the_final_gather_lights_the_tall_block_of_the_cornell_box() {
         fg_l1 < surface_l1,
         "final gather block L1 {fg_l1} vs {surface_l1}"
     );
-    // The surface reading is measurably dark there: the test tells the two apart.
-    assert!(surface < 0.96, "surface gather: tall block {surface:.3}");
+    // The surface reading is measurably dark there (below 0.96 until the floor's patches
+    // beside the block stopped merging hits from under it, session 33; 0.97 since): the
+    // final gather reads it closer.
+    assert!(surface < 0.99, "surface gather: tall block {surface:.3}");
+    assert!(
+        (fg - 1.0).abs() < (surface - 1.0).abs(),
+        "final gather {fg:.3} no closer than the surface gather {surface:.3}"
+    );
 }
 
 #[test]
@@ -287,7 +293,12 @@ fn the_final_gather_reflects_the_glossy_block_by_its_lobe() {
         fg_l1 < surface_l1,
         "final gather block L1 {fg_l1} vs {surface_l1}"
     );
-    assert!(surface < 0.96, "surface gather: glossy block {surface:.3}");
+    // Below 0.96 before session 33's divided patches, 0.98 since.
+    assert!(surface < 0.99, "surface gather: glossy block {surface:.3}");
+    assert!(
+        (fg - 1.0).abs() < (surface - 1.0).abs(),
+        "final gather {fg:.3} no closer than the surface gather {surface:.3}"
+    );
 }
 
 #[test]
