@@ -37,6 +37,16 @@ impl Arrival {
     /// that holds the point ([`Transport::square_of`]), so that the group's light stays near
     /// where it arrived.
     pub const GROUPED_INTRA: u32 = 1 << 31;
+    /// The bits that mark the `patch` of intra-cell light on a triangle that other triangles
+    /// of the cell divide (a floor under a dividing wall): the rest is the side of them the
+    /// point lies on ([`crate::cuts`]), so that each side's light leaves from where it arrived.
+    pub(crate) const DIVIDED_INTRA: u32 = 3 << 30;
+
+    /// Whether a `patch` is intra-cell light on a divided triangle ([`Self::DIVIDED_INTRA`]).
+    #[inline]
+    pub(crate) fn is_divided(patch: u32) -> bool {
+        patch != Self::INTRA && patch & Self::DIVIDED_INTRA == Self::DIVIDED_INTRA
+    }
 
     /// Whether a `patch` is a beam's hit's (the balance's first generation).
     #[inline]
@@ -402,7 +412,7 @@ impl HitBins {
     pub fn record(&self, tally: &mut Tally) {
         tally.intra.extend(
             self.booked()
-                .filter(|b| b.patch == Arrival::INTRA && !b.grouped)
+                .filter(|b| !Arrival::is_beams(b.patch) && !b.grouped)
                 .map(|b| (b.key, b.power)),
         );
         tally.intra.extend(
@@ -517,6 +527,11 @@ impl HitBins {
             hit.footprint = Some((axis, width));
             hit.source = anchor.map(|a| a.0);
             hits.push(hit);
+            return;
+        }
+        if Arrival::is_divided(b.patch) && b.weight > 0.0 {
+            // One side of a divided triangle: from where its light arrived.
+            hits.push(make_hit((b.moment / b.weight).as_vec3(), b.power));
             return;
         }
         if let Some(paths) = tr.hit_paths {

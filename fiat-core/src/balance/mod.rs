@@ -938,13 +938,17 @@ impl Transport<'_> {
     }
 
     /// The patch code of intra-cell light of `leaf` arriving on triangle `tri` at `point`
-    /// ([`Arrival::INTRA`], or a square of a grouped facet's grid): a function of the three,
-    /// so that a kept hit ([`crate::hit_paths`]) need not store it.
+    /// ([`Arrival::INTRA`], a square of a grouped facet's grid, or, on a triangle that other
+    /// triangles of the leaf divide, the side of them the point lies on): a function of the
+    /// three, so that a kept hit ([`crate::hit_paths`]) need not store it.
     #[inline]
     #[must_use]
     pub fn intra_patch(&self, leaf: usize, tri: u32, point: Vec3) -> u32 {
+        let cuts = self.octree.cuts();
         if self.facets[tri as usize].group.is_some() {
             Arrival::GROUPED_INTRA | self.square_of(leaf, tri, point, GROUP_SQUARES)
+        } else if cuts.count(leaf, tri) > 0 {
+            Arrival::DIVIDED_INTRA | cuts.side(leaf, tri, point)
         } else {
             Arrival::INTRA
         }
