@@ -43,9 +43,11 @@ fn spread(points: &[Vec3], n: Vec3, d: f32) -> (f32, f32) {
 
 impl Cuts {
     /// The planes of the leaves `(bounds, triangles)` in order: for each triangle `t` of a
-    /// leaf, the plane of each other triangle `o` of it, not parallel to `t`, that divides
-    /// `t`'s part in the leaf (some of it farther than [`ON_PLANE`] on either side) and whose
-    /// own part reaches `t`'s plane.
+    /// leaf, the plane of each other triangle `o` of it, not parallel to `t`, whose part in the
+    /// leaf has a box that meets the box of `t`'s, that divides `t`'s part (some of it farther
+    /// than [`ON_PLANE`] on either side), and whose own part reaches `t`'s plane. (The boxes
+    /// first: a leaf of the 100k-triangle terrain holds hundreds of triangles, and testing
+    /// every pair's planes made its octree take 9 s instead of 0.2 s.)
     #[must_use]
     pub(crate) fn build<'a>(
         leaves: impl IntoIterator<Item = (Aabb, &'a [u32])>,
@@ -62,25 +64,58 @@ impl Cuts {
                 .iter()
                 .map(|&t| triangles[t as usize].clip_polygon(&bounds))
                 .collect();
+            // Each part's box, grown by the tolerance.
+            let boxes: Vec<Option<(Vec3, Vec3)>> = parts
+                .iter()
+                .map(|part| {
+                    part.as_ref().map(|(poly, len)| {
+                        let lo = poly[..*len].iter().fold(Vec3::INFINITY, |a, p| a.min(*p));
+                        let hi = poly[..*len]
+                            .iter()
+                            .fold(Vec3::NEG_INFINITY, |a, p| a.max(*p));
+                        (lo - Vec3::splat(tol), hi + Vec3::splat(tol))
+                    })
+                })
+                .collect();
             let plane = |t: u32| {
                 let tri = &triangles[t as usize];
                 let n = tri.normal().normalize_or_zero();
                 (n, n.dot(tri.v[0]))
             };
+            // The pairs whose boxes meet, swept along x: each part's neighbours, ascending.
+            let mut order: Vec<(usize, Vec3, Vec3)> = boxes
+                .iter()
+                .enumerate()
+                .filter_map(|(k, b)| b.map(|(lo, hi)| (k, lo, hi)))
+                .collect();
+            order.sort_by(|a, b| a.1.x.total_cmp(&b.1.x));
+            let mut near = vec![Vec::new(); list.len()];
+            for (k, &(a, lo_a, hi_a)) in order.iter().enumerate() {
+                for &(b, lo_b, hi_b) in &order[k + 1..] {
+                    if lo_b.x > hi_a.x {
+                        break;
+                    }
+                    if !(lo_b.cmpgt(hi_a).any() || hi_b.cmplt(lo_a).any()) {
+                        near[a].push(b);
+                        near[b].push(a);
+                    }
+                }
+            }
             for (i, &t) in list.iter().enumerate() {
                 let Some((poly, len)) = &parts[i] else {
                     continue;
                 };
                 let (nt, dt) = plane(t);
+                near[i].sort_unstable();
                 let first = cuts.planes.len() as u32;
-                for (j, &o) in list.iter().enumerate() {
-                    let (no, d_o) = plane(o);
-                    if j == i || no == Vec3::ZERO || nt.dot(no).abs() > 1.0 - 1e-6 {
-                        continue;
-                    }
+                for &j in &near[i] {
                     let Some((other, other_len)) = &parts[j] else {
                         continue;
                     };
+                    let (no, d_o) = plane(list[j]);
+                    if no == Vec3::ZERO || nt.dot(no).abs() > 1.0 - 1e-6 {
+                        continue;
+                    }
                     let (lo, hi) = spread(&poly[..*len], no, d_o);
                     let (olo, ohi) = spread(&other[..*other_len], nt, dt);
                     if lo < -tol && hi > tol && olo <= tol && ohi >= -tol {
