@@ -1012,7 +1012,8 @@ impl Transport<'_> {
     /// triangle's dominant axis ([`Facet::dominant`]), [`Self::patch_split`] squares to a
     /// sexel's side, numbered `i + n j`, and, from bit 20 up, the side of the
     /// other triangles of the leaf that meet this one there (a wall standing on a floor
-    /// divides the floor's patches under it: the light of each side leaves from that side).
+    /// divides the floor's patches under it: the light of each side leaves from that side;
+    /// not on a grouped facet, whose group's hits merge).
     #[inline]
     #[must_use]
     pub fn patch_of(&self, leaf: usize, tri: u32, p: Vec3) -> u32 {
@@ -1022,6 +1023,10 @@ impl Transport<'_> {
             p,
             self.layout.sexels() * self.patch_split(leaf, tri),
         );
+        // A grouped facet's hits merge over its group ([`Facet::group`]): no side.
+        if self.facets[tri as usize].group.is_some() {
+            return square;
+        }
         square | self.octree.cuts().side(leaf, tri, p) << PATCH_BITS
     }
 
