@@ -134,14 +134,15 @@ fn a_wall_on_the_cells_planes_keeps_the_far_room_dark() {
 /// sliver between the wall and the face's edge: the sliver's light must not be launched
 /// again from beyond the wall (before: 7.9% of the far side's light came through), nor the
 /// light of a floor's patch that the wall divides sent from beyond it (then 2.5%), nor the
-/// intra-cell light of the floor's part in the cell (then 0.8%). What the picture still
-/// shows (0.4%) is shading's intra-cell light, read per triangle side over the whole part
+/// intra-cell light of the floor's part in the cell (then 0.8%), nor shading read that
+/// light over the whole part (then the picture 0.44%). What the picture still shows (0.25%)
+/// is the beams' surface light, spread over the texels of the floor's plane in the cell
 /// (docs/accuracy.md).
 #[test]
 fn a_wall_inside_cells_keeps_the_far_room_dark() {
     let (absorbed, pictured) = left_through(middle_plane() + 0.013);
     assert!(
-        absorbed < 2e-3 && pictured < 1e-2,
+        absorbed < 2e-3 && pictured < 3.5e-3,
         "light through the wall: absorbed {absorbed:.4}, pictured {pictured:.4} of the open box's"
     );
 }

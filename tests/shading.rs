@@ -1245,6 +1245,7 @@ fn the_share_of_a_floor_that_sees_a_wall_along_a_direction_is_its_area_fraction(
             let key = fiat::kernel::IntraKey {
                 triangle: tri,
                 back: tr.dirs.get(d).dot(tr.facets[tri as usize].normal) > 0.0,
+                piece: fiat::kernel::IntraKey::WHOLE,
                 dir: d as u32,
             };
             intra.insert((leaf, key), DVec3::ONE);

@@ -18,7 +18,7 @@
 //! | `options` | the [`SolveOptions`], 15 fields of 8 bytes (14 in saves from before `emission_rays`, read as 0: how they were shot) |
 //! | `scene` | fingerprints of the scene and of the octree, leaves, beams, first flight saved |
 //! | `books` | balances, the [`Budget`], every leaf's [`CellBudget`] (f64) |
-//! | `intra` | intra-cell light: leaf, triangle, side, direction (u32), power (3 f64) each |
+//! | `intra` | intra-cell light: leaf, triangle, side, direction (u32), power (3 f64) each; the side's bit 0 is [`IntraKey::back`], its bits 8-15 255 less the [`IntraKey::piece`] (0, the whole part, in saves from before pieces) |
 //! | `pending`, `gathered` | the beams, 3 f32 each |
 //! | `ff.books`, `ff.intra`, `ff.pend`, `ff.gath` | the same for the first flight, if saved |
 //! | `end` | the bytes before it (u64) |
@@ -27,6 +27,7 @@
 //! renamed over the destination, so a crash during a write leaves the previous file whole.
 
 use crate::budget::{Budget, CellBudget};
+use crate::cuts::MAX_CUTS;
 use crate::error::{FiatError, Result};
 use crate::intra::IntraKey;
 use crate::reflectance::Normalisation;
@@ -424,7 +425,8 @@ fn encode_books(solver: &Solver) -> Vec<u8> {
 fn encode_intra(intra: &IntraLight) -> Vec<u8> {
     let mut out = Vec::with_capacity(intra.len() * INTRA_ENTRY);
     for (&(leaf, key), &power) in intra {
-        for v in [leaf, key.triangle, u32::from(key.back), key.dir] {
+        let side = u32::from(key.back) | u32::from(IntraKey::WHOLE - key.piece) << 8;
+        for v in [leaf, key.triangle, side, key.dir] {
             out.extend_from_slice(&v.to_le_bytes());
         }
         put_dvec3(&mut out, power);
@@ -890,23 +892,31 @@ fn read_intra(
     for i in 0..payload.len() / INTRA_ENTRY {
         let leaf = f.u32();
         let triangle = f.u32();
-        let back = f.u32();
+        let side = f.u32();
         let dir = f.u32();
         let power = f.dvec3();
-        if leaf as usize >= leaves || triangle as usize >= triangles || back > 1 {
+        let (back, piece) = (side & 0xff, IntraKey::WHOLE - (side >> 8 & 0xff) as u8);
+        if leaf as usize >= leaves
+            || triangle as usize >= triangles
+            || back > 1
+            || side >> 16 != 0
+            || !(piece == IntraKey::WHOLE || usize::from(piece) < 1 << MAX_CUTS)
+        {
             return Err(r.corrupt(
                 name,
                 format!(
-                    "entry {i}: leaf {leaf}, triangle {triangle}, side {back} outside the scene"
+                    "entry {i}: leaf {leaf}, triangle {triangle}, side {side:#x} outside the scene"
                 ),
             ));
         }
         let key = IntraKey {
             triangle,
             back: back == 1,
+            piece,
             dir,
         };
-        intra.insert((leaf, key), power);
+        // Light is additive: entries of one key (none are written twice) add.
+        *intra.entry((leaf, key)).or_default() += power;
     }
     Ok(intra)
 }
@@ -1139,5 +1149,61 @@ mod tests {
             Err(e) => e,
         };
         assert!(e.to_string().contains("emission_rays"), "{e}");
+    }
+
+    /// The Cornell box's blocks stand on its floor and divide the floor's parts in their
+    /// cells: its intra-cell light is kept per piece, saved and read back so; a save from
+    /// before pieces (a side field of 0 or 1) reads as light spread over the whole part.
+    #[test]
+    fn the_pieces_of_intra_cell_light_are_saved_and_old_saves_read_as_whole_parts() {
+        let scene = crate::scenes::by_name("cornell").expect("a built-in scene");
+        let options = SolveOptions {
+            directions: 48,
+            sexels: 2,
+            max_depth: 3,
+            max_balances: Some(40),
+            ..SolveOptions::default()
+        };
+        let mut solver = Solver::new(&scene, options).expect("valid options");
+        solver.solve();
+        let pieces = solver
+            .intra_light()
+            .keys()
+            .filter(|(_, k)| k.piece != IntraKey::WHOLE)
+            .count();
+        assert!(pieces > 0, "no intra-cell light on a divided part");
+        let dir = tempfile::tempdir().expect("a temporary folder");
+        let write = |state: &State<'_>, name: &str| {
+            let path = dir.path().join(name);
+            let file = std::fs::File::create(&path).expect("created");
+            let (out, _) = write_all(BufWriter::new(file), state).expect("written");
+            out.into_inner().expect("flushed");
+            path
+        };
+        let path = write(&state(&solver, None), "new.fiat");
+        let back = Solver::resume_with(&scene, options, &path).expect("resumes");
+        assert_eq!(back.intra_light(), solver.intra_light());
+        // The intra section as builds before pieces wrote it: the side field is `back` alone.
+        let mut old = state(&solver, None);
+        let mut intra = old.own.intra.clone();
+        for entry in intra.chunks_exact_mut(INTRA_ENTRY) {
+            entry[9] = 0; // bits 8-15 of the side, the third u32
+        }
+        old.own.intra = intra;
+        let path = write(&old, "old.fiat");
+        let back = Solver::resume_with(&scene, options, &path).expect("an old save resumes");
+        let mut merged = IntraLight::new();
+        for (&(leaf, k), &p) in solver.intra_light() {
+            let whole = IntraKey {
+                piece: IntraKey::WHOLE,
+                ..k
+            };
+            *merged.entry((leaf, whole)).or_default() += p;
+        }
+        assert_eq!(back.intra_light().len(), merged.len());
+        for (key, p) in back.intra_light() {
+            let want = merged[key];
+            assert!((*p - want).abs().max_element() <= 1e-12 * want.abs().max_element());
+        }
     }
 }

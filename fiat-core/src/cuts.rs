@@ -8,7 +8,8 @@
 //! Owns the planes, built once with the octree from its leaves' lists, and a point's side of
 //! them. Knows nothing of light.
 
-use crate::geometry::{Aabb, Triangle};
+use crate::geometry::{clip_convex, Aabb, Triangle};
+use crate::intra::IntraKey;
 use glam::Vec3;
 
 /// Most planes kept for one triangle in one leaf: its points fall on `2^MAX_CUTS` sides at
@@ -165,6 +166,64 @@ impl Cuts {
             })
     }
 
+    /// The [`IntraKey::piece`] of point `p` of triangle `tri` in `leaf`: its [`Self::side`],
+    /// or [`IntraKey::WHOLE`] where no plane divides the part.
+    #[inline]
+    #[must_use]
+    pub(crate) fn piece(&self, leaf: usize, tri: u32, p: Vec3) -> u8 {
+        if self.count(leaf, tri) == 0 {
+            IntraKey::WHOLE
+        } else {
+            self.side(leaf, tri, p) as u8
+        }
+    }
+
+    /// The area (m^2) of `piece` of triangle `t` (index `tri`) in `leaf`, whose bounds are
+    /// `bounds`: the part of `t` inside them on that side of each dividing plane (the whole
+    /// part for [`IntraKey::WHOLE`]); 0 where nothing of it is there.
+    #[must_use]
+    pub(crate) fn piece_area(
+        &self,
+        leaf: usize,
+        tri: u32,
+        t: &Triangle,
+        bounds: &Aabb,
+        piece: u8,
+    ) -> f64 {
+        let Some((poly, len)) = t.clip_polygon(bounds) else {
+            return 0.0;
+        };
+        // At most 9 corners from the box and one more per plane.
+        let mut corners: [Vec3; 16] = [Vec3::ZERO; 16];
+        corners[..len].copy_from_slice(&poly[..len]);
+        let mut len = len;
+        if piece != IntraKey::WHOLE {
+            for (k, &(n, d)) in self.planes_of(leaf, tri).iter().enumerate() {
+                let above = piece >> k & 1 == 1;
+                let sign = if above { 1.0 } else { -1.0 };
+                let (next, n_len) = clip_convex::<Vec3, 16>(
+                    &corners[..len],
+                    |p| sign * f64::from(n.dot(p) - d),
+                    |a, b, s| a + (b - a) * s as f32,
+                );
+                corners = next;
+                len = n_len;
+                if len < 3 {
+                    return 0.0;
+                }
+            }
+        }
+        let o = corners[0].as_dvec3();
+        let twice: f64 = (1..len - 1)
+            .map(|i| {
+                (corners[i].as_dvec3() - o)
+                    .cross(corners[i + 1].as_dvec3() - o)
+                    .length()
+            })
+            .sum();
+        0.5 * twice
+    }
+
     /// How many planes divide triangle `tri`'s part in `leaf` (its points fall on
     /// `2^count` sides at most).
     #[inline]
@@ -199,5 +258,53 @@ mod tests {
         let aside = Triangle::new(p(1.3, 0., -1.), p(1.3, 3., -1.), p(1.3, 0., 3.));
         let cuts = Cuts::build([(bounds, &[0u32, 1][..])], &[floor, aside]);
         assert_eq!(cuts.count(0, 0), 0);
+    }
+
+    /// The floor's part in the leaf (the unit square at y = 0, wholly covered) is divided by
+    /// a wall at x = 0.3 and another at z = 0.8: its four pieces are the four rectangles,
+    /// each point names the piece it lies in, and an undivided part is one piece, whole.
+    #[test]
+    fn the_pieces_of_a_divided_floor_are_its_rectangles() {
+        let p = Vec3::new;
+        let floor = Triangle::new(p(-1., 0., -1.), p(-1., 0., 3.), p(3., 0., -1.));
+        let wall = Triangle::new(p(0.3, 0., -1.), p(0.3, 3., -1.), p(0.3, 0., 3.));
+        let back = Triangle::new(p(-1., 0., 0.8), p(3., 0., 0.8), p(-1., 3., 0.8));
+        let bounds = Aabb {
+            min: p(0., -0.5, 0.),
+            max: p(1., 0.5, 1.),
+        };
+        let tris = [floor, wall, back];
+        let cuts = Cuts::build([(bounds, &[0u32, 1, 2][..])], &tris);
+        assert_eq!(cuts.count(0, 0), 2);
+        let mut total = 0.0;
+        for (x, z) in [(0.1, 0.1), (0.6, 0.1), (0.1, 0.9), (0.6, 0.9)] {
+            let piece = cuts.piece(0, 0, p(x, 0., z));
+            assert_ne!(piece, IntraKey::WHOLE);
+            let w = if x < 0.3 { 0.3 } else { 0.7 };
+            let d = if z < 0.8 { 0.8 } else { 0.2 };
+            let a = cuts.piece_area(0, 0, &floor, &bounds, piece);
+            assert!(
+                (a - w * d).abs() < 1e-6,
+                "piece at ({x}, {z}): {a} against {}",
+                w * d
+            );
+            total += a;
+        }
+        assert!((total - 1.0).abs() < 1e-6);
+        let whole = cuts.piece_area(0, 0, &floor, &bounds, IntraKey::WHOLE);
+        assert!((whole - 1.0).abs() < 1e-6);
+        // The wall stands on the floor's upper side, and the back wall divides it: two
+        // pieces of its part (0.5 m high in the leaf).
+        assert_eq!(cuts.count(0, 1), 1);
+        for (z, want) in [(0.5, 0.4), (0.9, 0.1)] {
+            let piece = cuts.piece(0, 1, p(0.3, 0.2, z));
+            let a = cuts.piece_area(0, 1, &wall, &bounds, piece);
+            assert!((a - want).abs() < 1e-6, "the wall's piece at z {z}: {a}");
+        }
+        // Without the back wall, the wall is one piece, its whole part in the leaf.
+        let cuts = Cuts::build([(bounds, &[0u32, 1][..])], &tris[..2]);
+        assert_eq!(cuts.piece(0, 1, p(0.3, 0.2, 0.5)), IntraKey::WHOLE);
+        let a = cuts.piece_area(0, 1, &wall, &bounds, IntraKey::WHOLE);
+        assert!((a - 0.5).abs() < 1e-6, "the wall's part: {a}");
     }
 }

@@ -77,7 +77,7 @@ pub fn part_points(t: &Triangle, b: &Aabb) -> Vec<PartPoint> {
 /// that direction), so that shading finds a side's shares with one look-up.
 #[derive(Clone, Debug, Default)]
 pub struct IntraReach {
-    sides: HashMap<(u32, u32, bool), Box<[f32]>>,
+    sides: HashMap<(u32, u32, bool, u8), Box<[f32]>>,
     bins: usize,
 }
 
@@ -86,49 +86,66 @@ impl IntraReach {
     /// bin, `u32::MAX`, is read evenly over its part and needs none).
     #[must_use]
     pub fn build(tr: &Transport<'_>, intra: &IntraLight) -> Self {
-        let mut sides: HashMap<(u32, u32, bool), Box<[f32]>> = HashMap::new();
+        let mut sides: HashMap<(u32, u32, bool, u8), Box<[f32]>> = HashMap::new();
         let mut bins = 0;
-        // The (leaf, triangle) whose points are at hand, and the points.
-        let mut part: (Option<(u32, u32)>, Vec<PartPoint>) = (None, Vec::new());
+        let cuts = tr.octree.cuts();
+        // The (leaf, triangle, piece) whose points are at hand, the points, and their weight.
+        let mut part: (Option<(u32, u32, u8)>, Vec<PartPoint>, f32) = (None, Vec::new(), 0.0);
         for &(leaf, key) in intra.keys() {
             let d = key.dir as usize;
             if d >= tr.dirs.len() {
                 continue; // a diffuse bin
             }
-            // The keys come sorted by leaf and triangle: one part's points at a time.
-            let id = (leaf, key.triangle);
+            // The keys come sorted by leaf, triangle and piece: one piece's points at a time.
+            let id = (leaf, key.triangle, key.piece);
             if part.0 != Some(id) {
                 let facet = &tr.facets[key.triangle as usize];
                 let bounds = tr.octree.leaf(leaf as usize).bounds;
-                part = (Some(id), part_points(&facet.triangle, &bounds));
+                let mut points = part_points(&facet.triangle, &bounds);
+                if key.piece != IntraKey::WHOLE {
+                    points
+                        .retain(|&(p, _)| cuts.piece(leaf as usize, key.triangle, p) == key.piece);
+                }
+                let weight = points.iter().map(|&(_, w)| w).sum();
+                part = (Some(id), points, weight);
             }
-            let share: f32 = part
+            let blocked_weight: f32 = part
                 .1
                 .iter()
                 .filter(|&&(p, _)| blocked(tr, leaf as usize, key.triangle, p, d))
                 .map(|&(_, w)| w)
                 .sum();
+            // The whole part's weights sum to 1; a piece with no point of its own (a sliver)
+            // reads evenly.
+            let share = if key.piece == IntraKey::WHOLE {
+                blocked_weight
+            } else if part.2 > 0.0 {
+                blocked_weight / part.2
+            } else {
+                f32::NAN
+            };
             sides
-                .entry((leaf, key.triangle, key.back))
+                .entry((leaf, key.triangle, key.back, key.piece))
                 .or_insert_with(|| vec![f32::NAN; tr.dirs.len()].into_boxed_slice())[d] = share;
             bins += 1;
         }
         IntraReach { sides, bins }
     }
 
-    /// The shares of side `back` of triangle `tri` in `leaf`, by direction (in `[0, 1]`; NaN
-    /// for a direction without a bin), or `None` for a side without directional bins.
+    /// The shares of `piece` ([`IntraKey::piece`]) of side `back` of triangle `tri` in `leaf`,
+    /// by direction (in `[0, 1]`, of the piece's area; NaN for a direction without a bin), or
+    /// `None` for a side without directional bins there.
     #[inline]
     #[must_use]
-    pub fn side(&self, leaf: u32, tri: u32, back: bool) -> Option<&[f32]> {
-        self.sides.get(&(leaf, tri, back)).map(|s| &s[..])
+    pub fn side(&self, leaf: u32, tri: u32, back: bool, piece: u8) -> Option<&[f32]> {
+        self.sides.get(&(leaf, tri, back, piece)).map(|s| &s[..])
     }
 
     /// The share of bin `key` of `leaf`, or `None` for a bin not in the table.
     #[must_use]
     pub fn share(&self, leaf: u32, key: IntraKey) -> Option<f32> {
         let s = *self
-            .side(leaf, key.triangle, key.back)?
+            .side(leaf, key.triangle, key.back, key.piece)?
             .get(key.dir as usize)?;
         (!s.is_nan()).then_some(s)
     }
@@ -148,7 +165,7 @@ impl IntraReach {
     /// Bytes the table holds.
     #[must_use]
     pub fn bytes(&self) -> u64 {
-        let entry = std::mem::size_of::<((u32, u32, bool), Box<[f32]>)>() + 1;
+        let entry = std::mem::size_of::<((u32, u32, bool, u8), Box<[f32]>)>() + 1;
         let shares: usize = self.sides.values().map(|s| s.len() * 4).sum();
         (self.sides.capacity() * entry + shares) as u64
     }

@@ -279,7 +279,7 @@ pub struct LightView<'a> {
     pub surface: Arc<SurfaceLight>,
     /// The bounced intra-cell irradiance per (leaf, triangle, back side), for the final
     /// gather's hits.
-    intra_irradiance: Arc<HashMap<(u32, u32, bool), DVec3>>,
+    intra_irradiance: Arc<HashMap<PieceKey, DVec3>>,
     /// Where each directional bin of intra-cell light can arrive on its part: glossy
     /// reflections read a bin only there ([`IntraReach`]). Built on first use, shared between
     /// views of the same light.
@@ -815,14 +815,25 @@ fn gather(
     // Intra-cell light on this side of the triangle, spread over its part inside the leaf (as
     // the balancer's bins spread it); the lobe reads a directional bin only where its direction
     // arrives from inside the leaf, over that share of the part (the part's total is the same).
-    let shares = if glossy {
-        view.reach().side(v.leaf, v.triangle, !front)
+    // Where other triangles of the leaf divide the part, the light of the point's piece and
+    // the light merged over the whole part.
+    let piece = tr.octree.cuts().piece(leaf, v.triangle, v.point);
+    let pieces: &[u8] = if piece == IntraKey::WHOLE {
+        &[IntraKey::WHOLE]
     } else {
-        None
+        &[piece, IntraKey::WHOLE]
     };
-    intra_bins(view, v.leaf, v.triangle, !front, split, |dir, e| {
-        irradiance += e;
-        if dir != u32::MAX {
+    for &piece in pieces {
+        let shares = if glossy {
+            view.reach().side(v.leaf, v.triangle, !front, piece)
+        } else {
+            None
+        };
+        intra_bins(view, v.leaf, v.triangle, !front, piece, split, |dir, e| {
+            irradiance += e;
+            if dir == u32::MAX {
+                return;
+            }
             let d = dir as usize;
             let share = shares.and_then(|s| s.get(d)).copied().unwrap_or(f32::NAN);
             // Where the loop above did not trace `d` (light from the other side), or no point
@@ -837,8 +848,8 @@ fn gather(
                 e
             };
             specular += here * lobe(d);
-        }
-    });
+        });
+    }
     radiance += s.kd / PI * irradiance;
     if split {
         let (l, e) =
@@ -854,14 +865,17 @@ fn gather(
     (radiance, irradiance)
 }
 
-/// The intra-cell light on side `back` of `tri` in `leaf`, bin by bin: `f(dir, irradiance)`,
-/// each bin's power (less its first flight where `split`) spread over the triangle's part inside
-/// the leaf, as the balancer's bins spread it; `dir` is `u32::MAX` for a diffuse bin.
+/// The intra-cell light of `piece` ([`IntraKey::piece`]) on side `back` of `tri` in `leaf`,
+/// bin by bin: `f(dir, irradiance)`, each bin's power (less its first flight where `split`)
+/// spread over that piece of the triangle's part inside the leaf (the whole part for
+/// [`IntraKey::WHOLE`]), where the balancer's bins gathered it; `dir` is `u32::MAX` for a
+/// diffuse bin.
 fn intra_bins(
     view: &LightView<'_>,
     leaf: u32,
     tri: u32,
     back: bool,
+    piece: u8,
     split: bool,
     mut f: impl FnMut(u32, DVec3),
 ) {
@@ -871,6 +885,7 @@ fn intra_bins(
             IntraKey {
                 triangle: tri,
                 back,
+                piece,
                 dir,
             },
         )
@@ -882,10 +897,14 @@ fn intra_bins(
     }
     let tr = &view.transport;
     let bounds = tr.octree.leaf(leaf as usize).bounds;
-    let clip_area = tr.facets[tri as usize]
-        .triangle
-        .clipped(&bounds)
-        .map_or(0.0, |(_, a)| a);
+    let t = &tr.facets[tri as usize].triangle;
+    let cuts = tr.octree.cuts();
+    let whole = cuts.piece_area(leaf as usize, tri, t, &bounds, IntraKey::WHOLE);
+    // A sliver of a piece (a wall's foot near the leaf's edge) reads at most a hundred times
+    // the part's mean: its few arrivals would otherwise stand for a spot of glare.
+    let clip_area = cuts
+        .piece_area(leaf as usize, tri, t, &bounds, piece)
+        .max(whole * PIECE_FLOOR);
     if clip_area <= 0.0 {
         return;
     }
@@ -903,22 +922,60 @@ fn intra_bins(
     }
 }
 
-/// The intra-cell irradiance of every (leaf, triangle, back side) that holds some, bounced light
-/// only ([`intra_bins`] summed): what a final gather's hits read without searching the bins.
-fn intra_irradiance(view: &LightView<'_>) -> HashMap<(u32, u32, bool), DVec3> {
+/// The smallest share of a triangle's part in a leaf that a piece of it is read over
+/// ([`intra_bins`]).
+const PIECE_FLOOR: f64 = 0.01;
+
+/// The key of [`LightView`]'s intra-cell irradiance: leaf, triangle, back side, piece.
+type PieceKey = (u32, u32, bool, u8);
+
+/// The intra-cell irradiance of every (leaf, triangle, back side, piece) that holds some,
+/// bounced light only ([`intra_bins`] summed): what a final gather's hits read without
+/// searching the bins ([`intra_irradiance_at`]).
+fn intra_irradiance(view: &LightView<'_>) -> HashMap<PieceKey, DVec3> {
     let split = view.first.is_some();
     let mut out = HashMap::default();
     let mut last = None;
     for &(leaf, k) in view.field.intra.keys() {
-        if last == Some((leaf, k.triangle, k.back)) {
+        let id = (leaf, k.triangle, k.back, k.piece);
+        if last == Some(id) {
             continue;
         }
-        last = Some((leaf, k.triangle, k.back));
+        last = Some(id);
         let mut e = DVec3::ZERO;
-        intra_bins(view, leaf, k.triangle, k.back, split, |_, x| e += x);
-        out.insert((leaf, k.triangle, k.back), e);
+        intra_bins(view, leaf, k.triangle, k.back, k.piece, split, |_, x| {
+            e += x
+        });
+        out.insert(id, e);
     }
     out
+}
+
+/// The intra-cell irradiance at `point` of side `back` of `tri` in `leaf`, bounced light only:
+/// its piece's ([`IntraKey::piece`]) and the light merged over the whole part.
+fn intra_irradiance_at(
+    view: &LightView<'_>,
+    leaf: u32,
+    tri: u32,
+    back: bool,
+    point: Vec3,
+) -> DVec3 {
+    let read = |piece| {
+        view.intra_irradiance
+            .get(&(leaf, tri, back, piece))
+            .copied()
+            .unwrap_or_default()
+    };
+    let piece = view
+        .transport
+        .octree
+        .cuts()
+        .piece(leaf as usize, tri, point);
+    if piece == IntraKey::WHOLE {
+        read(piece)
+    } else {
+        read(piece) + read(IntraKey::WHOLE)
+    }
 }
 
 /// The bounced light of visible point `v`, whose side facing the eye has normal `m`
@@ -1000,11 +1057,7 @@ fn final_gather(
                 .irradiance_sampled(tr, leaf, tri, hit.point, n, mix(seed ^ i as u64))
         });
         let e = view.surface.irradiance(hit.leaf, tri, !front, hit.point)
-            + view
-                .intra_irradiance
-                .get(&(hit.leaf, tri, !front))
-                .copied()
-                .unwrap_or_default()
+            + intra_irradiance_at(view, hit.leaf, tri, !front, hit.point)
             + direct;
         hs.kd / PI * e
     };

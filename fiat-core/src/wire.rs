@@ -78,6 +78,7 @@ impl Writer {
     pub fn intra_key(&mut self, k: &IntraKey) {
         self.u32(k.triangle);
         self.u8(u8::from(k.back));
+        self.u8(k.piece);
         self.u32(k.dir);
     }
 
@@ -181,6 +182,7 @@ impl<'a> Reader<'a> {
         Ok(IntraKey {
             triangle: self.u32(what)?,
             back: self.bool(what)?,
+            piece: self.u8(what)?,
             dir: self.u32(what)?,
         })
     }
@@ -255,7 +257,7 @@ pub fn read_tally(r: &mut Reader<'_>, cells: usize) -> Result<Tally, WireError> 
     t.beams = r.u64("tally.beams")?;
     t.hits = r.u64("tally.hits")?;
     t.directions_written = r.u64("tally.directions_written")?;
-    let intra = r.len("tally.intra", 33)?;
+    let intra = r.len("tally.intra", 34)?;
     t.intra.reserve(intra);
     for _ in 0..intra {
         let k = r.intra_key("tally.intra key")?;
@@ -441,6 +443,7 @@ mod tests {
             IntraKey {
                 triangle: 9,
                 back: true,
+                piece: 5,
                 dir: u32::MAX,
             },
             DVec3::new(0.5, 0.25, 0.125),

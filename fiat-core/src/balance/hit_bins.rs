@@ -48,6 +48,19 @@ impl Arrival {
         patch != Self::INTRA && patch & Self::DIVIDED_INTRA == Self::DIVIDED_INTRA
     }
 
+    /// The [`IntraKey::piece`] of the triangle's part that light of `patch` arrived on.
+    #[inline]
+    #[must_use]
+    pub(crate) fn piece(patch: u32) -> u8 {
+        if Self::is_divided(patch) {
+            (patch & !Self::DIVIDED_INTRA) as u8
+        } else if Self::is_beams(patch) {
+            ((patch >> super::PATCH_BITS) as u8).wrapping_sub(1)
+        } else {
+            IntraKey::WHOLE
+        }
+    }
+
     /// Whether a `patch` is a beam's hit's (the balance's first generation).
     #[inline]
     #[must_use]
@@ -179,6 +192,7 @@ impl HitBins {
             let key = IntraKey {
                 triangle,
                 back,
+                piece: IntraKey::WHOLE,
                 dir,
             };
             self.put(key, Part::Whole, &a, Some(height));
@@ -191,9 +205,11 @@ impl HitBins {
         }
         let surface = tr.reflectance.surface(f.material);
         let glossy = surface.is_glossy();
+        let piece = Arrival::piece(a.patch);
         let key = |dir| IntraKey {
             triangle: a.triangle,
             back,
+            piece,
             dir,
         };
         if tr.config.intra_by_direction {

@@ -1010,10 +1010,11 @@ impl Transport<'_> {
 
     /// The patch of triangle `tri` in `leaf` that holds `p`: the square of a grid across the
     /// triangle's dominant axis ([`Facet::dominant`]), [`Self::patch_split`] squares to a
-    /// sexel's side, numbered `i + n j`, and, from bit 20 up, the side of the
-    /// other triangles of the leaf that meet this one there (a wall standing on a floor
-    /// divides the floor's patches under it: the light of each side leaves from that side;
-    /// not on a grouped facet, whose group's hits merge).
+    /// sexel's side, numbered `i + n j`, and, from bit 20 up, one more than the side of the
+    /// other triangles of the leaf that meet this one there (its [`IntraKey::piece`]; 0 where
+    /// none divides it): a wall standing on a floor divides the floor's patches under it, and
+    /// the light of each side leaves from that side. Not on a grouped facet, whose group's
+    /// hits merge.
     #[inline]
     #[must_use]
     pub fn patch_of(&self, leaf: usize, tri: u32, p: Vec3) -> u32 {
@@ -1027,7 +1028,8 @@ impl Transport<'_> {
         if self.facets[tri as usize].group.is_some() {
             return square;
         }
-        square | self.octree.cuts().side(leaf, tri, p) << PATCH_BITS
+        let piece = self.octree.cuts().piece(leaf, tri, p);
+        square | (u32::from(piece.wrapping_add(1))) << PATCH_BITS
     }
 
     /// The square of an `n x n` grid across triangle `tri`'s dominant axis in `leaf` that
