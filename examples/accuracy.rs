@@ -176,7 +176,7 @@ fn incident(
     let (pending, gathered) = (field.pending(), field.gathered());
     let surface =
         fiat::kernel::SurfaceLight::build(&tr, |k| pending[k] + gathered[k], tr.layout.sexels());
-    for (_, plane, _, p) in surface.planes() {
+    for (_, plane, _, _, p) in surface.planes() {
         out[scene.triangles[plane as usize].material as usize].1 += p;
     }
     for (&(_, key), &p) in solver.intra_light() {

@@ -135,14 +135,13 @@ fn a_wall_on_the_cells_planes_keeps_the_far_room_dark() {
 /// again from beyond the wall (before: 7.9% of the far side's light came through), nor the
 /// light of a floor's patch that the wall divides sent from beyond it (then 2.5%), nor the
 /// intra-cell light of the floor's part in the cell (then 0.8%), nor shading read that
-/// light over the whole part (then the picture 0.44%). What the picture still shows (0.25%)
-/// is the beams' surface light, spread over the texels of the floor's plane in the cell
-/// (docs/accuracy.md).
+/// light over the whole part (then the picture 0.44%), nor the beams' surface light be
+/// spread over the texels of both sides of the wall (then 0.25%; now 0.06%, docs/accuracy.md).
 #[test]
 fn a_wall_inside_cells_keeps_the_far_room_dark() {
     let (absorbed, pictured) = left_through(middle_plane() + 0.013);
     assert!(
-        absorbed < 2e-3 && pictured < 3.5e-3,
+        absorbed < 2e-3 && pictured < 1.5e-3,
         "light through the wall: absorbed {absorbed:.4}, pictured {pictured:.4} of the open box's"
     );
 }

@@ -5,8 +5,9 @@
 //! one side. A floor patch under a dividing wall sent the light of both rooms from one anchor,
 //! on one side of the wall (docs/accuracy.md, "Light through a dividing wall").
 //!
-//! Owns the planes, built once with the octree from its leaves' lists, and a point's side of
-//! them. Knows nothing of light.
+//! Owns the planes, built once with the octree from its leaves' lists, a point's side of them
+//! (its piece of the part, as [`IntraKey::piece`] names it) and a piece's area, which shading
+//! reads a piece's light over. Knows nothing of light.
 
 use crate::geometry::{clip_convex, Aabb, Triangle};
 use crate::intra::IntraKey;
@@ -40,6 +41,74 @@ fn spread(points: &[Vec3], n: Vec3, d: f32) -> (f32, f32) {
             let s = n.dot(*p) - d;
             (lo.min(s), hi.max(s))
         })
+}
+
+/// Which side of `planes` the point `p` lies on: bit `k` set where it lies above plane `k`.
+#[inline]
+#[must_use]
+pub(crate) fn side_of(planes: &[(Vec3, f32)], p: Vec3) -> u32 {
+    planes.iter().enumerate().fold(0, |code, (k, (n, d))| {
+        code | (u32::from(n.dot(p) > *d) << k)
+    })
+}
+
+/// The [`IntraKey::piece`] of point `p` of a part divided by `planes`: its [`side_of`] them,
+/// or [`IntraKey::WHOLE`] where there are none.
+#[inline]
+#[must_use]
+pub(crate) fn piece_of(planes: &[(Vec3, f32)], p: Vec3) -> u8 {
+    if planes.is_empty() {
+        IntraKey::WHOLE
+    } else {
+        side_of(planes, p) as u8
+    }
+}
+
+/// Whether two planes (unit normal, offset) are one, to `tol` metres: the same normal, or
+/// the opposite one with the opposite offset.
+#[must_use]
+pub(crate) fn same_plane(a: (Vec3, f32), b: (Vec3, f32), tol: f32) -> bool {
+    let cos = a.0.dot(b.0);
+    (cos > 1.0 - 1e-6 && (a.1 - b.1).abs() <= tol)
+        || (cos < -1.0 + 1e-6 && (a.1 + b.1).abs() <= tol)
+}
+
+/// The area (m^2) of the part of `t` inside `bounds` that lies on `piece`'s side of each of
+/// `planes` (above plane `k` where bit `k` is set, else not above); the whole part for
+/// [`IntraKey::WHOLE`]. 0 where nothing of it is there.
+#[must_use]
+pub(crate) fn part_area(t: &Triangle, bounds: &Aabb, planes: &[(Vec3, f32)], piece: u8) -> f64 {
+    let Some((poly, len)) = t.clip_polygon(bounds) else {
+        return 0.0;
+    };
+    // At most 9 corners from the box and one more per plane.
+    let mut corners: [Vec3; 16] = [Vec3::ZERO; 16];
+    corners[..len].copy_from_slice(&poly[..len]);
+    let mut len = len;
+    if piece != IntraKey::WHOLE {
+        for (k, &(n, d)) in planes.iter().enumerate() {
+            let sign = if piece >> k & 1 == 1 { 1.0 } else { -1.0 };
+            let (next, n_len) = clip_convex::<Vec3, 16>(
+                &corners[..len],
+                |p| sign * f64::from(n.dot(p) - d),
+                |a, b, s| a + (b - a) * s as f32,
+            );
+            corners = next;
+            len = n_len;
+            if len < 3 {
+                return 0.0;
+            }
+        }
+    }
+    let o = corners[0].as_dvec3();
+    let twice: f64 = (1..len - 1)
+        .map(|i| {
+            (corners[i].as_dvec3() - o)
+                .cross(corners[i + 1].as_dvec3() - o)
+                .length()
+        })
+        .sum();
+    0.5 * twice
 }
 
 impl Cuts {
@@ -119,7 +188,14 @@ impl Cuts {
                     }
                     let (lo, hi) = spread(&poly[..*len], no, d_o);
                     let (olo, ohi) = spread(&other[..*other_len], nt, dt);
-                    if lo < -tol && hi > tol && olo <= tol && ohi >= -tol {
+                    // A quad's two triangles cut along one plane: kept once.
+                    let kept = &cuts.planes[first as usize..];
+                    if lo < -tol
+                        && hi > tol
+                        && olo <= tol
+                        && ohi >= -tol
+                        && !kept.iter().any(|&q| same_plane(q, (no, d_o), tol))
+                    {
                         cuts.planes.push((no, d_o));
                         if cuts.planes.len() as u32 - first == MAX_CUTS as u32 {
                             break;
@@ -136,9 +212,9 @@ impl Cuts {
         cuts
     }
 
-    /// The planes that divide triangle `tri`'s part in `leaf`.
+    /// The planes that divide triangle `tri`'s part in `leaf` (unit normal, offset).
     #[inline]
-    fn planes_of(&self, leaf: usize, tri: u32) -> &[(Vec3, f32)] {
+    pub(crate) fn planes_of(&self, leaf: usize, tri: u32) -> &[(Vec3, f32)] {
         let (a, b) = (self.start[leaf] as usize, self.start[leaf + 1] as usize);
         if a == b {
             return &[];
@@ -158,29 +234,19 @@ impl Cuts {
     #[inline]
     #[must_use]
     pub(crate) fn side(&self, leaf: usize, tri: u32, p: Vec3) -> u32 {
-        self.planes_of(leaf, tri)
-            .iter()
-            .enumerate()
-            .fold(0, |code, (k, (n, d))| {
-                code | (u32::from(n.dot(p) > *d) << k)
-            })
+        side_of(self.planes_of(leaf, tri), p)
     }
 
-    /// The [`IntraKey::piece`] of point `p` of triangle `tri` in `leaf`: its [`Self::side`],
-    /// or [`IntraKey::WHOLE`] where no plane divides the part.
+    /// The [`IntraKey::piece`] of point `p` of triangle `tri` in `leaf` ([`piece_of`] its
+    /// planes).
     #[inline]
     #[must_use]
     pub(crate) fn piece(&self, leaf: usize, tri: u32, p: Vec3) -> u8 {
-        if self.count(leaf, tri) == 0 {
-            IntraKey::WHOLE
-        } else {
-            self.side(leaf, tri, p) as u8
-        }
+        piece_of(self.planes_of(leaf, tri), p)
     }
 
     /// The area (m^2) of `piece` of triangle `t` (index `tri`) in `leaf`, whose bounds are
-    /// `bounds`: the part of `t` inside them on that side of each dividing plane (the whole
-    /// part for [`IntraKey::WHOLE`]); 0 where nothing of it is there.
+    /// `bounds` ([`part_area`] with its planes).
     #[must_use]
     pub(crate) fn piece_area(
         &self,
@@ -190,38 +256,7 @@ impl Cuts {
         bounds: &Aabb,
         piece: u8,
     ) -> f64 {
-        let Some((poly, len)) = t.clip_polygon(bounds) else {
-            return 0.0;
-        };
-        // At most 9 corners from the box and one more per plane.
-        let mut corners: [Vec3; 16] = [Vec3::ZERO; 16];
-        corners[..len].copy_from_slice(&poly[..len]);
-        let mut len = len;
-        if piece != IntraKey::WHOLE {
-            for (k, &(n, d)) in self.planes_of(leaf, tri).iter().enumerate() {
-                let above = piece >> k & 1 == 1;
-                let sign = if above { 1.0 } else { -1.0 };
-                let (next, n_len) = clip_convex::<Vec3, 16>(
-                    &corners[..len],
-                    |p| sign * f64::from(n.dot(p) - d),
-                    |a, b, s| a + (b - a) * s as f32,
-                );
-                corners = next;
-                len = n_len;
-                if len < 3 {
-                    return 0.0;
-                }
-            }
-        }
-        let o = corners[0].as_dvec3();
-        let twice: f64 = (1..len - 1)
-            .map(|i| {
-                (corners[i].as_dvec3() - o)
-                    .cross(corners[i + 1].as_dvec3() - o)
-                    .length()
-            })
-            .sum();
-        0.5 * twice
+        part_area(t, bounds, self.planes_of(leaf, tri), piece)
     }
 
     /// How many planes divide triangle `tri`'s part in `leaf` (its points fall on

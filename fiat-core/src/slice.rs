@@ -272,13 +272,13 @@ mod tests {
         );
         let mut want_planes: Vec<_> = want.planes().collect();
         let mut got_planes: Vec<_> = merged.planes().collect();
-        let key = |p: &(u32, u32, bool, glam::DVec3)| (p.0, p.1, p.2);
+        let key = |p: &(u32, u32, bool, u8, glam::DVec3)| (p.0, p.1, p.2, p.3);
         want_planes.sort_by_key(key);
         got_planes.sort_by_key(key);
         assert_eq!(got_planes.len(), want_planes.len());
         for (g, w) in got_planes.iter().zip(&want_planes) {
             assert_eq!(key(g), key(w));
-            assert!((g.3 - w.3).abs().max_element() <= 1e-12 * b.max_element());
+            assert!((g.4 - w.4).abs().max_element() <= 1e-12 * b.max_element());
         }
     }
 }

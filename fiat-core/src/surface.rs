@@ -11,12 +11,16 @@
 //! same triangle at the same point, so the irradiance integrated over a triangle equals the
 //! power the budget booked on it. Each arrival is spread over its beam's footprint on the
 //! triangle's plane (the sub-ray's square, projected along the beam), by area over the texels.
+//! Where other triangles of the leaf divide a plane's part (a wall standing on a floor), each
+//! piece has its own texels, so that an arrival's footprint stays on its side of the wall.
 //!
 //! Owns the replay and the texel grids. Reads the light field and never writes it; knows
 //! nothing of cameras. Intra-cell light (already a uniform density per triangle and leaf) is not
 //! here: shading adds it as before.
 
 use crate::balance::{BeamAt, Transport};
+use crate::cuts::{part_area, piece_of, same_plane as same_cut, MAX_CUTS};
+use crate::intra::IntraKey;
 use crate::wire::{Reader, WireError, Writer};
 use glam::{DVec3, Vec3};
 use rustc_hash::FxHashMap as HashMap;
@@ -136,14 +140,25 @@ impl Patch {
     }
 }
 
-/// The replayed surface light of every leaf: per (leaf, plane, side), a texel grid of power.
+/// The key of a texel grid: leaf, plane (its first triangle), side (`back`), and piece: where
+/// other triangles of the leaf divide the plane's part (a wall standing on a floor), which
+/// side of them ([`crate::kernel::IntraKey::piece`]; `WHOLE` where none does).
+type GridKey = (u32, u32, bool, u8);
+
+/// The replayed surface light of every leaf: per (leaf, plane, side, piece), a texel grid of
+/// power.
 #[derive(Clone, Debug, Default)]
 pub struct SurfaceLight {
     /// The plane of each (leaf, triangle): the first triangle of the leaf in that plane.
     plane: HashMap<(u32, u32), u32>,
     /// The triangles of each (leaf, plane), in the leaf's order.
     members: HashMap<(u32, u32), Vec<u32>>,
-    patches: HashMap<(u32, u32, bool), Patch>,
+    /// The planes that divide each (leaf, plane)'s part where some do: its triangles' cuts
+    /// ([`crate::cuts`]), each once, at most [`MAX_CUTS`]. A beam's footprint on a floor
+    /// beside a dividing wall is spread over the texels of its own side alone (spread over
+    /// both, a room's light read through the wall).
+    dividers: HashMap<(u32, u32), Vec<(Vec3, f32)>>,
+    patches: HashMap<GridKey, Patch>,
 }
 
 /// Whether two unit normals and plane offsets describe the same plane with the same
@@ -233,6 +248,21 @@ impl SurfaceLight {
                 .or_default()
                 .push(t);
         }
+        let cuts = tr.octree.cuts();
+        for &t in tris {
+            let first = self.plane[&(leaf as u32, t)];
+            for &q in cuts.planes_of(leaf, t) {
+                let kept = self.dividers.entry((leaf as u32, first)).or_default();
+                if kept.len() < MAX_CUTS && !kept.iter().any(|&k| same_cut(k, q, tol)) {
+                    kept.push(q);
+                }
+            }
+        }
+    }
+
+    /// The planes that divide the part of `plane` (its first triangle) in `leaf`.
+    fn dividers(&self, leaf: u32, plane: u32) -> &[(Vec3, f32)] {
+        self.dividers.get(&(leaf, plane)).map_or(&[], Vec::as_slice)
     }
 
     /// The triangles of `leaf` in the plane of `plane` (its first triangle).
@@ -242,7 +272,8 @@ impl SurfaceLight {
             .map_or(&[], Vec::as_slice)
     }
 
-    fn patch(&self, tr: &Transport<'_>, leaf: usize, plane: u32, res: usize) -> Patch {
+    /// The texel grid of `piece` of `plane` in `leaf`, without power.
+    fn patch(&self, tr: &Transport<'_>, leaf: usize, plane: u32, piece: u8, res: usize) -> Patch {
         let l = tr.octree.leaf(leaf);
         let nrm = tr.facets[plane as usize].normal.abs();
         let axis = if nrm.x >= nrm.y && nrm.x >= nrm.z {
@@ -279,11 +310,13 @@ impl SurfaceLight {
                         b.max[a] = lo[c] + (k + 1) as f32 * step[c];
                     }
                 }
+                let dividers = self.dividers(leaf as u32, plane);
                 area[i + res * j] = self
                     .members(leaf, plane)
                     .iter()
-                    .filter_map(|&t| tr.facets[t as usize].triangle.clipped(&b))
-                    .map(|(_, a)| a as f32)
+                    .map(|&t| {
+                        part_area(&tr.facets[t as usize].triangle, &b, dividers, piece) as f32
+                    })
                     .sum();
             }
         }
@@ -315,11 +348,13 @@ impl SurfaceLight {
         let plane = self.plane[&(leaf as u32, tri)];
         let normal = tr.facets[plane as usize].normal;
         let back = dir.dot(normal) > 0.0;
-        if !self.patches.contains_key(&(leaf as u32, plane, back)) {
-            let p = self.patch(tr, leaf, plane, res);
-            self.patches.insert((leaf as u32, plane, back), p);
+        let piece = piece_of(self.dividers(leaf as u32, plane), point);
+        let key = (leaf as u32, plane, back, piece);
+        if !self.patches.contains_key(&key) {
+            let p = self.patch(tr, leaf, plane, piece, res);
+            self.patches.insert(key, p);
         }
-        let Some(patch) = self.patches.get_mut(&(leaf as u32, plane, back)) else {
+        let Some(patch) = self.patches.get_mut(&key) else {
             return;
         };
         // The square's edges, projected along `dir` onto the triangle's plane, then onto the
@@ -346,16 +381,17 @@ impl SurfaceLight {
         let Some(&plane) = self.plane.get(&(leaf, tri)) else {
             return DVec3::ZERO;
         };
+        let piece = piece_of(self.dividers(leaf, plane), point);
         self.patches
-            .get(&(leaf, plane, back))
+            .get(&(leaf, plane, back, piece))
             .map_or(DVec3::ZERO, |p| p.irradiance(point))
     }
 
-    /// The power held per plane, as (leaf, the plane's first triangle, side, power).
-    pub fn planes(&self) -> impl Iterator<Item = (u32, u32, bool, DVec3)> + '_ {
-        self.patches
-            .iter()
-            .map(|(&(leaf, plane, back), p)| (leaf, plane, back, p.power.iter().sum()))
+    /// The power held per grid, as (leaf, the plane's first triangle, side, piece, power).
+    pub fn planes(&self) -> impl Iterator<Item = (u32, u32, bool, u8, DVec3)> + '_ {
+        self.patches.iter().map(|(&(leaf, plane, back, piece), p)| {
+            (leaf, plane, back, piece, p.power.iter().sum())
+        })
     }
 
     /// Writes every texel grid's power (not the geometry, which every process derives alike):
@@ -369,6 +405,7 @@ impl SurfaceLight {
             w.u32(key.0);
             w.u32(key.1);
             w.u8(u8::from(key.2));
+            w.u8(key.3);
             w.len(p.power.len());
             for &v in &p.power {
                 w.dvec3(v);
@@ -386,15 +423,25 @@ impl SurfaceLight {
         res: usize,
     ) -> Result<(), WireError> {
         let res = res.max(1);
-        let count = r.len("surface grids", 13)?;
+        let count = r.len("surface grids", 14)?;
         for _ in 0..count {
             let leaf = r.u32("surface grid leaf")?;
             let plane = r.u32("surface grid plane")?;
             let back = r.bool("surface grid side")?;
+            let piece = r.u8("surface grid piece")?;
             if !self.members.contains_key(&(leaf, plane)) {
                 return Err(WireError::Invalid {
                     what: "surface grid plane",
                     value: u64::from(plane),
+                });
+            }
+            let pieces = 1usize << self.dividers(leaf, plane).len();
+            if piece != IntraKey::WHOLE && usize::from(piece) >= pieces
+                || piece == IntraKey::WHOLE && pieces > 1
+            {
+                return Err(WireError::Invalid {
+                    what: "surface grid piece",
+                    value: u64::from(piece),
                 });
             }
             let texels = r.len("surface grid texels", 24)?;
@@ -404,9 +451,9 @@ impl SurfaceLight {
                     value: texels as u64,
                 });
             }
-            let key = (leaf, plane, back);
+            let key = (leaf, plane, back, piece);
             if !self.patches.contains_key(&key) {
-                let p = self.patch(tr, leaf as usize, plane, res);
+                let p = self.patch(tr, leaf as usize, plane, piece, res);
                 self.patches.insert(key, p);
             }
             let Some(patch) = self.patches.get_mut(&key) else {
