@@ -145,3 +145,25 @@ fn a_wall_inside_cells_keeps_the_far_room_dark() {
         "light through the wall: absorbed {absorbed:.4}, pictured {pictured:.4} of the open box's"
     );
 }
+
+/// Scene 2's room is closed, its walls 1 cm inside the root's cells: no light may leave it,
+/// however many sub-rays a beam is traced as. Sub-rays spread across a sexel that a wall
+/// cuts started beyond the wall, and with 4 x 4 of them 11% of the light escaped the room
+/// (1% with 2 x 2).
+#[test]
+fn no_sub_ray_starts_outside_a_closed_room() {
+    let scene = fiat::scenes::by_name("scene2").expect("a built-in scene");
+    for k in [2, 4] {
+        let options = SolveOptions::default()
+            .with_directions(48)
+            .with_beam_rays(k);
+        let mut solver = Solver::new(&scene, options).expect("a valid scene");
+        solver.solve();
+        let b = solver.budget();
+        assert!(
+            b.escaped.max_element() < 1e-9 * b.emitted.max_element(),
+            "{k} x {k} sub-rays: {:.3e} of the emitted power escaped the closed room",
+            b.escaped.max_element() / b.emitted.max_element()
+        );
+    }
+}

@@ -891,10 +891,18 @@ impl Transport<'_> {
         let n = self.layout.sexels();
         let fu = ((sub / k) as f32 + 0.5) / k as f32;
         let fv = ((sub % k) as f32 + 0.5) / k as f32;
-        (
-            Ray::new(sexel::point(l, face, n, beam.sexel, fu, fv), w),
-            l.side() / (n * k) as f32,
-        )
+        let mut origin = sexel::point(l, face, n, beam.sexel, fu, fv);
+        // A sexel's light lies on its centre's side of the triangles that cut the face
+        // ([`Self::stored_beam`]): a sub-ray across such a cut starts at the centre instead.
+        // (From beyond a room's wall, 1 cm inside the root's cells, 4 x 4 sub-rays let 11% of
+        // scene 2's light escape the closed room.)
+        if k > 1 && !self.crossings.uncut(leaf, face) {
+            let centre = sexel::point(l, face, n, beam.sexel, 0.5, 0.5);
+            if self.crossings.separated(leaf, face, centre, origin) {
+                origin = centre;
+            }
+        }
+        (Ray::new(origin, w), l.side() / (n * k) as f32)
     }
 
     /// Traces one beam of power `power`, direction `d`, entering `leaf` through the face normal
