@@ -167,3 +167,101 @@ fn no_sub_ray_starts_outside_a_closed_room() {
         );
     }
 }
+
+/// The unit room of grey walls (red left, blue right), closed, or with a square skylight
+/// x, z in [0.3, 0.7] in its ceiling, lit from outside by the sun.
+fn sunlit(skylight: bool) -> Scene {
+    let mut s = Scene::new("sunlit");
+    let grey = s.add_material(Material::diffuse("grey", Vec3::splat(0.7)));
+    let red = s.add_material(Material::diffuse("red", Vec3::new(0.7, 0.1, 0.1)));
+    let blue = s.add_material(Material::diffuse("blue", Vec3::new(0.1, 0.1, 0.7)));
+    let p = Vec3::new;
+    s.add_quad(
+        p(0., 0., 0.),
+        p(0., 0., 1.),
+        p(1., 0., 1.),
+        p(1., 0., 0.),
+        grey,
+    );
+    s.add_quad(
+        p(0., 0., 0.),
+        p(1., 0., 0.),
+        p(1., 1., 0.),
+        p(0., 1., 0.),
+        grey,
+    );
+    s.add_quad(
+        p(0., 0., 1.),
+        p(0., 1., 1.),
+        p(1., 1., 1.),
+        p(1., 0., 1.),
+        grey,
+    );
+    s.add_quad(
+        p(0., 0., 0.),
+        p(0., 1., 0.),
+        p(0., 1., 1.),
+        p(0., 0., 1.),
+        red,
+    );
+    s.add_quad(
+        p(1., 0., 0.),
+        p(1., 0., 1.),
+        p(1., 1., 1.),
+        p(1., 1., 0.),
+        blue,
+    );
+    let ceiling = |s: &mut Scene, (x0, x1): (f32, f32), (z0, z1): (f32, f32)| {
+        s.add_quad(
+            p(x0, 1., z0),
+            p(x1, 1., z0),
+            p(x1, 1., z1),
+            p(x0, 1., z1),
+            grey,
+        );
+    };
+    ceiling(&mut s, (0., 1.), (0., 0.3));
+    ceiling(&mut s, (0., 1.), (0.7, 1.));
+    ceiling(&mut s, (0., 0.3), (0.3, 0.7));
+    ceiling(&mut s, (0.7, 1.), (0.3, 0.7));
+    if !skylight {
+        ceiling(&mut s, (0.3, 0.7), (0.3, 0.7));
+    }
+    s.directional_lights.push(fiat::DirectionalLight {
+        direction: Vec3::new(0.3, -1.0, 0.2),
+        irradiance: Vec3::ONE,
+    });
+    s
+}
+
+/// The mean red of a picture of the sunlit room's far wall and floor, from inside.
+fn inside_picture(scene: &Scene) -> f64 {
+    let mut solver = Solver::new(scene, SolveOptions::default()).expect("a valid scene");
+    solver.solve();
+    let camera = Camera {
+        position: Vec3::new(0.5, 0.5, 0.98),
+        target: Vec3::new(0.5, 0.3, 0.0),
+        up: Vec3::Y,
+        vfov_deg: 75.0,
+        width: 24,
+        height: 24,
+    };
+    let picture = solver.shade(camera).expect("the camera is valid");
+    picture.pixels().iter().map(|p| f64::from(p.x)).sum::<f64>() / picture.pixels().len() as f64
+}
+
+/// The sun outside a closed room leaves it dark. Its light, reflected off the ceiling's top
+/// into the 1 cm sliver between the ceiling and the root cube's side, finds no sexel on its
+/// side of the ceiling and no leaf beyond; it was kept in the sexel below, inside the room,
+/// which read 33% as bright as with the skylight open.
+#[test]
+fn the_sun_outside_a_closed_room_leaves_it_dark() {
+    let open = inside_picture(&sunlit(true));
+    let closed = inside_picture(&sunlit(false));
+    assert!(open > 1e-3, "the skylight lights the room: {open}");
+    assert!(
+        closed < 1e-3 * open,
+        "light inside the closed room: {:.2e} of the open room's",
+        closed / open
+    );
+}
