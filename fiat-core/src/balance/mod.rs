@@ -892,17 +892,31 @@ impl Transport<'_> {
         let fu = ((sub / k) as f32 + 0.5) / k as f32;
         let fv = ((sub % k) as f32 + 0.5) / k as f32;
         let mut origin = sexel::point(l, face, n, beam.sexel, fu, fv);
-        // A sexel's light lies on its centre's side of the triangles that cut the face
-        // ([`Self::stored_beam`]): a sub-ray across such a cut starts at the centre instead.
-        // (From beyond a room's wall, 1 cm inside the root's cells, 4 x 4 sub-rays let 11% of
-        // scene 2's light escape the closed room.)
-        if k > 1 && !self.crossings.uncut(leaf, face) {
-            let centre = sexel::point(l, face, n, beam.sexel, 0.5, 0.5);
-            if self.crossings.separated(leaf, face, centre, origin) {
-                origin = centre;
-            }
+        if k > 1 {
+            origin = self.sub_ray_origin(leaf, face, beam.sexel, origin);
         }
         (Ray::new(origin, w), l.side() / (n * k) as f32)
+    }
+
+    /// Where a sub-ray of sexel `s` of `leaf`'s `face` that would start at `origin` starts: a
+    /// sexel's light lies on its centre's side of the triangles that cut the face
+    /// ([`Self::stored_beam`]), so a sub-ray across such a cut starts at the centre instead.
+    /// (From beyond a room's wall, 1 cm inside the root's cells, 4 x 4 sub-rays let 11% of
+    /// scene 2's light escape the closed room.) Kept out of [`Self::beam_ray`], whose central
+    /// ray is the hot path.
+    #[cold]
+    #[inline(never)]
+    fn sub_ray_origin(&self, leaf: usize, face: Face, s: usize, origin: Vec3) -> Vec3 {
+        if self.crossings.uncut(leaf, face) {
+            return origin;
+        }
+        let l = self.octree.leaf(leaf);
+        let centre = sexel::point(l, face, self.layout.sexels(), s, 0.5, 0.5);
+        if self.crossings.separated(leaf, face, centre, origin) {
+            centre
+        } else {
+            origin
+        }
     }
 
     /// Traces one beam of power `power`, direction `d`, entering `leaf` through the face normal
