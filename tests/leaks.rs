@@ -6,13 +6,9 @@
 use fiat::glam::Vec3;
 use fiat::{Camera, Material, Scene, SolveOptions, Solver};
 
-/// The closed unit box of grey walls (albedo 0.7, normals inwards), lit by a 0.2 x 0.4 m
-/// emitter under the ceiling in the half x < 0.3, and, with `wall`, divided by a wall at
-/// x = `wall` facing the light (both its sides reflect).
-fn divided(wall: Option<f32>) -> Scene {
-    let mut s = Scene::new("divided");
-    let grey = s.add_material(Material::diffuse("grey", Vec3::splat(0.7)));
-    let lamp = s.add_material(Material::diffuse("lamp", Vec3::ZERO).with_emission(Vec3::ONE));
+/// The floor, back, front, left and right walls of the unit box (normals inwards): the
+/// left and right walls of materials `sides`, the others of `grey`.
+fn unit_room_sides(s: &mut Scene, grey: u32, sides: [u32; 2]) {
     let p = Vec3::new;
     s.add_quad(
         p(0., 0., 0.),
@@ -22,13 +18,6 @@ fn divided(wall: Option<f32>) -> Scene {
         grey,
     );
     s.add_quad(
-        p(0., 1., 0.),
-        p(1., 1., 0.),
-        p(1., 1., 1.),
-        p(0., 1., 1.),
-        grey,
-    );
-    s.add_quad(
         p(0., 0., 0.),
         p(1., 0., 0.),
         p(1., 1., 0.),
@@ -47,13 +36,31 @@ fn divided(wall: Option<f32>) -> Scene {
         p(0., 1., 0.),
         p(0., 1., 1.),
         p(0., 0., 1.),
-        grey,
+        sides[0],
     );
     s.add_quad(
         p(1., 0., 0.),
         p(1., 0., 1.),
         p(1., 1., 1.),
         p(1., 1., 0.),
+        sides[1],
+    );
+}
+
+/// The closed unit box of grey walls (albedo 0.7, normals inwards), lit by a 0.2 x 0.4 m
+/// emitter under the ceiling in the half x < 0.3, and, with `wall`, divided by a wall at
+/// x = `wall` facing the light (both its sides reflect).
+fn divided(wall: Option<f32>) -> Scene {
+    let mut s = Scene::new("divided");
+    let grey = s.add_material(Material::diffuse("grey", Vec3::splat(0.7)));
+    let lamp = s.add_material(Material::diffuse("lamp", Vec3::ZERO).with_emission(Vec3::ONE));
+    let p = Vec3::new;
+    unit_room_sides(&mut s, grey, [grey; 2]);
+    s.add_quad(
+        p(0., 1., 0.),
+        p(1., 1., 0.),
+        p(1., 1., 1.),
+        p(0., 1., 1.),
         grey,
     );
     let h = 0.95;
@@ -136,13 +143,15 @@ fn a_wall_on_the_cells_planes_keeps_the_far_room_dark() {
 /// light of a floor's patch that the wall divides sent from beyond it (then 2.5%), nor the
 /// intra-cell light of the floor's part in the cell (then 0.8%), nor shading read that
 /// light over the whole part (then the picture 0.44%), nor the beams' surface light be
-/// spread over the texels of both sides of the wall (then 0.25%; now 0.06%, docs/accuracy.md).
+/// spread over the texels of both sides of the wall (then 0.25%), nor the sliver's light
+/// that leads nowhere be kept in its sexel beyond the wall (then absorbed 0.03%, pictured
+/// 0.06%; now both below 1e-4, docs/accuracy.md).
 #[test]
 fn a_wall_inside_cells_keeps_the_far_room_dark() {
     let (absorbed, pictured) = left_through(middle_plane() + 0.013);
     assert!(
-        absorbed < 2e-3 && pictured < 1.5e-3,
-        "light through the wall: absorbed {absorbed:.4}, pictured {pictured:.4} of the open box's"
+        absorbed < 1e-4 && pictured < 2e-4,
+        "light through the wall: absorbed {absorbed:.2e}, pictured {pictured:.2e} of the open box's"
     );
 }
 
@@ -176,41 +185,7 @@ fn sunlit(skylight: bool) -> Scene {
     let red = s.add_material(Material::diffuse("red", Vec3::new(0.7, 0.1, 0.1)));
     let blue = s.add_material(Material::diffuse("blue", Vec3::new(0.1, 0.1, 0.7)));
     let p = Vec3::new;
-    s.add_quad(
-        p(0., 0., 0.),
-        p(0., 0., 1.),
-        p(1., 0., 1.),
-        p(1., 0., 0.),
-        grey,
-    );
-    s.add_quad(
-        p(0., 0., 0.),
-        p(1., 0., 0.),
-        p(1., 1., 0.),
-        p(0., 1., 0.),
-        grey,
-    );
-    s.add_quad(
-        p(0., 0., 1.),
-        p(0., 1., 1.),
-        p(1., 1., 1.),
-        p(1., 0., 1.),
-        grey,
-    );
-    s.add_quad(
-        p(0., 0., 0.),
-        p(0., 1., 0.),
-        p(0., 1., 1.),
-        p(0., 0., 1.),
-        red,
-    );
-    s.add_quad(
-        p(1., 0., 0.),
-        p(1., 0., 1.),
-        p(1., 1., 1.),
-        p(1., 1., 0.),
-        blue,
-    );
+    unit_room_sides(&mut s, grey, [red, blue]);
     let ceiling = |s: &mut Scene, (x0, x1): (f32, f32), (z0, z1): (f32, f32)| {
         s.add_quad(
             p(x0, 1., z0),
