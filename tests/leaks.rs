@@ -1,7 +1,8 @@
 //! Light stays on its side of a wall: a closed room divided by a wall and lit in one half
 //! leaves the other half dark, in the solved light and in the picture, whether the wall lies on
 //! the octree's planes or inside its cells (docs/accuracy.md, "Light through a dividing
-//! wall").
+//! wall"); a closed room keeps its light in, however its beams are traced, and the sun's out
+//! ("The sun through a skylight").
 
 use fiat::glam::Vec3;
 use fiat::{Camera, Material, Scene, SolveOptions, Solver};
