@@ -1,8 +1,8 @@
 //! Light stays on its side of a wall: a closed room divided by a wall and lit in one half
 //! leaves the other half dark, in the solved light and in the picture, whether the wall lies on
 //! the octree's planes or inside its cells (docs/accuracy.md, "Light through a dividing
-//! wall"); a closed room keeps its light in, however its beams are traced (and, ignored while
-//! the leak is open, the sun's out: "The sun through a skylight").
+//! wall"); a closed room keeps its light in, however its beams are traced, and the sun's out
+//! ("The sun through a skylight").
 
 use fiat::glam::Vec3;
 use fiat::{Camera, Material, Scene, SolveOptions, Solver};
@@ -144,14 +144,14 @@ fn a_wall_on_the_cells_planes_keeps_the_far_room_dark() {
 /// light of a floor's patch that the wall divides sent from beyond it (then 2.5%), nor the
 /// intra-cell light of the floor's part in the cell (then 0.8%), nor shading read that
 /// light over the whole part (then the picture 0.44%), nor the beams' surface light be
-/// spread over the texels of both sides of the wall (then 0.25%; now absorbed 0.03%,
-/// pictured 0.06%: the sliver's light that leads nowhere is kept in its sexel beyond the
-/// wall, docs/accuracy.md).
+/// spread over the texels of both sides of the wall (then 0.25%), nor the sliver's light
+/// that leads nowhere be kept in its sexel beyond the wall (then absorbed 0.03%, pictured
+/// 0.06%; now both below 1e-4, docs/accuracy.md).
 #[test]
 fn a_wall_inside_cells_keeps_the_far_room_dark() {
     let (absorbed, pictured) = left_through(middle_plane() + 0.013);
     assert!(
-        absorbed < 1e-3 && pictured < 1.5e-3,
+        absorbed < 1e-4 && pictured < 2e-4,
         "light through the wall: absorbed {absorbed:.2e}, pictured {pictured:.2e} of the open box's"
     );
 }
@@ -228,13 +228,9 @@ fn inside_picture(scene: &Scene) -> f64 {
 
 /// The sun outside a closed room leaves it dark. Its light, reflected off the ceiling's top
 /// into the 1 cm sliver between the ceiling and the root cube's side, finds no sexel on its
-/// side of the ceiling and no leaf beyond; it is kept in the sexel below, inside the room,
-/// which reads 34% as bright as with the skylight open. Escaping that light passes this test
-/// but made sexel-split at four threads shade scene 1 apart from the serial solver
-/// (`tests/strategies.rs`), so it was taken back; docs/accuracy.md, "The sun through a
-/// skylight".
+/// side of the ceiling and no leaf beyond; it was kept in the sexel below, inside the room,
+/// which read 33% as bright as with the skylight open.
 #[test]
-#[ignore = "a known leak: the sun's light in the sliver above a closed room's ceiling reaches inside (docs/accuracy.md)"]
 fn the_sun_outside_a_closed_room_leaves_it_dark() {
     let open = inside_picture(&sunlit(true));
     let closed = inside_picture(&sunlit(false));

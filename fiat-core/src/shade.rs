@@ -702,6 +702,14 @@ const MAX_DIRECTIONS: usize = {
     s[s.len() - 1]
 };
 
+/// The least share of a glossy point's deposited bounced irradiance that the sexels' beams
+/// must read for their directions to shape its lobe ([`Gather::Surface`]). Below it they read
+/// a rounding (bounced light is the field less its first flight, two sums taken apart) or
+/// nothing, and the deposit is read as arriving evenly: a glossy point that its beams read at
+/// 1e-7 of its deposit took the direction of that rounding, and read 14% apart on four
+/// threads from one.
+const SEXELS_KNOW: f64 = 1e-3;
+
 /// (radiance to the eye, irradiance) of a visible point.
 fn gather(
     view: &LightView<'_>,
@@ -803,12 +811,22 @@ fn gather(
     }
     if surface {
         let e = view.surface.irradiance(v.leaf, v.triangle, !front, v.point);
-        // The directions as the sexels read them, the amount as deposited: per channel.
-        let ratio = |a: f64, b: f64| if b > 0.0 { a / b } else { 0.0 };
-        specular *= DVec3::new(
-            ratio(e.x, irradiance.x),
-            ratio(e.y, irradiance.y),
-            ratio(e.z, irradiance.z),
+        // The directions as the sexels read them, the amount as deposited: per channel. Where
+        // the sexels read under [`SEXELS_KNOW`] of the deposit, they know no direction: the
+        // light is read as arriving evenly, of radiance e / pi (the lobe's weight over the
+        // hemisphere, `lobe_norm` times the solid angle, times e / pi).
+        let even = lobe_norm * tr.dirs.solid_angle() / PI;
+        let share = |e: f64, beams: f64, specular: f64| {
+            if beams > SEXELS_KNOW * e {
+                specular * e / beams
+            } else {
+                e * even
+            }
+        };
+        specular = DVec3::new(
+            share(e.x, irradiance.x, specular.x),
+            share(e.y, irradiance.y, specular.y),
+            share(e.z, irradiance.z, specular.z),
         );
         irradiance = e;
     }

@@ -202,12 +202,11 @@ impl Transport<'_> {
     /// The beam of direction `d` that light arriving at `from` on the `face` of the leaf of
     /// `slot`, in sexel `s`, is stored in: [`Self::same_side_sexel`]'s, or, where no sexel of
     /// the face has its centre on `from`'s side, the nearest on that side of a leaf beyond the
-    /// face's edge ([`Self::beyond_edge`]); sexel `s` where there is none. `source`: the slot
-    /// of the leaf balanced, which light never enters again. (Sexel `s` can lie beyond a wall:
-    /// above the ceiling of a room lit by the sun through a skylight, such light lit the
-    /// closed room a third as bright as the open one. Escaping it instead made sexel-split at
-    /// four threads shade scene 1 0.15% apart from the serial solver, for a reason not found;
-    /// docs/accuracy.md.)
+    /// face's edge ([`Self::beyond_edge`]); the escape where there is none: a sliver that
+    /// leads nowhere lies outside the scene's walls, between them and the root cube's side
+    /// (above the ceiling of a room lit by the sun through a skylight, the sliver's light,
+    /// kept in sexel `s` beneath the ceiling, lit the closed room a third as bright as the
+    /// open one). `source`: the slot of the leaf balanced, which light never enters again.
     #[allow(clippy::too_many_arguments)]
     fn stored_beam(
         &self,
@@ -228,7 +227,7 @@ impl Transport<'_> {
             Some(k) => beam(k),
             None => self
                 .beyond_edge(leaf, face, d, from, source)
-                .unwrap_or_else(|| beam(s)),
+                .unwrap_or(Destination::Escaped),
         }
     }
 
