@@ -286,3 +286,131 @@ fn emitter_beside_a_wall_gives_it_the_view_factor_at_every_turn() {
         );
     }
 }
+
+/// A closed box of black walls and a white floor, its black roof holed by a 0.4 m square, lit
+/// by the sun off the direction set: the floor receives exactly what the hole passes,
+/// `E |w . n| 0.16` (nothing it reflects comes back to it). Returns (what the floor received:
+/// the beams' deposits and the intra-cell light on its triangles, that figure).
+fn floor_under_a_hole(sun_rays: usize) -> (f64, f64) {
+    let mut s = Scene::new("floor under a hole");
+    let white = s.add_material(Material::diffuse("white", Vec3::splat(0.5)));
+    let black = s.add_material(Material::diffuse("black", Vec3::ZERO));
+    let p = |x: f32, y: f32, z: f32| Vec3::new(x, y, z);
+    let h = 0.6;
+    s.add_quad(
+        p(0.0, 0.0, 0.0),
+        p(0.0, 0.0, 1.0),
+        p(1.0, 0.0, 1.0),
+        p(1.0, 0.0, 0.0),
+        white,
+    );
+    for (a, b, c, d) in [
+        (
+            p(0.0, 0.0, 0.0),
+            p(1.0, 0.0, 0.0),
+            p(1.0, h, 0.0),
+            p(0.0, h, 0.0),
+        ),
+        (
+            p(0.0, 0.0, 1.0),
+            p(0.0, h, 1.0),
+            p(1.0, h, 1.0),
+            p(1.0, 0.0, 1.0),
+        ),
+        (
+            p(0.0, 0.0, 0.0),
+            p(0.0, h, 0.0),
+            p(0.0, h, 1.0),
+            p(0.0, 0.0, 1.0),
+        ),
+        (
+            p(1.0, 0.0, 0.0),
+            p(1.0, 0.0, 1.0),
+            p(1.0, h, 1.0),
+            p(1.0, h, 0.0),
+        ),
+    ] {
+        s.add_quad(a, b, c, d, black);
+    }
+    // The roof around the hole [0.3, 0.7] x [0.3, 0.7].
+    for (x0, x1, z0, z1) in [
+        (0.0, 1.0, 0.0, 0.3),
+        (0.0, 1.0, 0.7, 1.0),
+        (0.0, 0.3, 0.3, 0.7),
+        (0.7, 1.0, 0.3, 0.7),
+    ] {
+        s.add_quad(
+            p(x0, h, z0),
+            p(x1, h, z0),
+            p(x1, h, z1),
+            p(x0, h, z1),
+            black,
+        );
+    }
+    let w = Vec3::new(0.3, -1.0, 0.2).normalize();
+    s.directional_lights.push(DirectionalLight {
+        direction: w,
+        irradiance: Vec3::ONE,
+    });
+    let options = SolveOptions::default().with_sun_rays(sun_rays);
+    let mut solver = Solver::new(&s, options).unwrap();
+    solver.solve();
+    assert_balanced(&solver, &s.name);
+    let on_floor = |tri: u32| s.triangles[tri as usize].material == white;
+    let (tr, field) = (solver.transport(), solver.field());
+    let (pending, gathered) = (field.pending(), field.gathered());
+    let surface =
+        fiat::kernel::SurfaceLight::build(&tr, |k| pending[k] + gathered[k], tr.layout.sexels());
+    let deposited: f64 = surface
+        .planes()
+        .filter(|&(_, plane, ..)| on_floor(plane))
+        .map(|(.., p)| p.x)
+        .sum();
+    let intra: f64 = solver
+        .intra_light()
+        .iter()
+        .filter(|((_, key), _)| on_floor(key.triangle))
+        .map(|(_, p)| p.x)
+        .sum();
+    (deposited + intra, f64::from(-w.y) * 0.16)
+}
+
+#[test]
+fn the_sun_through_a_hole_lights_the_floor_with_what_the_hole_passes() {
+    // Readings: 0.07% low at the default 256 rays a side; 0.4% low at 64, 1.7% high at 16, and
+    // 6.1% high as beams (`sun_rays` 0, 4 sexels: the hole read by the beams' central rays).
+    let (received, expect) = floor_under_a_hole(SolveOptions::default().sun_rays);
+    assert!(
+        (received - expect).abs() < 0.005 * expect,
+        "the floor received {received:.5}, expected {expect:.5}"
+    );
+}
+
+/// The first flight (the scene solved black, [`Solver::first_flight`]) bins its arrivals
+/// under the same keys as the solve, so that shading's subtraction of it bin by bin leaves
+/// the bounced light, never less than nothing: scene 1's ashtray is a glossy mesh of small
+/// facets lit by the sun's shot rays, and black, its facets would group
+/// ([`fiat::core::facet_groups`]) where the glossy solve's do not (then its first flight's
+/// bins lay under other keys, and the ashtray read 6% bright).
+#[test]
+fn the_first_flight_bins_its_light_as_the_solve_does() {
+    let scene = scenes::by_name("scene1").unwrap();
+    let options = SolveOptions::default().with_directions(48).with_sexels(2);
+    let mut solver = Solver::new(&scene, options).unwrap();
+    solver.solve();
+    let first = solver.first_flight().unwrap();
+    let total: f64 = first.intra_light().values().map(|p| p.x).sum();
+    assert!(
+        total > 0.1,
+        "the sun's first flight arrives as intra-cell light: {total}"
+    );
+    for (key, p) in first.intra_light() {
+        let solved = solver.intra_light().get(key).copied().unwrap_or_default();
+        assert!(
+            solved.x >= p.x - 1e-9 * total,
+            "{key:?}: the solve holds {} of the first flight's {}",
+            solved.x,
+            p.x
+        );
+    }
+}

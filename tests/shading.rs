@@ -128,9 +128,11 @@ fn split_plane_error(theta: f32, beam_footprints: bool) -> f64 {
         .with_max_objects(1)
         .with_sexels(4)
         .with_threshold(1e-6)
-        .with_beam_footprints(beam_footprints);
-    // The beams' lumpiness across cells: read the beams themselves (direct light by shadow
-    // rays would hide it).
+        .with_beam_footprints(beam_footprints)
+        .with_sun_rays(0);
+    // The beams' lumpiness across cells: the light sent as beams (shot as rays, it reaches the
+    // plane at the exact points), and the beams themselves read (direct light by shadow rays
+    // would hide it).
     let (pixels, expect) = plane_interior(&scene, options, Gather::Beams, rho, theta);
     pixels
         .iter()

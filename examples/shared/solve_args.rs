@@ -159,6 +159,11 @@ pub struct SolveArgs {
     /// directions (0..=1048576; 0: along the D directions, the paper's DistribLight).
     #[arg(long, value_parser = emission_rays)]
     pub emission_rays: Option<usize>,
+    /// Rays across each side of a root face that a directional light's first flight is shot
+    /// as, parallel along its exact direction (0..=1024; 0: beams split over the three nearest
+    /// of the D directions).
+    #[arg(long, value_parser = sun_rays)]
+    pub sun_rays: Option<usize>,
     /// Sub-rays per beam side (1..=16): each beam meets its cell's triangles as k x k parallel
     /// rays across its sexel instead of its central ray alone.
     #[arg(long, value_parser = beam_rays)]
@@ -225,6 +230,10 @@ fn emission_rays(s: &str) -> Result<usize, String> {
     in_range(s, 0, 1 << 20)
 }
 
+fn sun_rays(s: &str) -> Result<usize, String> {
+    in_range(s, 0, 1024)
+}
+
 fn gather_rays(s: &str) -> Result<u32, String> {
     in_range(s, 1, 4096)
 }
@@ -271,6 +280,7 @@ impl SolveArgs {
             .with_threshold(self.threshold.unwrap_or(d.threshold))
             .with_surface_samples(self.surface_samples.unwrap_or(d.surface_samples))
             .with_emission_rays(self.emission_rays.unwrap_or(d.emission_rays))
+            .with_sun_rays(self.sun_rays.unwrap_or(d.sun_rays))
             .with_beam_rays(self.beam_rays.unwrap_or(d.beam_rays))
             .with_beam_footprints(!self.central_rays && d.beam_footprints)
             .with_normalisation(self.normalisation)

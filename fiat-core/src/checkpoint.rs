@@ -15,7 +15,7 @@
 //!
 //! | tag | payload |
 //! | --- | --- |
-//! | `options` | the [`SolveOptions`], 15 fields of 8 bytes (14 in saves from before `emission_rays`, read as 0: how they were shot) |
+//! | `options` | the [`SolveOptions`], 16 fields of 8 bytes (14 in saves from before `emission_rays`, 15 from before `sun_rays`, the missing read as 0: how they were shot) |
 //! | `scene` | fingerprints of the scene and of the octree, leaves, beams, first flight saved |
 //! | `books` | balances, the [`Budget`], every leaf's [`CellBudget`] (f64) |
 //! | `intra` | intra-cell light: leaf, triangle, side, direction (u32), power (3 f64) each; the side's bit 0 is [`IntraKey::back`], its bits 8-15 255 less the [`IntraKey::piece`] (0, the whole part, in saves from before pieces) |
@@ -51,7 +51,7 @@ const INTRA_ENTRY: usize = 16 + 24;
 const CELL_ENTRY: usize = 7 * 24 + 8;
 
 /// Fields of the saved [`SolveOptions`].
-const OPTION_FIELDS: usize = 15;
+const OPTION_FIELDS: usize = 16;
 
 /// Fields of the saved options before `emission_rays` was appended.
 const OPTION_FIELDS_V1: usize = 14;
@@ -292,6 +292,7 @@ fn encode_options(o: &SolveOptions) -> [u64; OPTION_FIELDS] {
             t.as_nanos().min(u128::from(u64::MAX - 1)) as u64
         }),
         o.emission_rays as u64,
+        o.sun_rays as u64,
     ]
 }
 
@@ -327,6 +328,7 @@ fn decode_options(f: &[u64; OPTION_FIELDS]) -> std::result::Result<SolveOptions,
         memory_limit_bytes: f[12],
         time_limit: (f[13] != u64::MAX).then(|| std::time::Duration::from_nanos(f[13])),
         emission_rays: size(f[14], "emission_rays")?,
+        sun_rays: size(f[15], "sun_rays")?,
     })
 }
 
@@ -353,7 +355,8 @@ fn shaping_difference(
         max_intra_bounces,
         surface_samples,
         beam_footprints,
-        emission_rays
+        emission_rays,
+        sun_rays
     );
     None
 }
@@ -1121,6 +1124,7 @@ mod tests {
             sexels: 2,
             max_depth: 1,
             emission_rays: 0,
+            sun_rays: 0,
             max_balances: Some(3),
             ..SolveOptions::default()
         };
@@ -1149,6 +1153,44 @@ mod tests {
             Err(e) => e,
         };
         assert!(e.to_string().contains("emission_rays"), "{e}");
+    }
+
+    /// A save from before `sun_rays` (15 option fields) was made with the sun's light as
+    /// beams: it reads as `sun_rays` 0, resumes so, and refuses shot sunlight by name.
+    #[test]
+    fn a_save_from_before_sun_rays_reads_them_as_zero_and_resumes() {
+        let scene = crate::scenes::by_name("scene1").expect("a built-in scene");
+        assert!(!scene.directional_lights.is_empty());
+        let options = SolveOptions {
+            directions: 12,
+            sexels: 2,
+            max_depth: 1,
+            sun_rays: 0,
+            max_balances: Some(3),
+            ..SolveOptions::default()
+        };
+        let mut solver = Solver::new(&scene, options).expect("valid options");
+        solver.solve();
+        let mut old = state(&solver, None);
+        old.options.truncate((OPTION_FIELDS - 1) * 8);
+        let dir = tempfile::tempdir().expect("a temporary folder");
+        let path = dir.path().join("old.fiat");
+        let file = std::fs::File::create(&path).expect("created");
+        let (out, _) = write_all(BufWriter::new(file), &old).expect("written");
+        out.into_inner().expect("flushed");
+        let (_, saved) = open(&path).expect("an old save opens");
+        assert_eq!(saved, *solver.options());
+        let back = Solver::resume_with(&scene, options, &path).expect("resumes");
+        assert_eq!(back.field().pending(), solver.field().pending());
+        let other = SolveOptions {
+            sun_rays: 256,
+            ..options
+        };
+        let e = match Solver::resume_with(&scene, other, &path) {
+            Ok(_) => panic!("shot sunlight was accepted"),
+            Err(e) => e,
+        };
+        assert!(e.to_string().contains("sun_rays"), "{e}");
     }
 
     /// The Cornell box's blocks stand on its floor and divide the floor's parts in their

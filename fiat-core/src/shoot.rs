@@ -1,10 +1,13 @@
-//! The first flight of area emitters shot as rays in continuous directions (docs/design.md section 3), the
-//! alternative to `DistribLight` of the emission over the direction set (paper section 2).
+//! The first flight of area emitters shot as rays in continuous directions, and of
+//! directional lights as parallel rays along their exact direction (docs/design.md section 3):
+//! the alternative to `DistribLight` of the emission over the direction set (paper section 2).
 //!
-//! Owns two kernels: [`Transport::cast_sample`], the rays of an emitter's sample point,
+//! Owns three kernels: [`Transport::cast_sample`], the rays of an emitter's sample point,
 //! cosine distributed, each followed to the first triangle it meets (in its own cell, then
 //! over the scene's hierarchy, in the cell that holds the point met; a pure
-//! function of the [`Sample`], so a strategy may cast many samples at once on its threads), and
+//! function of the [`Sample`], so a strategy may cast many samples at once on its threads);
+//! [`Transport::cast_sun`], a directional light's ray from the root cube's side
+//! ([`Transport::sun_ray`]), followed the same way; and
 //! [`Transport::book_shots`], which hands their power over in the rays' order: an arrival of
 //! the emitter's own cell at the exact point, or one handed over for the cell it lies in (the
 //! solver distributes those cell by cell before balancing). Sent along the D directions
@@ -83,6 +86,38 @@ impl Transport<'_> {
             let ray = Ray::new(sample.point, w);
             shots.push(self.cast_ray(sample.leaf, tri, fan.as_ref(), ray, eps, share));
         }
+    }
+
+    /// Ray `i` of the jittered `side x side` grid over the root cube's face normal to `axis`
+    /// that directional light travelling along `w` enters by, for the light `seed`
+    /// ([`crate::SolveOptions::sun_rays`]): parallel rays whose tubes tile the face, and, over
+    /// the faces `w` enters, the root's whole cross-section once.
+    #[must_use]
+    pub fn sun_ray(&self, w: Vec3, axis: usize, side: usize, i: usize, seed: u64) -> Ray {
+        let root = self.octree.root();
+        let (u, v) = ((axis + 1) % 3, (axis + 2) % 3);
+        let (a, b) = jittered(i, side, seed);
+        let mut origin = Vec3::ZERO;
+        origin[axis] = if w[axis] > 0.0 {
+            root.min[axis]
+        } else {
+            root.max[axis]
+        };
+        origin[u] = root.min[u] + a * (root.max[u] - root.min[u]);
+        origin[v] = root.min[v] + b * (root.max[v] - root.min[v]);
+        Ray::new(origin, w)
+    }
+
+    /// Where a directional light's ray [`Self::sun_ray`], carrying `power`, ends: the leaf it
+    /// enters the root cube by, and its first hit over the scene (in the leaf that holds the
+    /// point met), or its escape. The same kernel as an emitter's rays ([`Self::cast_sample`]),
+    /// with no emitter to skip; reads only the geometry, so rays may be cast in any order or
+    /// at once.
+    #[must_use]
+    pub fn cast_sun(&self, ray: Ray, power: DVec3) -> (usize, Shot) {
+        let leaf = self.octree.locate(ray.origin, ray.dir);
+        let eps = 1e-5 * self.octree.leaf(leaf).side();
+        (leaf, self.cast_ray(leaf, u32::MAX, None, ray, eps, power))
     }
 
     /// Books the shots of a sample whose rays each carry `share`, in their order: each ray's

@@ -84,6 +84,14 @@ pub struct SolveOptions {
     /// Default 1024: along the D directions a small emitter's light arrives as shifted spots
     /// (the Cornell box's floor, leaf by leaf against the reference: 16.6% L1 at D = 192).
     pub emission_rays: usize,
+    /// Rays across each side of a root cube's face that a directional light's first flight
+    /// is shot as: parallel, along its exact direction, on a jittered grid over the faces it
+    /// enters, each to its first hit ([`crate::kernel::Transport::cast_sun`]); 0..=1024, 0
+    /// for beams split over the three nearest of the D directions, entering at the root's
+    /// faces (docs/design.md section 3). Default 256: as beams, an opening is passed or not by
+    /// each beam's central ray (a skylight of 0.4 m read 8% small at 4 sexels), and the sunlit
+    /// patch below it is three shifted copies of it.
+    pub sun_rays: usize,
     /// Largest light field allowed, in bytes. Default 4 GiB.
     pub memory_limit_bytes: u64,
     /// Stop balancing once this much time has passed since this run of the solve began (its
@@ -108,6 +116,7 @@ impl Default for SolveOptions {
             surface_samples: 1,
             beam_footprints: true,
             emission_rays: 1024,
+            sun_rays: 256,
             memory_limit_bytes: 4 << 30,
             time_limit: None,
         }
@@ -128,6 +137,7 @@ with_setters!(SolveOptions {
     with_surface_samples => surface_samples: usize,
     with_beam_footprints => beam_footprints: bool,
     with_emission_rays => emission_rays: usize,
+    with_sun_rays => sun_rays: usize,
     with_memory_limit_bytes => memory_limit_bytes: u64,
     with_time_limit => time_limit: Option<std::time::Duration>,
 });
@@ -183,6 +193,9 @@ impl SolveOptions {
                 self.emission_rays,
                 "must be in 0..=1048576",
             ));
+        }
+        if self.sun_rays > 1024 {
+            return Err(invalid("sun_rays", self.sun_rays, "must be in 0..=1024"));
         }
         if self.time_limit.is_some_and(|t| t.is_zero()) {
             return Err(invalid("time_limit", "0 s", "must be > 0 when set"));
@@ -513,10 +526,17 @@ impl Solver {
         // Directional light first, into a dark field: a slice then books the beams of other
         // directions as their owners store them, from shadow copies of those beams alone.
         let mut shadow = std::collections::HashMap::new();
-        for l in &scene.directional_lights {
-            solver.inject_directional(l.direction, l.irradiance.as_dvec3(), &mut shadow);
+        let mut arrivals = Vec::new();
+        for (i, l) in scene.directional_lights.iter().enumerate() {
+            let (w, e) = (l.direction, l.irradiance.as_dvec3());
+            if solver.options.sun_rays > 0 {
+                solver.shoot_directional(i as u64, w, e, &mut setup, &mut arrivals);
+            } else {
+                solver.inject_directional(w, e, &mut shadow);
+            }
         }
         drop(shadow);
+        solver.distribute_arrivals(arrivals, &mut setup);
         solver.emit_area_lights(scene, setup);
         if solver.budget.emitted.max_element() <= 0.0 {
             return Err(FiatError::NoLight);
@@ -759,11 +779,9 @@ impl Solver {
         let black = self.black.as_ref()?;
         self.first_flight
             .get_or_init(|| {
-                let options = self.first_flight_options();
                 // The same geometry and options as this solver, which validated them; a
                 // failure here leaves shading without the split (the field's light as it is).
-                let paths = Some(self.paths.clone());
-                let mut first = Solver::construct(black, options, setup, true, paths).ok()?;
+                let mut first = self.black_solver(black, None, setup).ok()?;
                 first.solve();
                 Some(Box::new(first))
             })
@@ -909,10 +927,15 @@ impl Solver {
             self.budget.emitted += emitted;
             self.merge(leaf, DVec3::ZERO);
         }
-        // The shot rays' arrivals in other leaves, distributed leaf by leaf (in leaf order,
-        // then in the order they were shot) as a balance would its beams' hits. Each leaf's
-        // arrivals are binned apart from the others', so a batch of leaves is binned on the
-        // setup's threads first (the same bins, in the same order, as one by one).
+        self.distribute_arrivals(remote, &mut setup);
+    }
+
+    /// Shot rays' arrivals in leaves that did not shoot them, each booked as sent to its leaf,
+    /// distributed leaf by leaf (in leaf order, then in the order they were shot) as a balance
+    /// would its beams' hits. Each leaf's arrivals are binned apart from the others', so a
+    /// batch of leaves is binned on the setup's threads first (the same bins, in the same
+    /// order, as one by one).
+    fn distribute_arrivals(&mut self, mut remote: Vec<(usize, Arrival)>, setup: &mut impl Setup) {
         remote.sort_by_key(|&(leaf, _)| leaf);
         let mut groups: Vec<std::ops::Range<usize>> = Vec::new();
         let mut start = 0;
@@ -949,10 +972,133 @@ impl Solver {
                 tally.processed += source;
                 let mut store = std::mem::take(&mut scratch.hits);
                 let light = (&mut *tally, &mut bins, &mut store);
-                arrivals_generations(&tr, leaf, light, source, pending, &mut setup);
+                arrivals_generations(&tr, leaf, light, source, pending, setup);
                 scratch.hits = store;
                 self.merge(leaf, source);
             }
+        }
+    }
+
+    /// Directional light `light` (travelling along `direction`, of irradiance `irradiance`)
+    /// shot as `sun_rays^2` parallel rays over each root face its exact direction enters (a
+    /// face of area A with inward normal n takes `E A |w . n|`, docs/design.md section 3),
+    /// each to its first hit ([`Transport::cast_sun`], cast on the setup's threads a batch of
+    /// rows at a time, booked in the rays' order). The leaf a ray enters by emits its power
+    /// and sends it to the leaf it arrives in (its arrival appended to `arrivals`), or it
+    /// escapes.
+    fn shoot_directional(
+        &mut self,
+        light: u64,
+        direction: Vec3,
+        irradiance: DVec3,
+        setup: &mut impl Setup,
+        arrivals: &mut Vec<(usize, Arrival)>,
+    ) {
+        let side = self.options.sun_rays;
+        let w = direction.normalize();
+        let extent = self.octree.root().max - self.octree.root().min;
+        let rows_per_batch = (CAST_RAYS / side).max(1);
+        let split = split_direction(&self.dirs, w);
+        for axis in 0..3 {
+            if w[axis] == 0.0 {
+                continue;
+            }
+            let area = f64::from(extent[(axis + 1) % 3]) * f64::from(extent[(axis + 2) % 3]);
+            let power = irradiance * (area * f64::from(w[axis].abs()) / (side * side) as f64);
+            let seed = crate::sampling::mix(light << 2 | axis as u64);
+            let mut first = 0;
+            while first < side {
+                let last = (first + rows_per_batch).min(side);
+                let rows: Vec<std::sync::OnceLock<Vec<(usize, Shot)>>> =
+                    (first..last).map(|_| std::sync::OnceLock::new()).collect();
+                {
+                    let tr = self.transport();
+                    setup.for_each(last - first, &|r| {
+                        let row = (first + r) * side..(first + r + 1) * side;
+                        let shots = row
+                            .map(|i| tr.cast_sun(tr.sun_ray(w, axis, side, i, seed), power))
+                            .collect();
+                        let _ = rows[r].set(shots);
+                    });
+                }
+                for row in rows {
+                    for (entry, shot) in row.into_inner().unwrap_or_default() {
+                        self.book_sun_ray(entry, shot, power, (w, &split), arrivals);
+                    }
+                }
+                first = last;
+            }
+        }
+    }
+
+    /// The books of one ray of [`Self::shoot_directional`], of `power`, that entered the root
+    /// by leaf `entry` and ended as `shot`. The light travels along `w`, split over the
+    /// directions of the set as `split` ([`split_direction`]): its arrival is kept as one
+    /// arrival per direction of the split that meets the triangle from `w`'s side, its power
+    /// shared by their weights times their cosines, so that a glossy surface reflects the
+    /// lobes the beams of a split direction would (their mean about `w`), not the lobe of
+    /// `w`'s nearest direction alone.
+    fn book_sun_ray(
+        &mut self,
+        entry: usize,
+        shot: Shot,
+        power: DVec3,
+        (w, split): (Vec3, &[(usize, f64)]),
+        arrivals: &mut Vec<(usize, Arrival)>,
+    ) {
+        self.cells[entry].emitted += power;
+        self.budget.emitted += power;
+        let (leaf, arrival) = match shot {
+            Shot::Escaped => {
+                self.cells[entry].escaped += power;
+                self.budget.escaped += power;
+                return;
+            }
+            Shot::Local(a) => (entry, a),
+            Shot::Remote { leaf, arrival, .. } => (leaf, arrival),
+        };
+        self.cells[entry].sent += power;
+        self.cells[leaf].received += power;
+        self.cells[leaf].unprocessed += power;
+        self.budget.unprocessed += power;
+        self.dirty[leaf] = true;
+        let n = self.facets[arrival.triangle as usize].normal;
+        let side = w.dot(n);
+        let weight = |d: usize| {
+            let c = f64::from(self.dirs.get(d).dot(n));
+            if (c > 0.0) == (side > 0.0) && c != 0.0 {
+                c.abs()
+            } else {
+                0.0
+            }
+        };
+        let total: f64 = split.iter().map(|&(d, k)| k * weight(d)).sum();
+        if split.len() < 2 || total <= 0.0 {
+            arrivals.push((leaf, arrival));
+            return;
+        }
+        let mut left = arrival.power;
+        let last = split.iter().rposition(|&(d, k)| k * weight(d) > 0.0);
+        for (j, &(d, k)) in split.iter().enumerate() {
+            let share = k * weight(d) / total;
+            if share <= 0.0 {
+                continue;
+            }
+            // The last share takes what the others leave: the arrivals sum to the ray's power.
+            let p = if Some(j) == last {
+                left
+            } else {
+                arrival.power * share
+            };
+            left -= p;
+            arrivals.push((
+                leaf,
+                Arrival {
+                    dir: d as u32,
+                    power: p,
+                    ..arrival
+                },
+            ));
         }
     }
 
@@ -1371,10 +1517,29 @@ impl Solver {
     /// first-flight solver itself.
     pub(crate) fn first_flight_slice(&self, setup: impl Setup) -> Option<Result<Solver>> {
         let black = self.black.as_ref()?;
-        let owned = Some(self.field.owned());
+        Some(self.black_solver(black, Some(self.field.owned()), setup))
+    }
+
+    /// The solver of this one's first flight (of `black`, its scene solved black, the
+    /// directions `owned` held, all with `None`), prepared with this solver's beam paths and
+    /// facet groups and lit by `setup`, not yet balanced. Black, every small facet is diffuse
+    /// and would be grouped ([`crate::facet_groups`]), but shading subtracts the first
+    /// flight's intra-cell light from this solve's bin by bin, so it must bin its arrivals
+    /// under the same keys: with glossy facets grouped in the first flight alone, scene 1's
+    /// ashtray, its sunlight shot as rays, read 6% bright.
+    fn black_solver(
+        &self,
+        black: &Scene,
+        owned: Option<std::ops::Range<usize>>,
+        setup: impl Setup,
+    ) -> Result<Solver> {
         let paths = Some(self.paths.clone());
-        let prepared = Self::prepare_owned(black, self.first_flight_options(), true, paths, owned);
-        Some(prepared.and_then(|s| s.light(black, setup)))
+        let mut first =
+            Self::prepare_owned(black, self.first_flight_options(), true, paths, owned)?;
+        for (f, parent) in first.facets.iter_mut().zip(&self.facets) {
+            f.group = parent.group;
+        }
+        first.light(black, setup)
     }
 
     /// What shading reads: the beams (balanced and pending) and the intra-cell light.
