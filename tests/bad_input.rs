@@ -25,6 +25,12 @@ fn invalid_options_name_the_field_and_the_bound() {
         (d.with_threshold(f64::NAN), "threshold", "(0, 1)"),
         (d.with_beam_rays(0), "beam_rays", "1..=16"),
         (d.with_max_intra_bounces(0), "max_intra_bounces", "1..=1000"),
+        (
+            d.with_emission_rays((1 << 20) + 1),
+            "emission_rays",
+            "0..=1048576",
+        ),
+        (d.with_sun_rays(1025), "sun_rays", "0..=1024"),
         (d.with_memory_limit_bytes(0), "memory_limit_bytes", "> 0"),
         (
             d.with_time_limit(Some(std::time::Duration::ZERO)),

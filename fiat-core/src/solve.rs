@@ -526,17 +526,15 @@ impl Solver {
         // Directional light first, into a dark field: a slice then books the beams of other
         // directions as their owners store them, from shadow copies of those beams alone.
         let mut shadow = std::collections::HashMap::new();
-        let mut arrivals = Vec::new();
         for (i, l) in scene.directional_lights.iter().enumerate() {
             let (w, e) = (l.direction, l.irradiance.as_dvec3());
             if solver.options.sun_rays > 0 {
-                solver.shoot_directional(i as u64, w, e, &mut setup, &mut arrivals);
+                solver.shoot_directional(i as u64, w, e, &mut setup);
             } else {
                 solver.inject_directional(w, e, &mut shadow);
             }
         }
         drop(shadow);
-        solver.distribute_arrivals(arrivals, &mut setup);
         solver.emit_area_lights(scene, setup);
         if solver.budget.emitted.max_element() <= 0.0 {
             return Err(FiatError::NoLight);
@@ -984,15 +982,15 @@ impl Solver {
     /// face of area A with inward normal n takes `E A |w . n|`, docs/design.md section 3),
     /// each to its first hit ([`Transport::cast_sun`], cast on the setup's threads a batch of
     /// rows at a time, booked in the rays' order). The leaf a ray enters by emits its power
-    /// and sends it to the leaf it arrives in (its arrival appended to `arrivals`), or it
-    /// escapes.
+    /// and sends it to the leaf it arrives in, or it escapes; each batch's arrivals are
+    /// distributed before the next is cast ([`Self::distribute_arrivals`]), so that what is
+    /// held at once stays within [`CAST_RAYS`] rays' worth.
     fn shoot_directional(
         &mut self,
         light: u64,
         direction: Vec3,
         irradiance: DVec3,
         setup: &mut impl Setup,
-        arrivals: &mut Vec<(usize, Arrival)>,
     ) {
         let side = self.options.sun_rays;
         let w = direction.normalize();
@@ -1021,11 +1019,13 @@ impl Solver {
                         let _ = rows[r].set(shots);
                     });
                 }
+                let mut arrivals = Vec::new();
                 for row in rows {
                     for (entry, shot) in row.into_inner().unwrap_or_default() {
-                        self.book_sun_ray(entry, shot, power, (w, &split), arrivals);
+                        self.book_sun_ray(entry, shot, power, (w, &split), &mut arrivals);
                     }
                 }
+                self.distribute_arrivals(arrivals, setup);
                 first = last;
             }
         }
