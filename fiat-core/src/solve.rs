@@ -342,7 +342,8 @@ pub struct Solver {
     black: Option<Box<Scene>>,
     /// Whether this is a first-flight solve itself.
     is_first_flight: bool,
-    /// The area emitters' first flight is shot: some triangle emits and `emission_rays > 0`.
+    /// Some source's first flight is shot: some triangle emits and `emission_rays > 0`, or
+    /// some directional light shines and `sun_rays > 0`.
     shot_emission: bool,
     first_flight: std::sync::OnceLock<Option<Box<Solver>>>,
     /// [`Scene::fingerprint`] of the scene it was built for.
@@ -740,11 +741,12 @@ impl Solver {
             normals: std::sync::Arc::new(scene.vertex_normals()),
             black: (!first_flight).then(|| Box::new(black_copy(scene))),
             is_first_flight: first_flight,
-            shot_emission: options.emission_rays > 0
+            shot_emission: (options.emission_rays > 0
                 && scene
                     .triangles
                     .iter()
-                    .any(|t| scene.materials[t.material as usize].ke.max_element() > 0.0),
+                    .any(|t| scene.materials[t.material as usize].ke.max_element() > 0.0))
+                || (options.sun_rays > 0 && !scene.directional_lights.is_empty()),
             first_flight: std::sync::OnceLock::new(),
             fingerprint: scene.fingerprint(),
             direct: std::sync::OnceLock::new(),

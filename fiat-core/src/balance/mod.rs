@@ -317,8 +317,9 @@ pub struct KernelConfig {
     /// ones: the first-flight solve ([`crate::Solver::first_flight`]), whose surfaces are all
     /// black, bins so that shading can subtract it from any material's bins.
     pub intra_by_direction: bool,
-    /// The area emitters' first flight was shot ([`Transport::cast_sample`]): the field holds none
-    /// of their direct light, so every way of shading adds it.
+    /// The first flight of the area emitters or of the directional lights was shot
+    /// ([`Transport::cast_sample`], [`Transport::cast_sun`]): the beams hold none of their
+    /// direct light, so every way of shading adds it.
     pub shot_emission: bool,
 }
 
