@@ -1116,10 +1116,41 @@ fn load(scene: &Scene, path: &Path, given: Option<SolveOptions>) -> Result<Solve
 mod tests {
     use super::*;
 
-    #[test]
-    fn a_save_from_before_emission_rays_reads_them_as_zero_and_resumes() {
-        let scene = crate::scenes::by_name("scene2a").expect("a built-in scene");
-        let options = SolveOptions {
+    /// A save of `scene` solved under `options`, written as builds that saved `fields` option
+    /// fields wrote it, opens as those options and resumes as the solve it was; under `other`
+    /// (which differs in `field` alone) it is refused, by that field's name.
+    fn an_old_save_resumes(
+        scene: &str,
+        options: SolveOptions,
+        fields: usize,
+        other: SolveOptions,
+        field: &str,
+    ) {
+        let scene = crate::scenes::by_name(scene).expect("a built-in scene");
+        let mut solver = Solver::new(&scene, options).expect("valid options");
+        solver.solve();
+        let mut old = state(&solver, None);
+        old.options.truncate(fields * 8);
+        let dir = tempfile::tempdir().expect("a temporary folder");
+        let path = dir.path().join("old.fiat");
+        let file = std::fs::File::create(&path).expect("created");
+        let (out, _) = write_all(BufWriter::new(file), &old).expect("written");
+        out.into_inner().expect("flushed");
+        let (_, saved) = open(&path).expect("an old save opens");
+        assert_eq!(saved, *solver.options());
+        let back = Solver::resume_with(&scene, options, &path).expect("resumes");
+        assert_eq!(back.field().pending(), solver.field().pending());
+        let e = match Solver::resume_with(&scene, other, &path) {
+            Ok(_) => panic!("another {field} was accepted"),
+            Err(e) => e,
+        };
+        assert!(e.to_string().contains(field), "{e}");
+    }
+
+    /// Options small enough for a quick solve, their first flights as builds before
+    /// `emission_rays` and `sun_rays` made them (along the D directions, as beams).
+    fn old_options() -> SolveOptions {
+        SolveOptions {
             directions: 12,
             sexels: 2,
             max_depth: 1,
@@ -1127,70 +1158,33 @@ mod tests {
             sun_rays: 0,
             max_balances: Some(3),
             ..SolveOptions::default()
-        };
-        let mut solver = Solver::new(&scene, options).expect("valid options");
-        solver.solve();
-        // The options section as builds before `emission_rays` wrote it: 14 fields.
-        let mut old = state(&solver, None);
-        old.options.truncate(OPTION_FIELDS_V1 * 8);
-        let dir = tempfile::tempdir().expect("a temporary folder");
-        let path = dir.path().join("old.fiat");
-        let file = std::fs::File::create(&path).expect("created");
-        let (out, _) = write_all(BufWriter::new(file), &old).expect("written");
-        out.into_inner().expect("flushed");
-        let (_, saved) = open(&path).expect("an old save opens");
-        assert_eq!(saved.emission_rays, 0);
-        assert_eq!(saved, *solver.options());
-        // It resumes as the solve it was, and refuses other emission rays by name.
-        let back = Solver::resume_with(&scene, options, &path).expect("resumes");
-        assert_eq!(back.field().pending(), solver.field().pending());
+        }
+    }
+
+    /// A save from before `emission_rays` (14 option fields) reads them as 0.
+    #[test]
+    fn a_save_from_before_emission_rays_reads_them_as_zero_and_resumes() {
+        let options = old_options();
         let other = SolveOptions {
             emission_rays: 1024,
             ..options
         };
-        let e = match Solver::resume_with(&scene, other, &path) {
-            Ok(_) => panic!("other emission rays were accepted"),
-            Err(e) => e,
-        };
-        assert!(e.to_string().contains("emission_rays"), "{e}");
+        an_old_save_resumes("scene2a", options, OPTION_FIELDS_V1, other, "emission_rays");
     }
 
     /// A save from before `sun_rays` (15 option fields) was made with the sun's light as
     /// beams: it reads as `sun_rays` 0, resumes so, and refuses shot sunlight by name.
     #[test]
     fn a_save_from_before_sun_rays_reads_them_as_zero_and_resumes() {
-        let scene = crate::scenes::by_name("scene1").expect("a built-in scene");
-        assert!(!scene.directional_lights.is_empty());
         let options = SolveOptions {
-            directions: 12,
-            sexels: 2,
-            max_depth: 1,
-            sun_rays: 0,
-            max_balances: Some(3),
-            ..SolveOptions::default()
+            emission_rays: 1024,
+            ..old_options()
         };
-        let mut solver = Solver::new(&scene, options).expect("valid options");
-        solver.solve();
-        let mut old = state(&solver, None);
-        old.options.truncate((OPTION_FIELDS - 1) * 8);
-        let dir = tempfile::tempdir().expect("a temporary folder");
-        let path = dir.path().join("old.fiat");
-        let file = std::fs::File::create(&path).expect("created");
-        let (out, _) = write_all(BufWriter::new(file), &old).expect("written");
-        out.into_inner().expect("flushed");
-        let (_, saved) = open(&path).expect("an old save opens");
-        assert_eq!(saved, *solver.options());
-        let back = Solver::resume_with(&scene, options, &path).expect("resumes");
-        assert_eq!(back.field().pending(), solver.field().pending());
         let other = SolveOptions {
             sun_rays: 256,
             ..options
         };
-        let e = match Solver::resume_with(&scene, other, &path) {
-            Ok(_) => panic!("shot sunlight was accepted"),
-            Err(e) => e,
-        };
-        assert!(e.to_string().contains("sun_rays"), "{e}");
+        an_old_save_resumes("scene1", options, OPTION_FIELDS - 1, other, "sun_rays");
     }
 
     /// The Cornell box's blocks stand on its floor and divide the floor's parts in their
