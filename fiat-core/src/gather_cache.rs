@@ -12,7 +12,8 @@
 //!
 //! A second set of the same lattices keeps the direct irradiance of the surfaces the gather
 //! rays meet, so that a lattice point's 256 rays interpolate it at their hits instead of each
-//! evaluating the emitters.
+//! evaluating the emitters, except where the three points around a hit differ much (a
+//! shadow's or a sunlit patch's edge: `Lattices::smooth_irradiance`).
 //!
 //! Owns the lattices and their filling; the gather itself is handed in by the caller
 //! (`crate::shade`), so this module knows nothing of cameras, fields or rays.
@@ -284,6 +285,36 @@ impl Lattices {
         if known {
             self.value(t, tri, back, index, gather);
         }
+    }
+
+    /// The interpolated value at `p` on side `back` of `tri` (geometry `t`), as
+    /// [`Self::mean_irradiance`] reads one point, but `None` also where the three lattice
+    /// points it is read from differ by more than `spread` of the largest (their sums over
+    /// the channels): an edge of a shadow or of a sunlit patch crosses that small triangle,
+    /// and the linear interpolation of a step would move light across the edge.
+    pub(crate) fn smooth_irradiance(
+        &self,
+        t: &Triangle,
+        tri: u32,
+        back: bool,
+        p: Vec3,
+        spread: f64,
+        gather: impl Fn(Vec3) -> Option<DVec3>,
+    ) -> Option<DVec3> {
+        let side = self.side(t, tri, back);
+        let basis = side.basis?;
+        let (mut sum, mut least, mut most) = (DVec3::ZERO, f64::INFINITY, 0.0f64);
+        for (index, w) in Self::corners(&basis, p) {
+            let value = self.value_in(side, t, tri, index, &gather);
+            if value[0].is_nan() {
+                return None;
+            }
+            let value = Vec3::from_array(value).as_dvec3();
+            least = least.min(value.element_sum());
+            most = most.max(value.element_sum());
+            sum += value * f64::from(w);
+        }
+        (most - least <= spread * most).then_some(sum)
     }
 
     /// The mean of the interpolated irradiance at the points `ps` (at most

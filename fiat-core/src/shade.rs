@@ -1222,13 +1222,35 @@ const MISSING_STRIDE: usize = 4;
 /// from the direct-light lattice of that side ([`GatherCache::direct_lattices`]): each lattice
 /// point holds the exact stratified direct light there ([`DirectLight::reflected`], with its
 /// own shading normal), evaluated on first use. `None` where a lattice point lies in no leaf
-/// that lists the triangle (the caller then samples the emitters itself).
+/// that lists the triangle, and where the three lattice points read differ by more than
+/// [`DIRECT_EDGE_SPREAD`] (an edge of a shadow or of a sunlit patch crosses that small
+/// triangle): the caller then samples the emitters itself.
 fn lattice_direct(view: &LightView<'_>, tri: u32, back: bool, p: Vec3) -> Option<DVec3> {
+    lattice_direct_within(view, tri, back, p, DIRECT_EDGE_SPREAD)
+}
+
+/// How far apart (a fraction of the largest, summed over the channels) the three lattice
+/// points around a hit may read before [`lattice_direct`] leaves the hit to sample the
+/// emitters: the direct light is a step at a shadow's or sunlit patch's edge, and a linear
+/// interpolation across it moves light from the lit side to the dark one. A window room turned
+/// 30 degrees (its sunlit patch's edges oblique to the lattice) read its back wall 3.8% dark
+/// with interpolation everywhere and 1.5% with this fallback; 0.1, 0.25 and 0.5 read the same
+/// there, and the smooth light of a lamp or a sky stays interpolated.
+const DIRECT_EDGE_SPREAD: f64 = 0.5;
+
+/// [`lattice_direct`] with the fallback's threshold given (`f64::MAX`: never).
+fn lattice_direct_within(
+    view: &LightView<'_>,
+    tri: u32,
+    back: bool,
+    p: Vec3,
+    spread: f64,
+) -> Option<DVec3> {
     let tr = &view.transport;
     let facet = &tr.facets[tri as usize];
     let m = if back { -facet.normal } else { facet.normal };
     let lattices = view.cache.direct_lattices(tr);
-    lattices.mean_irradiance(&facet.triangle, tri, back, &[p], |q| {
+    lattices.smooth_irradiance(&facet.triangle, tri, back, p, spread, |q| {
         let leaf = [-m, m]
             .into_iter()
             .map(|d| tr.octree.locate(q, d))
@@ -1272,7 +1294,8 @@ enum HitDirect {
     /// ([`DirectLight::irradiance_sampled`]): unbiased ([`Gather::Final`]).
     Sampled,
     /// Read from the direct-light lattice of the hit's triangle ([`lattice_direct`]), where
-    /// there is one: what [`Gather::Cached`] keeps, made once per scene and light.
+    /// there is one and the light is smooth across the small triangle the hit lies in (else
+    /// sampled): what [`Gather::Cached`] keeps, made once per scene and light.
     Lattice,
 }
 
@@ -2220,5 +2243,79 @@ mod lattice_direct_tests {
             assert!(n > 300 && total > 0.0, "{}: {n} points", scene.name);
             assert!(mean < mean_at_most, "{}: mean error {mean}", scene.name);
         }
+    }
+
+    /// A sunlit patch's edges are steps, which a linear interpolation moves light across
+    /// (found in a window room turned 30 degrees: its back wall, lit by the patch, read 3.8%
+    /// dark): over a floor under a roof holed by a square, the sun oblique to both, the direct
+    /// light the gather rays' hits take (from the lattice where it is smooth there, else the
+    /// exact light) sums to the exact light's sum at the same points within 1%, where
+    /// interpolating everywhere misses it by more than 2%. Readings: 0.60% dark with the
+    /// fallback (the same at spreads 0.02 to 0.5: the corners read lit or dark; what is left
+    /// are the patch's corners inside small triangles whose three points all read dark), 4.1%
+    /// dark without.
+    #[test]
+    fn a_sunlit_patch_keeps_its_light_in_the_hits_direct_light() {
+        let mut scene = crate::Scene::new("patch under a hole");
+        let white = scene.add_material(crate::Material::diffuse("white", Vec3::splat(0.5)));
+        let black = scene.add_material(crate::Material::diffuse("black", Vec3::ZERO));
+        let at = |x0: f32, x1: f32, z0: f32, z1: f32, y: f32| {
+            [
+                Vec3::new(x0, y, z0),
+                Vec3::new(x0, y, z1),
+                Vec3::new(x1, y, z1),
+                Vec3::new(x1, y, z0),
+            ]
+        };
+        let [a, b, c, d] = at(0.0, 1.0, 0.0, 1.0, 0.0);
+        scene.add_quad(a, b, c, d, white);
+        for (x0, x1, z0, z1) in [
+            (0.0, 1.0, 0.0, 0.37),
+            (0.0, 1.0, 0.71, 1.0),
+            (0.0, 0.33, 0.37, 0.71),
+            (0.62, 1.0, 0.37, 0.71),
+        ] {
+            // The roof faces down, into the room.
+            let [a, b, c, d] = at(x0, x1, z0, z1, 0.6);
+            scene.add_quad(d, c, b, a, black);
+        }
+        scene.directional_lights.push(crate::DirectionalLight {
+            direction: Vec3::new(0.35, -1.0, 0.22).normalize(),
+            irradiance: Vec3::ONE,
+        });
+        let options = SolveOptions::default().with_max_depth(3).with_sexels(4);
+        let solver = Solver::new(&scene, options).unwrap();
+        let view = solver.light_view();
+        let tr = &view.transport;
+        let (mut with, mut without, mut exact, mut sampled) = (0.0f64, 0.0f64, 0.0f64, 0usize);
+        for (tri, f) in tr.facets.iter().enumerate() {
+            if f.material != white {
+                continue;
+            }
+            let m = f.normal;
+            for k in 0..4096u64 {
+                let z = mix((tri as u64) << 16 | k);
+                let (a, b) = (crate::sampling::unit(z), crate::sampling::unit(mix(z)));
+                let q = crate::sampling::triangle_point(&f.triangle.v, a, b);
+                let Some(leaf) = hit_leaf(tr, q, -m, tri as u32, None) else {
+                    continue;
+                };
+                let e = view.direct.reflected(tr, leaf, tri as u32, q, m, m).1.x;
+                let read = lattice_direct(&view, tri as u32, false, q);
+                sampled += usize::from(read.is_none());
+                with += read.map_or(e, |r| r.x);
+                without +=
+                    lattice_direct_within(&view, tri as u32, false, q, f64::MAX).map_or(e, |r| r.x);
+                exact += e;
+            }
+        }
+        let (with, without) = (with / exact - 1.0, without / exact - 1.0);
+        println!("read / exact - 1: {with:.2e} with the fallback ({sampled} points sampled), {without:.2e} without");
+        assert!(exact > 10.0, "the patch is lit: {exact}");
+        assert!(with.abs() < 0.01, "with the fallback: {with:.2e}");
+        assert!(
+            without.abs() > 0.02,
+            "the scene tests no edge: {without:.2e}"
+        );
     }
 }
