@@ -386,6 +386,49 @@ fn the_sun_through_a_hole_lights_the_floor_with_what_the_hole_passes() {
     );
 }
 
+/// A directional light's emitted power is what its shot rays bring to the scene's surfaces,
+/// not what crosses the root cube's faces: a unit square under the sun, with a speck far off
+/// that makes the cube three times as wide, emits `E |w . n|` (the square's share) within 1%,
+/// as it would alone. The stop threshold is a fraction of the emitted power, so before, the
+/// empty part of the cube loosened it: the window room turned 30 degrees, its cube 1.37 times
+/// as wide, booked 6.70 W of sun where 3.04 W meets the room, and stopped with its walls 1%
+/// dark.
+/// Readings: 0.9403 against the expected 0.9407, and 13.22 before.
+#[test]
+fn a_suns_emitted_power_is_what_lands_on_the_scene_not_what_fills_its_cube() {
+    let mut s = Scene::new("a square and a speck");
+    let white = s.add_material(Material::diffuse("white", Vec3::splat(0.5)));
+    let p = |x: f32, y: f32, z: f32| Vec3::new(x, y, z);
+    s.add_quad(
+        p(0.0, 0.0, 0.0),
+        p(0.0, 0.0, 1.0),
+        p(1.0, 0.0, 1.0),
+        p(1.0, 0.0, 0.0),
+        white,
+    );
+    // A speck of 1e-6 m^2 at the far corner of the cube: its share of the sun is negligible.
+    s.add_triangle(
+        p(3.0, 3.0, 3.0),
+        p(3.0, 3.0, 2.999),
+        p(2.998, 3.0, 3.0),
+        white,
+    );
+    let w = Vec3::new(0.3, -1.0, 0.2).normalize();
+    s.directional_lights.push(DirectionalLight {
+        direction: w,
+        irradiance: Vec3::ONE,
+    });
+    let mut solver = Solver::new(&s, SolveOptions::default().with_sexels(2)).unwrap();
+    let report = solver.solve();
+    assert_balanced(&solver, "a square and a speck");
+    println!("emitted {:.4}", report.budget.emitted.x);
+    let (emitted, expect) = (report.budget.emitted.x, f64::from(w.y.abs()));
+    assert!(
+        (emitted / expect - 1.0).abs() < 0.01,
+        "emitted {emitted:.4}, the square takes {expect:.4}"
+    );
+}
+
 /// The first flight (the scene solved black, [`Solver::first_flight`]) bins its arrivals
 /// under the same keys as the solve, so that shading's subtraction of it bin by bin leaves
 /// the bounced light, never less than nothing: scene 1's ashtray is a glossy mesh of small

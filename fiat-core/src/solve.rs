@@ -52,6 +52,9 @@ pub struct SolveOptions {
     /// Deepest subdivision, 0..=16. Default 3.
     pub max_depth: u32,
     /// Stop when unprocessed power < `threshold` x emitted power; in (0, 1). Default 1e-3.
+    /// A directional light's emitted power is what its shot rays bring to the scene's surfaces
+    /// (those that meet none are not booked), as beams (`sun_rays` 0) what enters the root
+    /// cube.
     pub threshold: f64,
     /// Lobe normalisation. Default [`Normalisation::Exact`].
     pub normalisation: Normalisation,
@@ -984,7 +987,8 @@ impl Solver {
     /// face of area A with inward normal n takes `E A |w . n|`, docs/design.md section 3),
     /// each to its first hit ([`Transport::cast_sun`], cast on the setup's threads a batch of
     /// rows at a time, booked in the rays' order). The leaf a ray enters by emits its power
-    /// and sends it to the leaf it arrives in, or it escapes; each batch's arrivals are
+    /// and sends it to the leaf it arrives in; a ray that meets nothing is not booked (the
+    /// light never enters the scene, [`SolveOptions::threshold`]); each batch's arrivals are
     /// distributed before the next is cast ([`Self::distribute_arrivals`]), so that what is
     /// held at once stays within [`CAST_RAYS`] rays' worth.
     fn shoot_directional(
@@ -1048,17 +1052,17 @@ impl Solver {
         (w, split): (Vec3, &[(usize, f64)]),
         arrivals: &mut Vec<(usize, Arrival)>,
     ) {
-        self.cells[entry].emitted += power;
-        self.budget.emitted += power;
         let (leaf, arrival) = match shot {
-            Shot::Escaped => {
-                self.cells[entry].escaped += power;
-                self.budget.escaped += power;
-                return;
-            }
+            // A ray that meets no surface never enters the scene's light: booked as emitted
+            // and escaped, it would scale the emitted power, and with it the stop threshold,
+            // by the empty part of the root cube, so that a scene turned in its cube (its
+            // cube larger) stopped with more of its light unprocessed.
+            Shot::Escaped => return,
             Shot::Local(a) => (entry, a),
             Shot::Remote { leaf, arrival, .. } => (leaf, arrival),
         };
+        self.cells[entry].emitted += power;
+        self.budget.emitted += power;
         self.cells[entry].sent += power;
         self.cells[leaf].received += power;
         self.cells[leaf].unprocessed += power;
