@@ -2,7 +2,7 @@
 //! huge allocations.
 
 use fiat::glam::Vec3;
-use fiat::{scenes, FiatError, Material, Scene, SolveOptions, Solver};
+use fiat::{scenes, DirectionalLight, FiatError, Material, Scene, SolveOptions, Solver};
 
 fn err(scene: &Scene, options: SolveOptions) -> FiatError {
     match Solver::new(scene, options) {
@@ -100,6 +100,22 @@ fn invalid_materials_and_scenes_are_errors() {
         m.ke = Vec3::ZERO;
     }
     assert_eq!(err(&dark, d), FiatError::NoLight);
+    // A sun whose rays all miss the scene (travelling in the plane of its one quad) brings
+    // no light: the same error, not a solve of nothing.
+    let mut edge_on = Scene::new("edge-on");
+    let grey = edge_on.add_material(Material::diffuse("grey", Vec3::splat(0.5)));
+    edge_on.add_quad(
+        Vec3::new(0.0, 0.0, 0.0),
+        Vec3::new(0.0, 0.0, 1.0),
+        Vec3::new(1.0, 0.0, 1.0),
+        Vec3::new(1.0, 0.0, 0.0),
+        grey,
+    );
+    edge_on.directional_lights.push(DirectionalLight {
+        direction: Vec3::new(1.0, 0.0, 0.3),
+        irradiance: Vec3::ONE,
+    });
+    assert_eq!(err(&edge_on, d), FiatError::NoLight);
     assert_eq!(err(&Scene::new("empty"), d), FiatError::EmptyScene);
 
     let mut nan = base.clone();

@@ -155,8 +155,9 @@ pub enum FiatError {
     /// The scene has no triangles.
     #[error("the scene has no triangles")]
     EmptyScene,
-    /// Nothing in the scene emits light.
-    #[error("the scene has no light: no material with Ke > 0 on a triangle and no directional light with irradiance > 0")]
+    /// Nothing in the scene emits light, or no light reaches a triangle (a directional
+    /// light's rays that all miss the scene).
+    #[error("the scene has no light that reaches it: no material with Ke > 0 on a triangle, and no directional light with irradiance > 0 whose rays meet a triangle")]
     NoLight,
     /// The light field would not fit the memory budget.
     #[error("the light field needs about {estimate_bytes} bytes ({leaves} leaves x {directions} directions x 3 faces x {sexels}^2 sexels x 76 bytes: 24 for the field, 24 for its first flight, about 28 for the beam paths), over `memory_limit_bytes` = {limit_bytes}")]
