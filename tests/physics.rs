@@ -287,6 +287,17 @@ fn emitter_beside_a_wall_gives_it_the_view_factor_at_every_turn() {
     }
 }
 
+/// The unit square `y = 0`, `x, z` in `[0, 1]`, facing up, of `material`.
+fn unit_floor(s: &mut Scene, material: u32) {
+    s.add_quad(
+        Vec3::new(0.0, 0.0, 0.0),
+        Vec3::new(0.0, 0.0, 1.0),
+        Vec3::new(1.0, 0.0, 1.0),
+        Vec3::new(1.0, 0.0, 0.0),
+        material,
+    );
+}
+
 /// A closed box of black walls and a white floor, its black roof holed by a 0.4 m square, lit
 /// by the sun off the direction set: the floor receives exactly what the hole passes,
 /// `E |w . n| 0.16` (nothing it reflects comes back to it). Returns (what the floor received:
@@ -297,13 +308,7 @@ fn floor_under_a_hole(sun_rays: usize) -> (f64, f64) {
     let black = s.add_material(Material::diffuse("black", Vec3::ZERO));
     let p = |x: f32, y: f32, z: f32| Vec3::new(x, y, z);
     let h = 0.6;
-    s.add_quad(
-        p(0.0, 0.0, 0.0),
-        p(0.0, 0.0, 1.0),
-        p(1.0, 0.0, 1.0),
-        p(1.0, 0.0, 0.0),
-        white,
-    );
+    unit_floor(&mut s, white);
     for (a, b, c, d) in [
         (
             p(0.0, 0.0, 0.0),
@@ -399,13 +404,7 @@ fn a_suns_emitted_power_is_what_lands_on_the_scene_not_what_fills_its_cube() {
     let mut s = Scene::new("a square and a speck");
     let white = s.add_material(Material::diffuse("white", Vec3::splat(0.5)));
     let p = |x: f32, y: f32, z: f32| Vec3::new(x, y, z);
-    s.add_quad(
-        p(0.0, 0.0, 0.0),
-        p(0.0, 0.0, 1.0),
-        p(1.0, 0.0, 1.0),
-        p(1.0, 0.0, 0.0),
-        white,
-    );
+    unit_floor(&mut s, white);
     // A speck of 1e-6 m^2 at the far corner of the cube: its share of the sun is negligible.
     s.add_triangle(
         p(3.0, 3.0, 3.0),

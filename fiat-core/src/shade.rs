@@ -1232,10 +1232,12 @@ fn lattice_direct(view: &LightView<'_>, tri: u32, back: bool, p: Vec3) -> Option
 /// How far apart (a fraction of the largest, summed over the channels) the three lattice
 /// points around a hit may read before [`lattice_direct`] leaves the hit to sample the
 /// emitters: the direct light is a step at a shadow's or sunlit patch's edge, and a linear
-/// interpolation across it moves light from the lit side to the dark one. A window room turned
-/// 30 degrees (its sunlit patch's edges oblique to the lattice) read its back wall 3.8% dark
-/// with interpolation everywhere and 1.5% with this fallback; 0.1, 0.25 and 0.5 read the same
-/// there, and the smooth light of a lamp or a sky stays interpolated.
+/// interpolation across it moves light from the lit side to the dark one. The window room
+/// turned 30 degrees (`scenes/checks/window-turned.json`, its sunlit patch's edges oblique to
+/// the lattice) read its back wall 3.4% dark with interpolation everywhere and 1.1% with this
+/// fallback; spreads from 0.02 to 0.5 read the same in the test of a holed roof (the sun's
+/// lattice points read lit or dark), and the smooth light of a lamp or a sky stays
+/// interpolated.
 const DIRECT_EDGE_SPREAD: f64 = 0.5;
 
 /// [`lattice_direct`] with the fallback's threshold given (`f64::MAX`: never).
@@ -2246,7 +2248,7 @@ mod lattice_direct_tests {
     }
 
     /// A sunlit patch's edges are steps, which a linear interpolation moves light across
-    /// (found in a window room turned 30 degrees: its back wall, lit by the patch, read 3.8%
+    /// (found in a window room turned 30 degrees: its back wall, lit by the patch, read 3.4%
     /// dark): over a floor under a roof holed by a square, the sun oblique to both, the direct
     /// light the gather rays' hits take (from the lattice where it is smooth there, else the
     /// exact light) sums to the exact light's sum at the same points within 1%, where
